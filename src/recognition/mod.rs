@@ -1,0 +1,16 @@
+//! Recognition: lookup tables, the superposition error, the local search, and recognition over
+//! a database of models (method §3–§6).
+
+pub mod cache;
+pub mod model;
+pub mod recognize;
+pub mod search;
+pub mod superposition;
+pub mod table;
+
+pub use model::{Model, ModelError, ModelGeometry, TableParams};
+pub use recognize::{
+    ModelResult, ModelStatus, Progress, Recognition, RecognizeParams, Recognizer, ScreenParams, Sides, recognize, recognize_with,
+};
+pub use search::{LocalSearch, SearchParams};
+pub use table::{LookupParams, LookupTable, TableEntry};

@@ -1,0 +1,348 @@
+//! A model of the database: a closed-form surface or a triangle mesh, with its lookup table and
+//! the geometric queries the registration asks of it (frames at sites, distances, neighbours).
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use nalgebra::{Point3, Vector3};
+use serde::{Deserialize, Serialize};
+
+use super::cache;
+use super::table::{LookupTable, TableEntry};
+use crate::geometry::mesh::Mesh;
+use crate::geometry::mesh_curvature::{self, MeshCurvatureParams, Neighbourhood, TableSamplingParams};
+use crate::geometry::surface::{self, Domain};
+use crate::geometry::surfaces::{self, ClosedFormSpec};
+use crate::trace::Site;
+
+/// How a model's lookup table is built.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TableParams {
+    /// Mesh: which vertices get a table entry (method §6).
+    pub sampling: TableSamplingParams,
+    /// Mesh: the neighbourhoods of the paraboloid fits (method §6: 30…70 nearest vertices;
+    /// ours: radii in mm matching the data curves' span, see EXPERIMENTS.md).
+    pub curvature: MeshCurvatureParams,
+    /// Mesh: put every vertex in the table instead of the sampled ones.
+    pub all_vertices: bool,
+    /// Mesh: when positive, sample table vertices at this minimum spacing (mm, greedy
+    /// Poisson-disk in `sampling.seed` order) instead of the method's ring sampling (ours;
+    /// `0` selects the method's `sampling`).
+    pub spacing_mm: f64,
+}
+
+impl Default for TableParams {
+    fn default() -> Self {
+        TableParams {
+            sampling: TableSamplingParams::default(),
+            curvature: MeshCurvatureParams {
+                neighbourhoods: vec![Neighbourhood::RadiusMm(6.0), Neighbourhood::RadiusMm(7.0), Neighbourhood::RadiusMm(8.0)],
+                ..MeshCurvatureParams::default()
+            },
+            all_vertices: false,
+            spacing_mm: 1.5,
+        }
+    }
+}
+
+impl TableParams {
+    /// The method's table (method §6): ring-sampled vertices, fits over the 30…70 nearest
+    /// vertices. The default instead samples vertices 1.5 mm apart and fits over 6, 7 and 8 mm
+    /// radii, the scale at which the touch's own curvature estimate agrees best with the mesh
+    /// (measured on the public bench, see EXPERIMENTS.md).
+    pub fn method() -> TableParams {
+        TableParams {
+            sampling: TableSamplingParams::default(),
+            curvature: MeshCurvatureParams::default(),
+            all_vertices: false,
+            spacing_mm: 0.0,
+        }
+    }
+}
+
+/// What can go wrong loading a model.
+#[derive(Debug, thiserror::Error)]
+pub enum ModelError {
+    /// A closed-form model file is bad.
+    #[error(transparent)]
+    ClosedForm(#[from] surfaces::ModelFileError),
+    /// A mesh file is bad.
+    #[error(transparent)]
+    Mesh(#[from] crate::geometry::mesh::MeshError),
+    /// A folder could not be listed.
+    #[error("{path}: cannot list the folder: {source}")]
+    Folder { path: PathBuf, source: std::io::Error },
+    /// Nothing to load.
+    #[error("{path}: no model files (.toml closed forms, .obj meshes) found")]
+    Empty { path: PathBuf },
+    /// An unknown file type was named explicitly.
+    #[error("{path}: not a model file (expected .toml for a closed form or .obj for a mesh)")]
+    UnknownType { path: PathBuf },
+    /// The table has no entries.
+    #[error("{path}: the lookup table came out empty ({reason})")]
+    EmptyTable { path: PathBuf, reason: String },
+    /// Two models share a name.
+    #[error("two models are both named `{name}`: {first} and {second}")]
+    DuplicateName { name: String, first: PathBuf, second: PathBuf },
+}
+
+/// The geometry of a model.
+#[derive(Debug)]
+pub enum ModelGeometry {
+    /// A closed-form surface over a parameter domain.
+    ClosedForm(ClosedFormSpec),
+    /// A triangle mesh, millimetres.
+    Mesh(Box<Mesh>),
+}
+
+/// A model with its lookup table.
+#[derive(Debug)]
+pub struct Model {
+    /// The file stem.
+    pub name: String,
+    /// Where it was read from.
+    pub path: PathBuf,
+    /// The surface.
+    pub geometry: ModelGeometry,
+    /// Its curvature table.
+    pub table: LookupTable,
+    /// Seconds spent building (or loading) the table.
+    pub table_secs: f64,
+    /// Whether the table came from the on-disk cache.
+    pub table_from_cache: bool,
+    /// Warnings met while loading (dropped faces, rebuilt cache, ...).
+    pub warnings: Vec<String>,
+}
+
+/// A model's reference frame at a site: point, outward normal, and a tangent basis.
+#[derive(Clone, Copy, Debug)]
+pub struct SiteFrame {
+    /// The point, model frame.
+    pub point: Point3<f64>,
+    /// First tangent.
+    pub t1: Vector3<f64>,
+    /// Second tangent, `t1 × t2 = n`.
+    pub t2: Vector3<f64>,
+    /// Outward unit normal.
+    pub normal: Vector3<f64>,
+}
+
+/// Whether a path looks like a model file.
+pub fn is_model_file(path: &Path) -> bool {
+    matches!(path.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase).as_deref(), Some("toml" | "obj"))
+}
+
+/// Every model file named by `paths` (files, or folders whose model files are taken, sorted).
+pub fn model_files(paths: &[PathBuf]) -> Result<Vec<PathBuf>, ModelError> {
+    let mut out = Vec::new();
+    for path in paths {
+        if path.is_dir() {
+            let rd = std::fs::read_dir(path).map_err(|source| ModelError::Folder { path: path.clone(), source })?;
+            let mut files: Vec<PathBuf> = rd.filter_map(|e| e.ok().map(|e| e.path())).filter(|p| p.is_file() && is_model_file(p)).collect();
+            files.sort();
+            if files.is_empty() {
+                return Err(ModelError::Empty { path: path.clone() });
+            }
+            out.extend(files);
+        } else if is_model_file(path) || !path.exists() {
+            out.push(path.clone());
+        } else {
+            return Err(ModelError::UnknownType { path: path.clone() });
+        }
+    }
+    Ok(out)
+}
+
+impl Model {
+    /// Loads one model file and builds (or loads from cache) its table.
+    pub fn load(path: &Path, params: &TableParams) -> Result<Model, ModelError> {
+        let name = path.file_stem().and_then(|s| s.to_str()).unwrap_or("model").to_string();
+        let ext = path.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase);
+        match ext.as_deref() {
+            Some("toml") => {
+                let spec = surfaces::read_model_file(path)?;
+                let start = Instant::now();
+                let table = closed_form_table(&spec);
+                if table.entries.is_empty() {
+                    return Err(ModelError::EmptyTable { path: path.to_owned(), reason: "no regular point in the domain".into() });
+                }
+                Ok(Model {
+                    name,
+                    path: path.to_owned(),
+                    geometry: ModelGeometry::ClosedForm(spec),
+                    table,
+                    table_secs: start.elapsed().as_secs_f64(),
+                    table_from_cache: false,
+                    warnings: Vec::new(),
+                })
+            }
+            Some("obj") => {
+                let (mesh, mut warnings) = Mesh::load(path)?;
+                let start = Instant::now();
+                let (table, from_cache, cache_warnings) = cache::load_or_build(path, &mesh, params, || mesh_table(&mesh, params));
+                warnings.extend(cache_warnings);
+                if table.entries.is_empty() {
+                    return Err(ModelError::EmptyTable {
+                        path: path.to_owned(),
+                        reason: "no vertex had enough neighbours for a curvature fit".into(),
+                    });
+                }
+                Ok(Model {
+                    name,
+                    path: path.to_owned(),
+                    geometry: ModelGeometry::Mesh(Box::new(mesh)),
+                    table,
+                    table_secs: start.elapsed().as_secs_f64(),
+                    table_from_cache: from_cache,
+                    warnings,
+                })
+            }
+            _ => Err(ModelError::UnknownType { path: path.to_owned() }),
+        }
+    }
+
+    /// `"closed-form"` or `"mesh"`.
+    pub fn kind(&self) -> &'static str {
+        match self.geometry {
+            ModelGeometry::ClosedForm(_) => "closed-form",
+            ModelGeometry::Mesh(_) => "mesh",
+        }
+    }
+
+    /// A length scale of the model: its bounding-box diagonal, mm (closed forms: over the domain).
+    pub fn size_mm(&self) -> f64 {
+        match &self.geometry {
+            ModelGeometry::Mesh(m) => m.diagonal(),
+            ModelGeometry::ClosedForm(_) => {
+                let (mut lo, mut hi) = (Vector3::repeat(f64::INFINITY), Vector3::repeat(f64::NEG_INFINITY));
+                for e in &self.table.entries {
+                    lo = lo.inf(&e.point.coords);
+                    hi = hi.sup(&e.point.coords);
+                }
+                (hi - lo).norm()
+            }
+        }
+    }
+
+    /// The reference frame at a site.
+    pub fn frame_at(&self, site: Site) -> Option<SiteFrame> {
+        match (&self.geometry, site) {
+            (ModelGeometry::ClosedForm(spec), Site::Uv { u, v }) => {
+                let (point, t1, t2, normal) = surface::tangent_frame(spec.surface.as_ref(), u, v)?;
+                Some(SiteFrame { point, t1, t2, normal })
+            }
+            (ModelGeometry::Mesh(mesh), Site::Vertex(i)) => {
+                let point = *mesh.vertices().get(i as usize)?;
+                let normal = *mesh.vertex_normals().get(i as usize)?;
+                let normal = normal.try_normalize(1e-12)?;
+                let t1 = crate::geometry::any_perpendicular(&normal);
+                Some(SiteFrame { point, t1, t2: normal.cross(&t1), normal })
+            }
+            _ => None,
+        }
+    }
+
+    /// The closed form's domain, if it is one.
+    pub fn domain(&self) -> Option<&Domain> {
+        match &self.geometry {
+            ModelGeometry::ClosedForm(spec) => Some(&spec.domain),
+            ModelGeometry::Mesh(_) => None,
+        }
+    }
+
+    /// The closest surface point to `p` and the outward normal there (for the rigid refinement
+    /// and for reporting the contact on the surface). Closed forms: one Newton step of the
+    /// implicit function; meshes: BVH projection.
+    pub fn closest_point(&self, p: &Point3<f64>) -> Option<(Point3<f64>, Vector3<f64>)> {
+        match &self.geometry {
+            ModelGeometry::ClosedForm(spec) => {
+                let s = spec.surface.as_ref();
+                let mut x = *p;
+                for _ in 0..3 {
+                    let g = s.gradient(&x);
+                    let gg = g.norm_squared();
+                    if gg < 1e-300 {
+                        break;
+                    }
+                    x -= g * (s.implicit(&x) / gg);
+                }
+                Some((x, s.normal_at(&x)?))
+            }
+            ModelGeometry::Mesh(mesh) => {
+                let proj = mesh.local_projection(p);
+                let n = mesh.surface_point_frame(proj.face, &proj.point).unwrap_or_else(Vector3::z);
+                Some((proj.point, n))
+            }
+        }
+    }
+}
+
+/// The closed-form table: `(k1, k2)` on a uniform `nu × nv` grid of the domain (method §V).
+pub fn closed_form_table(spec: &ClosedFormSpec) -> LookupTable {
+    let (nu, nv) = spec.grid;
+    let d = spec.domain;
+    let (eu, ev) = d.extent();
+    let mut entries = Vec::with_capacity(nu * nv);
+    for j in 0..nv {
+        for i in 0..nu {
+            // Cell centres, so periodic seams are not sampled twice.
+            let u = d.u.0 + (i as f64 + 0.5) * eu / nu as f64;
+            let v = d.v.0 + (j as f64 + 0.5) * ev / nv as f64;
+            if let Some(c) = surface::curvature_at(spec.surface.as_ref(), u, v) {
+                let point = spec.surface.point(u, v);
+                if c.k1.is_finite() && c.k2.is_finite() {
+                    entries.push(TableEntry { site: Site::Uv { u, v }, point, normal: c.normal, k1: c.k1, k2: c.k2, dir1: c.dir1 });
+                }
+            }
+        }
+    }
+    LookupTable { entries }
+}
+
+/// The mesh table: curvature at the sampled vertices (or at all) by paraboloid fits (method §6).
+pub fn mesh_table(mesh: &Mesh, params: &TableParams) -> LookupTable {
+    let vertices: Vec<u32> = if params.all_vertices {
+        (0..mesh.vertices().len() as u32).collect()
+    } else if params.spacing_mm > 0.0 {
+        mesh_curvature::sample_spaced_vertices(mesh, params.spacing_mm, params.sampling.seed)
+    } else {
+        mesh_curvature::sample_table_vertices(mesh, &params.sampling)
+    };
+    use rayon::prelude::*;
+    let entries: Vec<TableEntry> = vertices
+        .par_iter()
+        .filter_map(|&v| {
+            let c = mesh_curvature::curvature_at_vertex(mesh, v, &params.curvature)?;
+            Some(TableEntry {
+                site: Site::Vertex(v),
+                point: mesh.vertices()[v as usize],
+                normal: c.normal,
+                k1: c.k1,
+                k2: c.k2,
+                dir1: c.dir1,
+            })
+        })
+        .collect();
+    LookupTable { entries }
+}
+
+/// Loads every model named by `paths` (files or folders), building their tables in parallel.
+/// `on_loaded` is called after each model (for progress bars).
+pub fn load_models(paths: &[PathBuf], params: &TableParams, on_loaded: &(dyn Fn(&Model) + Sync)) -> Result<Vec<Model>, ModelError> {
+    let files = model_files(paths)?;
+    use rayon::prelude::*;
+    let models: Vec<Model> = files
+        .par_iter()
+        .map(|f| {
+            let m = Model::load(f, params)?;
+            on_loaded(&m);
+            Ok(m)
+        })
+        .collect::<Result<_, ModelError>>()?;
+    for (i, a) in models.iter().enumerate() {
+        if let Some(b) = models[..i].iter().find(|b| b.name == a.name) {
+            return Err(ModelError::DuplicateName { name: a.name.clone(), first: b.path.clone(), second: a.path.clone() });
+        }
+    }
+    Ok(models)
+}

@@ -1,0 +1,439 @@
+//! Recognition over a database (method §3): estimate the touch, look up candidates in every
+//! model's table, run a local search from each, and rank the models by registration error.
+//! A model whose table yields no candidate is rejected ("NC"). On meshes (ours, default) a wider
+//! lookup is screened cheaply first and only the best few candidates get the full search
+//! ([`ScreenParams`]); [`RecognizeParams::method`] is the method's recognition.
+
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::time::Instant;
+
+use nalgebra::Isometry3;
+use serde::{Deserialize, Serialize};
+
+use super::model::{Model, ModelGeometry};
+use super::search::{LocalSearch, SearchParams, refine_pose_subset};
+use super::superposition::{Placement, Superposer, subset_error};
+use super::table::LookupParams;
+use crate::touch::{ContactEstimate, EstimateError, EstimateParams, Touch, estimate_contact};
+use crate::trace::{Candidate, Registration, SearchTrace, Site};
+
+/// Every knob of a recognition, with the method's defaults (see each field's type).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, Default)]
+pub struct RecognizeParams {
+    /// Estimation at the contact.
+    pub estimate: EstimateParams,
+    /// Candidate selection.
+    pub lookup: LookupParams,
+    /// Local search.
+    pub search: SearchParams,
+    /// Which normal orientations to try.
+    pub sides: Sides,
+    /// Cheap screening of the candidates before the local searches (ours).
+    pub screen: ScreenParams,
+}
+
+/// Screening of mesh candidates (ours): the lookup takes up to `candidates` entries per side,
+/// spread at least `lookup_separation_mm` apart; each is scored by the error of a subset of the
+/// data points at the seeded (or, where umbilic, a coarse sweep of) rotation after a short rigid
+/// refinement, and only the best `keep` per model get the full local search. `keep = 0`
+/// searches every candidate of the plain lookup (the method). Closed forms are never screened.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ScreenParams {
+    /// Candidates per model that get the full local search (`0` = all, the method).
+    pub keep: usize,
+    /// Lookup cap per side when screening (replaces `LookupParams::max_candidates` on meshes).
+    pub candidates: usize,
+    /// Lookup thinning when screening, mm, capped at the estimate's radius of curvature
+    /// `1 / max(|k1|, |k2|)` (replaces `LookupParams::min_separation_mm` on meshes).
+    pub lookup_separation_mm: f64,
+    /// Every `stride`-th data point enters the screening score.
+    pub stride: usize,
+    /// Screening rotations: offsets `0, ±step, …, ±half_width` around each seed, degrees.
+    pub seed_step_deg: f64,
+    /// Half-width of those offsets, degrees.
+    pub seed_half_width_deg: f64,
+    /// Rotation step of the screening sweep where the seed is not trusted (umbilic), degrees.
+    pub sweep_step_deg: f64,
+    /// A kept candidate closer than this (mm) to a better-screened kept one of the same side is
+    /// skipped (`0` = keep all).
+    pub min_separation_mm: f64,
+    /// Rigid refinement iterations (on the screened points) from the best screening rotation
+    /// before scoring (`0` = score the placement as is).
+    pub refine_iterations: usize,
+    /// Only the best `prefilter` candidates by the unrefined score get that refinement (`0` =
+    /// all); the others keep their unrefined score.
+    pub prefilter: usize,
+}
+
+impl Default for ScreenParams {
+    fn default() -> Self {
+        ScreenParams {
+            keep: 4,
+            candidates: 250,
+            lookup_separation_mm: 2.5,
+            stride: 4,
+            seed_step_deg: 10.0,
+            seed_half_width_deg: 0.0,
+            sweep_step_deg: 30.0,
+            min_separation_mm: 1.0,
+            refine_iterations: 3,
+            prefilter: 0,
+        }
+    }
+}
+
+impl ScreenParams {
+    /// No screening: every candidate is searched (the method).
+    pub fn off() -> ScreenParams {
+        ScreenParams { keep: 0, ..ScreenParams::default() }
+    }
+}
+
+impl RecognizeParams {
+    /// The method's recognition (method §3–§6): every lookup candidate (τ box, capped) gets
+    /// the full rotation sweep and the greedy descent, no screening, no rigid refinement.
+    pub fn method() -> RecognizeParams {
+        RecognizeParams { search: SearchParams::method(), screen: ScreenParams::off(), ..RecognizeParams::default() }
+    }
+}
+
+/// Which orientation(s) of the data normal recognition tries.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+pub enum Sides {
+    /// Only the convex-side orientation (method §2 default).
+    Convex,
+    /// Both: the touch alone cannot tell the side on saddles and concave patches (ours).
+    #[default]
+    Both,
+}
+
+/// Outcome for one model.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub enum ModelStatus {
+    /// Registered.
+    Ok,
+    /// The lookup found nothing ("NC").
+    NoCandidates,
+    /// Stopped before every search finished.
+    Cancelled,
+}
+
+/// Recognition of a touch against one model.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct ModelResult {
+    /// The model's name.
+    pub name: String,
+    /// What happened.
+    pub status: ModelStatus,
+    /// The lookup's candidates, both sides, ranked.
+    pub candidates: Vec<Candidate>,
+    /// One local search per searched candidate (all of them, or those kept by the screening),
+    /// in candidate order; `candidate_rank` indexes `candidates`.
+    pub searches: Vec<SearchTrace>,
+    /// The screening score of each candidate (mean distance of the screened points, mm), in
+    /// candidate order; empty when screening is off.
+    pub screening: Vec<f64>,
+    /// Distance queries spent on the screening.
+    pub screening_evaluations: u64,
+    /// Index into `searches` of the best one.
+    pub best_search: Option<usize>,
+    /// Seconds spent in the lookup.
+    pub lookup_secs: f64,
+    /// Seconds spent in the local searches.
+    pub search_secs: f64,
+}
+
+impl ModelResult {
+    /// The best registration, if any.
+    pub fn best(&self) -> Option<&Registration> {
+        self.best_search.map(|i| &self.searches[i].registration)
+    }
+
+    /// The registration error, mm, if registered.
+    pub fn error(&self) -> Option<f64> {
+        self.best().map(|r| r.error)
+    }
+
+    /// Distance queries spent on this model.
+    pub fn evaluations(&self) -> u64 {
+        self.screening_evaluations + self.searches.iter().map(SearchTrace::evaluations).sum::<u64>()
+    }
+}
+
+/// Recognition of one touch against a database.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct Recognition {
+    /// The touch's local geometry, convex side, and the flipped one when both were tried.
+    pub estimates: Vec<ContactEstimate>,
+    /// Per model, ranked best first (NC last).
+    pub models: Vec<ModelResult>,
+    /// The recognized model's name, `None` when every model was rejected.
+    pub recognized: Option<String>,
+    /// Wall-clock seconds.
+    pub seconds: f64,
+}
+
+impl Recognition {
+    /// The result for a model by name.
+    pub fn model(&self, name: &str) -> Option<&ModelResult> {
+        self.models.iter().find(|m| m.name == name)
+    }
+
+    /// The winning registration.
+    pub fn best(&self) -> Option<&Registration> {
+        self.models.first().and_then(ModelResult::best)
+    }
+
+    /// Ratio of the runner-up's error over the winner's (≥ 1), a margin of the decision.
+    pub fn margin(&self) -> Option<f64> {
+        let a = self.models.first()?.error()?;
+        let b = self.models.get(1)?.error()?;
+        Some(b / a.max(1e-300))
+    }
+}
+
+/// Progress reported while recognizing.
+#[derive(Debug, Default)]
+pub struct Progress {
+    /// Searches finished.
+    pub done: AtomicUsize,
+    /// Searches planned (known once every lookup ran).
+    pub total: AtomicUsize,
+    /// Set to stop early; unfinished models come back `Cancelled`.
+    pub cancel: AtomicBool,
+}
+
+/// Holds a database and recognizes touches against it (the stateful sibling of [`recognize`]).
+pub struct Recognizer {
+    /// The models.
+    pub models: Vec<Model>,
+    /// The parameters.
+    pub params: RecognizeParams,
+}
+
+/// One-off recognition of a touch against models.
+pub fn recognize(models: &[Model], touch: &Touch, params: &RecognizeParams) -> Result<Recognition, EstimateError> {
+    recognize_with(models, touch, params, &Progress::default())
+}
+
+/// Recognition with progress and cancellation.
+pub fn recognize_with(
+    models: &[Model],
+    touch: &Touch,
+    params: &RecognizeParams,
+    progress: &Progress,
+) -> Result<Recognition, EstimateError> {
+    let start = Instant::now();
+    let est = estimate_contact(touch, &params.estimate)?;
+    let mut estimates = vec![est.clone()];
+    if params.sides == Sides::Both {
+        estimates.push(est.flipped());
+    }
+    use rayon::prelude::*;
+    let lookups: Vec<(Vec<Candidate>, f64)> = models
+        .iter()
+        .map(|m| {
+            let t = Instant::now();
+            let mut c: Vec<Candidate> = Vec::new();
+            for (side, e) in estimates.iter().enumerate() {
+                let lookup = if screened(m, params) {
+                    // Thinning never wider than the radius of curvature: small features need
+                    // candidates closer together to fall into the refinement's basin.
+                    let radius = 1.0 / e.k1.abs().max(e.k2.abs()).max(1e-9);
+                    LookupParams {
+                        max_candidates: params.screen.candidates,
+                        min_separation_mm: params.screen.lookup_separation_mm.min(radius),
+                        ..params.lookup
+                    }
+                } else {
+                    params.lookup
+                };
+                c.extend(m.table.lookup(e.k1, e.k2, e.curvature_sigma, &lookup, side as u8));
+            }
+            c.sort_by(|a, b| a.curvature_distance.total_cmp(&b.curvature_distance));
+            (c, t.elapsed().as_secs_f64())
+        })
+        .collect();
+    let planned = |m: &Model, n: usize| if screened(m, params) { n.min(params.screen.keep) } else { n };
+    progress.total.store(models.iter().zip(&lookups).map(|(m, l)| planned(m, l.0.len())).sum(), Ordering::Relaxed);
+    let cancel = || progress.cancel.load(Ordering::Relaxed);
+    let mut results: Vec<ModelResult> = models
+        .par_iter()
+        .zip(lookups.into_par_iter())
+        .map(|(model, (candidates, lookup_secs))| {
+            let t = Instant::now();
+            let (screening, chosen, screening_evaluations) = screen(model, &estimates, &candidates, params);
+            let mut searches = Vec::with_capacity(chosen.len());
+            let mut cancelled = false;
+            for &rank in &chosen {
+                let c = &candidates[rank];
+                if cancel() {
+                    cancelled = true;
+                    break;
+                }
+                let e = &estimates[c.side as usize];
+                if let Some(s) = LocalSearch::new(model, e, *c, rank, &params.search) {
+                    let trace = s.run(&cancel);
+                    cancelled |= trace.interrupted;
+                    searches.push(trace);
+                }
+                progress.done.fetch_add(1, Ordering::Relaxed);
+            }
+            let best_search = searches
+                .iter()
+                .enumerate()
+                .filter(|(_, s)| s.registration.error.is_finite())
+                .min_by(|a, b| a.1.registration.error.total_cmp(&b.1.registration.error))
+                .map(|(i, _)| i);
+            let status = if cancelled {
+                ModelStatus::Cancelled
+            } else if candidates.is_empty() {
+                ModelStatus::NoCandidates
+            } else {
+                ModelStatus::Ok
+            };
+            ModelResult {
+                name: model.name.clone(),
+                status,
+                candidates,
+                searches,
+                screening,
+                screening_evaluations,
+                best_search,
+                lookup_secs,
+                search_secs: t.elapsed().as_secs_f64(),
+            }
+        })
+        .collect();
+    results.sort_by(|a, b| match (a.error(), b.error()) {
+        (Some(x), Some(y)) => x.total_cmp(&y),
+        (Some(_), None) => std::cmp::Ordering::Less,
+        (None, Some(_)) => std::cmp::Ordering::Greater,
+        (None, None) => a.name.cmp(&b.name),
+    });
+    let recognized = results.first().filter(|m| m.error().is_some() && m.status == ModelStatus::Ok).map(|m| m.name.clone());
+    Ok(Recognition { estimates, models: results, recognized, seconds: start.elapsed().as_secs_f64() })
+}
+
+/// Whether `model`'s candidates are screened (meshes, with `screen.keep > 0`).
+fn screened(model: &Model, params: &RecognizeParams) -> bool {
+    params.screen.keep > 0 && matches!(model.geometry, ModelGeometry::Mesh(_))
+}
+
+/// Screens a model's candidates (see [`ScreenParams`]): their scores in candidate order (empty
+/// when off), the ranks chosen for the full search, in candidate order, and the distance
+/// queries spent.
+fn screen(model: &Model, estimates: &[ContactEstimate], candidates: &[Candidate], params: &RecognizeParams) -> (Vec<f64>, Vec<usize>, u64) {
+    let sc = &params.screen;
+    if !screened(model, params) || candidates.len() <= sc.keep {
+        return (Vec::new(), (0..candidates.len()).collect(), 0);
+    }
+    let mut evaluations = 0u64;
+    let sp_params = &params.search;
+    let superposer = |e| Superposer {
+        model,
+        estimate: e,
+        closed_form_distance: sp_params.closed_form_distance,
+        mesh_distance: sp_params.mesh_distance,
+        evaluations: 0,
+        uv_hint: (0.0, 0.0),
+    };
+    // Stage 1: the placement at the seeded (or swept) rotations, no refinement.
+    let placed: Vec<(f64, Option<Placement>)> = candidates
+        .iter()
+        .map(|c| {
+            let e = &estimates[c.side as usize];
+            let Some(frame) = model.frame_at(c.site) else { return (f64::INFINITY, None) };
+            let mut sp = superposer(e);
+            if let Site::Uv { u, v } = c.site {
+                sp.uv_hint = (u, v);
+            }
+            let base = Placement::at(&frame, 0.0);
+            let dir1 = model.table.entries.get(c.entry).map(|t| t.dir1);
+            let mut thetas: Vec<f64> = Vec::new();
+            let seeded = dir1.and_then(|d| (d - base.normal * base.normal.dot(&d)).try_normalize(1e-9));
+            match seeded {
+                Some(d) if sp_params.seed_trusted(c.k1, c.k2, e.k1, e.k2, e.curvature_sigma) => {
+                    let t2 = base.normal.cross(&base.t1);
+                    let theta0 = d.dot(&t2).atan2(d.dot(&base.t1));
+                    let step = sc.seed_step_deg.max(0.1).to_radians();
+                    let n = (sc.seed_half_width_deg.max(0.0).to_radians() / step).floor() as i32;
+                    for seed in [theta0, theta0 + std::f64::consts::PI] {
+                        thetas.extend((-n..=n).map(|k| seed + k as f64 * step));
+                    }
+                }
+                _ => {
+                    let k = ((std::f64::consts::TAU / sc.sweep_step_deg.max(1.0).to_radians()).round() as usize).max(3);
+                    thetas.extend((0..k).map(|i| i as f64 * std::f64::consts::TAU / k as f64));
+                }
+            }
+            let (mut best, mut best_theta) = (f64::INFINITY, 0.0);
+            for &t in &thetas {
+                let e = subset_error(&mut sp, &base.rotated(t), sc.stride);
+                if e < best {
+                    (best, best_theta) = (e, t);
+                }
+            }
+            evaluations += sp.evaluations;
+            (best, Some(base.rotated(best_theta)))
+        })
+        .collect();
+    // Stage 2: a short rigid refinement of the best `prefilter` placements (all when 0).
+    let mut scores: Vec<f64> = placed.iter().map(|p| p.0).collect();
+    if sc.refine_iterations > 0 {
+        let mut order: Vec<usize> = (0..candidates.len()).collect();
+        order.sort_by(|&a, &b| scores[a].total_cmp(&scores[b]).then(a.cmp(&b)));
+        if sc.prefilter > 0 {
+            order.truncate(sc.prefilter);
+        }
+        for i in order {
+            let (score, Some(pl)) = placed[i] else { continue };
+            if !score.is_finite() {
+                continue;
+            }
+            let e = &estimates[candidates[i].side as usize];
+            let mut sp = superposer(e);
+            scores[i] = refine_pose_subset(&mut sp, pl.model_from_data(e), sc.refine_iterations, sc.stride).1.min(score);
+            evaluations += sp.evaluations;
+        }
+    }
+    let mut order: Vec<usize> = (0..candidates.len()).collect();
+    order.sort_by(|&a, &b| scores[a].total_cmp(&scores[b]).then(a.cmp(&b)));
+    let mut chosen: Vec<usize> = Vec::new();
+    for i in order {
+        if chosen.len() >= sc.keep {
+            break;
+        }
+        let c = &candidates[i];
+        let close = sc.min_separation_mm > 0.0
+            && chosen
+                .iter()
+                .any(|&j| candidates[j].side == c.side && (candidates[j].point_model - c.point_model).norm() < sc.min_separation_mm);
+        if !close && scores[i].is_finite() {
+            chosen.push(i);
+        }
+    }
+    chosen.sort_unstable();
+    (scores, chosen, evaluations)
+}
+
+impl Recognizer {
+    /// Loads nothing: wraps already-loaded models.
+    pub fn new(models: Vec<Model>, params: RecognizeParams) -> Recognizer {
+        Recognizer { models, params }
+    }
+
+    /// Recognizes one touch.
+    pub fn recognize(&self, touch: &Touch, progress: &Progress) -> Result<Recognition, EstimateError> {
+        recognize_with(&self.models, touch, &self.params, progress)
+    }
+}
+
+/// The pose data → model as a 3×3 rotation (row-major) and a translation, for JSON output.
+pub fn pose_rows(pose: &Isometry3<f64>) -> ([[f64; 3]; 3], [f64; 3]) {
+    let r = pose.rotation.to_rotation_matrix();
+    let m = r.matrix();
+    let rows = [[m[(0, 0)], m[(0, 1)], m[(0, 2)]], [m[(1, 0)], m[(1, 1)], m[(1, 2)]], [m[(2, 0)], m[(2, 1)], m[(2, 2)]]];
+    let t = pose.translation.vector;
+    (rows, [t.x, t.y, t.z])
+}

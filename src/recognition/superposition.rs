@@ -1,0 +1,307 @@
+//! The superposition error (method §3): the data placed on a model at a site with normals
+//! aligned and rotated by `θ` about the normal, and the mean distance of the placed points to
+//! the model; its minimization over `θ` (brackets and golden section, method §V).
+
+use std::f64::consts::TAU;
+
+use nalgebra::{Isometry3, Matrix3, Point3, Translation3, UnitQuaternion, Vector3};
+use serde::{Deserialize, Serialize};
+
+use super::model::{Model, ModelGeometry, SiteFrame};
+use crate::touch::ContactEstimate;
+
+/// The point-to-model distance `d_i` on a closed form.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub enum ClosedFormDistance {
+    /// First-order Taylor distance to the implicit surface, `|f| / ‖∇f‖` (method §V).
+    Taylor,
+    /// Numerical closest point on the parametric surface (method §V, the parametric-only route).
+    ClosestPoint,
+}
+
+/// The point-to-model distance `d_i` on a mesh.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub enum MeshDistance {
+    /// Exact distance to the triangle surface, by BVH projection (ours, method §7).
+    Projection,
+    /// Exact distance to the triangles around the nearest vertex (k-d tree): the projection's
+    /// value for points near the surface at a fraction of its cost (ours).
+    Local,
+    /// The method's correspondence: walk the rotated data planes along the mesh from the site
+    /// and compare points at equal arc length (method §VI).
+    PlaneWalk,
+}
+
+/// A placement of the data on the model: the site's frame with its first tangent turned.
+#[derive(Clone, Copy, Debug)]
+pub struct Placement {
+    /// The site's point, model frame.
+    pub point: Point3<f64>,
+    /// Outward normal there.
+    pub normal: Vector3<f64>,
+    /// The tangent the data's `u1` is aligned with.
+    pub t1: Vector3<f64>,
+}
+
+impl Placement {
+    /// The placement of `frame` rotated by `theta` about its normal.
+    pub fn at(frame: &SiteFrame, theta: f64) -> Placement {
+        let (s, c) = theta.sin_cos();
+        Placement { point: frame.point, normal: frame.normal, t1: frame.t1 * c + frame.t2 * s }
+    }
+
+    /// The same placement with `t1` rotated by `theta` about the normal.
+    pub fn rotated(&self, theta: f64) -> Placement {
+        let t2 = self.normal.cross(&self.t1);
+        let (s, c) = theta.sin_cos();
+        Placement { t1: self.t1 * c + t2 * s, ..*self }
+    }
+
+    /// `M = [t1 t2 n]`: local → model rotation.
+    pub fn model_from_local(&self) -> Matrix3<f64> {
+        Matrix3::from_columns(&[self.t1, self.normal.cross(&self.t1), self.normal])
+    }
+
+    /// Moves this placement's tangent to a new frame (parallel transport by projection).
+    pub fn transported_to(&self, frame: &SiteFrame) -> Placement {
+        let t1 = (self.t1 - frame.normal * frame.normal.dot(&self.t1)).try_normalize(1e-12).unwrap_or(frame.t1);
+        Placement { point: frame.point, normal: frame.normal, t1 }
+    }
+
+    /// The angle of `t1` in `frame`'s tangent basis, radians in `[0, 2π)`.
+    pub fn theta_in(&self, frame: &SiteFrame) -> f64 {
+        self.t1.dot(&frame.t2).atan2(self.t1.dot(&frame.t1)).rem_euclid(TAU)
+    }
+
+    /// The rigid pose data → model of this placement.
+    pub fn model_from_data(&self, estimate: &ContactEstimate) -> Isometry3<f64> {
+        let r = self.model_from_local() * estimate.data_from_local().transpose();
+        let rot = UnitQuaternion::from_matrix(&r);
+        let t = self.point.coords - rot * estimate.contact.coords;
+        Isometry3::from_parts(Translation3::from(t), rot)
+    }
+}
+
+/// Evaluates the superposition error of one estimate on one model and counts the distance queries.
+pub struct Superposer<'a> {
+    /// The model.
+    pub model: &'a Model,
+    /// The touch's local geometry (one normal orientation).
+    pub estimate: &'a ContactEstimate,
+    /// Closed-form distance.
+    pub closed_form_distance: ClosedFormDistance,
+    /// Mesh distance.
+    pub mesh_distance: MeshDistance,
+    /// Distance queries so far.
+    pub evaluations: u64,
+    /// Parameters of the current site for the closed-point search's start.
+    pub uv_hint: (f64, f64),
+}
+
+impl<'a> Superposer<'a> {
+    /// The placed data points `p'_i = s + q_x t1 + q_y t2 + q_z n`.
+    pub fn placed(&self, pl: &Placement) -> impl Iterator<Item = Point3<f64>> + '_ {
+        let m = pl.model_from_local();
+        let s = pl.point;
+        self.estimate.local_points.iter().map(move |q| s + m * Vector3::new(q[0], q[1], q[2]))
+    }
+
+    /// Distance of one point to the model.
+    pub fn point_distance(&mut self, p: &Point3<f64>) -> f64 {
+        self.evaluations += 1;
+        match &self.model.geometry {
+            ModelGeometry::ClosedForm(spec) => match self.closed_form_distance {
+                ClosedFormDistance::Taylor => spec.surface.taylor_distance(p),
+                ClosedFormDistance::ClosestPoint => {
+                    crate::geometry::surface::closest_point(spec.surface.as_ref(), &spec.domain, p, self.uv_hint.0, self.uv_hint.1).2
+                }
+            },
+            ModelGeometry::Mesh(mesh) => match self.mesh_distance {
+                MeshDistance::Projection => mesh.project_point(p).distance,
+                MeshDistance::Local | MeshDistance::PlaneWalk => mesh.local_projection(p).distance,
+            },
+        }
+    }
+
+    /// Superposition error `ε` of a placement: mean distance of the placed points, mm.
+    pub fn error(&mut self, pl: &Placement) -> f64 {
+        if let (ModelGeometry::Mesh(mesh), MeshDistance::PlaneWalk) = (&self.model.geometry, self.mesh_distance) {
+            return self.plane_walk_error(mesh, pl);
+        }
+        let m = pl.model_from_local();
+        let mut sum = 0.0;
+        let n = self.estimate.local_points.len();
+        for i in 0..n {
+            let q = self.estimate.local_points[i];
+            let p = pl.point + m * Vector3::new(q[0], q[1], q[2]);
+            sum += self.point_distance(&p);
+        }
+        sum / n.max(1) as f64
+    }
+
+    /// The method's plane-walk correspondence on a mesh: each data curve's plane, rotated with
+    /// the placement, cut through the mesh from the site; `d_i` is the distance between the
+    /// placed data point and the walked point at the same arc length. Points the walk cannot
+    /// reach (a boundary) fall back to the projection distance.
+    fn plane_walk_error(&mut self, mesh: &crate::geometry::mesh::Mesh, pl: &Placement) -> f64 {
+        let m = pl.model_from_local();
+        let est = self.estimate;
+        let r_t = est.data_from_local().transpose();
+        let face = mesh.project_point(&pl.point).face;
+        let mut sum = 0.0;
+        let n = est.local_points.len();
+        for curve in 0..3u8 {
+            let fit = &est.fits[curve as usize];
+            let plane_normal = m * (r_t * fit.plane_normal);
+            let tangent = m * (r_t * fit.tangent);
+            for sign in [1.0f64, -1.0] {
+                let idx: Vec<usize> = (0..n).filter(|&i| est.point_curve[i] == curve && est.point_arc[i] * sign > 0.0).collect();
+                let arcs: Vec<f64> = idx.iter().map(|&i| est.point_arc[i].abs()).collect();
+                let mut order: Vec<usize> = (0..idx.len()).collect();
+                order.sort_by(|&a, &b| arcs[a].total_cmp(&arcs[b]));
+                let sorted_arcs: Vec<f64> = order.iter().map(|&k| arcs[k]).collect();
+                self.evaluations += idx.len() as u64;
+                let walked = crate::geometry::section::walk_section(mesh, pl.point, face, plane_normal, tangent * sign, &sorted_arcs);
+                for (rank, &k) in order.iter().enumerate() {
+                    let i = idx[k];
+                    let q = est.local_points[i];
+                    let p = pl.point + m * Vector3::new(q[0], q[1], q[2]);
+                    sum += match &walked {
+                        Ok(w) if rank < w.len() => (w[rank] - p).norm(),
+                        _ => mesh.project_point(&p).distance,
+                    };
+                }
+            }
+        }
+        sum / n.max(1) as f64
+    }
+}
+
+/// Result of a rotation search.
+#[derive(Clone, Debug)]
+pub struct ThetaFit {
+    /// The best placement.
+    pub placement: Placement,
+    /// Its error.
+    pub error: f64,
+    /// The `(θ, ε)` samples taken, θ relative to the input placement.
+    pub profile: Vec<(f64, f64)>,
+}
+
+const INV_PHI: f64 = 0.618_033_988_749_894_9;
+
+/// Golden-section search of `f` on `[a, b]`; returns `(x, f(x))` and records samples.
+fn golden(f: &mut impl FnMut(f64) -> f64, mut a: f64, mut b: f64, tol: f64, profile: &mut Vec<(f64, f64)>) -> (f64, f64) {
+    let mut c = b - INV_PHI * (b - a);
+    let mut d = a + INV_PHI * (b - a);
+    let mut fc = f(c);
+    let mut fd = f(d);
+    profile.push((c, fc));
+    profile.push((d, fd));
+    while (b - a).abs() > tol {
+        if fc < fd {
+            b = d;
+            d = c;
+            fd = fc;
+            c = b - INV_PHI * (b - a);
+            fc = f(c);
+            profile.push((c, fc));
+        } else {
+            a = c;
+            c = d;
+            fc = fd;
+            d = a + INV_PHI * (b - a);
+            fd = f(d);
+            profile.push((d, fd));
+        }
+    }
+    if fc < fd { (c, fc) } else { (d, fd) }
+}
+
+/// Full rotation search (method §V): `ε` at every `step` over `[0, 2π)`, then golden section in
+/// every bracket whose middle is lower than both ends; the best minimum wins.
+pub fn theta_search_full(sp: &mut Superposer, base: &Placement, step: f64, tol: f64) -> ThetaFit {
+    let k = ((TAU / step).round() as usize).max(3);
+    let h = TAU / k as f64;
+    let samples: Vec<(f64, f64)> = (0..k).map(|i| (i as f64 * h, sp.error(&base.rotated(i as f64 * h)))).collect();
+    let mut profile = samples.clone();
+    let mut best = samples.iter().copied().min_by(|a, b| a.1.total_cmp(&b.1)).unwrap_or((0.0, f64::INFINITY));
+    for i in 0..k {
+        let (prev, cur, next) = (samples[(i + k - 1) % k].1, samples[i].1, samples[(i + 1) % k].1);
+        if cur <= prev && cur <= next {
+            let centre = samples[i].0;
+            let mut f = |t: f64| sp.error(&base.rotated(t));
+            let (t, e) = golden(&mut f, centre - h, centre + h, tol, &mut profile);
+            if e < best.1 {
+                best = (t, e);
+            }
+        }
+    }
+    profile.sort_by(|a, b| a.0.rem_euclid(TAU).total_cmp(&b.0.rem_euclid(TAU)));
+    ThetaFit { placement: base.rotated(best.0), error: best.1, profile }
+}
+
+/// Local rotation search around the current `t1` (during descent): golden section on
+/// `[−half_width, half_width]`, keeping `θ = 0` if it is better.
+pub fn theta_search_local(sp: &mut Superposer, base: &Placement, half_width: f64, tol: f64) -> ThetaFit {
+    let mut profile = Vec::new();
+    let e0 = sp.error(base);
+    profile.push((0.0, e0));
+    let mut f = |t: f64| sp.error(&base.rotated(t));
+    let (t, e) = golden(&mut f, -half_width, half_width, tol, &mut profile);
+    profile.sort_by(|a, b| a.0.total_cmp(&b.0));
+    if e < e0 { ThetaFit { placement: base.rotated(t), error: e, profile } } else { ThetaFit { placement: *base, error: e0, profile } }
+}
+
+/// Seeded rotation search (ours): the data's `u1` aligned with a model direction `dir1`
+/// (projected on the tangent plane), both signs, and golden section on
+/// `[seed − half_width, seed + half_width]` around each seed; the best wins. Profile θ are
+/// relative to `base`. Falls back to the full search when `dir1` is (nearly) normal.
+pub fn theta_search_seeded(
+    sp: &mut Superposer,
+    base: &Placement,
+    dir1: &Vector3<f64>,
+    half_width: f64,
+    tol: f64,
+    full_step: f64,
+) -> ThetaFit {
+    let d = dir1 - base.normal * base.normal.dot(dir1);
+    let Some(d) = d.try_normalize(1e-9) else {
+        return theta_search_full(sp, base, full_step, tol);
+    };
+    let t2 = base.normal.cross(&base.t1);
+    let theta0 = d.dot(&t2).atan2(d.dot(&base.t1));
+    let mut profile = Vec::new();
+    let mut best = (0.0, f64::INFINITY);
+    for seed in [theta0, theta0 + std::f64::consts::PI] {
+        let e0 = sp.error(&base.rotated(seed));
+        profile.push((seed, e0));
+        if e0 < best.1 {
+            best = (seed, e0);
+        }
+        let mut f = |t: f64| sp.error(&base.rotated(t));
+        let (t, e) = golden(&mut f, seed - half_width, seed + half_width, tol, &mut profile);
+        if e < best.1 {
+            best = (t, e);
+        }
+    }
+    for s in &mut profile {
+        s.0 = s.0.rem_euclid(TAU);
+    }
+    profile.sort_by(|a, b| a.0.total_cmp(&b.0));
+    ThetaFit { placement: base.rotated(best.0), error: best.1, profile }
+}
+
+/// Superposition error `ε` over every `stride`-th data point only (a cheap screening score, ours).
+pub fn subset_error(sp: &mut Superposer, pl: &Placement, stride: usize) -> f64 {
+    let m = pl.model_from_local();
+    let stride = stride.max(1);
+    let mut sum = 0.0;
+    let mut n = 0usize;
+    for q in sp.estimate.local_points.iter().step_by(stride) {
+        let p = pl.point + m * Vector3::new(q[0], q[1], q[2]);
+        sum += sp.point_distance(&p);
+        n += 1;
+    }
+    sum / n.max(1) as f64
+}

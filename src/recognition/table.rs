@@ -1,0 +1,99 @@
+//! The per-model lookup table of principal curvatures (method §4) and candidate selection.
+
+use nalgebra::{Point3, Vector3};
+use serde::{Deserialize, Serialize};
+
+use crate::trace::{Candidate, Site};
+
+/// One sample of a model's curvature.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TableEntry {
+    /// Where the sample is.
+    pub site: Site,
+    /// Its point, model frame.
+    pub point: Point3<f64>,
+    /// Outward unit normal there.
+    pub normal: Vector3<f64>,
+    /// Larger principal curvature, mm⁻¹ (convex positive).
+    pub k1: f64,
+    /// Smaller principal curvature, mm⁻¹.
+    pub k2: f64,
+    /// Unit principal direction of `k1`, tangent there (seeds the rotation search, ours).
+    pub dir1: Vector3<f64>,
+}
+
+/// A model's lookup table.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct LookupTable {
+    /// The samples.
+    pub entries: Vec<TableEntry>,
+}
+
+/// How candidates are chosen from a table.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct LookupParams {
+    /// Box half-width `τ` on each principal curvature, mm⁻¹ (method §4, mesh experiment: 0.01).
+    pub tolerance: f64,
+    /// Widen the box to `sigma_scale × σ` where the touch's own curvature uncertainty `σ` is
+    /// larger than `τ` (ours; `0` keeps the method's fixed box).
+    pub sigma_scale: f64,
+    /// Keep at most this many candidates per side, closest curvature first (ours; `0` = all).
+    pub max_candidates: usize,
+    /// Candidates closer than this to a better-ranked one are dropped (ours, mm; `0` = keep all).
+    pub min_separation_mm: f64,
+}
+
+impl Default for LookupParams {
+    fn default() -> Self {
+        LookupParams { tolerance: 0.01, sigma_scale: 3.0, max_candidates: 12, min_separation_mm: 0.0 }
+    }
+}
+
+impl LookupParams {
+    /// The tolerance actually used for an estimate with curvature uncertainty `sigma`.
+    pub fn effective_tolerance(&self, sigma: f64) -> f64 {
+        self.tolerance.max(self.sigma_scale * sigma)
+    }
+}
+
+impl LookupTable {
+    /// Candidates for the estimate `(k1, k2)`: entries inside the box, ranked by
+    /// `max(|Δk1|, |Δk2|)`, thinned and capped per `params`.
+    pub fn lookup(&self, k1: f64, k2: f64, sigma: f64, params: &LookupParams, side: u8) -> Vec<Candidate> {
+        let tol = params.effective_tolerance(sigma);
+        let mut hits: Vec<Candidate> = self
+            .entries
+            .iter()
+            .enumerate()
+            .filter_map(|(entry, e)| {
+                let d = (e.k1 - k1).abs().max((e.k2 - k2).abs());
+                (d <= tol).then_some(Candidate {
+                    entry,
+                    site: e.site,
+                    point_model: e.point,
+                    k1: e.k1,
+                    k2: e.k2,
+                    curvature_distance: d,
+                    side,
+                })
+            })
+            .collect();
+        hits.sort_by(|a, b| a.curvature_distance.total_cmp(&b.curvature_distance).then(a.entry.cmp(&b.entry)));
+        if params.min_separation_mm > 0.0 {
+            let mut kept: Vec<Candidate> = Vec::new();
+            for c in hits {
+                if kept.iter().all(|k| (k.point_model - c.point_model).norm() >= params.min_separation_mm) {
+                    kept.push(c);
+                    if params.max_candidates > 0 && kept.len() >= params.max_candidates {
+                        break;
+                    }
+                }
+            }
+            hits = kept;
+        }
+        if params.max_candidates > 0 {
+            hits.truncate(params.max_candidates);
+        }
+        hits
+    }
+}

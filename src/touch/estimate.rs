@@ -1,0 +1,282 @@
+//! Local geometry at the contact point from the three data curves (method §2): per-curve
+//! polynomial fits, the data normal, normal curvatures (Meusnier), principal curvatures and
+//! directions (Euler), and the local frame in which the registration places the data.
+
+use nalgebra::{DMatrix, DVector, Matrix3, Point3, Rotation3, Vector3};
+use serde::{Deserialize, Serialize};
+
+use super::Touch;
+
+/// Tuning of the estimation at the contact.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EstimateParams {
+    /// Samples used on each side of the contact in each curve's fit (method §2: 6). `0` = all.
+    pub half_window: usize,
+    /// Degree of the polynomial fitted per curve (method §2: a parabola, 2).
+    pub degree: usize,
+}
+
+impl Default for EstimateParams {
+    fn default() -> Self {
+        EstimateParams { half_window: 6, degree: 2 }
+    }
+}
+
+/// What can go wrong estimating the contact geometry.
+#[derive(Debug, thiserror::Error)]
+pub enum EstimateError {
+    /// A curve does not span a plane (all samples on one line or one point).
+    #[error("curve {curve} is degenerate: its samples around the contact do not span a plane")]
+    DegenerateCurve { curve: usize },
+    /// The fit has fewer samples than coefficients.
+    #[error("curve {curve} has {found} samples in its fitting window, a degree-{degree} fit needs {needed}")]
+    TooFewSamples { curve: usize, found: usize, degree: usize, needed: usize },
+    /// The three tangents do not determine the curvature (two curves run the same way).
+    #[error("the three curves' tangents at the contact are too close to parallel to separate the principal curvatures")]
+    ParallelTangents,
+}
+
+/// One data curve's fit at the contact.
+#[derive(Clone, Copy, Debug, Serialize, Deserialize)]
+pub struct CurveFit {
+    /// Unit tangent at the contact, data frame.
+    pub tangent: Vector3<f64>,
+    /// Unit normal of the curve's best-fit plane.
+    pub plane_normal: Vector3<f64>,
+    /// Curvature vector `κ N` at the contact, mm⁻¹.
+    pub curvature_vector: Vector3<f64>,
+    /// Signed normal curvature `−κ (N · n)`, convex positive.
+    pub normal_curvature: f64,
+    /// Standard deviation of `κ` implied by the fit residuals, mm⁻¹.
+    pub curvature_sigma: f64,
+    /// RMS residual of the fit, mm.
+    pub residual_rms: f64,
+}
+
+/// Everything the recognition needs from a touch: contact, frame, principal curvatures, and the
+/// data points in the local frame.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct ContactEstimate {
+    /// The contact point `p`, data frame.
+    pub contact: Point3<f64>,
+    /// Unit data normal `n` (towards the side touched from).
+    pub normal: Vector3<f64>,
+    /// Principal direction of `k1`, `u1`.
+    pub dir1: Vector3<f64>,
+    /// `u2 = n × u1`.
+    pub dir2: Vector3<f64>,
+    /// Larger principal curvature, mm⁻¹ (convex positive w.r.t. `normal`).
+    pub k1: f64,
+    /// Smaller principal curvature, mm⁻¹.
+    pub k2: f64,
+    /// Uncertainty of `k1`, `k2` propagated from the curve fits, mm⁻¹.
+    pub curvature_sigma: f64,
+    /// The three fits.
+    pub fits: [CurveFit; 3],
+    /// Per curve, the index of the contact sample.
+    pub contact_indices: [usize; 3],
+    /// Every data point in local coordinates `q = Rᵀ (p_i − p)`, `R = [u1 u2 n]`.
+    pub local_points: Vec<[f64; 3]>,
+    /// For each local point, its curve.
+    pub point_curve: Vec<u8>,
+    /// Signed arc length from the contact along the point's curve, mm.
+    pub point_arc: Vec<f64>,
+}
+
+impl ContactEstimate {
+    /// The local frame as a rotation `R = [u1 u2 n]` (local → data).
+    pub fn data_from_local(&self) -> Matrix3<f64> {
+        Matrix3::from_columns(&[self.dir1, self.dir2, self.normal])
+    }
+
+    /// The same estimate for the other side: `n → −n`, `(k1, k2) → (−k2, −k1)`, frame
+    /// `(u2, u1, −n)`. A touch alone cannot tell which side the probe was on where the surface
+    /// is saddle-shaped or concave, so recognition may try both.
+    pub fn flipped(&self) -> ContactEstimate {
+        let mut e = self.clone();
+        e.normal = -self.normal;
+        e.dir1 = self.dir2;
+        e.dir2 = self.dir1;
+        e.k1 = -self.k2;
+        e.k2 = -self.k1;
+        for f in &mut e.fits {
+            f.normal_curvature = -f.normal_curvature;
+        }
+        e.local_points = self.local_points.iter().map(|q| [q[1], q[0], -q[2]]).collect();
+        e
+    }
+}
+
+/// Fits a polynomial `y = Σ a_k x^k` by least squares; returns the coefficients and their
+/// covariance scale `(AᵀA)⁻¹` diagonal and the residual RMS.
+fn polyfit(xs: &[f64], ys: &[f64], degree: usize) -> Option<(Vec<f64>, Vec<f64>, f64)> {
+    let n = xs.len();
+    let m = degree + 1;
+    // Scale x to [-1, 1] for conditioning.
+    let scale = xs.iter().fold(0.0f64, |a, x| a.max(x.abs())).max(1e-300);
+    let a = DMatrix::from_fn(n, m, |i, k| (xs[i] / scale).powi(k as i32));
+    let b = DVector::from_column_slice(ys);
+    let ata = a.transpose() * &a;
+    let inv = ata.clone().try_inverse()?;
+    let coef_s = &inv * (a.transpose() * &b);
+    let resid = &a * &coef_s - &b;
+    let dof = (n as f64 - m as f64).max(1.0);
+    let rms = (resid.norm_squared() / dof).sqrt();
+    let coef: Vec<f64> = (0..m).map(|k| coef_s[k] / scale.powi(k as i32)).collect();
+    let var: Vec<f64> = (0..m).map(|k| inv[(k, k)] / scale.powi(2 * k as i32)).collect();
+    Some((coef, var, rms))
+}
+
+/// Estimates the contact geometry of a touch (method §2). The normal is oriented towards the
+/// convex side (mean curvature `>= 0`), the method's default.
+pub fn estimate_contact(touch: &Touch, params: &EstimateParams) -> Result<ContactEstimate, EstimateError> {
+    let p = touch.contact_point();
+    let indices = touch.contact_indices();
+    let mut partial = Vec::with_capacity(3);
+    for (ci, curve) in touch.curves.iter().enumerate() {
+        partial.push(fit_curve(ci, curve, indices[ci], &p, params)?);
+    }
+    // Data normal: the direction least aligned with the three tangents (method §2.2).
+    let mut scatter = Matrix3::zeros();
+    for f in &partial {
+        scatter += f.tangent * f.tangent.transpose();
+    }
+    let eig = scatter.symmetric_eigen();
+    let (imin, _) = eig.eigenvalues.iter().enumerate().min_by(|a, b| a.1.total_cmp(b.1)).ok_or(EstimateError::ParallelTangents)?;
+    let mut n: Vector3<f64> = eig.eigenvectors.column(imin).into_owned();
+    n = n.try_normalize(1e-300).ok_or(EstimateError::ParallelTangents)?;
+    // The three curvature vectors should point against n on a convex patch.
+    let mean_kvec: Vector3<f64> = partial.iter().map(|f| f.curvature_vector).sum();
+    if mean_kvec.dot(&n) > 0.0 {
+        n = -n;
+    }
+    let e1 = crate::geometry::any_perpendicular(&n);
+    let e2 = n.cross(&e1);
+    // Euler: κn_j = L cos²φ + 2M sinφ cosφ + N sin²φ.
+    let mut a = Matrix3::zeros();
+    let mut rhs = Vector3::zeros();
+    let mut fits = [CurveFit {
+        tangent: Vector3::zeros(),
+        plane_normal: Vector3::zeros(),
+        curvature_vector: Vector3::zeros(),
+        normal_curvature: 0.0,
+        curvature_sigma: 0.0,
+        residual_rms: 0.0,
+    }; 3];
+    for (j, f) in partial.iter().enumerate() {
+        let phi = f.tangent.dot(&e2).atan2(f.tangent.dot(&e1));
+        let (s, c) = phi.sin_cos();
+        a.set_row(j, &nalgebra::RowVector3::new(c * c, 2.0 * s * c, s * s));
+        // Meusnier, convex positive.
+        let kn = -f.curvature_vector.dot(&n);
+        rhs[j] = kn;
+        fits[j] = CurveFit { normal_curvature: kn, ..*f };
+    }
+    let inv = a.try_inverse().ok_or(EstimateError::ParallelTangents)?;
+    if inv.norm() > 1e6 {
+        return Err(EstimateError::ParallelTangents);
+    }
+    let lmn = inv * rhs;
+    let (k1, k2, psi) = crate::geometry::principal_from_form(lmn[0], lmn[1], lmn[2]);
+    let dir1 = (e1 * psi.cos() + e2 * psi.sin()).normalize();
+    let dir2 = n.cross(&dir1);
+    // Propagate each curve's curvature σ through the Euler solve (rows of inv weight the κn's).
+    let sig = Vector3::new(fits[0].curvature_sigma, fits[1].curvature_sigma, fits[2].curvature_sigma);
+    let lmn_sigma = inv.abs() * sig;
+    let curvature_sigma = lmn_sigma.max();
+    let r = Matrix3::from_columns(&[dir1, dir2, n]);
+    let mut local_points = Vec::with_capacity(touch.n_points());
+    let mut point_curve = Vec::with_capacity(touch.n_points());
+    let mut point_arc = Vec::with_capacity(touch.n_points());
+    for (ci, curve) in touch.curves.iter().enumerate() {
+        let arcs = arc_lengths(curve, indices[ci]);
+        for (q, s) in curve.iter().zip(arcs) {
+            let l = r.transpose() * (q - p);
+            local_points.push([l.x, l.y, l.z]);
+            point_curve.push(ci as u8);
+            point_arc.push(s);
+        }
+    }
+    Ok(ContactEstimate {
+        contact: p,
+        normal: n,
+        dir1,
+        dir2,
+        k1,
+        k2,
+        curvature_sigma,
+        fits,
+        contact_indices: indices,
+        local_points,
+        point_curve,
+        point_arc,
+    })
+}
+
+/// Signed arc length of every sample from sample `center`, along the polyline.
+pub fn arc_lengths(curve: &[Point3<f64>], center: usize) -> Vec<f64> {
+    let mut out = vec![0.0; curve.len()];
+    for i in (center + 1)..curve.len() {
+        out[i] = out[i - 1] + (curve[i] - curve[i - 1]).norm();
+    }
+    for i in (0..center).rev() {
+        out[i] = out[i + 1] - (curve[i + 1] - curve[i]).norm();
+    }
+    out
+}
+
+fn fit_curve(ci: usize, curve: &[Point3<f64>], center: usize, p: &Point3<f64>, params: &EstimateParams) -> Result<CurveFit, EstimateError> {
+    let (lo, hi) = if params.half_window == 0 {
+        (0, curve.len() - 1)
+    } else {
+        (center.saturating_sub(params.half_window), (center + params.half_window).min(curve.len() - 1))
+    };
+    let window = &curve[lo..=hi];
+    let needed = params.degree + 2;
+    if window.len() < needed {
+        return Err(EstimateError::TooFewSamples { curve: ci, found: window.len(), degree: params.degree, needed });
+    }
+    // The curve's plane: least-variance direction of the window.
+    let mean = window.iter().fold(Vector3::zeros(), |a, q| a + q.coords) / window.len() as f64;
+    let mut cov = Matrix3::zeros();
+    for q in window {
+        let d = q.coords - mean;
+        cov += d * d.transpose();
+    }
+    let eig = cov.symmetric_eigen();
+    let mut order = [0usize, 1, 2];
+    order.sort_by(|&a, &b| eig.eigenvalues[a].total_cmp(&eig.eigenvalues[b]));
+    if eig.eigenvalues[order[1]] <= 1e-18 * eig.eigenvalues[order[2]].max(1e-300) {
+        return Err(EstimateError::DegenerateCurve { curve: ci });
+    }
+    let m: Vector3<f64> = eig.eigenvectors.column(order[0]).into_owned();
+    let chord = window[window.len() - 1] - window[0];
+    let x_axis = (chord - m * m.dot(&chord)).try_normalize(1e-300).ok_or(EstimateError::DegenerateCurve { curve: ci })?;
+    let y_axis = m.cross(&x_axis);
+    let xs: Vec<f64> = window.iter().map(|q| (q - p).dot(&x_axis)).collect();
+    let ys: Vec<f64> = window.iter().map(|q| (q - p).dot(&y_axis)).collect();
+    let (coef, var, rms) = polyfit(&xs, &ys, params.degree).ok_or(EstimateError::DegenerateCurve { curve: ci })?;
+    let d1 = coef.get(1).copied().unwrap_or(0.0);
+    let d2 = 2.0 * coef.get(2).copied().unwrap_or(0.0);
+    let w = (1.0 + d1 * d1).sqrt();
+    let tangent = (x_axis + y_axis * d1) / w;
+    let normal_dir = (y_axis - x_axis * d1) / w;
+    let kappa_signed = d2 / (w * w * w);
+    let curvature_sigma = 2.0 * rms * var.get(2).copied().unwrap_or(0.0).max(0.0).sqrt() / (w * w * w);
+    Ok(CurveFit {
+        tangent,
+        plane_normal: m,
+        curvature_vector: normal_dir * kappa_signed,
+        normal_curvature: 0.0,
+        curvature_sigma,
+        residual_rms: rms,
+    })
+}
+
+/// A rotation about `axis` by `angle` radians (convenience for callers building frames).
+pub fn rotation_about(axis: &Vector3<f64>, angle: f64) -> Matrix3<f64> {
+    match nalgebra::Unit::try_new(*axis, 1e-300) {
+        Some(u) => *Rotation3::from_axis_angle(&u, angle).matrix(),
+        None => Matrix3::identity(),
+    }
+}

@@ -1,0 +1,352 @@
+//! The `tactus.touch.v1` file: three ordered data curves through one contact point, in the
+//! sensor's frame, in millimetres; and the ground-truth file written beside simulated touches.
+//!
+//! ```json
+//! {"format": "tactus.touch.v1", "units": "mm",
+//!  "curves": [[[x, y, z], ...], [...], [...]],
+//!  "contact": [x, y, z]}
+//! ```
+//! `contact` is optional; without it the crossing of the curves is estimated.
+
+use std::path::{Path, PathBuf};
+
+use nalgebra::{Matrix3, Point3, Vector3};
+use serde::{Deserialize, Serialize};
+
+/// The format tag every touch file carries.
+pub const TOUCH_FORMAT: &str = "tactus.touch.v1";
+
+/// Fewest samples a curve may have: the parabola fit needs two on each side of the contact.
+pub const MIN_POINTS_PER_CURVE: usize = 5;
+
+/// Three data curves through one contact point, in the data (sensor) frame.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Touch {
+    /// The three curves, each an ordered list of surface points.
+    pub curves: [Vec<Point3<f64>>; 3],
+    /// The contact point if the sensor reports it; otherwise the crossing is estimated.
+    pub contact: Option<Point3<f64>>,
+}
+
+/// What can be wrong with a touch file.
+#[derive(Debug, thiserror::Error)]
+pub enum TouchError {
+    /// The file could not be read or written.
+    #[error("{path}: {source}")]
+    Io { path: PathBuf, source: std::io::Error },
+    /// The JSON is malformed (truncated, a bare NaN, ...).
+    #[error("{path}: not valid JSON: {message}")]
+    Json { path: PathBuf, message: String },
+    /// A field is missing or has the wrong shape.
+    #[error("{path}: {message}")]
+    Shape { path: PathBuf, message: String },
+    /// Not three curves.
+    #[error("{path}: a touch has exactly 3 curves, this one has {found}")]
+    CurveCount { path: PathBuf, found: usize },
+    /// A curve too short to fit.
+    #[error("{path}: curve {curve} has {found} points; at least {MIN_POINTS_PER_CURVE} are needed for the fits")]
+    TooFewPoints { path: PathBuf, curve: usize, found: usize },
+    /// NaN or infinity.
+    #[error("{path}: curve {curve}, point {point}: coordinate {coord} is not a finite number")]
+    NonFinite { path: PathBuf, curve: usize, point: usize, coord: usize },
+    /// The curves do not pass through one point.
+    #[error(
+        "{path}: the curves do not cross: their closest samples are {distance_mm:.3} mm apart (allowed {tolerance_mm:.3} mm, 3 sample spacings)"
+    )]
+    NotCrossing { path: PathBuf, distance_mm: f64, tolerance_mm: f64 },
+    /// The contact lies too close to a curve's end for a two-sided fit.
+    #[error("{path}: the contact is at point {index} of curve {curve}, which has {len} points; it needs 2 samples on each side")]
+    ContactAtEnd { path: PathBuf, curve: usize, index: usize, len: usize },
+    /// The given contact is far from the curves.
+    #[error("{path}: `contact` is {distance_mm:.3} mm from curve {curve}, allowed {tolerance_mm:.3} mm")]
+    ContactOffCurve { path: PathBuf, curve: usize, distance_mm: f64, tolerance_mm: f64 },
+    /// A CSV line that is not `x,y,z`.
+    #[error("{path}: line {line}: {message}")]
+    Csv { path: PathBuf, line: usize, message: String },
+}
+
+#[derive(Serialize)]
+struct TouchFileOut<'a> {
+    format: &'a str,
+    units: &'a str,
+    curves: Vec<Vec<[f64; 3]>>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    contact: Option<[f64; 3]>,
+}
+
+impl Touch {
+    /// Reads and validates a touch file.
+    pub fn read(path: &Path) -> Result<Touch, TouchError> {
+        let text = std::fs::read_to_string(path).map_err(|source| TouchError::Io { path: path.to_owned(), source })?;
+        Touch::parse(path, &text)
+    }
+
+    /// Parses and validates the text of a touch file; `path` names it in errors.
+    pub fn parse(path: &Path, text: &str) -> Result<Touch, TouchError> {
+        let p = || path.to_owned();
+        let value: serde_json::Value = serde_json::from_str(text).map_err(|e| TouchError::Json { path: p(), message: e.to_string() })?;
+        let shape = |message: String| TouchError::Shape { path: p(), message };
+        let obj = value.as_object().ok_or_else(|| shape("the top level must be a JSON object".into()))?;
+        match obj.get("format").and_then(|f| f.as_str()) {
+            Some(TOUCH_FORMAT) => {}
+            Some(other) => return Err(shape(format!("format is `{other}`, expected `{TOUCH_FORMAT}`"))),
+            None => return Err(shape(format!("missing `format` (expected `{TOUCH_FORMAT}`)"))),
+        }
+        match obj.get("units").and_then(|u| u.as_str()) {
+            Some("mm") | None => {}
+            Some(other) => return Err(shape(format!("units are `{other}`; only `mm` is supported"))),
+        }
+        let curves_v = obj.get("curves").ok_or_else(|| shape("missing `curves`".into()))?;
+        let curves_a = curves_v.as_array().ok_or_else(|| shape("`curves` must be an array of 3 curves".into()))?;
+        if curves_a.len() != 3 {
+            return Err(TouchError::CurveCount { path: p(), found: curves_a.len() });
+        }
+        let mut curves: [Vec<Point3<f64>>; 3] = Default::default();
+        for (ci, cv) in curves_a.iter().enumerate() {
+            let pts = cv.as_array().ok_or_else(|| shape(format!("curve {ci} must be an array of [x, y, z] points")))?;
+            for (pi, pv) in pts.iter().enumerate() {
+                curves[ci].push(parse_point(pv).map_err(|coord| match coord {
+                    Some(coord) => TouchError::NonFinite { path: p(), curve: ci, point: pi, coord },
+                    None => shape(format!("curve {ci}, point {pi}: must be [x, y, z]")),
+                })?);
+            }
+        }
+        let contact = match obj.get("contact") {
+            None | Some(serde_json::Value::Null) => None,
+            Some(cv) => Some(parse_point(cv).map_err(|_| shape("`contact` must be [x, y, z] with finite numbers".into()))?),
+        };
+        let touch = Touch { curves, contact };
+        touch.validate(path)?;
+        Ok(touch)
+    }
+
+    /// Checks what the estimator relies on: point counts, a real crossing, room on both sides.
+    pub fn validate(&self, path: &Path) -> Result<(), TouchError> {
+        for (ci, c) in self.curves.iter().enumerate() {
+            if c.len() < MIN_POINTS_PER_CURVE {
+                return Err(TouchError::TooFewPoints { path: path.to_owned(), curve: ci, found: c.len() });
+            }
+            for (pi, q) in c.iter().enumerate() {
+                if let Some(coord) = (0..3).find(|&k| !q[k].is_finite()) {
+                    return Err(TouchError::NonFinite { path: path.to_owned(), curve: ci, point: pi, coord });
+                }
+            }
+        }
+        let spacing = self.median_spacing();
+        let tolerance = 3.0 * spacing;
+        let crossing = self.crossing();
+        if crossing.spread > tolerance {
+            return Err(TouchError::NotCrossing { path: path.to_owned(), distance_mm: crossing.spread, tolerance_mm: tolerance });
+        }
+        if let Some(c) = self.contact {
+            for (ci, curve) in self.curves.iter().enumerate() {
+                let d = curve.iter().map(|q| (q - c).norm()).fold(f64::INFINITY, f64::min);
+                if d > tolerance {
+                    return Err(TouchError::ContactOffCurve { path: path.to_owned(), curve: ci, distance_mm: d, tolerance_mm: tolerance });
+                }
+            }
+        }
+        let indices = self.contact_indices();
+        for (ci, &index) in indices.iter().enumerate() {
+            let len = self.curves[ci].len();
+            if index < 2 || index + 2 >= len {
+                return Err(TouchError::ContactAtEnd { path: path.to_owned(), curve: ci, index, len });
+            }
+        }
+        Ok(())
+    }
+
+    /// Median distance between consecutive samples over all curves.
+    pub fn median_spacing(&self) -> f64 {
+        let mut d: Vec<f64> = self.curves.iter().flat_map(|c| c.windows(2).map(|w| (w[1] - w[0]).norm())).collect();
+        if d.is_empty() {
+            return 0.0;
+        }
+        d.sort_by(f64::total_cmp);
+        d[d.len() / 2]
+    }
+
+    /// The estimated crossing: for each sample of curve 0, the nearest samples of curves 1 and
+    /// 2; the triple of least spread.
+    pub fn crossing(&self) -> Crossing {
+        let nearest = |curve: &[Point3<f64>], q: &Point3<f64>| -> (usize, f64) {
+            curve.iter().enumerate().map(|(i, r)| (i, (r - q).norm())).min_by(|a, b| a.1.total_cmp(&b.1)).unwrap_or((0, f64::INFINITY))
+        };
+        let mut best = Crossing { indices: [0; 3], point: Point3::origin(), spread: f64::INFINITY };
+        for (i0, q0) in self.curves[0].iter().enumerate() {
+            let (i1, d1) = nearest(&self.curves[1], q0);
+            let (i2, d2) = nearest(&self.curves[2], q0);
+            let (Some(q1), Some(q2)) = (self.curves[1].get(i1), self.curves[2].get(i2)) else { continue };
+            let spread = d1.max(d2).max((q1 - q2).norm());
+            if spread < best.spread {
+                let point = Point3::from((q0.coords + q1.coords + q2.coords) / 3.0);
+                best = Crossing { indices: [i0, i1, i2], point, spread };
+            }
+        }
+        best
+    }
+
+    /// The contact point: as given by the file, otherwise the estimated crossing.
+    pub fn contact_point(&self) -> Point3<f64> {
+        self.contact.unwrap_or_else(|| self.crossing().point)
+    }
+
+    /// Per curve, the index of the sample nearest the contact point.
+    pub fn contact_indices(&self) -> [usize; 3] {
+        let c = self.contact_point();
+        let mut out = [0; 3];
+        for (ci, curve) in self.curves.iter().enumerate() {
+            out[ci] = curve.iter().enumerate().min_by(|a, b| (a.1 - c).norm().total_cmp(&(b.1 - c).norm())).map_or(0, |(i, _)| i);
+        }
+        out
+    }
+
+    /// Total number of samples.
+    pub fn n_points(&self) -> usize {
+        self.curves.iter().map(Vec::len).sum()
+    }
+
+    /// The touch moved rigidly: every point `p` becomes `rotation · p + translation`.
+    pub fn transformed(&self, rotation: &Matrix3<f64>, translation: &Vector3<f64>) -> Touch {
+        let f = |p: &Point3<f64>| Point3::from(rotation * p.coords + translation);
+        Touch { curves: self.curves.clone().map(|c| c.iter().map(f).collect()), contact: self.contact.as_ref().map(f) }
+    }
+
+    /// Serializes to the `tactus.touch.v1` JSON text.
+    pub fn to_json(&self) -> String {
+        let out = TouchFileOut {
+            format: TOUCH_FORMAT,
+            units: "mm",
+            curves: self.curves.iter().map(|c| c.iter().map(|p| [p.x, p.y, p.z]).collect()).collect(),
+            contact: self.contact.map(|p| [p.x, p.y, p.z]),
+        };
+        serde_json::to_string(&out).unwrap_or_default()
+    }
+
+    /// Writes the touch file atomically.
+    pub fn write(&self, path: &Path) -> Result<(), TouchError> {
+        crate::io::write_atomic(path, self.to_json().as_bytes()).map_err(|source| TouchError::Io { path: path.to_owned(), source })
+    }
+
+    /// Builds a touch from three text files of `x,y,z` lines (commas, semicolons, tabs or spaces;
+    /// `#` comments and one header line allowed), as robot logs usually come.
+    pub fn from_csv(paths: &[PathBuf; 3]) -> Result<Touch, TouchError> {
+        let mut curves: [Vec<Point3<f64>>; 3] = Default::default();
+        for (ci, path) in paths.iter().enumerate() {
+            let text = std::fs::read_to_string(path).map_err(|source| TouchError::Io { path: path.clone(), source })?;
+            for (li, line) in text.lines().enumerate() {
+                let line = line.split('#').next().unwrap_or("").trim();
+                if line.is_empty() {
+                    continue;
+                }
+                let fields: Vec<&str> = line.split(|c: char| c == ',' || c == ';' || c.is_whitespace()).filter(|s| !s.is_empty()).collect();
+                let nums: Result<Vec<f64>, _> = fields.iter().map(|s| s.parse::<f64>()).collect();
+                match nums {
+                    Ok(v) if v.len() == 3 => {
+                        if v.iter().any(|x| !x.is_finite()) {
+                            return Err(TouchError::Csv { path: path.clone(), line: li + 1, message: "coordinates must be finite".into() });
+                        }
+                        curves[ci].push(Point3::new(v[0], v[1], v[2]));
+                    }
+                    Ok(v) => {
+                        return Err(TouchError::Csv {
+                            path: path.clone(),
+                            line: li + 1,
+                            message: format!("expected 3 numbers x,y,z, found {}", v.len()),
+                        });
+                    }
+                    Err(_) if curves[ci].is_empty() && li == 0 => {} // a header line
+                    Err(e) => return Err(TouchError::Csv { path: path.clone(), line: li + 1, message: format!("not a number: {e}") }),
+                }
+            }
+        }
+        let touch = Touch { curves, contact: None };
+        touch.validate(&paths[0])?;
+        Ok(touch)
+    }
+}
+
+/// Where the three curves cross.
+#[derive(Clone, Copy, Debug)]
+pub struct Crossing {
+    /// Per curve, the sample index at the crossing.
+    pub indices: [usize; 3],
+    /// The mean of those three samples.
+    pub point: Point3<f64>,
+    /// The largest distance between the three samples, mm.
+    pub spread: f64,
+}
+
+/// `Err(Some(k))` for a non-finite coordinate `k`, `Err(None)` for a wrong shape.
+fn parse_point(v: &serde_json::Value) -> Result<Point3<f64>, Option<usize>> {
+    let a = v.as_array().ok_or(None)?;
+    if a.len() != 3 {
+        return Err(None);
+    }
+    let mut xyz = [0.0; 3];
+    for (k, c) in a.iter().enumerate() {
+        let x = c.as_f64().ok_or(Some(k))?;
+        if !x.is_finite() {
+            return Err(Some(k));
+        }
+        xyz[k] = x;
+    }
+    Ok(Point3::new(xyz[0], xyz[1], xyz[2]))
+}
+
+/// Ground truth of a simulated touch, in the same form as the public benchmark's truth files:
+/// `data = rotation · model + translation`.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct Truth {
+    /// The model's name.
+    pub model: String,
+    /// The contact point in model coordinates.
+    pub contact_model: [f64; 3],
+    /// The outward normal at the contact, model coordinates.
+    #[serde(default)]
+    pub normal_model: Option<[f64; 3]>,
+    /// Rotation of the motion model → data (row-major 3 × 3).
+    pub rotation: [[f64; 3]; 3],
+    /// Translation of the motion model → data.
+    pub translation: [f64; 3],
+    /// The seed the touch was simulated with.
+    #[serde(default)]
+    pub seed: u64,
+}
+
+impl Truth {
+    /// Reads a truth file.
+    pub fn read(path: &Path) -> Result<Truth, TouchError> {
+        let text = std::fs::read_to_string(path).map_err(|source| TouchError::Io { path: path.to_owned(), source })?;
+        serde_json::from_str(&text).map_err(|e| TouchError::Json { path: path.to_owned(), message: e.to_string() })
+    }
+
+    /// Writes it atomically.
+    pub fn write(&self, path: &Path) -> Result<(), TouchError> {
+        let text = serde_json::to_string_pretty(self).unwrap_or_default();
+        crate::io::write_atomic(path, text.as_bytes()).map_err(|source| TouchError::Io { path: path.to_owned(), source })
+    }
+
+    /// The contact in model coordinates as a point.
+    pub fn contact(&self) -> Point3<f64> {
+        Point3::from(self.contact_model)
+    }
+
+    /// The rotation as a matrix.
+    pub fn rotation_matrix(&self) -> Matrix3<f64> {
+        let r = &self.rotation;
+        Matrix3::new(r[0][0], r[0][1], r[0][2], r[1][0], r[1][1], r[1][2], r[2][0], r[2][1], r[2][2])
+    }
+
+    /// Where the truth file of a touch file lives: `NAME.json` → `NAME.truth.json` beside it, or
+    /// in a sibling `truth/` folder as in the public benchmark.
+    pub fn path_for(touch_path: &Path) -> Vec<PathBuf> {
+        let stem = touch_path.file_stem().and_then(|s| s.to_str()).unwrap_or("touch");
+        let dir = touch_path.parent().unwrap_or(Path::new("."));
+        let mut out = vec![dir.join(format!("{stem}.truth.json"))];
+        if let Some(up) = dir.parent() {
+            out.push(up.join("truth").join(format!("{stem}.truth.json")));
+        }
+        out
+    }
+}

@@ -1,0 +1,8 @@
+//! Touches: the data-curve file format, simulated touches, and estimation at the contact point.
+
+pub mod estimate;
+pub mod format;
+pub mod simulate;
+
+pub use estimate::{ContactEstimate, EstimateError, EstimateParams, estimate_contact};
+pub use format::{Touch, TouchError, Truth};

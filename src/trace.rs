@@ -1,0 +1,102 @@
+//! What a search did, step by step, as plain data: the lookup's candidates, every local-search
+//! step with its rotation profile, the final registration, and what it cost. The workbench plays
+//! a trace back and the Rerun logger writes it; nothing here knows who is watching.
+
+use nalgebra::{Isometry3, Point3};
+use serde::{Deserialize, Serialize};
+
+/// A place on a model: parameters of a closed form, or a mesh vertex.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub enum Site {
+    /// Parameters `(u, v)` of a closed-form surface.
+    Uv { u: f64, v: f64 },
+    /// A mesh vertex index.
+    Vertex(u32),
+}
+
+/// A table entry that passed the lookup.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Candidate {
+    /// Index of the entry in the model's lookup table.
+    pub entry: usize,
+    /// Where it is.
+    pub site: Site,
+    /// Its point, model frame.
+    pub point_model: Point3<f64>,
+    /// The table's `(k1, k2)` there.
+    pub k1: f64,
+    /// See `k1`.
+    pub k2: f64,
+    /// `max(|Δk1|, |Δk2|)` to the touch's estimate, mm⁻¹.
+    pub curvature_distance: f64,
+    /// `0` for the estimate's own normal orientation, `1` for the flipped one.
+    pub side: u8,
+}
+
+/// What moved the search to a step.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub enum StepKind {
+    /// The candidate itself, after the full rotation search.
+    Start,
+    /// A move of the local search (gradient step or better neighbour).
+    Descent,
+    /// The final rigid refinement (ours, not the method's).
+    Refine,
+}
+
+/// One step of a local search.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SearchStep {
+    /// Why this step exists.
+    pub kind: StepKind,
+    /// Where the contact sits on the model.
+    pub site: Site,
+    /// The contact's position, model frame.
+    pub point_model: Point3<f64>,
+    /// Rotation about the model normal, radians, relative to the site's reference tangent.
+    pub theta: f64,
+    /// Superposition error `ε`, mm.
+    pub error: f64,
+    /// The pose placing the data on the model at this step.
+    pub model_from_data: Isometry3<f64>,
+    /// `(θ, ε)` samples of the rotation search at this step (full sweep at the start, the
+    /// local bracket afterwards).
+    pub theta_profile: Vec<(f64, f64)>,
+    /// Distance queries spent up to and including this step.
+    pub evaluations: u64,
+}
+
+/// A finished registration of a touch onto one model.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Registration {
+    /// Registration error, mm (mean distance of the registered data points to the model).
+    pub error: f64,
+    /// Estimated contact point, model frame.
+    pub contact_model: Point3<f64>,
+    /// Pose mapping data coordinates to model coordinates.
+    pub model_from_data: Isometry3<f64>,
+    /// The site the local search ended at.
+    pub site: Site,
+}
+
+/// One local search from one candidate.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SearchTrace {
+    /// Rank of the candidate in the lookup (0 = closest curvature).
+    pub candidate_rank: usize,
+    /// The candidate it started from.
+    pub candidate: Candidate,
+    /// Every step, in order; the last is the local minimum.
+    pub steps: Vec<SearchStep>,
+    /// The result.
+    pub registration: Registration,
+    /// Whether it was stopped before converging (cancelled or out of steps).
+    pub interrupted: bool,
+}
+
+impl SearchTrace {
+    /// Distance queries spent by the whole search.
+    pub fn evaluations(&self) -> u64 {
+        self.steps.last().map_or(0, |s| s.evaluations)
+    }
+}
