@@ -1,0 +1,1253 @@
+//! Triangle mesh in millimetres with the connectivity the method needs (method §6): vertex and
+//! face normals, vertex→triangle and triangle→triangle adjacency, vertex 1-rings and k-rings,
+//! a k-d tree over the vertices and a parry3d BVH for closest-point and ray queries.
+//!
+//! Built once from a vertex and an index buffer (or an OBJ file) and immutable afterwards.
+//! Exactly duplicated vertices are merged, degenerate and unreferenced elements dropped, so the
+//! stored [`Mesh::vertices`] and [`Mesh::triangles`] are canonical and hashing them is stable.
+
+use std::collections::HashMap;
+use std::fmt;
+use std::io::{BufReader, Write};
+use std::num::NonZeroUsize;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use kiddo::{ImmutableKdTree, SquaredEuclidean};
+use nalgebra::{Point3, Vector3};
+use parry3d::query::{PointQuery, Ray, RayCast};
+use parry3d::shape::TriMesh;
+
+/// Marker in [`Mesh::face_neighbours`] for an edge with no neighbour (boundary or unpaired
+/// non-manifold edge).
+pub const NO_FACE: u32 = u32::MAX;
+
+/// Problems found while building, loading or writing a mesh.
+#[derive(Debug, thiserror::Error)]
+pub enum MeshError {
+    /// The vertex or index buffer is empty, or nothing is left after cleaning.
+    #[error("the mesh is empty: {what}")]
+    Empty {
+        /// What was missing.
+        what: String,
+    },
+    /// A vertex coordinate is NaN or infinite.
+    #[error("vertex {vertex} has a non-finite coordinate ({x}, {y}, {z})")]
+    NonFiniteVertex {
+        /// Index of the offending vertex in the input buffer.
+        vertex: usize,
+        /// Its x coordinate.
+        x: f64,
+        /// Its y coordinate.
+        y: f64,
+        /// Its z coordinate.
+        z: f64,
+    },
+    /// A face references a vertex that does not exist.
+    #[error("face {face} references vertex {vertex} but the mesh has {n_vertices} vertices")]
+    IndexOutOfRange {
+        /// Index of the offending face in the input buffer.
+        face: usize,
+        /// The out-of-range vertex index.
+        vertex: u32,
+        /// Number of vertices in the input buffer.
+        n_vertices: usize,
+    },
+    /// More vertices than a `u32` index can address.
+    #[error("the mesh has {n_vertices} vertices and {n_triangles} triangles; at most {max} of each fit u32 indices")]
+    TooLarge {
+        /// Number of vertices given.
+        n_vertices: usize,
+        /// Number of triangles given.
+        n_triangles: usize,
+        /// The largest supported count.
+        max: usize,
+    },
+    /// The OBJ parser rejected the file.
+    #[error("cannot parse the OBJ file: {reason}")]
+    Obj {
+        /// The parser's message.
+        reason: String,
+    },
+    /// parry3d refused to build its triangle mesh.
+    #[error("cannot build the collision mesh: {reason}")]
+    Collision {
+        /// parry3d's message.
+        reason: String,
+    },
+    /// The k-d tree over the vertices could not be built.
+    #[error("cannot build the vertex k-d tree: {reason}")]
+    KdTree {
+        /// kiddo's message.
+        reason: String,
+    },
+    /// An I/O operation failed.
+    #[error("cannot {action}: {source}")]
+    Io {
+        /// What was being done ("read the file", "rename the temporary file", ...).
+        action: String,
+        /// The underlying error.
+        source: std::io::Error,
+    },
+    /// Any of the above, while reading or writing the named file.
+    #[error("{}: {source}", path.display())]
+    InFile {
+        /// The file concerned.
+        path: PathBuf,
+        /// What went wrong.
+        source: Box<MeshError>,
+    },
+}
+
+impl MeshError {
+    fn in_file(self, path: &Path) -> MeshError {
+        MeshError::InFile { path: path.to_path_buf(), source: Box::new(self) }
+    }
+}
+
+/// Closest point on the mesh surface to a query point.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct MeshProjection {
+    /// The closest surface point (mm).
+    pub point: Point3<f64>,
+    /// The triangle that contains it.
+    pub face: u32,
+    /// Unsigned distance from the query point to `point` (mm).
+    pub distance: f64,
+}
+
+/// First intersection of a ray with the mesh surface.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RayHit {
+    /// Ray parameter: `point = origin + t * dir`, in units of `dir` (mm when `dir` is unit).
+    pub t: f64,
+    /// The triangle hit.
+    pub face: u32,
+    /// The hit point (mm).
+    pub point: Point3<f64>,
+}
+
+/// Reusable visited-stamps for breadth-first k-ring queries without per-call allocation.
+#[derive(Clone, Debug, Default)]
+pub struct RingScratch {
+    stamp: Vec<u32>,
+    generation: u32,
+}
+
+impl RingScratch {
+    /// Starts a new query over `n` vertices; returns the stamp that marks "visited".
+    fn begin(&mut self, n: usize) -> u32 {
+        if self.stamp.len() != n {
+            self.stamp.clear();
+            self.stamp.resize(n, 0);
+            self.generation = 0;
+        }
+        self.generation = self.generation.wrapping_add(1);
+        if self.generation == 0 {
+            self.stamp.iter_mut().for_each(|s| *s = 0);
+            self.generation = 1;
+        }
+        self.generation
+    }
+}
+
+/// An immutable triangle mesh (mm, f64) with connectivity and spatial indices (method §6).
+///
+/// Triangles are counter-clockwise seen from outside; face and vertex normals follow that
+/// winding. Edge `i` of triangle `t` runs from `t[i]` to `t[(i + 1) % 3]`.
+#[derive(Clone)]
+pub struct Mesh {
+    vertices: Vec<Point3<f64>>,
+    triangles: Vec<[u32; 3]>,
+    face_normals: Vec<Vector3<f64>>,
+    vertex_normals: Vec<Vector3<f64>>,
+    vertex_face_offsets: Vec<u32>,
+    vertex_faces: Vec<u32>,
+    face_neighbours: Vec<[u32; 3]>,
+    vertex_ring_offsets: Vec<u32>,
+    vertex_ring: Vec<u32>,
+    mean_edge_length: f64,
+    aabb: (Point3<f64>, Point3<f64>),
+    kdtree: Arc<ImmutableKdTree<f64, 3>>,
+    collision: Arc<TriMesh>,
+}
+
+impl fmt::Debug for Mesh {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.debug_struct("Mesh")
+            .field("n_vertices", &self.vertices.len())
+            .field("n_triangles", &self.triangles.len())
+            .field("mean_edge_length", &self.mean_edge_length)
+            .field("aabb", &self.aabb)
+            .finish_non_exhaustive()
+    }
+}
+
+/// Squared-length threshold factor below which a triangle counts as zero-area: `|e1 × e2| <=
+/// ZERO_AREA_REL * (longest edge)²`, i.e. the triangle's smallest angle is numerically zero.
+const ZERO_AREA_REL: f64 = 1e-12;
+
+impl Mesh {
+    /// Builds a mesh from vertex positions (mm) and triangles, cleaning the input.
+    ///
+    /// Merges bit-equal vertices, drops faces with a repeated index or zero area and vertices no
+    /// face uses; each cleaning step that changed something adds a warning. Errors on an empty
+    /// input, a non-finite coordinate or an out-of-range index, naming the element.
+    pub fn from_triangles(vertices: Vec<Point3<f64>>, triangles: Vec<[u32; 3]>) -> Result<(Mesh, Vec<String>), MeshError> {
+        let mut warnings = Vec::new();
+        if vertices.is_empty() {
+            return Err(MeshError::Empty { what: "it has no vertices".into() });
+        }
+        if triangles.is_empty() {
+            return Err(MeshError::Empty { what: format!("it has {} vertices but no triangles", vertices.len()) });
+        }
+        let max = u32::MAX as usize - 1;
+        if vertices.len() > max || triangles.len() > max {
+            return Err(MeshError::TooLarge { n_vertices: vertices.len(), n_triangles: triangles.len(), max });
+        }
+        if let Some((i, p)) = vertices.iter().enumerate().find(|(_, p)| !(p.x.is_finite() && p.y.is_finite() && p.z.is_finite())) {
+            return Err(MeshError::NonFiniteVertex { vertex: i, x: p.x, y: p.y, z: p.z });
+        }
+        for (f, t) in triangles.iter().enumerate() {
+            if let Some(&v) = t.iter().find(|&&v| v as usize >= vertices.len()) {
+                return Err(MeshError::IndexOutOfRange { face: f, vertex: v, n_vertices: vertices.len() });
+            }
+        }
+
+        // Merge bit-equal positions (-0.0 and 0.0 count as equal).
+        let key = |p: &Point3<f64>| [(p.x + 0.0).to_bits(), (p.y + 0.0).to_bits(), (p.z + 0.0).to_bits()];
+        let mut first_of: HashMap<[u64; 3], u32> = HashMap::with_capacity(vertices.len());
+        let mut remap: Vec<u32> = Vec::with_capacity(vertices.len());
+        let mut merged: Vec<Point3<f64>> = Vec::with_capacity(vertices.len());
+        for p in &vertices {
+            let next = merged.len() as u32;
+            let id = *first_of.entry(key(p)).or_insert(next);
+            if id == next {
+                merged.push(*p);
+            }
+            remap.push(id);
+        }
+        let n_merged = vertices.len() - merged.len();
+        if n_merged > 0 {
+            warnings.push(format!("merged {n_merged} duplicate vertices (bit-equal positions) of {}", vertices.len()));
+        }
+
+        // Drop degenerate faces.
+        let n_input_faces = triangles.len();
+        let mut repeated = 0usize;
+        let mut zero_area = 0usize;
+        let mut kept: Vec<[u32; 3]> = Vec::with_capacity(triangles.len());
+        for t in &triangles {
+            let t = [remap[t[0] as usize], remap[t[1] as usize], remap[t[2] as usize]];
+            if t[0] == t[1] || t[1] == t[2] || t[0] == t[2] {
+                repeated += 1;
+                continue;
+            }
+            let (a, b, c) = (merged[t[0] as usize], merged[t[1] as usize], merged[t[2] as usize]);
+            let cross = (b - a).cross(&(c - a)).norm();
+            let longest = (b - a).norm_squared().max((c - b).norm_squared()).max((a - c).norm_squared());
+            if cross <= ZERO_AREA_REL * longest {
+                zero_area += 1;
+                continue;
+            }
+            kept.push(t);
+        }
+        if repeated + zero_area > 0 {
+            warnings.push(format!(
+                "dropped {} degenerate faces of {n_input_faces} ({repeated} with a repeated vertex, {zero_area} with zero area)",
+                repeated + zero_area
+            ));
+        }
+        if kept.is_empty() {
+            return Err(MeshError::Empty { what: format!("all {n_input_faces} faces are degenerate") });
+        }
+
+        // Drop vertices no face uses, so every vertex has a normal and a 1-ring.
+        let mut new_index = vec![u32::MAX; merged.len()];
+        let mut compact: Vec<Point3<f64>> = Vec::with_capacity(merged.len());
+        for t in kept.iter_mut() {
+            for v in t.iter_mut() {
+                let slot = &mut new_index[*v as usize];
+                if *slot == u32::MAX {
+                    *slot = compact.len() as u32;
+                    compact.push(merged[*v as usize]);
+                }
+                *v = *slot;
+            }
+        }
+        let n_unused = merged.len() - compact.len();
+        if n_unused > 0 {
+            warnings.push(format!("dropped {n_unused} vertices that no face uses"));
+        }
+
+        let mesh = Self::build(compact, kept, &mut warnings)?;
+        Ok((mesh, warnings))
+    }
+
+    /// Computes the derived data from clean buffers (no degenerate faces, no unused vertices).
+    fn build(vertices: Vec<Point3<f64>>, triangles: Vec<[u32; 3]>, warnings: &mut Vec<String>) -> Result<Mesh, MeshError> {
+        let nv = vertices.len();
+        let nf = triangles.len();
+
+        let face_normals: Vec<Vector3<f64>> = triangles
+            .iter()
+            .map(|t| {
+                let (a, b, c) = (vertices[t[0] as usize], vertices[t[1] as usize], vertices[t[2] as usize]);
+                (b - a).cross(&(c - a)).try_normalize(0.0).unwrap_or_else(Vector3::z)
+            })
+            .collect();
+
+        // Vertex → incident faces (CSR).
+        let mut vertex_face_offsets = vec![0u32; nv + 1];
+        for t in &triangles {
+            for &v in t {
+                vertex_face_offsets[v as usize + 1] += 1;
+            }
+        }
+        for i in 0..nv {
+            vertex_face_offsets[i + 1] += vertex_face_offsets[i];
+        }
+        let mut fill = vertex_face_offsets.clone();
+        let mut vertex_faces = vec![0u32; 3 * nf];
+        for (f, t) in triangles.iter().enumerate() {
+            for &v in t {
+                vertex_faces[fill[v as usize] as usize] = f as u32;
+                fill[v as usize] += 1;
+            }
+        }
+
+        // Vertex normals: normalized sum of the unit normals of the incident faces (method §6).
+        let mut n_fallback = 0usize;
+        let vertex_normals: Vec<Vector3<f64>> = (0..nv)
+            .map(|v| {
+                let faces = &vertex_faces[vertex_face_offsets[v] as usize..vertex_face_offsets[v + 1] as usize];
+                let sum: Vector3<f64> = faces.iter().map(|&f| face_normals[f as usize]).sum();
+                sum.try_normalize(1e-12).unwrap_or_else(|| {
+                    n_fallback += 1;
+                    face_normals[faces[0] as usize]
+                })
+            })
+            .collect();
+        if n_fallback > 0 {
+            warnings.push(format!(
+                "{n_fallback} vertices have incident face normals that cancel out; they take the normal of one incident face"
+            ));
+        }
+
+        // Edges: (min, max, face, local edge), sorted so that equal edges are adjacent.
+        let mut edges: Vec<(u32, u32, u32, u8)> = Vec::with_capacity(3 * nf);
+        for (f, t) in triangles.iter().enumerate() {
+            for i in 0..3 {
+                let (a, b) = (t[i], t[(i + 1) % 3]);
+                edges.push((a.min(b), a.max(b), f as u32, i as u8));
+            }
+        }
+        edges.sort_unstable();
+        let mut face_neighbours = vec![[NO_FACE; 3]; nf];
+        let mut n_boundary = 0usize;
+        let mut n_non_manifold = 0usize;
+        let mut unique_edges: Vec<(u32, u32)> = Vec::with_capacity(3 * nf / 2 + 1);
+        let mut edge_length_sum = 0.0;
+        let mut start = 0;
+        while start < edges.len() {
+            let (a, b) = (edges[start].0, edges[start].1);
+            let mut end = start + 1;
+            while end < edges.len() && edges[end].0 == a && edges[end].1 == b {
+                end += 1;
+            }
+            unique_edges.push((a, b));
+            edge_length_sum += (vertices[b as usize] - vertices[a as usize]).norm();
+            let group = &edges[start..end];
+            match group.len() {
+                1 => n_boundary += 1,
+                2 => {
+                    let (f0, e0) = (group[0].2, group[0].3);
+                    let (f1, e1) = (group[1].2, group[1].3);
+                    face_neighbours[f0 as usize][e0 as usize] = f1;
+                    face_neighbours[f1 as usize][e1 as usize] = f0;
+                }
+                _ => {
+                    // Non-manifold: pair faces that run the edge in opposite directions (a
+                    // consistently oriented sheet), first come first served; others stay unpaired.
+                    n_non_manifold += 1;
+                    let forward = |&(_, _, f, e): &(u32, u32, u32, u8)| triangles[f as usize][e as usize] == a;
+                    let mut paired = vec![false; group.len()];
+                    for i in 0..group.len() {
+                        if paired[i] {
+                            continue;
+                        }
+                        if let Some(j) = (i + 1..group.len()).find(|&j| !paired[j] && forward(&group[i]) != forward(&group[j])) {
+                            paired[i] = true;
+                            paired[j] = true;
+                            let (fi, ei) = (group[i].2, group[i].3);
+                            let (fj, ej) = (group[j].2, group[j].3);
+                            face_neighbours[fi as usize][ei as usize] = fj;
+                            face_neighbours[fj as usize][ej as usize] = fi;
+                        }
+                    }
+                }
+            }
+            start = end;
+        }
+        if n_non_manifold > 0 {
+            warnings.push(format!(
+                "{n_non_manifold} non-manifold edges (shared by more than two faces); each face keeps at most one oppositely oriented neighbour across them"
+            ));
+        }
+        if n_boundary > 0 {
+            log::debug!("mesh has {n_boundary} boundary edges");
+        }
+        let mean_edge_length = edge_length_sum / unique_edges.len() as f64;
+
+        // Vertex 1-rings (CSR) from the unique edges.
+        let mut vertex_ring_offsets = vec![0u32; nv + 1];
+        for &(a, b) in &unique_edges {
+            vertex_ring_offsets[a as usize + 1] += 1;
+            vertex_ring_offsets[b as usize + 1] += 1;
+        }
+        for i in 0..nv {
+            vertex_ring_offsets[i + 1] += vertex_ring_offsets[i];
+        }
+        let mut fill = vertex_ring_offsets.clone();
+        let mut vertex_ring = vec![0u32; 2 * unique_edges.len()];
+        for &(a, b) in &unique_edges {
+            vertex_ring[fill[a as usize] as usize] = b;
+            fill[a as usize] += 1;
+            vertex_ring[fill[b as usize] as usize] = a;
+            fill[b as usize] += 1;
+        }
+
+        let mut lo = vertices[0];
+        let mut hi = vertices[0];
+        for p in &vertices {
+            lo = lo.inf(p);
+            hi = hi.sup(p);
+        }
+
+        let points: Vec<[f64; 3]> = vertices.iter().map(|p| [p.x, p.y, p.z]).collect();
+        let kdtree = ImmutableKdTree::<f64, 3>::new_from_slice(&points).map_err(|e| MeshError::KdTree { reason: e.to_string() })?;
+
+        let parry_vertices: Vec<parry3d::math::Vector> =
+            vertices.iter().map(|p| parry3d::math::Vector::new(p.x as f32, p.y as f32, p.z as f32)).collect();
+        let collision = TriMesh::new(parry_vertices, triangles.clone()).map_err(|e| MeshError::Collision { reason: e.to_string() })?;
+
+        Ok(Mesh {
+            vertices,
+            triangles,
+            face_normals,
+            vertex_normals,
+            vertex_face_offsets,
+            vertex_faces,
+            face_neighbours,
+            vertex_ring_offsets,
+            vertex_ring,
+            mean_edge_length,
+            aabb: (lo, hi),
+            kdtree: Arc::new(kdtree),
+            collision: Arc::new(collision),
+        })
+    }
+
+    /// Loads an OBJ file (all objects and groups merged, polygons triangulated) and cleans it
+    /// as [`Mesh::from_triangles`] does. Materials, normals and texture coordinates are ignored.
+    ///
+    /// Every error names the file. OBJ positions are read as `f32` (tobj's precision).
+    pub fn load(path: &Path) -> Result<(Mesh, Vec<String>), MeshError> {
+        Self::load_inner(path).map_err(|e| e.in_file(path))
+    }
+
+    fn load_inner(path: &Path) -> Result<(Mesh, Vec<String>), MeshError> {
+        let file = std::fs::File::open(path).map_err(|source| MeshError::Io { action: "open the file".into(), source })?;
+        let mut reader = BufReader::new(file);
+        let options = tobj::LoadOptions { triangulate: true, single_index: true, ignore_points: true, ignore_lines: true };
+        // Materials are irrelevant here; refusing them keeps tobj from opening other files.
+        let (models, _materials) =
+            tobj::load_obj_buf(&mut reader, &options, |_| Err(tobj::LoadError::GenericFailure)).map_err(|e| MeshError::Obj {
+                reason: match e {
+                    tobj::LoadError::ReadError => "read error (is it a text OBJ file?)".to_string(),
+                    tobj::LoadError::FaceVertexOutOfBounds | tobj::LoadError::FaceParseError => {
+                        locate_bad_face(path).unwrap_or_else(|| e.to_string())
+                    }
+                    other => other.to_string(),
+                },
+            })?;
+        let mut vertices: Vec<Point3<f64>> = Vec::new();
+        let mut triangles: Vec<[u32; 3]> = Vec::new();
+        for model in &models {
+            let m = &model.mesh;
+            let base = vertices.len();
+            if m.positions.len() % 3 != 0 {
+                return Err(MeshError::Obj {
+                    reason: format!("object '{}' has a position array whose length is not a multiple of 3", model.name),
+                });
+            }
+            vertices.extend(m.positions.chunks_exact(3).map(|c| Point3::new(c[0], c[1], c[2])));
+            let n_model = m.positions.len() / 3;
+            for (k, t) in m.indices.chunks_exact(3).enumerate() {
+                let mut tri = [0u32; 3];
+                for (slot, &i) in tri.iter_mut().zip(t) {
+                    if i as usize >= n_model {
+                        return Err(MeshError::IndexOutOfRange { face: triangles.len() + k, vertex: i, n_vertices: n_model });
+                    }
+                    *slot = (base + i as usize) as u32;
+                }
+                triangles.push(tri);
+            }
+        }
+        if vertices.is_empty() {
+            return Err(MeshError::Empty { what: "the file has no faces".into() });
+        }
+        // tobj renumbers vertices in order of use, so name the face rather than the vertex.
+        if let Some(bad) = vertices.iter().position(|p| !p.coords.iter().all(|c| c.is_finite())) {
+            let face = triangles.iter().position(|t| t.contains(&(bad as u32))).unwrap_or(0);
+            let p = vertices[bad];
+            return Err(MeshError::Obj {
+                reason: format!("face {face} uses a vertex with a non-finite coordinate ({}, {}, {})", p.x, p.y, p.z),
+            });
+        }
+        Self::from_triangles(vertices, triangles)
+    }
+
+    /// Writes the mesh as an OBJ file (`v` and `f` lines), atomically: a temporary file in the
+    /// same folder, then a rename over `path`.
+    pub fn write_obj(&self, path: &Path) -> Result<(), MeshError> {
+        self.write_obj_inner(path).map_err(|e| e.in_file(path))
+    }
+
+    fn write_obj_inner(&self, path: &Path) -> Result<(), MeshError> {
+        let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "mesh.obj".into());
+        let tmp = path.with_file_name(format!(".{name}.{}.tmp", std::process::id()));
+        let io = |action: &str| {
+            let action = action.to_string();
+            move |source| MeshError::Io { action: action.clone(), source }
+        };
+        let result = (|| {
+            let file = std::fs::File::create(&tmp).map_err(io("create the temporary file"))?;
+            let mut w = std::io::BufWriter::new(file);
+            let write = io("write the temporary file");
+            writeln!(w, "# {} vertices, {} triangles (mm)", self.vertices.len(), self.triangles.len()).map_err(&write)?;
+            for p in &self.vertices {
+                writeln!(w, "v {} {} {}", p.x, p.y, p.z).map_err(&write)?;
+            }
+            for t in &self.triangles {
+                writeln!(w, "f {} {} {}", t[0] + 1, t[1] + 1, t[2] + 1).map_err(&write)?;
+            }
+            let file = w.into_inner().map_err(|e| MeshError::Io { action: "flush the temporary file".into(), source: e.into_error() })?;
+            file.sync_all().map_err(io("sync the temporary file"))?;
+            std::fs::rename(&tmp, path).map_err(io("rename the temporary file over the target"))
+        })();
+        if result.is_err() {
+            let _ = std::fs::remove_file(&tmp);
+        }
+        result
+    }
+
+    /// Vertex positions (mm), canonical after cleaning.
+    pub fn vertices(&self) -> &[Point3<f64>] {
+        &self.vertices
+    }
+
+    /// Triangles as vertex indices, counter-clockwise seen from outside.
+    pub fn triangles(&self) -> &[[u32; 3]] {
+        &self.triangles
+    }
+
+    /// Number of vertices.
+    pub fn n_vertices(&self) -> usize {
+        self.vertices.len()
+    }
+
+    /// Number of triangles.
+    pub fn n_triangles(&self) -> usize {
+        self.triangles.len()
+    }
+
+    /// Position of vertex `v` (mm); `v` must be below [`Mesh::n_vertices`] (indices come from this mesh).
+    pub fn vertex(&self, v: u32) -> Point3<f64> {
+        self.vertices[v as usize]
+    }
+
+    /// The three corner positions of triangle `f` (mm); `f` must be below [`Mesh::n_triangles`].
+    pub fn triangle_points(&self, f: u32) -> [Point3<f64>; 3] {
+        let t = self.triangles[f as usize];
+        [self.vertices[t[0] as usize], self.vertices[t[1] as usize], self.vertices[t[2] as usize]]
+    }
+
+    /// Unit normals of the triangles (from the winding).
+    pub fn face_normals(&self) -> &[Vector3<f64>] {
+        &self.face_normals
+    }
+
+    /// Unit vertex normals: normalized sum of the unit normals of the incident triangles (method §6).
+    pub fn vertex_normals(&self) -> &[Vector3<f64>] {
+        &self.vertex_normals
+    }
+
+    /// Unit normal of vertex `v`.
+    pub fn vertex_normal(&self, v: u32) -> Vector3<f64> {
+        self.vertex_normals[v as usize]
+    }
+
+    /// Triangles incident to vertex `v`.
+    pub fn vertex_faces(&self, v: u32) -> &[u32] {
+        let v = v as usize;
+        &self.vertex_faces[self.vertex_face_offsets[v] as usize..self.vertex_face_offsets[v + 1] as usize]
+    }
+
+    /// Vertices sharing an edge with `v` (its 1-ring, without `v`).
+    pub fn vertex_neighbours(&self, v: u32) -> &[u32] {
+        let v = v as usize;
+        &self.vertex_ring[self.vertex_ring_offsets[v] as usize..self.vertex_ring_offsets[v + 1] as usize]
+    }
+
+    /// For each triangle, the neighbour across edge `i` (from corner `i` to corner `i+1`), or
+    /// [`NO_FACE`] on a boundary or an unpaired non-manifold edge.
+    pub fn face_neighbours(&self) -> &[[u32; 3]] {
+        &self.face_neighbours
+    }
+
+    /// The neighbour of triangle `f` across its edge `edge` (0..3), if any.
+    pub fn face_neighbour(&self, f: u32, edge: usize) -> Option<u32> {
+        let n = self.face_neighbours[f as usize][edge];
+        (n != NO_FACE).then_some(n)
+    }
+
+    /// The k-ring of `v` by breadth-first search over edges: every vertex at most `k` edges
+    /// away, `v` first, in BFS order (method §6).
+    pub fn ring(&self, v: u32, k: usize) -> Vec<u32> {
+        let mut out = Vec::new();
+        let mut layer_ends = Vec::new();
+        self.ring_layers_into(v, k, &mut RingScratch::default(), &mut out, &mut layer_ends);
+        out
+    }
+
+    /// The k-ring of `v` in BFS order into `out`, with `layer_ends[j]` the end in `out` of the
+    /// vertices at exactly `j` edges (so `out[..layer_ends[j]]` is the j-ring). Reuses `scratch`.
+    pub fn ring_layers_into(&self, v: u32, k: usize, scratch: &mut RingScratch, out: &mut Vec<u32>, layer_ends: &mut Vec<usize>) {
+        out.clear();
+        layer_ends.clear();
+        if v as usize >= self.vertices.len() {
+            return;
+        }
+        let stamp = scratch.begin(self.vertices.len());
+        scratch.stamp[v as usize] = stamp;
+        out.push(v);
+        layer_ends.push(1);
+        let mut layer_start = 0;
+        for _ in 0..k {
+            let layer_end = out.len();
+            for i in layer_start..layer_end {
+                for &w in self.vertex_neighbours(out[i]) {
+                    if scratch.stamp[w as usize] != stamp {
+                        scratch.stamp[w as usize] = stamp;
+                        out.push(w);
+                    }
+                }
+            }
+            layer_ends.push(out.len());
+            if out.len() == layer_end {
+                break;
+            }
+            layer_start = layer_end;
+        }
+        // Keep one entry per requested layer even when the component ran out.
+        while layer_ends.len() < k + 1 {
+            layer_ends.push(out.len());
+        }
+    }
+
+    /// The `k` vertices nearest to `p` (Euclidean), nearest first.
+    pub fn nearest_vertices(&self, p: &Point3<f64>, k: usize) -> Vec<u32> {
+        let Some(k) = NonZeroUsize::new(k) else {
+            return Vec::new();
+        };
+        self.kdtree.query(&[p.x, p.y, p.z]).nearest_n::<SquaredEuclidean<f64>>(k).execute().into_iter().map(|r| r.item).collect()
+    }
+
+    /// The vertex nearest to `p` and its distance, mm.
+    pub fn nearest_vertex(&self, p: &Point3<f64>) -> (u32, f64) {
+        let nn = self.kdtree.query(&[p.x, p.y, p.z]).nearest_one::<SquaredEuclidean<f64>>().execute();
+        (nn.item, nn.distance.max(0.0).sqrt())
+    }
+
+    /// Distance from `p` to the triangles around its nearest vertex, and the closest point and
+    /// face found there. Exact whenever the closest surface point lies on one of those
+    /// triangles, as it does for points near the surface (the registration's case); an upper
+    /// bound otherwise. Much cheaper than [`Mesh::project_point`].
+    pub fn local_projection(&self, p: &Point3<f64>) -> MeshProjection {
+        let (v, _) = self.nearest_vertex(p);
+        let mut best = MeshProjection {
+            point: self.vertices[v as usize],
+            face: self.vertex_faces(v).first().copied().unwrap_or(0),
+            distance: f64::INFINITY,
+        };
+        for &f in self.vertex_faces(v) {
+            let [a, b, c] = self.triangle_points(f);
+            let q = closest_point_on_triangle(p, &a, &b, &c);
+            let d = (q - p).norm();
+            if d < best.distance {
+                best = MeshProjection { point: q, face: f, distance: d };
+            }
+        }
+        if !best.distance.is_finite() {
+            best.distance = (best.point - p).norm();
+        }
+        best
+    }
+
+    /// The vertices within `radius` (mm, inclusive) of `p`, nearest first.
+    pub fn vertices_within(&self, p: &Point3<f64>, radius: f64) -> Vec<u32> {
+        if radius.is_nan() || radius < 0.0 {
+            return Vec::new();
+        }
+        self.kdtree.query(&[p.x, p.y, p.z]).within::<SquaredEuclidean<f64>>(radius * radius).execute().into_iter().map(|r| r.item).collect()
+    }
+
+    /// Closest point on the surface to `p`, its triangle and the unsigned distance (mm).
+    ///
+    /// The BVH search runs in f32 (parry3d); the point and distance are then recomputed in f64
+    /// on the triangle found. A non-finite `p` gives a NaN distance.
+    pub fn project_point(&self, p: &Point3<f64>) -> MeshProjection {
+        let q = parry3d::math::Vector::new(p.x as f32, p.y as f32, p.z as f32);
+        let (proj, _feature) = self.collision.project_local_point_and_get_feature(q);
+        let face = if (proj.subshape as usize) < self.triangles.len() { proj.subshape } else { 0 };
+        let [a, b, c] = self.triangle_points(face);
+        let point = closest_point_on_triangle(p, &a, &b, &c);
+        MeshProjection { point, face, distance: (p - point).norm() }
+    }
+
+    /// First hit of the ray `origin + t dir`, `t >= 0`, with the surface (either side), if any.
+    pub fn cast_ray(&self, origin: &Point3<f64>, dir: &Vector3<f64>) -> Option<RayHit> {
+        let dir_ok = dir.iter().all(|c| c.is_finite()) && dir.norm_squared() > 0.0;
+        if !dir_ok || !origin.coords.iter().all(|c| c.is_finite()) {
+            return None;
+        }
+        let ray = Ray::new(
+            parry3d::math::Vector::new(origin.x as f32, origin.y as f32, origin.z as f32),
+            parry3d::math::Vector::new(dir.x as f32, dir.y as f32, dir.z as f32),
+        );
+        let hit = self.collision.cast_local_ray_and_get_normal(&ray, f32::MAX, false)?;
+        let face = hit.subshape;
+        if face as usize >= self.triangles.len() {
+            return None;
+        }
+        // Refine t in f64 against the triangle's plane.
+        let [a, _, _] = self.triangle_points(face);
+        let n = self.face_normals[face as usize];
+        let denom = n.dot(dir);
+        let t = if denom.abs() > 1e-12 * dir.norm() {
+            let t = n.dot(&(a - origin)) / denom;
+            if t >= 0.0 { t } else { f64::from(hit.time_of_impact) }
+        } else {
+            f64::from(hit.time_of_impact)
+        };
+        Some(RayHit { t, face, point: origin + dir * t })
+    }
+
+    /// Mean length of the unique edges (mm).
+    pub fn mean_edge_length(&self) -> f64 {
+        self.mean_edge_length
+    }
+
+    /// Axis-aligned bounding box `(min, max)` (mm).
+    pub fn aabb(&self) -> (Point3<f64>, Point3<f64>) {
+        self.aabb
+    }
+
+    /// Length of the bounding-box diagonal (mm).
+    pub fn diagonal(&self) -> f64 {
+        (self.aabb.1 - self.aabb.0).norm()
+    }
+
+    /// Interpolated unit normal at `point` in triangle `face`: barycentric blend of the corner
+    /// vertex normals (the face normal if the blend vanishes). `None` if `face` is out of range.
+    pub fn surface_point_frame(&self, face: u32, point: &Point3<f64>) -> Option<Vector3<f64>> {
+        let t = self.triangles.get(face as usize)?;
+        let [a, b, c] = self.triangle_points(face);
+        let w = barycentric(point, &a, &b, &c);
+        let n = self.vertex_normals[t[0] as usize] * w[0]
+            + self.vertex_normals[t[1] as usize] * w[1]
+            + self.vertex_normals[t[2] as usize] * w[2];
+        Some(n.try_normalize(1e-12).unwrap_or(self.face_normals[face as usize]))
+    }
+}
+
+/// Finds the first `f` line of an OBJ file with an unparsable or out-of-range vertex index and
+/// describes it, to sharpen tobj's bare message.
+fn locate_bad_face(path: &Path) -> Option<String> {
+    let text = std::fs::read_to_string(path).ok()?;
+    let mut n_vertices: i64 = 0;
+    for (line_no, line) in text.lines().enumerate() {
+        let mut words = line.split_whitespace();
+        match words.next() {
+            Some("v") => n_vertices += 1,
+            Some("f") => {
+                for w in words {
+                    let first = w.split('/').next().unwrap_or("");
+                    let Ok(i) = first.parse::<i64>() else {
+                        return Some(format!("line {}: cannot read the vertex index in '{w}'", line_no + 1));
+                    };
+                    let resolved = if i < 0 { n_vertices + 1 + i } else { i };
+                    if resolved < 1 || resolved > n_vertices {
+                        return Some(format!(
+                            "line {}: face references vertex {i} but only {n_vertices} vertices are defined before it (OBJ indices start at 1)",
+                            line_no + 1
+                        ));
+                    }
+                }
+            }
+            _ => {}
+        }
+    }
+    None
+}
+
+/// Barycentric coordinates of the projection of `p` onto the plane of triangle `abc`, clamped
+/// to the triangle and renormalized.
+fn barycentric(p: &Point3<f64>, a: &Point3<f64>, b: &Point3<f64>, c: &Point3<f64>) -> [f64; 3] {
+    let q = closest_point_on_triangle(p, a, b, c);
+    let (v0, v1, v2) = (b - a, c - a, q - a);
+    let (d00, d01, d11) = (v0.dot(&v0), v0.dot(&v1), v1.dot(&v1));
+    let (d20, d21) = (v2.dot(&v0), v2.dot(&v1));
+    let denom = d00 * d11 - d01 * d01;
+    if denom.is_nan() || denom.abs() == 0.0 {
+        return [1.0 / 3.0; 3];
+    }
+    let v = ((d11 * d20 - d01 * d21) / denom).clamp(0.0, 1.0);
+    let w = ((d00 * d21 - d01 * d20) / denom).clamp(0.0, 1.0);
+    let u = (1.0 - v - w).max(0.0);
+    let s = u + v + w;
+    [u / s, v / s, w / s]
+}
+
+/// Closest point to `p` on the triangle `abc`, in f64 (Ericson, Real-Time Collision Detection §5.1.5).
+pub fn closest_point_on_triangle(p: &Point3<f64>, a: &Point3<f64>, b: &Point3<f64>, c: &Point3<f64>) -> Point3<f64> {
+    let ab = b - a;
+    let ac = c - a;
+    let ap = p - a;
+    let d1 = ab.dot(&ap);
+    let d2 = ac.dot(&ap);
+    if d1 <= 0.0 && d2 <= 0.0 {
+        return *a;
+    }
+    let bp = p - b;
+    let d3 = ab.dot(&bp);
+    let d4 = ac.dot(&bp);
+    if d3 >= 0.0 && d4 <= d3 {
+        return *b;
+    }
+    let vc = d1 * d4 - d3 * d2;
+    if vc <= 0.0 && d1 >= 0.0 && d3 <= 0.0 {
+        return a + ab * (d1 / (d1 - d3));
+    }
+    let cp = p - c;
+    let d5 = ab.dot(&cp);
+    let d6 = ac.dot(&cp);
+    if d6 >= 0.0 && d5 <= d6 {
+        return *c;
+    }
+    let vb = d5 * d2 - d1 * d6;
+    if vb <= 0.0 && d2 >= 0.0 && d6 <= 0.0 {
+        return a + ac * (d2 / (d2 - d6));
+    }
+    let va = d3 * d6 - d5 * d4;
+    if va <= 0.0 && (d4 - d3) >= 0.0 && (d5 - d6) >= 0.0 {
+        return b + (c - b) * ((d4 - d3) / ((d4 - d3) + (d5 - d6)));
+    }
+    let denom = 1.0 / (va + vb + vc);
+    a + ab * (vb * denom) + ac * (vc * denom)
+}
+
+#[cfg(test)]
+pub(crate) mod test_shapes {
+    //! Tessellated closed-form shapes shared by the geometry tests.
+    use super::*;
+
+    /// Geodesic sphere: each icosahedron face split into `m²` triangles, vertices pushed onto
+    /// the sphere of radius `r` about the origin (10 m² + 2 vertices after merging).
+    pub fn icosphere(r: f64, m: usize) -> Mesh {
+        let (verts, tris) = icosphere_buffers(r, m);
+        Mesh::from_triangles(verts, tris).expect("icosphere builds").0
+    }
+
+    /// Unmerged buffers of [`icosphere`]: shared edge vertices are repeated bit-equal.
+    pub fn icosphere_buffers(r: f64, m: usize) -> (Vec<Point3<f64>>, Vec<[u32; 3]>) {
+        let t = (1.0 + 5f64.sqrt()) / 2.0;
+        let base = [
+            [-1.0, t, 0.0],
+            [1.0, t, 0.0],
+            [-1.0, -t, 0.0],
+            [1.0, -t, 0.0],
+            [0.0, -1.0, t],
+            [0.0, 1.0, t],
+            [0.0, -1.0, -t],
+            [0.0, 1.0, -t],
+            [t, 0.0, -1.0],
+            [t, 0.0, 1.0],
+            [-t, 0.0, -1.0],
+            [-t, 0.0, 1.0],
+        ];
+        let faces: [[usize; 3]; 20] = [
+            [0, 11, 5],
+            [0, 5, 1],
+            [0, 1, 7],
+            [0, 7, 10],
+            [0, 10, 11],
+            [1, 5, 9],
+            [5, 11, 4],
+            [11, 10, 2],
+            [10, 7, 6],
+            [7, 1, 8],
+            [3, 9, 4],
+            [3, 4, 2],
+            [3, 2, 6],
+            [3, 6, 8],
+            [3, 8, 9],
+            [4, 9, 5],
+            [2, 4, 11],
+            [6, 2, 10],
+            [8, 6, 7],
+            [9, 8, 1],
+        ];
+        let p = |i: usize| Vector3::new(base[i][0], base[i][1], base[i][2]);
+        let mut verts = Vec::new();
+        let mut tris = Vec::new();
+        for f in faces {
+            let (a, b, c) = (p(f[0]), p(f[1]), p(f[2]));
+            let first = verts.len() as u32;
+            // Row i (0..=m) has m - i + 1 points; point (i, j) = a*(m-i-j) + b*j + c*i.
+            let mut row_start = Vec::new();
+            for i in 0..=m {
+                row_start.push(verts.len() as u32 - first);
+                for j in 0..=(m - i) {
+                    let k = m - i - j;
+                    // Sum the nonzero terms in corner order so shared edges are bit-equal.
+                    let mut s = Vector3::zeros();
+                    for (w, v) in [(k, a), (j, b), (i, c)] {
+                        if w > 0 {
+                            s += v * (w as f64);
+                        }
+                    }
+                    let s = s / (m as f64);
+                    verts.push(Point3::from(s.normalize() * r));
+                }
+            }
+            let idx = |i: usize, j: usize| first + row_start[i] + j as u32;
+            for i in 0..m {
+                for j in 0..(m - i) {
+                    tris.push([idx(i, j), idx(i, j + 1), idx(i + 1, j)]);
+                    if j + 1 < m - i {
+                        tris.push([idx(i, j + 1), idx(i + 1, j + 1), idx(i + 1, j)]);
+                    }
+                }
+            }
+        }
+        (verts, tris)
+    }
+
+    /// Flat `n × n`-quad grid in z = 0 over `[0, size]²`, normals +z (an open surface).
+    pub fn grid(size: f64, n: usize) -> Mesh {
+        let mut verts = Vec::new();
+        for i in 0..=n {
+            for j in 0..=n {
+                verts.push(Point3::new(size * j as f64 / n as f64, size * i as f64 / n as f64, 0.0));
+            }
+        }
+        let id = |i: usize, j: usize| (i * (n + 1) + j) as u32;
+        let mut tris = Vec::new();
+        for i in 0..n {
+            for j in 0..n {
+                tris.push([id(i, j), id(i, j + 1), id(i + 1, j + 1)]);
+                tris.push([id(i, j), id(i + 1, j + 1), id(i + 1, j)]);
+            }
+        }
+        Mesh::from_triangles(verts, tris).expect("grid builds").0
+    }
+
+    /// Torus about the z axis, major radius `big_r`, tube radius `small_r`, `nu × nv` quads.
+    pub fn torus(big_r: f64, small_r: f64, nu: usize, nv: usize) -> Mesh {
+        let mut verts = Vec::new();
+        for i in 0..nu {
+            let u = std::f64::consts::TAU * i as f64 / nu as f64;
+            for j in 0..nv {
+                let v = std::f64::consts::TAU * j as f64 / nv as f64;
+                let rho = big_r + small_r * v.cos();
+                verts.push(Point3::new(rho * u.cos(), rho * u.sin(), small_r * v.sin()));
+            }
+        }
+        let id = |i: usize, j: usize| ((i % nu) * nv + (j % nv)) as u32;
+        let mut tris = Vec::new();
+        for i in 0..nu {
+            for j in 0..nv {
+                tris.push([id(i, j), id(i + 1, j), id(i + 1, j + 1)]);
+                tris.push([id(i, j), id(i + 1, j + 1), id(i, j + 1)]);
+            }
+        }
+        Mesh::from_triangles(verts, tris).expect("torus builds").0
+    }
+
+    /// Ellipsoid with semi-axes `(a, b, c)`: the geodesic sphere scaled per axis.
+    pub fn ellipsoid(a: f64, b: f64, c: f64, m: usize) -> Mesh {
+        let (verts, tris) = icosphere_buffers(1.0, m);
+        let verts = verts.into_iter().map(|p| Point3::new(a * p.x, b * p.y, c * p.z)).collect();
+        Mesh::from_triangles(verts, tris).expect("ellipsoid builds").0
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::test_shapes::*;
+    use super::*;
+
+    fn tmp_path(name: &str) -> PathBuf {
+        std::env::temp_dir().join(format!("tactus-mesh-test-{}-{name}", std::process::id()))
+    }
+
+    fn tetrahedron() -> (Vec<Point3<f64>>, Vec<[u32; 3]>) {
+        let v = vec![Point3::new(0.0, 0.0, 0.0), Point3::new(1.0, 0.0, 0.0), Point3::new(0.0, 1.0, 0.0), Point3::new(0.0, 0.0, 1.0)];
+        let t = vec![[0, 2, 1], [0, 1, 3], [1, 2, 3], [0, 3, 2]];
+        (v, t)
+    }
+
+    #[test]
+    fn mesh_is_send_sync_and_clone() {
+        fn check<T: Send + Sync + Clone>() {}
+        check::<Mesh>();
+    }
+
+    #[test]
+    fn icosphere_merges_duplicates_and_is_closed_manifold() {
+        let (verts, tris) = icosphere_buffers(33.0, 8);
+        let n_input = verts.len();
+        let (mesh, warnings) = Mesh::from_triangles(verts, tris).unwrap();
+        assert_eq!(mesh.n_vertices(), 10 * 64 + 2);
+        assert_eq!(mesh.n_triangles(), 20 * 64);
+        assert_eq!(warnings.len(), 1, "{warnings:?}");
+        assert!(warnings[0].contains(&format!("merged {} duplicate", n_input - mesh.n_vertices())));
+        // Closed 2-manifold: every edge has a neighbour, and neighbourhood is symmetric.
+        for (f, nb) in mesh.face_neighbours().iter().enumerate() {
+            for &g in nb {
+                assert_ne!(g, NO_FACE);
+                assert!(mesh.face_neighbours()[g as usize].contains(&(f as u32)));
+            }
+        }
+        // Euler: V - E + F = 2.
+        let n_edges: usize = (0..mesh.n_vertices() as u32).map(|v| mesh.vertex_neighbours(v).len()).sum::<usize>() / 2;
+        assert_eq!(mesh.n_vertices() as i64 - n_edges as i64 + mesh.n_triangles() as i64, 2);
+        // Outward normals on a sphere about the origin.
+        for (v, n) in mesh.vertex_normals().iter().enumerate() {
+            let radial = mesh.vertices()[v].coords.normalize();
+            assert!(n.dot(&radial) > 0.999, "vertex {v}");
+        }
+        for (f, n) in mesh.face_normals().iter().enumerate() {
+            let [a, b, c] = mesh.triangle_points(f as u32);
+            assert!(n.dot(&((a.coords + b.coords + c.coords) / 3.0).normalize()) > 0.99);
+        }
+        let d = mesh.diagonal();
+        assert!((d - 66.0 * 3f64.sqrt()).abs() < 1e-9, "{d}");
+    }
+
+    #[test]
+    fn rings_grow_like_a_hexagonal_lattice() {
+        let mesh = icosphere(33.0, 16);
+        // A valence-6 vertex far from the 12 icosahedron corners: ring sizes 1, 7, 19, 37.
+        let v = (0..mesh.n_vertices() as u32)
+            .find(|&v| {
+                let ring = mesh.ring(v, 3);
+                ring.iter().all(|&w| mesh.vertex_neighbours(w).len() == 6)
+            })
+            .unwrap();
+        for (k, expected) in [(0, 1), (1, 7), (2, 19), (3, 37)] {
+            assert_eq!(mesh.ring(v, k).len(), expected);
+        }
+        let ring1 = mesh.ring(v, 1);
+        assert_eq!(ring1[0], v);
+        let mut a: Vec<u32> = ring1[1..].to_vec();
+        let mut b: Vec<u32> = mesh.vertex_neighbours(v).to_vec();
+        a.sort();
+        b.sort();
+        assert_eq!(a, b);
+        assert_eq!(mesh.vertex_faces(v).len(), 6);
+    }
+
+    #[test]
+    fn kd_tree_queries_agree_with_brute_force() {
+        let mesh = icosphere(33.0, 12);
+        let p = Point3::new(10.0, -20.0, 25.0);
+        let mut by_dist: Vec<(f64, u32)> = mesh.vertices().iter().enumerate().map(|(i, q)| ((q - p).norm(), i as u32)).collect();
+        by_dist.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let nearest = mesh.nearest_vertices(&p, 10);
+        assert_eq!(nearest.len(), 10);
+        for (i, &v) in nearest.iter().enumerate() {
+            assert!(((mesh.vertex(v) - p).norm() - by_dist[i].0).abs() < 1e-12);
+        }
+        let radius = by_dist[25].0 + 1e-9;
+        let within = mesh.vertices_within(&p, radius);
+        assert_eq!(within.len(), 26);
+        assert!(within.windows(2).all(|w| (mesh.vertex(w[0]) - p).norm() <= (mesh.vertex(w[1]) - p).norm()));
+        assert!(mesh.nearest_vertices(&p, 0).is_empty());
+        assert!(mesh.vertices_within(&p, -1.0).is_empty());
+    }
+
+    #[test]
+    fn project_point_matches_sphere_distance_and_brute_force() {
+        let mesh = icosphere(33.0, 20);
+        // Sag of a triangle on this sphere bounds how far the surface sits inside r.
+        let sag = mesh.mean_edge_length().powi(2) / (2.0 * 33.0);
+        for (i, q) in [Point3::new(50.0, 1.0, 2.0), Point3::new(0.3, -10.0, 5.0), Point3::new(-20.0, 20.0, 20.0)].iter().enumerate() {
+            let proj = mesh.project_point(q);
+            let expected = (q.coords.norm() - 33.0).abs();
+            assert!((proj.distance - expected).abs() < sag, "query {i}: {} vs {expected}", proj.distance);
+            // Brute force over all triangles in f64.
+            let best = (0..mesh.n_triangles() as u32)
+                .map(|f| {
+                    let [a, b, c] = mesh.triangle_points(f);
+                    (q - closest_point_on_triangle(q, &a, &b, &c)).norm()
+                })
+                .fold(f64::INFINITY, f64::min);
+            assert!((proj.distance - best).abs() < 1e-4, "query {i}: {} vs {best}", proj.distance);
+            let [a, b, c] = mesh.triangle_points(proj.face);
+            assert!((closest_point_on_triangle(&proj.point, &a, &b, &c) - proj.point).norm() < 1e-12);
+        }
+    }
+
+    #[test]
+    fn cast_ray_hits_sphere_at_radius() {
+        let mesh = icosphere(33.0, 20);
+        let sag = mesh.mean_edge_length().powi(2) / (2.0 * 33.0);
+        let origin = Point3::new(0.0, 0.0, -100.0);
+        let hit = mesh.cast_ray(&origin, &Vector3::new(0.0, 0.0, 1.0)).unwrap();
+        assert!((hit.t - 67.0).abs() < sag, "{}", hit.t);
+        assert!((hit.point.z + 33.0).abs() < sag);
+        let dir = Vector3::new(1.0, 2.0, 3.0).normalize();
+        let hit = mesh.cast_ray(&Point3::origin(), &dir).unwrap();
+        assert!((hit.t - 33.0).abs() < sag);
+        assert!(mesh.face_normals()[hit.face as usize].dot(&dir) > 0.99);
+        assert!(mesh.cast_ray(&origin, &Vector3::new(0.0, 0.0, -1.0)).is_none());
+        assert!(mesh.cast_ray(&origin, &Vector3::zeros()).is_none());
+    }
+
+    #[test]
+    fn interpolated_normal_blends_vertex_normals() {
+        let mesh = icosphere(33.0, 10);
+        let f = 17;
+        let t = mesh.triangles()[f as usize];
+        let [a, b, c] = mesh.triangle_points(f);
+        assert!((mesh.surface_point_frame(f, &a).unwrap() - mesh.vertex_normal(t[0])).norm() < 1e-12);
+        let centre = Point3::from((a.coords + b.coords + c.coords) / 3.0);
+        let n = mesh.surface_point_frame(f, &centre).unwrap();
+        let expected = (mesh.vertex_normal(t[0]) + mesh.vertex_normal(t[1]) + mesh.vertex_normal(t[2])).normalize();
+        assert!((n - expected).norm() < 1e-12);
+        assert!((n.norm() - 1.0).abs() < 1e-12);
+        assert!(mesh.surface_point_frame(u32::MAX, &centre).is_none());
+    }
+
+    #[test]
+    fn open_grid_has_boundary_edges_and_up_normals() {
+        let mesh = grid(10.0, 10);
+        let boundary: usize = mesh.face_neighbours().iter().flatten().filter(|&&g| g == NO_FACE).count();
+        assert_eq!(boundary, 40);
+        assert!(mesh.vertex_normals().iter().all(|n| (n - Vector3::z()).norm() < 1e-12));
+        assert!((mesh.mean_edge_length() - (220.0 + 100.0 * 2f64.sqrt()) / 320.0).abs() < 1e-12);
+        let (lo, hi) = mesh.aabb();
+        assert_eq!((lo, hi), (Point3::new(0.0, 0.0, 0.0), Point3::new(10.0, 10.0, 0.0)));
+    }
+
+    #[test]
+    fn degenerate_faces_and_unused_vertices_are_dropped_with_warnings() {
+        let (mut v, mut t) = tetrahedron();
+        v.push(Point3::new(2.0, 0.0, 0.0)); // collinear with 0 and 1
+        v.push(Point3::new(9.0, 9.0, 9.0)); // unused
+        t.push([0, 0, 1]);
+        t.push([0, 1, 4]);
+        let (mesh, warnings) = Mesh::from_triangles(v, t).unwrap();
+        assert_eq!(mesh.n_triangles(), 4);
+        assert_eq!(mesh.n_vertices(), 4);
+        assert!(
+            warnings.iter().any(|w| w.contains("dropped 2 degenerate faces of 6 (1 with a repeated vertex, 1 with zero area)")),
+            "{warnings:?}"
+        );
+        assert!(warnings.iter().any(|w| w.contains("dropped 2 vertices")), "{warnings:?}");
+    }
+
+    #[test]
+    fn bad_input_gives_errors_naming_the_element() {
+        let (v, _) = tetrahedron();
+        let e = Mesh::from_triangles(v.clone(), vec![[0, 1, 2], [0, 1, 9001]]).unwrap_err();
+        assert_eq!(e.to_string(), "face 1 references vertex 9001 but the mesh has 4 vertices");
+        let mut bad = v.clone();
+        bad[2].y = f64::NAN;
+        let e = Mesh::from_triangles(bad, vec![[0, 1, 2]]).unwrap_err();
+        assert!(e.to_string().starts_with("vertex 2 has a non-finite coordinate"), "{e}");
+        assert!(matches!(Mesh::from_triangles(vec![], vec![]), Err(MeshError::Empty { .. })));
+        assert!(matches!(Mesh::from_triangles(v.clone(), vec![]), Err(MeshError::Empty { .. })));
+        let e = Mesh::from_triangles(v, vec![[0, 0, 1], [1, 1, 2]]).unwrap_err();
+        assert_eq!(e.to_string(), "the mesh is empty: all 2 faces are degenerate");
+    }
+
+    #[test]
+    fn non_manifold_edge_does_not_panic_and_pairs_opposite_faces() {
+        // Three triangles on edge (0, 1): two run it 0→1, one runs it 1→0.
+        let v = vec![
+            Point3::new(0.0, 0.0, 0.0),
+            Point3::new(1.0, 0.0, 0.0),
+            Point3::new(0.5, 1.0, 0.0),
+            Point3::new(0.5, -1.0, 0.0),
+            Point3::new(0.5, 0.0, 1.0),
+        ];
+        let t = vec![[0, 1, 2], [1, 0, 3], [0, 1, 4]];
+        let (mesh, warnings) = Mesh::from_triangles(v, t).unwrap();
+        assert!(warnings.iter().any(|w| w.contains("1 non-manifold")), "{warnings:?}");
+        assert_eq!(mesh.face_neighbour(0, 0), Some(1));
+        assert_eq!(mesh.face_neighbour(1, 0), Some(0));
+        assert_eq!(mesh.face_neighbour(2, 0), None);
+        // Two components: a second tetrahedron far away also works.
+        let (mut v2, t2) = tetrahedron();
+        let (mut v, mut t) = tetrahedron();
+        for p in v2.iter_mut() {
+            p.x += 10.0;
+        }
+        t.extend(t2.iter().map(|f| [f[0] + 4, f[1] + 4, f[2] + 4]));
+        v.append(&mut v2);
+        let (mesh, _) = Mesh::from_triangles(v, t).unwrap();
+        assert_eq!(mesh.ring(0, 5).len(), 4);
+        assert!(mesh.project_point(&Point3::new(10.1, 0.1, -1.0)).face >= 4);
+    }
+
+    #[test]
+    fn obj_round_trip_merges_objects_and_triangulates_quads() {
+        let path = tmp_path("quads.obj");
+        std::fs::write(&path, "o a\nv 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nvn 0 0 1\nf 1//1 2//1 3//1 4//1\no b\nv 2 0 0\nf 2 5 3\n").unwrap();
+        let (mesh, _) = Mesh::load(&path).unwrap();
+        assert_eq!(mesh.n_triangles(), 3);
+        assert_eq!(mesh.n_vertices(), 5, "the shared corners of the two objects merge");
+        let out = tmp_path("written.obj");
+        mesh.write_obj(&out).unwrap();
+        let (again, _) = Mesh::load(&out).unwrap();
+        assert_eq!(again.vertices(), mesh.vertices());
+        assert_eq!(again.triangles(), mesh.triangles());
+        let _ = std::fs::remove_file(&path);
+        let _ = std::fs::remove_file(&out);
+    }
+
+    #[test]
+    fn bad_obj_files_give_clean_errors_naming_the_file() {
+        let cases: [(&str, &[u8], &str); 6] = [
+            ("empty.obj", b"", "no faces"),
+            ("garbage.obj", &[0xff, 0xfe, 0x00, 0x9c, 0x80, 0x0a, 0xc3, 0x28], "OBJ"),
+            ("nan.obj", b"v 0 0 0\nv nan 0 0\nv 0 1 0\nf 1 2 3\n", "face 0 uses a vertex with a non-finite"),
+            ("badindex.obj", b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 9\n", "line 4: face references vertex 9 but only 3"),
+            ("zeroindex.obj", b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 0 1 2\n", "line 4: face references vertex 0"),
+            ("badnumber.obj", b"v 0 zero 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n", "OBJ"),
+        ];
+        for (name, bytes, needle) in cases {
+            let path = tmp_path(name);
+            std::fs::write(&path, bytes).unwrap();
+            let e = Mesh::load(&path).unwrap_err().to_string();
+            assert!(e.contains(name) && e.contains(needle), "{name}: {e}");
+            let _ = std::fs::remove_file(&path);
+        }
+        let e = Mesh::load(Path::new("/nonexistent/x.obj")).unwrap_err().to_string();
+        assert!(e.contains("/nonexistent/x.obj") && e.contains("open"), "{e}");
+    }
+}
