@@ -1,0 +1,124 @@
+//! `tactus bench`: recognition on a folder of touches with truth files (such as the public
+//! benchmark), scored as top-1, localization error and time per touch.
+
+use std::path::PathBuf;
+
+use anyhow::Context;
+use clap::Args;
+
+use super::params::ParamArgs;
+use crate::experiment::median_p90;
+use crate::recognition::{Progress, RecognizeParams, recognize_with};
+use crate::touch::{Touch, Truth};
+
+/// Arguments of `tactus bench`.
+#[derive(Args, Debug)]
+pub struct BenchArgs {
+    /// Models (files or folders).
+    #[arg(long, num_args = 1.., required = true)]
+    pub models: Vec<PathBuf>,
+    /// Folder of touch files; each needs a truth file (`NAME.truth.json` beside it or in `../truth/`).
+    #[arg(long)]
+    pub touches: PathBuf,
+    /// At most this many touches (sorted by name), 0 = all.
+    #[arg(long, default_value_t = 0)]
+    pub limit: usize,
+    /// Print one line per touch.
+    #[arg(long)]
+    pub verbose: bool,
+    /// Recognition parameters.
+    #[command(flatten)]
+    pub params: ParamArgs,
+}
+
+/// Wilson 95% interval of a proportion.
+pub fn wilson(k: usize, n: usize) -> (f64, f64) {
+    if n == 0 {
+        return (0.0, 1.0);
+    }
+    let (k, n, z) = (k as f64, n as f64, 1.96f64);
+    let p = k / n;
+    let d = 1.0 + z * z / n;
+    let c = (p + z * z / (2.0 * n)) / d;
+    let h = z * ((p * (1.0 - p) / n + z * z / (4.0 * n * n)).sqrt()) / d;
+    (c - h, c + h)
+}
+
+/// Runs `tactus bench`.
+pub fn run(args: BenchArgs) -> anyhow::Result<()> {
+    let params = args.params.apply(RecognizeParams::default())?;
+    let t_load = std::time::Instant::now();
+    let models = super::recognize::load_database(&args.models, true)?;
+    let load_secs = t_load.elapsed().as_secs_f64();
+    let rd = std::fs::read_dir(&args.touches).with_context(|| format!("{}: cannot list the folder", args.touches.display()))?;
+    let mut files: Vec<PathBuf> = rd
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|e| e == "json") && !p.to_string_lossy().ends_with(".truth.json"))
+        .collect();
+    files.sort();
+    if args.limit > 0 {
+        files.truncate(args.limit);
+    }
+    anyhow::ensure!(!files.is_empty(), "{}: no touch files", args.touches.display());
+    let (mut ok, mut within5) = (0, 0);
+    let (mut locs, mut secs) = (Vec::new(), Vec::new());
+    let mut misses = Vec::new();
+    for f in &files {
+        let touch = Touch::read(f)?;
+        let truth_path = Truth::path_for(f)
+            .into_iter()
+            .find(|p| p.exists())
+            .with_context(|| format!("{}: no truth file beside it or in ../truth/", f.display()))?;
+        let truth = Truth::read(&truth_path)?;
+        let r = recognize_with(&models, &touch, &params, &Progress::default()).with_context(|| f.display().to_string())?;
+        secs.push(r.seconds);
+        let correct = r.recognized.as_deref() == Some(truth.model.as_str());
+        let loc = r.model(&truth.model).and_then(|m| m.best()).map(|b| (b.contact_model - truth.contact()).norm());
+        if correct {
+            ok += 1;
+            if let Some(l) = loc {
+                locs.push(l);
+                if l < 5.0 {
+                    within5 += 1;
+                }
+            }
+        } else {
+            misses.push(format!(
+                "{} → {}",
+                f.file_name().and_then(|s| s.to_str()).unwrap_or("?"),
+                r.recognized.as_deref().unwrap_or("none")
+            ));
+        }
+        if args.verbose {
+            let cands: usize = r.models.iter().map(|m| m.candidates.len()).sum();
+            eprintln!(
+                "{:<28} truth {:<16} got {:<16} loc {:>8} mm  {:.2} s  {} candidates",
+                f.file_name().and_then(|s| s.to_str()).unwrap_or("?"),
+                truth.model,
+                r.recognized.as_deref().unwrap_or("none"),
+                loc.map_or("-".into(), |l| format!("{l:.2}")),
+                r.seconds,
+                cands
+            );
+        }
+    }
+    let n = files.len();
+    let (lo, hi) = wilson(ok, n);
+    let (lm, lp) = median_p90(&locs).unwrap_or((f64::NAN, f64::NAN));
+    let (sm, _) = median_p90(&secs).unwrap_or((f64::NAN, f64::NAN));
+    println!(
+        "| touches | top-1 (Wilson 95%) | localization median / p90, mm | right model and within 5 mm | s per touch, median | model load + tables, s |"
+    );
+    println!("|---|---|---|---|---|---|");
+    println!(
+        "| {n} | {ok}/{n} = {:.1}% ({:.1}–{:.1}) | {lm:.2} / {lp:.2} | {:.1}% | {sm:.3} | {load_secs:.1} |",
+        100.0 * ok as f64 / n as f64,
+        100.0 * lo,
+        100.0 * hi,
+        100.0 * within5 as f64 / n as f64
+    );
+    if !misses.is_empty() {
+        println!("\nmisses: {}", misses.join(", "));
+    }
+    Ok(())
+}

@@ -1,0 +1,128 @@
+//! Command-line flags for the recognition parameters, shared by every subcommand that recognizes.
+
+use clap::{Args, ValueEnum};
+
+use crate::recognition::superposition::{ClosedFormDistance, MeshDistance};
+use crate::recognition::{RecognizeParams, Sides};
+
+/// Distance on meshes.
+#[derive(Clone, Copy, Debug, ValueEnum)]
+pub enum MeshDistanceArg {
+    /// Exact point-to-triangle distance (BVH projection).
+    Projection,
+    /// The method's plane-walk correspondence.
+    PlaneWalk,
+    /// Exact distance to the triangles around the nearest vertex (default).
+    Local,
+}
+
+/// Distance on closed forms.
+#[derive(Clone, Copy, Debug, ValueEnum)]
+pub enum ClosedDistanceArg {
+    /// First-order Taylor distance to the implicit surface.
+    Taylor,
+    /// Numerical closest point on the parametric surface.
+    ClosestPoint,
+}
+
+/// Which normal orientations to try.
+#[derive(Clone, Copy, Debug, ValueEnum)]
+pub enum SidesArg {
+    /// The convex side only (the method).
+    Convex,
+    /// Both sides (default).
+    Both,
+}
+
+/// Recognition parameters; each default is the library's (see `RecognizeParams`).
+#[derive(Args, Debug, Clone, Default)]
+pub struct ParamArgs {
+    /// Curvature box half-width τ, mm⁻¹ (method: 0.01).
+    #[arg(long)]
+    pub tolerance: Option<f64>,
+    /// Widen τ to this many σ of the touch's curvature uncertainty (0 = fixed box).
+    #[arg(long)]
+    pub sigma_scale: Option<f64>,
+    /// Most candidates per model and side (0 = all).
+    #[arg(long)]
+    pub max_candidates: Option<usize>,
+    /// Drop candidates closer than this to a better one, mm.
+    #[arg(long)]
+    pub min_separation: Option<f64>,
+    /// Samples each side of the contact in the curve fits (0 = all).
+    #[arg(long)]
+    pub half_window: Option<usize>,
+    /// Degree of the per-curve polynomial fit.
+    #[arg(long)]
+    pub degree: Option<usize>,
+    /// Rotation bracket, degrees.
+    #[arg(long)]
+    pub theta_step: Option<f64>,
+    /// Distance on meshes.
+    #[arg(long, value_enum)]
+    pub mesh_distance: Option<MeshDistanceArg>,
+    /// Distance on closed forms.
+    #[arg(long, value_enum)]
+    pub closed_distance: Option<ClosedDistanceArg>,
+    /// Skip the final rigid refinement (the method as published).
+    #[arg(long)]
+    pub no_refine: bool,
+    /// Normal orientations to try.
+    #[arg(long, value_enum)]
+    pub sides: Option<SidesArg>,
+}
+
+impl ParamArgs {
+    /// Applies the flags given on top of `base`.
+    pub fn apply(&self, mut p: RecognizeParams) -> anyhow::Result<RecognizeParams> {
+        if let Some(t) = self.tolerance {
+            anyhow::ensure!(t > 0.0 && t.is_finite(), "--tolerance must be positive, got {t}");
+            p.lookup.tolerance = t;
+        }
+        if let Some(s) = self.sigma_scale {
+            anyhow::ensure!(s >= 0.0 && s.is_finite(), "--sigma-scale must be zero or positive, got {s}");
+            p.lookup.sigma_scale = s;
+        }
+        if let Some(m) = self.max_candidates {
+            p.lookup.max_candidates = m;
+        }
+        if let Some(m) = self.min_separation {
+            anyhow::ensure!(m >= 0.0 && m.is_finite(), "--min-separation must be zero or positive, got {m}");
+            p.lookup.min_separation_mm = m;
+        }
+        if let Some(h) = self.half_window {
+            p.estimate.half_window = h;
+        }
+        if let Some(d) = self.degree {
+            anyhow::ensure!((2..=6).contains(&d), "--degree must be from 2 to 6, got {d}");
+            p.estimate.degree = d;
+        }
+        if let Some(t) = self.theta_step {
+            anyhow::ensure!(t > 0.0 && t <= 90.0, "--theta-step must be in (0, 90] degrees, got {t}");
+            p.search.theta_step_deg = t;
+        }
+        if let Some(d) = self.mesh_distance {
+            p.search.mesh_distance = match d {
+                MeshDistanceArg::Projection => MeshDistance::Projection,
+                MeshDistanceArg::PlaneWalk => MeshDistance::PlaneWalk,
+                MeshDistanceArg::Local => MeshDistance::Local,
+            };
+        }
+        if let Some(d) = self.closed_distance {
+            p.search.closed_form_distance = match d {
+                ClosedDistanceArg::Taylor => ClosedFormDistance::Taylor,
+                ClosedDistanceArg::ClosestPoint => ClosedFormDistance::ClosestPoint,
+            };
+        }
+        if self.no_refine {
+            p.search.refine = false;
+        }
+        if let Some(s) = self.sides {
+            p.sides = match s {
+                SidesArg::Convex => Sides::Convex,
+                SidesArg::Both => Sides::Both,
+            };
+        }
+        Ok(p)
+    }
+}

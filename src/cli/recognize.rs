@@ -1,0 +1,131 @@
+//! `tactus recognize`: rank a database's models for each touch, as a table or JSON lines.
+
+use std::path::PathBuf;
+
+use anyhow::Context;
+use clap::Args;
+use serde_json::json;
+
+use super::params::ParamArgs;
+use crate::recognition::recognize::pose_rows;
+use crate::recognition::{Model, ModelStatus, Progress, Recognition, RecognizeParams, TableParams, recognize_with};
+use crate::touch::Touch;
+
+/// Arguments of `tactus recognize`.
+#[derive(Args, Debug)]
+pub struct RecognizeArgs {
+    /// Model files or folders of them (default: the bundled meshes).
+    #[arg(long, num_args = 1..)]
+    pub models: Vec<PathBuf>,
+    /// Touch files (`tactus.touch.v1`).
+    #[arg(long, num_args = 1.., required = true)]
+    pub touch: Vec<PathBuf>,
+    /// Print one JSON object per touch, one per line.
+    #[arg(long)]
+    pub json: bool,
+    /// Write a Rerun recording of every stage to this file.
+    #[arg(long)]
+    pub rrd: Option<PathBuf>,
+    /// Stream the recording live to a running Rerun viewer (default address if none given).
+    #[arg(long, num_args = 0..=1, default_missing_value = "")]
+    pub connect: Option<String>,
+    /// Recognition parameters.
+    #[command(flatten)]
+    pub params: ParamArgs,
+}
+
+/// Loads the models named on the command line (or the default database), reporting warnings.
+pub fn load_database(paths: &[PathBuf], quiet: bool) -> anyhow::Result<Vec<Model>> {
+    let paths = if paths.is_empty() { super::default_models() } else { paths.to_vec() };
+    let models = crate::recognition::model::load_models(&paths, &TableParams::default(), &|_| {})?;
+    if !quiet {
+        for m in &models {
+            for w in &m.warnings {
+                eprintln!("warning: {w}");
+            }
+        }
+    }
+    Ok(models)
+}
+
+/// The JSON line of a recognition.
+pub fn recognition_json(touch: &str, r: &Recognition) -> serde_json::Value {
+    let models: Vec<serde_json::Value> = r
+        .models
+        .iter()
+        .map(|m| {
+            let best = m.best();
+            let (rot, tr) = best.map(|b| pose_rows(&b.model_from_data)).unzip();
+            json!({
+                "name": m.name,
+                "status": match m.status { ModelStatus::Ok => "ok", ModelStatus::NoCandidates => "no_candidates", ModelStatus::Cancelled => "cancelled" },
+                "error": best.map(|b| b.error),
+                "candidates": m.candidates.len(),
+                "contact": best.map(|b| [b.contact_model.x, b.contact_model.y, b.contact_model.z]),
+                "rotation": rot,
+                "translation": tr,
+                "lookup_secs": m.lookup_secs,
+                "search_secs": m.search_secs,
+                "evaluations": m.evaluations(),
+            })
+        })
+        .collect();
+    json!({
+        "touch": touch,
+        "recognized": r.recognized,
+        "models": models,
+        "k1": r.estimates.first().map(|e| e.k1),
+        "k2": r.estimates.first().map(|e| e.k2),
+        "seconds": r.seconds,
+    })
+}
+
+/// The readable ranking table of a recognition.
+pub fn recognition_table(touch: &str, r: &Recognition) -> String {
+    let mut out = String::new();
+    let e = &r.estimates[0];
+    out += &format!(
+        "{touch}: recognized {} in {:.3} s  (k1 = {:.5}, k2 = {:.5} mm⁻¹, σ = {:.5})\n",
+        r.recognized.as_deref().unwrap_or("nothing"),
+        r.seconds,
+        e.k1,
+        e.k2,
+        e.curvature_sigma
+    );
+    out += "  rank  model                     error mm  candidates  contact (model frame, mm)          search s\n";
+    for (i, m) in r.models.iter().enumerate() {
+        let (err, contact) = match m.best() {
+            Some(b) => {
+                (format!("{:9.4}", b.error), format!("[{:9.3}, {:9.3}, {:9.3}]", b.contact_model.x, b.contact_model.y, b.contact_model.z))
+            }
+            None => (format!("{:>9}", if m.status == ModelStatus::NoCandidates { "NC" } else { "-" }), String::from("-")),
+        };
+        out += &format!("  {:>4}  {:<24} {err}  {:>10}  {:<34} {:8.3}\n", i + 1, m.name, m.candidates.len(), contact, m.search_secs);
+    }
+    out
+}
+
+/// Runs `tactus recognize`.
+pub fn run(args: RecognizeArgs) -> anyhow::Result<()> {
+    let params = args.params.apply(RecognizeParams::default())?;
+    let touches: Vec<(PathBuf, Touch)> = args.touch.iter().map(|p| Touch::read(p).map(|t| (p.clone(), t))).collect::<Result<_, _>>()?;
+    let models = load_database(&args.models, args.json)?;
+    let mut logger = crate::rerun_log::Logger::from_args(args.rrd.as_deref(), args.connect.as_deref(), "tactus recognize")?;
+    logger.log_models(&models);
+    for (i, (path, touch)) in touches.iter().enumerate() {
+        let r = recognize_with(&models, touch, &params, &Progress::default()).with_context(|| format!("{}", path.display()))?;
+        logger.log_recognition(i, touch, &models, &r);
+        let name = path.display().to_string();
+        if args.json {
+            // A closed pipe (`| head`) ends the output quietly instead of panicking.
+            use std::io::Write as _;
+            if writeln!(std::io::stdout(), "{}", recognition_json(&name, &r)).is_err() {
+                break;
+            }
+        } else {
+            print!("{}", recognition_table(&name, &r));
+        }
+    }
+    logger.finish()?;
+    Ok(())
+}
