@@ -1,0 +1,327 @@
+//! The workbench's side panels: database, touch, recognition (left); layers, step-through and
+//! plots (right); the session bar (top).
+
+use egui::{Color32, RichText};
+use egui_plot::{Line, Plot, PlotPoints, Points};
+
+use super::state::{ColourBy, Workbench};
+use crate::recognition::ModelStatus;
+
+/// Text fields kept between frames.
+#[derive(Default)]
+pub struct PanelState {
+    /// Path typed in the "load touch" field.
+    pub touch_path: String,
+    /// Path typed in the session field.
+    pub session_path: String,
+    /// Where recordings go.
+    pub recording_path: String,
+    /// Where "export view" writes.
+    pub export_path: String,
+}
+
+/// The top bar: session open/save, Rerun recording, view export.
+pub fn top_bar_ui(ui: &mut egui::Ui, wb: &mut Workbench, ps: &mut PanelState, frame: Option<&super::raster::Frame>) {
+    ui.horizontal(|ui| {
+        ui.label(RichText::new("tactus").strong());
+        ui.separator();
+        ui.label("session");
+        ui.add(egui::TextEdit::singleline(&mut ps.session_path).desired_width(220.0));
+        if ui.button("Save session").clicked() {
+            let p = std::path::PathBuf::from(&ps.session_path);
+            if let Err(e) = wb.save_session(&p) {
+                wb.status = format!("error: {e}");
+            }
+        }
+        if ui.button("Open session").clicked() {
+            let p = std::path::PathBuf::from(&ps.session_path);
+            if let Err(e) = wb.open_session(&p) {
+                wb.status = format!("error: {e}");
+            }
+        }
+        ui.separator();
+        let was = wb.record_rerun;
+        ui.checkbox(&mut wb.record_rerun, "Record to Rerun");
+        ui.add(egui::TextEdit::singleline(&mut ps.recording_path).desired_width(160.0));
+        if wb.record_rerun && !was {
+            match crate::rerun_log::Logger::from_args(Some(std::path::Path::new(&ps.recording_path)), None, "tactus workbench") {
+                Ok(mut l) => {
+                    l.log_models(&wb.models);
+                    wb.recorder = Some(l);
+                    wb.status = format!("recording to {}", ps.recording_path);
+                }
+                Err(e) => {
+                    wb.record_rerun = false;
+                    wb.status = format!("error: {e}");
+                }
+            }
+        }
+        if ui.button("Save recording").clicked() {
+            match wb.recorder.take() {
+                Some(l) => match l.finish() {
+                    Ok(()) => wb.status = format!("recording saved to {}", ps.recording_path),
+                    Err(e) => wb.status = format!("error: {e}"),
+                },
+                None => wb.status = "nothing recorded: tick \"Record to Rerun\" first".into(),
+            }
+            wb.record_rerun = false;
+        }
+        ui.separator();
+        ui.add(egui::TextEdit::singleline(&mut ps.export_path).desired_width(160.0));
+        if ui.button("Export view").clicked() {
+            match frame {
+                Some(f) => match export_png(f, std::path::Path::new(&ps.export_path)) {
+                    Ok(()) => wb.status = format!("view exported to {}", ps.export_path),
+                    Err(e) => wb.status = format!("error: {e}"),
+                },
+                None => wb.status = "nothing rendered yet".into(),
+            }
+        }
+    });
+}
+
+/// Writes a rendered frame as PNG, atomically.
+pub fn export_png(frame: &super::raster::Frame, path: &std::path::Path) -> anyhow::Result<()> {
+    let mut img = image::RgbaImage::new(frame.size[0] as u32, frame.size[1] as u32);
+    for (i, px) in frame.color.iter().enumerate() {
+        img.put_pixel((i % frame.size[0]) as u32, (i / frame.size[0]) as u32, image::Rgba(*px));
+    }
+    let mut bytes = Vec::new();
+    img.write_to(&mut std::io::Cursor::new(&mut bytes), image::ImageFormat::Png)?;
+    crate::io::write_atomic(path, &bytes).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))
+}
+
+/// The left panel: the database, the touch and the recognition.
+pub fn left_panel_ui(ui: &mut egui::Ui, wb: &mut Workbench, ps: &mut PanelState) {
+    egui::ScrollArea::vertical().show(ui, |ui| {
+        ui.heading("Database");
+        if let Some(job) = &wb.loading {
+            ui.horizontal(|ui| {
+                ui.spinner();
+                ui.label(&job.label);
+            });
+        }
+        let names: Vec<(String, &'static str, usize)> =
+            wb.models.iter().map(|m| (m.name.clone(), m.kind(), m.table.entries.len())).collect();
+        for (i, (name, kind, n)) in names.iter().enumerate() {
+            if ui.selectable_label(wb.model == i, format!("{name}  ({kind}, {n} table entries)")).clicked() {
+                wb.select_model(i);
+            }
+        }
+        ui.horizontal(|ui| {
+            ui.label("colour by");
+            egui::ComboBox::from_id_salt("colour-by").selected_text(wb.colour_by.label()).show_ui(ui, |ui| {
+                for c in ColourBy::ALL {
+                    ui.selectable_value(&mut wb.colour_by, c, c.label());
+                }
+            });
+            if ui.button("Fit view").clicked() {
+                wb.fit_pending = true;
+            }
+            if ui.button("Reset view").clicked() {
+                wb.camera.reset();
+            }
+            if ui.button("Focus touch").clicked() {
+                wb.focus_contact();
+            }
+        });
+        ui.separator();
+        ui.heading("Touch");
+        ui.label("Click on the model to place a simulated touch there.");
+        egui::Grid::new("touch-grid").num_columns(2).show(ui, |ui| {
+            ui.label("points per curve");
+            ui.add(egui::DragValue::new(&mut wb.simulate.n_points).range(5..=201));
+            ui.end_row();
+            ui.label("spacing, mm");
+            ui.add(egui::DragValue::new(&mut wb.simulate.spacing_mm).range(0.001..=20.0).speed(0.05));
+            ui.end_row();
+            ui.label("plane angle, °");
+            ui.add(egui::DragValue::new(&mut wb.simulate.plane_angle_deg).range(5.0..=89.0));
+            ui.end_row();
+            ui.label("noise, mm");
+            ui.add(egui::DragValue::new(&mut wb.simulate.noise_mm).range(0.0..=5.0).speed(0.01));
+            ui.end_row();
+            ui.label("seed");
+            ui.add(egui::DragValue::new(&mut wb.seed));
+            ui.end_row();
+        });
+        if wb.simulate.n_points.is_multiple_of(2) {
+            wb.simulate.n_points += 1;
+        }
+        if ui.button("Random touch").clicked()
+            && let Err(e) = wb.place_random_touch()
+        {
+            wb.status = format!("error: {e}");
+        }
+        ui.horizontal(|ui| {
+            ui.add(egui::TextEdit::singleline(&mut ps.touch_path).hint_text("touch.json").desired_width(170.0));
+            if ui.button("Load touch").clicked() {
+                let p = std::path::PathBuf::from(&ps.touch_path);
+                if let Err(e) = wb.load_touch(&p) {
+                    wb.status = format!("error: {e}");
+                }
+            }
+        });
+        match (&wb.touch, &wb.truth) {
+            (Some(t), Some(truth)) => {
+                ui.label(format!("touch: {} points, simulated on {}", t.n_points(), truth.model));
+            }
+            (Some(t), None) => {
+                ui.label(format!("touch: {} points (no truth)", t.n_points()));
+            }
+            _ => {
+                ui.label("no touch yet");
+            }
+        }
+        ui.separator();
+        ui.heading("Recognition");
+        ui.horizontal(|ui| {
+            let can = wb.touch.is_some() && wb.recognizing.is_none() && wb.loading.is_none();
+            if ui.add_enabled(can, egui::Button::new("Recognize")).clicked()
+                && let Err(e) = wb.start_recognition()
+            {
+                wb.status = format!("error: {e}");
+            }
+            if wb.recognizing.is_some() && ui.button("Cancel").clicked() {
+                wb.cancel_recognition();
+            }
+        });
+        if let Some(job) = &wb.recognizing {
+            ui.add(egui::ProgressBar::new(job.fraction()).show_percentage());
+        }
+        egui::ComboBox::from_id_salt("sides").selected_text(format!("{:?}", wb.params.sides)).show_ui(ui, |ui| {
+            ui.selectable_value(&mut wb.params.sides, crate::recognition::Sides::Both, "Both sides");
+            ui.selectable_value(&mut wb.params.sides, crate::recognition::Sides::Convex, "Convex side (method)");
+        });
+        egui::Grid::new("params-grid").num_columns(2).show(ui, |ui| {
+            ui.label("τ, 1/mm");
+            ui.add(egui::DragValue::new(&mut wb.params.lookup.tolerance).range(0.0001..=1.0).speed(0.0005));
+            ui.end_row();
+            ui.label("max candidates");
+            ui.add(egui::DragValue::new(&mut wb.params.lookup.max_candidates).range(0..=500));
+            ui.end_row();
+            ui.label("refine");
+            ui.checkbox(&mut wb.params.search.refine, "");
+            ui.end_row();
+        });
+        if let Some(r) = wb.recognition.clone() {
+            let e = &r.estimates[0];
+            ui.label(format!("k1 = {:.4}, k2 = {:.4} 1/mm (σ {:.4})", e.k1, e.k2, e.curvature_sigma));
+            ui.label(RichText::new(format!("recognized: {}", r.recognized.as_deref().unwrap_or("nothing"))).strong());
+            egui::Grid::new("ranking").striped(true).num_columns(4).show(ui, |ui| {
+                ui.label("model");
+                ui.label("error, mm");
+                ui.label("cand.");
+                ui.label("s");
+                ui.end_row();
+                for m in &r.models {
+                    let truth_here = wb.truth.as_ref().is_some_and(|t| t.model == m.name);
+                    let name = if truth_here { RichText::new(&m.name).color(Color32::LIGHT_GREEN) } else { RichText::new(&m.name) };
+                    if ui.selectable_label(wb.shown_model().is_some_and(|s| s.name == m.name), name).clicked() {
+                        wb.select_model_by_name(&m.name);
+                    }
+                    ui.label(match (m.status, m.error()) {
+                        (_, Some(e)) => format!("{e:.4}"),
+                        (ModelStatus::NoCandidates, None) => "NC".into(),
+                        _ => "—".into(),
+                    });
+                    ui.label(m.candidates.len().to_string());
+                    ui.label(format!("{:.2}", m.search_secs));
+                    ui.end_row();
+                }
+            });
+        }
+    });
+}
+
+/// The right panel: layers, step-through and plots.
+pub fn right_panel_ui(ui: &mut egui::Ui, wb: &mut Workbench, render_ms: f64) {
+    egui::ScrollArea::vertical().show(ui, |ui| {
+        ui.heading("Layers");
+        let l = &mut wb.layers;
+        ui.checkbox(&mut l.model, "model");
+        ui.checkbox(&mut l.table, "table vertices");
+        ui.checkbox(&mut l.candidates, "candidates");
+        ui.checkbox(&mut l.touched, "data curves as touched");
+        ui.checkbox(&mut l.registered, "registered curves");
+        ui.checkbox(&mut l.path, "descent path");
+        ui.checkbox(&mut l.contact, "contact (estimated, true)");
+        ui.checkbox(&mut l.axes, "axes and scale bar");
+        ui.separator();
+        ui.heading("Step-through");
+        let n_searches = wb.model_result().map_or(0, |m| m.searches.len());
+        if n_searches == 0 {
+            ui.label("Run a recognition to step through its searches.");
+            return;
+        }
+        let mut search = wb.search;
+        egui::ComboBox::from_id_salt("search").selected_text(format!("candidate #{search}")).show_ui(ui, |ui| {
+            if let Some(m) = wb.model_result() {
+                for (i, s) in m.searches.iter().enumerate() {
+                    let best = m.best_search == Some(i);
+                    ui.selectable_value(
+                        &mut search,
+                        i,
+                        format!("#{i}: ε {:.4} mm, {} steps{}", s.registration.error, s.steps.len(), if best { " (best)" } else { "" }),
+                    );
+                }
+            }
+        });
+        if search != wb.search {
+            wb.select_search(search);
+        }
+        let n_steps = wb.current_search().map_or(0, |s| s.steps.len());
+        ui.horizontal(|ui| {
+            if ui.button("|<").on_hover_text("first step").clicked() {
+                wb.step = 0;
+            }
+            if ui.button("< Back").clicked() {
+                wb.step_back();
+            }
+            if ui.button(if wb.playing { "Pause" } else { "Play" }).clicked() {
+                wb.playing = !wb.playing;
+            }
+            if ui.button("Step >").clicked() {
+                wb.step_forward();
+            }
+            if ui.button(">|").on_hover_text("last step").clicked() {
+                wb.step = n_steps.saturating_sub(1);
+            }
+        });
+        let mut step = wb.step;
+        ui.add(egui::Slider::new(&mut step, 0..=n_steps.saturating_sub(1)).text("step"));
+        wb.step = step;
+        if let Some(st) = wb.current_step() {
+            ui.label(format!(
+                "{:?}: ε = {:.5} mm, θ = {:.1}°, {} distance queries",
+                st.kind,
+                st.error,
+                st.theta.to_degrees(),
+                st.evaluations
+            ));
+        }
+        ui.label("keys: left/right arrows step, space plays");
+        ui.separator();
+        ui.label("error along the search");
+        if let Some(s) = wb.current_search() {
+            let pts: Vec<[f64; 2]> = s.steps.iter().enumerate().map(|(i, st)| [i as f64, st.error]).collect();
+            let cur = wb.step.min(pts.len().saturating_sub(1));
+            let cur_pt = pts.get(cur).copied();
+            Plot::new("error-plot").height(140.0).allow_scroll(false).show(ui, |p| {
+                p.line(Line::new("ε", PlotPoints::from(pts)));
+                if let Some(c) = cur_pt {
+                    p.points(Points::new("current", vec![c]).radius(4.0).color(Color32::RED));
+                }
+            });
+        }
+        ui.label("error against the rotation at this step");
+        if let Some(st) = wb.current_step() {
+            let pts: Vec<[f64; 2]> = st.theta_profile.iter().map(|(t, e)| [t.to_degrees(), *e]).collect();
+            Plot::new("theta-plot").height(140.0).allow_scroll(false).show(ui, |p| {
+                p.points(Points::new("ε(θ)", pts).radius(2.0));
+            });
+        }
+        ui.separator();
+        ui.label(format!("viewport render: {render_ms:.1} ms"));
+    });
+}
