@@ -1,0 +1,740 @@
+//! The Rerun logger: writes the models, their lookup tables and every stage of a recognition
+//! (the touch, the lookup's candidates, each local search step by step, the final registrations
+//! and the ranking) to a Rerun recording, a `.rrd` file or a live viewer.
+//!
+//! It writes the same [`SearchTrace`]s the workbench plays back, never a second computation:
+//! everything below is read from a [`Recognition`] after the fact.
+//!
+//! # Entity paths
+//!
+//! | Entity path                              | Archetype        | Frame | Timelines    | What                                                                      |
+//! |------------------------------------------|------------------|-------|--------------|---------------------------------------------------------------------------|
+//! | `models/{name}/mesh`                     | `Mesh3D`         | model | static       | the surface (closed forms tessellated), vertex normals, colour = mean curvature of the nearest table entry |
+//! | `models/{name}/table`                    | `Points3D`       | model | static       | the lookup table's sites, labels `k1`, `k2`, same colours                 |
+//! | `models/{name}/info`                     | `TextDocument`   | –     | static       | kind, file, table size and time, colour scale, load warnings              |
+//! | `touch/curves/{i}`                       | `LineStrips3D` + `Points3D` | data | touch, step | data curve `i` (0, 1, 2) and its samples                        |
+//! | `touch/contact`                          | `Points3D`       | data  | touch, step  | the contact point                                                         |
+//! | `touch/frame`                            | `Arrows3D`       | data  | touch, step  | data normal `n`, principal directions `u1`, `u2` (labels carry `k1`, `k2`)|
+//! | `touch/estimate`                         | `TextDocument`   | –     | touch, step  | `k1`, `k2`, `σ` and the three curve fits                                  |
+//! | `models/{name}/candidates`               | `Points3D`       | model | touch, step  | candidate sites, labels `#rank Δk side`                                   |
+//! | `models/{name}/search/{rank}/current`    | `Points3D`       | model | touch, step  | the contact's position at this step                                       |
+//! | `models/{name}/search/{rank}/path`       | `LineStrips3D`   | model | touch, step  | the path of the search so far                                             |
+//! | `models/{name}/search/{rank}/registered` | `LineStrips3D`   | model | touch, step  | the data curves mapped by this step's `model_from_data`                   |
+//! | `models/{name}/search/{rank}/error`      | `Scalars`        | –     | touch, step  | the superposition error `ε` of this step, mm                              |
+//! | `models/{name}/registered`               | `LineStrips3D`   | model | touch, step  | the data curves under the model's best registration                      |
+//! | `models/{name}/contact`                  | `Points3D` + `Arrows3D` | model | touch, step | the registered contact point and the model normal there          |
+//! | `models/{name}/error`                    | `Scalars`        | –     | touch, step  | the model's registration error, mm (absent when rejected)                 |
+//! | `models/{name}/timing`                   | `TextDocument`   | –     | touch, step  | status, candidates, searches, distance queries, lookup and search seconds |
+//! | `ranking`                                | `TextDocument`   | –     | touch, step  | the ranking of the models as a Markdown table                             |
+//! | `log`                                    | `TextLog`        | –     | touch, step  | one line per touch (the decision), and the models' load warnings          |
+//!
+//! Timelines: `touch` is the index of the touch. `step` plays the searches back: step `s` of every
+//! search of touch `k` sits at `step = base(k) + s`, where `base(0) = 0` and each touch starts one
+//! past the longest search of the previous one, so the `step` timeline plays touch after touch.
+//! Everything else of a touch sits at `step = base(k)` (the touch itself, the candidates) or at
+//! the last step of that touch (the final registrations, errors, timings and the ranking). At
+//! `base(k)` the per-touch entities are cleared, so nothing of an earlier touch lingers.
+//!
+//! Colours: Rerun has no colormaps for meshes, so the mean curvature `(k1 + k2) / 2` is baked into
+//! the vertex colours with a cool-warm diverging map: blue concave, light grey flat, red convex,
+//! saturating at the 95th percentile of `|H|` over the table. `{rank}` is the candidate's rank
+//! in the lookup (0 = closest curvature), as in [`SearchTrace::candidate_rank`].
+//!
+//! Layout: `log_models` sends a blueprint with the touch view (origin `touch`), the ranking, one
+//! 3D view per model (origin `models/{name}`, i.e. the model frame) and a time series of the
+//! errors. A live viewer (`--connect`) is checked when the logger is made: the gRPC sink would
+//! otherwise block the run once its queue fills with nobody listening.
+
+use std::cell::OnceCell;
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use nalgebra::{Isometry3, Point3, Vector3};
+use rerun::blueprint::{Blueprint, BlueprintActivation, Horizontal, Spatial3DView, Tabs, TextDocumentView, TimeSeriesView, Vertical};
+use rerun::sink::MemorySinkStorage;
+use rerun::{RecordingStream, RecordingStreamBuilder, entity_path};
+
+use crate::geometry::tessellate::tessellate;
+use crate::recognition::{Model, ModelGeometry, ModelResult, ModelStatus, Recognition};
+use crate::touch::{ContactEstimate, Touch};
+use crate::trace::SearchTrace;
+
+/// The address `--connect` uses when given without one.
+pub const DEFAULT_CONNECT_URL: &str = "rerun+http://127.0.0.1:9876/proxy";
+
+/// How long `finish` waits for a live viewer to take the data.
+const GRPC_FLUSH_TIMEOUT: Duration = Duration::from_secs(30);
+
+/// Data-curve colours (Okabe–Ito orange, sky blue, bluish green).
+const CURVE_COLORS: [[u8; 3]; 3] = [[230, 159, 0], [86, 180, 233], [0, 158, 115]];
+
+/// What can go wrong setting up or finishing a recording.
+#[derive(Debug, thiserror::Error)]
+pub enum RerunLogError {
+    /// The `.rrd` file could not be created.
+    #[error("{path}: cannot create the Rerun recording file: {reason}")]
+    CreateFile { path: PathBuf, reason: String },
+    /// The viewer address is not a Rerun proxy address.
+    #[error("`--connect {url}`: not a Rerun viewer address ({reason}); expected e.g. {DEFAULT_CONNECT_URL}")]
+    BadUrl { url: String, reason: String },
+    /// Nobody listens at the viewer address.
+    #[error("no Rerun viewer answers at {url} ({reason}); start one with `rerun` or write a file with --rrd")]
+    NoViewer { url: String, reason: String },
+    /// The recording stream could not be started.
+    #[error("cannot start the Rerun recording: {reason}")]
+    Start { reason: String },
+    /// The data did not reach its destination.
+    #[error("{target}: the Rerun recording could not be written: {reason}")]
+    Write { target: String, reason: String },
+}
+
+/// Writes models and recognitions to a Rerun recording; a disabled logger costs nothing.
+pub struct Logger {
+    rec: RecordingStream,
+    enabled: bool,
+    /// The `.rrd` file, checked by `finish`.
+    rrd: Option<PathBuf>,
+    /// Whether a live viewer is among the sinks (bounded flush wait).
+    live: bool,
+    /// Where the recording goes, for error messages.
+    target: String,
+    /// `step` value at which the next touch starts.
+    next_step_base: i64,
+    /// The first archetype that could not be logged, reported by `finish`.
+    first_error: OnceCell<String>,
+}
+
+impl Logger {
+    /// A logger that does nothing: every method returns at once.
+    pub fn disabled() -> Logger {
+        Logger {
+            rec: RecordingStream::disabled(),
+            enabled: false,
+            rrd: None,
+            live: false,
+            target: String::new(),
+            next_step_base: 0,
+            first_error: OnceCell::new(),
+        }
+    }
+
+    /// The logger the command line asks for: a file (`rrd`), a live viewer (`connect`, `""` for
+    /// [`DEFAULT_CONNECT_URL`]), both, or neither (disabled).
+    pub fn from_args(rrd: Option<&Path>, connect: Option<&str>, app_id: &str) -> anyhow::Result<Logger> {
+        let url = connect.map(|c| if c.trim().is_empty() { DEFAULT_CONNECT_URL.to_string() } else { c.trim().to_string() });
+        let builder = RecordingStreamBuilder::new(application_id(app_id));
+        let file_error = |path: &Path, reason: String| RerunLogError::CreateFile { path: path.to_owned(), reason };
+        let check_url = |url: &str| -> Result<rerun::external::re_uri::ProxyUri, RerunLogError> {
+            url.parse().map_err(|e: rerun::external::re_uri::Error| RerunLogError::BadUrl { url: url.to_string(), reason: e.to_string() })
+        };
+        let (rec, target) = match (rrd, url.as_deref()) {
+            (None, None) => return Ok(Logger::disabled()),
+            (Some(path), None) => (builder.save(path).map_err(|e| file_error(path, e.to_string()))?, path.display().to_string()),
+            (None, Some(url)) => {
+                check_url(url)?;
+                let rec = builder.connect_grpc_opts(url).map_err(|e| RerunLogError::Start { reason: e.to_string() })?;
+                (rec, url.to_string())
+            }
+            (Some(path), Some(url)) => {
+                let grpc = rerun::sink::GrpcSink::new(check_url(url)?);
+                let file = rerun::sink::FileSink::new(path).map_err(|e| file_error(path, e.to_string()))?;
+                let rec = builder.set_sinks((file, grpc)).map_err(|e| RerunLogError::Start { reason: e.to_string() })?;
+                (rec, format!("{} and {url}", path.display()))
+            }
+        };
+        if let Some(url) = url.as_deref() {
+            // The gRPC sink retries forever and, once its queue is full, blocks the logging calls:
+            // without a viewer the run would hang. An empty flush fails within the sink's connect
+            // timeout (5 s) when nobody listens, so check before any work is done.
+            if let Err(e) = rec.flush_with_timeout(GRPC_FLUSH_TIMEOUT) {
+                return Err(RerunLogError::NoViewer { url: url.to_string(), reason: e.to_string() }.into());
+            }
+        }
+        let enabled = rec.is_enabled();
+        Ok(Logger {
+            rec,
+            enabled,
+            rrd: rrd.map(Path::to_owned),
+            live: url.is_some(),
+            target,
+            next_step_base: 0,
+            first_error: OnceCell::new(),
+        })
+    }
+
+    /// A logger into memory, for tests: read the messages back from the storage.
+    pub fn memory(app_id: &str) -> (Logger, MemorySinkStorage) {
+        match RecordingStreamBuilder::new(application_id(app_id)).memory() {
+            Ok((rec, storage)) => {
+                let enabled = rec.is_enabled();
+                (
+                    Logger {
+                        rec,
+                        enabled,
+                        rrd: None,
+                        live: false,
+                        target: "memory".into(),
+                        next_step_base: 0,
+                        first_error: OnceCell::new(),
+                    },
+                    storage,
+                )
+            }
+            Err(_) => {
+                // Building a memory sink cannot fail short of thread exhaustion; fall back to a
+                // disabled stream whose storage simply stays empty.
+                let rec = RecordingStream::disabled();
+                let storage = rec.memory();
+                (Logger::disabled(), storage)
+            }
+        }
+    }
+
+    /// Whether anything is recorded.
+    pub fn is_enabled(&self) -> bool {
+        self.enabled
+    }
+
+    /// Keeps the first logging error for `finish`; logging goes on regardless.
+    fn check(&self, result: rerun::RecordingStreamResult<()>) {
+        if let Err(e) = result {
+            let _ = self.first_error.set(e.to_string());
+        }
+    }
+
+    /// Logs every model (static): its mesh with baked curvature colours, its table sites, an info
+    /// document; then sends a layout with one 3D view per model.
+    pub fn log_models(&mut self, models: &[Model]) {
+        if !self.enabled {
+            return;
+        }
+        self.rec.set_time_sequence("touch", 0);
+        self.rec.set_time_sequence("step", 0);
+        for model in models {
+            self.log_model(model);
+        }
+        self.send_blueprint(models);
+    }
+
+    fn log_model(&self, model: &Model) {
+        let rec = &self.rec;
+        let name = model.name.as_str();
+        let entries = &model.table.entries;
+        let scale = curvature_scale(entries.iter().map(|e| 0.5 * (e.k1 + e.k2)));
+        let entry_colors: Vec<[u8; 3]> = entries.iter().map(|e| diverging_color(0.5 * (e.k1 + e.k2) / scale)).collect();
+        let (vertices, triangles, normals) = surface_mesh(model);
+        let grid = NearestGrid::new(entries.iter().map(|e| e.point).collect());
+        let vertex_colors: Vec<[u8; 3]> = match &grid {
+            Some(g) => vertices.iter().map(|p| entry_colors[g.nearest(p)]).collect(),
+            None => vec![[200, 200, 200]; vertices.len()],
+        };
+        let mesh = rerun::Mesh3D::new(vertices.iter().map(p3))
+            .with_triangle_indices(triangles.iter().copied())
+            .with_vertex_normals(normals.iter().map(v3))
+            .with_vertex_colors(vertex_colors);
+        self.check(rec.log_static(entity_path!("models", name, "mesh"), &mesh));
+        let table = rerun::Points3D::new(entries.iter().map(|e| p3(&e.point)))
+            .with_colors(entry_colors)
+            .with_radii([rerun::Radius::new_ui_points(2.0)])
+            .with_labels(entries.iter().map(|e| format!("k1 = {:.5}, k2 = {:.5}", e.k1, e.k2)));
+        self.check(rec.log_static(entity_path!("models", name, "table"), &table));
+        let mut info = format!(
+            "# {name}\n\n- kind: {}\n- file: `{}`\n- table: {} entries, {:.3} s{}\n- colour: mean curvature, blue −{scale:.4} … white 0 … red +{scale:.4} mm⁻¹\n",
+            model.kind(),
+            model.path.display(),
+            entries.len(),
+            model.table_secs,
+            if model.table_from_cache { " (from cache)" } else { "" },
+        );
+        if !model.warnings.is_empty() {
+            info += "\n## Warnings\n\n";
+            for w in &model.warnings {
+                info += &format!("- {w}\n");
+                self.check(rec.log("log", &rerun::TextLog::new(format!("{name}: {w}")).with_level(rerun::TextLogLevel::WARN)));
+            }
+        }
+        self.check(rec.log_static(entity_path!("models", name, "info"), &rerun::TextDocument::from_markdown(info)));
+    }
+
+    fn send_blueprint(&self, models: &[Model]) {
+        let model_views: Vec<rerun::blueprint::ContainerLike> =
+            models.iter().map(|m| Spatial3DView::new(m.name.clone()).with_origin(entity_path!("models", m.name.as_str())).into()).collect();
+        let left = Vertical::new([
+            Spatial3DView::new("touch (data frame)").with_origin("touch").into(),
+            TextDocumentView::new("ranking").with_origin("ranking").into(),
+        ]);
+        let right = Vertical::new([Tabs::new(model_views).into(), TimeSeriesView::new("search error ε, mm").with_origin("models").into()])
+            .with_row_shares([3.0, 1.0]);
+        let root = Horizontal::new([left.into(), right.into()]).with_column_shares([1.0, 2.0]);
+        self.check(Blueprint::new(root).send(&self.rec, BlueprintActivation { make_active: true, make_default: true }));
+    }
+
+    /// Logs one recognition of touch number `touch_index`: the touch in the data frame, then per
+    /// model the candidates, every step of every local search, the final registration and the
+    /// timings, and the ranking.
+    pub fn log_recognition(&mut self, touch_index: usize, touch: &Touch, models: &[Model], r: &Recognition) {
+        if !self.enabled {
+            return;
+        }
+        let longest = r.models.iter().flat_map(|m| m.searches.iter()).map(|s| s.steps.len() as i64).max().unwrap_or(1).max(1);
+        let base = self.next_step_base;
+        self.next_step_base = base + longest + 1;
+        let rec = &self.rec;
+        rec.set_time_sequence("touch", touch_index as i64);
+        rec.set_time_sequence("step", base);
+        self.check(rec.log("touch", &rerun::Clear::recursive()));
+        for m in &r.models {
+            for part in ["candidates", "search", "registered", "contact"] {
+                self.check(rec.log(entity_path!("models", m.name.as_str(), part), &rerun::Clear::recursive()));
+            }
+        }
+        self.log_touch(touch, r.estimates.first());
+        for m in &r.models {
+            self.log_candidates(m);
+            for s in &m.searches {
+                self.log_search(&m.name, s, touch, base);
+            }
+        }
+        let rec = &self.rec;
+        rec.set_time_sequence("step", base + longest - 1);
+        for m in &r.models {
+            let model = models.iter().find(|x| x.name == m.name);
+            self.log_result(m, model, touch);
+        }
+        self.check(rec.log("ranking", &rerun::TextDocument::from_markdown(ranking_markdown(touch_index, r))));
+        let line = match (&r.recognized, r.best()) {
+            (Some(name), Some(b)) => format!(
+                "touch {touch_index}: recognized {name}, error {:.4} mm{}, {:.3} s",
+                b.error,
+                r.margin().map_or(String::new(), |x| format!(", runner-up ×{x:.2}")),
+                r.seconds
+            ),
+            _ => format!("touch {touch_index}: no model registered ({:.3} s)", r.seconds),
+        };
+        self.check(rec.log("log", &rerun::TextLog::new(line).with_level(rerun::TextLogLevel::INFO)));
+    }
+
+    fn log_touch(&self, touch: &Touch, estimate: Option<&ContactEstimate>) {
+        let rec = &self.rec;
+        for (i, curve) in touch.curves.iter().enumerate() {
+            let path = entity_path!("touch", "curves", i);
+            let pts: Vec<[f32; 3]> = curve.iter().map(p3).collect();
+            self.check(rec.log(
+                path.clone(),
+                &rerun::LineStrips3D::new([pts.clone()]).with_colors([CURVE_COLORS[i]]).with_radii([rerun::Radius::new_ui_points(1.0)]),
+            ));
+            self.check(
+                rec.log(path, &rerun::Points3D::new(pts).with_colors([CURVE_COLORS[i]]).with_radii([rerun::Radius::new_ui_points(2.5)])),
+            );
+        }
+        let contact = estimate.map_or_else(|| touch.contact_point(), |e| e.contact);
+        self.check(
+            rec.log(
+                "touch/contact",
+                &rerun::Points3D::new([p3(&contact)])
+                    .with_colors([[255, 255, 255]])
+                    .with_radii([rerun::Radius::new_ui_points(5.0)])
+                    .with_labels(["contact"]),
+            ),
+        );
+        let Some(e) = estimate else { return };
+        let reach = touch.curves.iter().flatten().map(|q| (q - contact).norm()).fold(0.0f64, f64::max);
+        let len = (0.5 * reach).max(1e-3) as f32;
+        let arrows = rerun::Arrows3D::from_vectors([e.normal, e.dir1, e.dir2].map(|v| v3(&v).map(|x| x * len)))
+            .with_origins([p3(&contact); 3])
+            .with_colors([[80, 80, 255], [255, 80, 80], [80, 200, 80]])
+            .with_labels(["n".to_string(), format!("u1 (k1 = {:.5})", e.k1), format!("u2 (k2 = {:.5})", e.k2)]);
+        self.check(rec.log("touch/frame", &arrows));
+        let mut doc = format!(
+            "# Estimate at the contact\n\n- k1 = {:.6} mm⁻¹, k2 = {:.6} mm⁻¹, σ = {:.6} mm⁻¹\n- contact (data frame) = [{:.4}, {:.4}, {:.4}] mm\n\n| curve | normal curvature mm⁻¹ | σ mm⁻¹ | residual RMS mm |\n|---|---|---|---|\n",
+            e.k1, e.k2, e.curvature_sigma, contact.x, contact.y, contact.z
+        );
+        for (i, f) in e.fits.iter().enumerate() {
+            doc += &format!("| {i} | {:.6} | {:.6} | {:.5} |\n", f.normal_curvature, f.curvature_sigma, f.residual_rms);
+        }
+        self.check(rec.log("touch/estimate", &rerun::TextDocument::from_markdown(doc)));
+    }
+
+    fn log_candidates(&self, m: &ModelResult) {
+        if m.candidates.is_empty() {
+            return;
+        }
+        let pts = rerun::Points3D::new(m.candidates.iter().map(|c| p3(&c.point_model)))
+            .with_colors(m.candidates.iter().map(|c| if c.side == 0 { [255, 170, 0] } else { [190, 90, 255] }))
+            .with_radii([rerun::Radius::new_ui_points(4.0)])
+            .with_labels(
+                m.candidates.iter().enumerate().map(|(rank, c)| format!("#{rank} Δk = {:.5} side {}", c.curvature_distance, c.side)),
+            );
+        self.check(self.rec.log(entity_path!("models", m.name.as_str(), "candidates"), &pts));
+    }
+
+    fn log_search(&self, name: &str, s: &SearchTrace, touch: &Touch, base: i64) {
+        let rec = &self.rec;
+        let rank = s.candidate_rank;
+        let current = entity_path!("models", name, "search", rank, "current");
+        let path = entity_path!("models", name, "search", rank, "path");
+        let registered = entity_path!("models", name, "search", rank, "registered");
+        let error = entity_path!("models", name, "search", rank, "error");
+        let color = rank_color(rank);
+        let mut so_far: Vec<[f32; 3]> = Vec::with_capacity(s.steps.len());
+        for (i, step) in s.steps.iter().enumerate() {
+            rec.set_time_sequence("step", base + i as i64);
+            so_far.push(p3(&step.point_model));
+            let label = format!("#{rank} step {i} {:?} ε = {:.5} θ = {:.2}°", step.kind, step.error, step.theta.to_degrees());
+            self.check(
+                rec.log(
+                    current.clone(),
+                    &rerun::Points3D::new([p3(&step.point_model)])
+                        .with_colors([color])
+                        .with_radii([rerun::Radius::new_ui_points(6.0)])
+                        .with_labels([label]),
+                ),
+            );
+            self.check(rec.log(
+                path.clone(),
+                &rerun::LineStrips3D::new([so_far.clone()]).with_colors([color]).with_radii([rerun::Radius::new_ui_points(1.5)]),
+            ));
+            self.check(rec.log(registered.clone(), &registered_curves(touch, &step.model_from_data)));
+            self.check(rec.log(error.clone(), &rerun::Scalars::single(step.error)));
+        }
+    }
+
+    fn log_result(&self, m: &ModelResult, model: Option<&Model>, touch: &Touch) {
+        let rec = &self.rec;
+        let name = m.name.as_str();
+        if let Some(b) = m.best() {
+            self.check(rec.log(entity_path!("models", name, "registered"), &registered_curves(touch, &b.model_from_data)));
+            let contact = entity_path!("models", name, "contact");
+            self.check(
+                rec.log(
+                    contact.clone(),
+                    &rerun::Points3D::new([p3(&b.contact_model)])
+                        .with_colors([[255, 255, 255]])
+                        .with_radii([rerun::Radius::new_ui_points(7.0)])
+                        .with_labels([format!("{name}: ε = {:.5} mm", b.error)]),
+                ),
+            );
+            if let Some(md) = model
+                && let Some((_, n)) = md.closest_point(&b.contact_model)
+            {
+                let len = (0.1 * md.size_mm()).max(1e-3);
+                self.check(rec.log(
+                    contact,
+                    &rerun::Arrows3D::from_vectors([v3(&(n * len))]).with_origins([p3(&b.contact_model)]).with_colors([[80, 80, 255]]),
+                ));
+            }
+            self.check(rec.log(entity_path!("models", name, "error"), &rerun::Scalars::single(b.error)));
+        }
+        let status = status_text(m.status);
+        let best = m.best_search.and_then(|i| m.searches.get(i));
+        let doc = format!(
+            "# {name}\n\n| | |\n|---|---|\n| status | {status} |\n| candidates | {} |\n| searches | {} |\n| best search | {} |\n| distance queries | {} |\n| lookup | {:.4} s |\n| local searches | {:.4} s |\n",
+            m.candidates.len(),
+            m.searches.len(),
+            best.map_or("–".into(), |s| format!("#{} ({} steps)", s.candidate_rank, s.steps.len())),
+            m.evaluations(),
+            m.lookup_secs,
+            m.search_secs,
+        );
+        self.check(rec.log(entity_path!("models", name, "timing"), &rerun::TextDocument::from_markdown(doc)));
+    }
+
+    /// Flushes everything to its destination and closes the recording; fails when the file or the
+    /// viewer did not get the data.
+    pub fn finish(self) -> anyhow::Result<()> {
+        if !self.enabled {
+            return Ok(());
+        }
+        let write_error = |reason: String| RerunLogError::Write { target: self.target.clone(), reason };
+        let flushed = if self.live { self.rec.flush_with_timeout(GRPC_FLUSH_TIMEOUT) } else { self.rec.flush_blocking() };
+        flushed.map_err(|e| write_error(e.to_string()))?;
+        if let Some(reason) = self.first_error.get() {
+            return Err(write_error(format!("some data could not be logged: {reason}")).into());
+        }
+        let Logger { rec, rrd, .. } = self;
+        // Dropping the last handle shuts the pipeline down and lets the file sink write its footer.
+        drop(rec);
+        if let Some(path) = rrd {
+            match std::fs::metadata(&path) {
+                Ok(meta) if meta.len() > 0 => {}
+                Ok(_) => return Err(RerunLogError::Write { target: path.display().to_string(), reason: "the file is empty".into() }.into()),
+                Err(e) => return Err(RerunLogError::Write { target: path.display().to_string(), reason: e.to_string() }.into()),
+            }
+        }
+        Ok(())
+    }
+}
+
+/// A Rerun application id from any text: characters Rerun does not allow become `-`.
+fn application_id(app_id: &str) -> rerun::ApplicationId {
+    let clean: String = app_id.trim().chars().map(|c| if c.is_ascii_alphanumeric() || c == '_' || c == '-' { c } else { '-' }).collect();
+    rerun::ApplicationId::try_new(clean).unwrap_or_else(|_| rerun::ApplicationId::from("tactus"))
+}
+
+/// Vertices, triangles and vertex normals of a surface.
+type SurfaceMesh = (Vec<Point3<f64>>, Vec<[u32; 3]>, Vec<Vector3<f64>>);
+
+/// The surface of a model as a triangle mesh: vertices, triangles and outward unit normals, model
+/// frame. Closed forms are tessellated over their domain.
+fn surface_mesh(model: &Model) -> SurfaceMesh {
+    match &model.geometry {
+        ModelGeometry::ClosedForm(spec) => {
+            let (nu, nv) = (spec.grid.0.clamp(16, 160), spec.grid.1.clamp(16, 160));
+            let (vertices, triangles) = tessellate(spec.surface.as_ref(), &spec.domain, nu, nv);
+            let normals = vertices.iter().map(|p| spec.surface.normal_at(p).unwrap_or_else(Vector3::z)).collect();
+            (vertices, triangles, normals)
+        }
+        ModelGeometry::Mesh(mesh) => {
+            let normals = (0..mesh.n_vertices())
+                .map(|i| mesh.vertex_normals().get(i).and_then(|n| n.try_normalize(1e-12)).unwrap_or_else(Vector3::z))
+                .collect();
+            (mesh.vertices().to_vec(), mesh.triangles().to_vec(), normals)
+        }
+    }
+}
+
+/// The three data curves mapped into the model frame by `model_from_data`, coloured per curve.
+fn registered_curves(touch: &Touch, model_from_data: &Isometry3<f64>) -> rerun::LineStrips3D {
+    rerun::LineStrips3D::new(touch.curves.iter().map(|c| c.iter().map(|q| p3(&(model_from_data * q))).collect::<Vec<_>>()))
+        .with_colors(CURVE_COLORS)
+        .with_radii([rerun::Radius::new_ui_points(1.5)])
+}
+
+/// The ranking of a recognition as a Markdown document.
+fn ranking_markdown(touch_index: usize, r: &Recognition) -> String {
+    let mut out = format!(
+        "# Touch {touch_index}: {}\n\n",
+        r.recognized.as_deref().map_or("no model registered".to_string(), |n| format!("recognized **{n}**"))
+    );
+    if let Some(e) = r.estimates.first() {
+        out += &format!("k1 = {:.5} mm⁻¹, k2 = {:.5} mm⁻¹, σ = {:.5} mm⁻¹; {:.3} s\n\n", e.k1, e.k2, e.curvature_sigma, r.seconds);
+    }
+    out += "| rank | model | status | error mm | candidates | searches | distance queries | search s |\n|---:|---|---|---:|---:|---:|---:|---:|\n";
+    for (i, m) in r.models.iter().enumerate() {
+        let err = m
+            .error()
+            .map_or_else(|| if m.status == ModelStatus::NoCandidates { "NC".to_string() } else { "–".to_string() }, |e| format!("{e:.5}"));
+        out += &format!(
+            "| {} | {} | {} | {err} | {} | {} | {} | {:.4} |\n",
+            i + 1,
+            m.name,
+            status_text(m.status),
+            m.candidates.len(),
+            m.searches.len(),
+            m.evaluations(),
+            m.search_secs
+        );
+    }
+    if let Some(x) = r.margin() {
+        out += &format!("\nrunner-up / winner error ratio: {x:.3}\n");
+    }
+    out
+}
+
+fn status_text(status: ModelStatus) -> &'static str {
+    match status {
+        ModelStatus::Ok => "ok",
+        ModelStatus::NoCandidates => "no candidates",
+        ModelStatus::Cancelled => "cancelled",
+    }
+}
+
+/// A colour per candidate rank (a 10-colour categorical palette, repeating).
+fn rank_color(rank: usize) -> [u8; 3] {
+    const PALETTE: [[u8; 3]; 10] = [
+        [31, 119, 180],
+        [255, 127, 14],
+        [44, 160, 44],
+        [214, 39, 40],
+        [148, 103, 189],
+        [140, 86, 75],
+        [227, 119, 194],
+        [127, 127, 127],
+        [188, 189, 34],
+        [23, 190, 207],
+    ];
+    PALETTE[rank % PALETTE.len()]
+}
+
+fn p3(p: &Point3<f64>) -> [f32; 3] {
+    [p.x as f32, p.y as f32, p.z as f32]
+}
+
+fn v3(v: &Vector3<f64>) -> [f32; 3] {
+    [v.x as f32, v.y as f32, v.z as f32]
+}
+
+/// The saturation of the curvature colours: the 95th percentile of `|H|`, or 1 when all vanish.
+pub fn curvature_scale(values: impl Iterator<Item = f64>) -> f64 {
+    let mut a: Vec<f64> = values.filter(|x| x.is_finite()).map(f64::abs).collect();
+    if a.is_empty() {
+        return 1.0;
+    }
+    a.sort_by(f64::total_cmp);
+    let s = a[((a.len() - 1) as f64 * 0.95).round() as usize];
+    if s > 1e-12 { s } else { 1.0 }
+}
+
+/// A cool-warm diverging colormap (after Moreland 2009): `t = −1` blue, `0` light grey, `+1` red;
+/// `t` is clamped to `[−1, 1]`, NaN maps to the middle.
+pub fn diverging_color(t: f64) -> [u8; 3] {
+    const STOPS: [[f64; 3]; 5] =
+        [[59.0, 76.0, 192.0], [124.0, 159.0, 249.0], [221.0, 221.0, 221.0], [244.0, 154.0, 123.0], [180.0, 4.0, 38.0]];
+    let t = if t.is_nan() { 0.0 } else { t.clamp(-1.0, 1.0) };
+    let x = (t + 1.0) * 2.0; // 0..4
+    let i = (x.floor() as usize).min(3);
+    let f = x - i as f64;
+    let (a, b) = (STOPS[i], STOPS[i + 1]);
+    [0, 1, 2].map(|k| (a[k] + (b[k] - a[k]) * f).round().clamp(0.0, 255.0) as u8)
+}
+
+/// Nearest-point queries on a fixed point set by a uniform grid of buckets.
+struct NearestGrid {
+    points: Vec<Point3<f64>>,
+    origin: Point3<f64>,
+    cell: f64,
+    /// Cells spanned by the points' bounding box along each axis.
+    extent: [i64; 3],
+    buckets: HashMap<[i64; 3], Vec<usize>>,
+}
+
+impl NearestGrid {
+    /// A grid over `points` (`None` when there are none or none is finite).
+    fn new(points: Vec<Point3<f64>>) -> Option<NearestGrid> {
+        let finite: Vec<&Point3<f64>> = points.iter().filter(|p| p.coords.iter().all(|x| x.is_finite())).collect();
+        let first = finite.first()?;
+        let (mut lo, mut hi) = (first.coords, first.coords);
+        for p in &finite {
+            lo = lo.inf(&p.coords);
+            hi = hi.sup(&p.coords);
+        }
+        // Points on a surface: spacing ≈ diagonal / √n; two spacings per cell.
+        let diagonal = (hi - lo).norm();
+        let cell = (2.0 * diagonal / (finite.len() as f64).sqrt()).max(1e-9);
+        let origin = Point3::from(lo);
+        let mut grid = NearestGrid { points: Vec::new(), origin, cell, extent: [0; 3], buckets: HashMap::new() };
+        grid.extent = grid.key(&Point3::from(hi));
+        for (i, p) in points.iter().enumerate() {
+            if p.coords.iter().all(|x| x.is_finite()) {
+                grid.buckets.entry(grid.key(p)).or_default().push(i);
+            }
+        }
+        grid.points = points;
+        Some(grid)
+    }
+
+    fn key(&self, p: &Point3<f64>) -> [i64; 3] {
+        let d = (p - self.origin) / self.cell;
+        [d.x, d.y, d.z].map(|x| x.floor().clamp(-1e9, 1e9) as i64)
+    }
+
+    /// Index of the point closest to `q`.
+    fn nearest(&self, q: &Point3<f64>) -> usize {
+        let k = self.key(q);
+        // Beyond this shell radius every bucket has been visited.
+        let r_max = (0..3).map(|a| (k[a]).abs().max((k[a] - self.extent[a]).abs())).max().unwrap_or(0) + 1;
+        let mut best = (f64::INFINITY, 0usize);
+        for r in 0..=r_max {
+            for dx in -r..=r {
+                for dy in -r..=r {
+                    for dz in -r..=r {
+                        if dx.abs().max(dy.abs()).max(dz.abs()) != r {
+                            continue;
+                        }
+                        if let Some(bucket) = self.buckets.get(&[k[0] + dx, k[1] + dy, k[2] + dz]) {
+                            for &i in bucket {
+                                let d = (self.points[i] - q).norm_squared();
+                                if d < best.0 {
+                                    best = (d, i);
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+            // Unvisited buckets lie at least r cells away from q's cell, i.e. ≥ r·cell from q.
+            let reach = r as f64 * self.cell;
+            if best.0.is_finite() && best.0 <= reach * reach {
+                break;
+            }
+        }
+        best.1
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+
+    #[test]
+    fn diverging_map_has_blue_grey_red_ends_and_is_symmetric_in_shape() {
+        assert_eq!(diverging_color(-1.0), [59, 76, 192]);
+        assert_eq!(diverging_color(0.0), [221, 221, 221]);
+        assert_eq!(diverging_color(1.0), [180, 4, 38]);
+        assert_eq!(diverging_color(-7.0), diverging_color(-1.0));
+        assert_eq!(diverging_color(f64::NAN), [221, 221, 221]);
+        // Halfway between stops 2 and 3.
+        assert_eq!(diverging_color(0.25), [233, 188, 172]);
+        let red = diverging_color(0.75);
+        assert!(red[0] > red[2]);
+        let blue = diverging_color(-0.75);
+        assert!(blue[2] > blue[0]);
+    }
+
+    #[test]
+    fn curvature_scale_is_the_95th_percentile_of_magnitudes() {
+        let values: Vec<f64> = (0..=100).map(|i| if i % 2 == 0 { i as f64 } else { -(i as f64) }).collect();
+        assert_eq!(curvature_scale(values.into_iter()), 95.0);
+        assert_eq!(curvature_scale([0.0, 0.0].into_iter()), 1.0);
+        assert_eq!(curvature_scale(std::iter::empty()), 1.0);
+    }
+
+    #[test]
+    fn nearest_grid_agrees_with_brute_force_on_a_sphere() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        let points: Vec<Point3<f64>> = (0..2000)
+            .map(|_| {
+                let v = Vector3::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0));
+                Point3::from(v.try_normalize(1e-9).unwrap_or_else(Vector3::z) * 30.0)
+            })
+            .collect();
+        let grid = NearestGrid::new(points.clone()).unwrap();
+        for _ in 0..300 {
+            let q = Point3::new(rng.random_range(-45.0..45.0), rng.random_range(-45.0..45.0), rng.random_range(-45.0..45.0));
+            let brute =
+                (0..points.len()).min_by(|&a, &b| (points[a] - q).norm_squared().total_cmp(&(points[b] - q).norm_squared())).unwrap();
+            let got = grid.nearest(&q);
+            assert_eq!((points[got] - q).norm(), (points[brute] - q).norm());
+        }
+        // Far outside the bounding box too.
+        let far = Point3::new(500.0, -300.0, 20.0);
+        let brute =
+            (0..points.len()).min_by(|&a, &b| (points[a] - far).norm_squared().total_cmp(&(points[b] - far).norm_squared())).unwrap();
+        assert_eq!(grid.nearest(&far), brute);
+    }
+
+    #[test]
+    fn disabled_logger_is_a_no_op() {
+        let mut logger = Logger::disabled();
+        assert!(!logger.is_enabled());
+        logger.log_models(&[]);
+        assert!(logger.finish().is_ok());
+        let none = Logger::from_args(None, None, "tactus-test").unwrap();
+        assert!(!none.is_enabled());
+    }
+
+    #[test]
+    fn an_unwritable_rrd_path_is_an_error_naming_the_file() {
+        let path = Path::new("/nonexistent-tactus-dir/sub/out.rrd");
+        let err = Logger::from_args(Some(path), None, "tactus-test").err().map(|e| e.to_string()).unwrap_or_default();
+        assert!(err.contains("/nonexistent-tactus-dir/sub/out.rrd"), "{err}");
+    }
+
+    #[test]
+    fn a_bad_viewer_address_is_an_error() {
+        let err = Logger::from_args(None, Some("not a url"), "tactus-test").err().map(|e| e.to_string()).unwrap_or_default();
+        assert!(err.contains("not a url"), "{err}");
+    }
+}
