@@ -1,0 +1,160 @@
+//! Bad input never panics: each malformed touch, model or mesh file exits with code 2 and one
+//! line that names the file and the problem.
+
+use crate::support::{scratch, stderr, tactus, write};
+
+fn good_touch_json() -> String {
+    // Three straight-ish curves crossing at the origin, 7 points each.
+    let curve = |dx: f64, dy: f64| -> String {
+        let pts: Vec<String> = (-3..=3).map(|i| format!("[{}, {}, {}]", dx * i as f64, dy * i as f64, 0.01 * (i * i) as f64)).collect();
+        format!("[{}]", pts.join(", "))
+    };
+    format!(
+        r#"{{"format": "tactus.touch.v1", "units": "mm", "curves": [{}, {}, {}]}}"#,
+        curve(1.0, 0.0),
+        curve(0.5, 0.866),
+        curve(-0.5, 0.866)
+    )
+}
+
+/// Runs `tactus estimate` on a touch text and returns (exit code, stderr).
+fn estimate(name: &str, text: &str) -> (i32, String) {
+    let dir = scratch(&format!("bad-touch-{name}"));
+    let p = write(&dir, name, text);
+    let o = tactus(&["estimate", "--touch", p.to_str().unwrap()]);
+    (o.status.code().unwrap_or(-1), stderr(&o))
+}
+
+fn assert_rejected(name: &str, text: &str, needle: &str) {
+    let (code, err) = estimate(name, text);
+    assert_eq!(code, 2, "{name}: exit code {code}, stderr: {err}");
+    let lines: Vec<&str> = err.lines().filter(|l| !l.trim().is_empty()).collect();
+    assert_eq!(lines.len(), 1, "{name}: expected one line, got {err:?}");
+    assert!(lines[0].contains(name), "{name}: the message does not name the file: {}", lines[0]);
+    assert!(lines[0].contains(needle), "{name}: expected `{needle}` in: {}", lines[0]);
+    assert!(!err.contains("panicked"), "{name}: panic: {err}");
+}
+
+#[test]
+fn a_well_formed_touch_is_accepted() {
+    let (code, err) = estimate("good.json", &good_touch_json());
+    assert_eq!(code, 0, "{err}");
+}
+
+#[test]
+fn a_touch_with_two_curves_is_rejected() {
+    let text = good_touch_json();
+    let two = text.replacen("]], [[", "]]]] [[", 1);
+    let _ = two;
+    let v: serde_json::Value = serde_json::from_str(&text).unwrap();
+    let mut v2 = v.clone();
+    v2["curves"].as_array_mut().unwrap().pop();
+    assert_rejected("two-curves.json", &v2.to_string(), "exactly 3 curves, this one has 2");
+}
+
+#[test]
+fn a_touch_with_nan_is_rejected() {
+    let text = good_touch_json().replacen("[0, 0, 0]", "[NaN, 0, 0]", 1);
+    assert_rejected("nan.json", &text, "not valid JSON");
+    let v: serde_json::Value = serde_json::from_str(&good_touch_json()).unwrap();
+    let mut v2 = v.clone();
+    v2["curves"][1][4][2] = serde_json::Value::String("NaN".into());
+    assert_rejected("nan-string.json", &v2.to_string(), "curve 1, point 4: coordinate 2 is not a finite number");
+}
+
+#[test]
+fn a_curve_of_two_points_is_rejected() {
+    let mut v: serde_json::Value = serde_json::from_str(&good_touch_json()).unwrap();
+    v["curves"][2] = serde_json::json!([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]]);
+    assert_rejected("two-points.json", &v.to_string(), "curve 2 has 2 points");
+}
+
+#[test]
+fn curves_that_do_not_cross_are_rejected() {
+    let mut v: serde_json::Value = serde_json::from_str(&good_touch_json()).unwrap();
+    for p in v["curves"][1].as_array_mut().unwrap() {
+        p[2] = serde_json::json!(p[2].as_f64().unwrap() + 50.0);
+    }
+    assert_rejected("apart.json", &v.to_string(), "the curves do not cross");
+}
+
+#[test]
+fn a_truncated_touch_is_rejected() {
+    let text = good_touch_json();
+    assert_rejected("truncated.json", &text[..text.len() / 2], "not valid JSON");
+    assert_rejected("empty.json", "", "not valid JSON");
+}
+
+#[test]
+fn a_touch_of_another_format_is_rejected() {
+    let text = good_touch_json().replace("tactus.touch.v1", "tactus.touch.v9");
+    assert_rejected("v9.json", &text, "expected `tactus.touch.v1`");
+}
+
+fn model_rejected(name: &str, text: &str, needle: &str) {
+    let dir = scratch(&format!("bad-model-{name}"));
+    let m = write(&dir, name, text);
+    let t = write(&dir, "touch.json", &good_touch_json());
+    let o = tactus(&["recognize", "--models", m.to_str().unwrap(), "--touch", t.to_str().unwrap()]);
+    let err = stderr(&o);
+    assert_eq!(o.status.code(), Some(2), "{name}: {err}");
+    let lines: Vec<&str> = err.lines().filter(|l| !l.trim().is_empty()).collect();
+    assert_eq!(lines.len(), 1, "{name}: expected one line, got {err:?}");
+    assert!(lines[0].contains(name) && lines[0].contains(needle), "{name}: expected `{needle}` in: {}", lines[0]);
+}
+
+#[test]
+fn a_model_of_unknown_family_is_rejected() {
+    model_rejected("blob.toml", "family = \"blob\"\n", "unknown family `blob`");
+}
+
+#[test]
+fn a_model_missing_a_parameter_is_rejected() {
+    model_rejected("ell.toml", "family = \"ellipsoid\"\na = 1.0\nb = 2.0\n", "needs parameter `c`");
+}
+
+#[test]
+fn a_model_with_broken_toml_is_rejected() {
+    model_rejected("broken.toml", "family = \"sphere\nradius = 3\n", "not valid TOML");
+}
+
+#[test]
+fn a_model_with_a_negative_radius_is_rejected() {
+    model_rejected("neg.toml", "family = \"sphere\"\nradius = -3\n", "must be positive");
+}
+
+#[test]
+fn csv_import_builds_a_touch_and_rejects_bad_rows() {
+    let dir = scratch("csv");
+    let v: serde_json::Value = serde_json::from_str(&good_touch_json()).unwrap();
+    let mut paths = Vec::new();
+    for c in 0..3 {
+        let rows: Vec<String> = v["curves"][c].as_array().unwrap().iter().map(|p| format!("{},{},{}", p[0], p[1], p[2])).collect();
+        paths.push(write(&dir, &format!("c{c}.csv"), &format!("x,y,z\n{}\n", rows.join("\n"))));
+    }
+    let out = dir.join("touch.json");
+    let o = tactus(&[
+        "touch",
+        "import",
+        paths[0].to_str().unwrap(),
+        paths[1].to_str().unwrap(),
+        paths[2].to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let t = tactus::touch::Touch::read(&out).unwrap();
+    assert_eq!(t.n_points(), 21);
+    let bad = write(&dir, "bad.csv", "1,2,3\n4,5\n");
+    let o = tactus(&[
+        "touch",
+        "import",
+        paths[0].to_str().unwrap(),
+        bad.to_str().unwrap(),
+        paths[2].to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("bad.csv: line 2: expected 3 numbers"), "{}", stderr(&o));
+}

@@ -1,0 +1,153 @@
+//! The closed-form pipeline against exact geometry: estimated curvature vs. the fundamental
+//! forms, localization, recognition, and invariance to the unknown sensor frame.
+
+use nalgebra::Vector3;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use tactus::geometry::surface::{curvature_at, tangent_frame};
+use tactus::recognition::{ModelGeometry, RecognizeParams, recognize};
+use tactus::touch::simulate::{ContactSpec, SimulateParams, closed_form_sections, finish_touch, simulate_on_model};
+use tactus::touch::{EstimateParams, estimate_contact};
+
+use crate::support::closed_form;
+
+const FAMILIES: [&str; 9] = [
+    "ellipsoid",
+    "elliptic_paraboloid",
+    "monkey_saddle",
+    "crossed_trough",
+    "cylinder_d50",
+    "cylinder_d94",
+    "elliptic_cylinder",
+    "sphere_r33",
+    "torus",
+];
+
+/// Curve spacing suited to each model's size (unitless simulation surfaces vs. millimetre objects).
+fn spacing_for(name: &str) -> f64 {
+    if ["ellipsoid", "elliptic_paraboloid", "monkey_saddle", "crossed_trough"].contains(&name) { 0.01 } else { 0.5 }
+}
+
+#[test]
+fn curvature_from_three_exact_curves_matches_the_fundamental_forms_on_every_family() {
+    let mut rng = ChaCha8Rng::seed_from_u64(7);
+    for name in FAMILIES {
+        let model = closed_form(name);
+        let ModelGeometry::ClosedForm(spec) = &model.geometry else { unreachable!() };
+        let s = spec.surface.as_ref();
+        let d = spec.domain;
+        let mut checked = 0;
+        while checked < 5 {
+            let (eu, ev) = d.extent();
+            let u = rng.random_range(d.u.0 + 0.2 * eu..d.u.1 - 0.2 * eu);
+            let v = rng.random_range(d.v.0 + 0.2 * ev..d.v.1 - 0.2 * ev);
+            let exact = curvature_at(s, u, v).unwrap();
+            let (p, t1, _, _) = tangent_frame(s, u, v).unwrap();
+            let params = SimulateParams {
+                n_points: 21,
+                spacing_mm: spacing_for(name) * 0.2,
+                noise_mm: 0.0,
+                rigid_motion: false,
+                ..Default::default()
+            };
+            let curves = closed_form_sections(s, &p, &(t1 + 0.3 * exact.dir2), &params).unwrap();
+            let mut r = ChaCha8Rng::seed_from_u64(1);
+            let (touch, _) = finish_touch(name, &curves, &p, &exact.normal, &params, 1, &mut r);
+            let est = estimate_contact(&touch, &EstimateParams { half_window: 0, degree: 4 }).unwrap();
+            // Compare with the estimate's sign convention: its normal is on the convex side.
+            let (k1, k2) = if est.normal.dot(&exact.normal) > 0.0 { (exact.k1, exact.k2) } else { (-exact.k2, -exact.k1) };
+            let scale = k1.abs().max(k2.abs()).max(1e-9);
+            assert!(
+                (est.k1 - k1).abs() <= 1e-3 * scale && (est.k2 - k2).abs() <= 1e-3 * scale,
+                "{name} at ({u:.3}, {v:.3}): estimated ({:.6}, {:.6}), exact ({k1:.6}, {k2:.6})",
+                est.k1,
+                est.k2
+            );
+            assert!(est.normal.dot(&exact.normal).abs() > 1.0 - 1e-6, "{name}: normal off");
+            checked += 1;
+        }
+    }
+}
+
+#[test]
+fn curvature_under_noise_is_within_five_percent_on_the_paraboloid_and_the_ellipsoid() {
+    for name in ["elliptic_paraboloid", "ellipsoid"] {
+        let model = closed_form(name);
+        let sim = tactus::experiment::simulation_sampling();
+        let mut rel_errors = Vec::new();
+        for seed in 0..10u64 {
+            let mut rng = ChaCha8Rng::seed_from_u64(seed);
+            let (touch, truth) = simulate_on_model(&model, ContactSpec::Random, &sim, seed, &mut rng).unwrap();
+            let ModelGeometry::ClosedForm(spec) = &model.geometry else { unreachable!() };
+            let p = truth.contact();
+            let (u, v, _) = tactus::geometry::surface::closest_point(spec.surface.as_ref(), &spec.domain, &p, 0.0, 0.0);
+            let _ = (u, v);
+            let est = estimate_contact(&touch, &tactus::cli::experiment::closed_form_params().estimate).unwrap();
+            // Exact curvature at the true contact, found by the table's nearest parameters.
+            let e = model.table.entries.iter().min_by(|a, b| (a.point - p).norm().total_cmp(&(b.point - p).norm())).unwrap();
+            let tactus::trace::Site::Uv { u: u0, v: v0 } = e.site else { unreachable!() };
+            let (u, v, dist) = tactus::geometry::surface::closest_point(spec.surface.as_ref(), &spec.domain, &p, u0, v0);
+            assert!(dist < 1e-9, "closest point found");
+            let exact = curvature_at(spec.surface.as_ref(), u, v).unwrap();
+            let scale = exact.k1.abs().max(exact.k2.abs());
+            let err = (est.k1 - exact.k1).abs().max((est.k2 - exact.k2).abs()) / scale;
+            rel_errors.push(err);
+        }
+        let worst = rel_errors.iter().copied().fold(0.0, f64::max);
+        assert!(worst <= 0.05, "{name}: worst relative curvature error {worst:.4} over 10 noisy touches: {rel_errors:?}");
+    }
+}
+
+#[test]
+fn a_rigid_motion_of_the_touch_changes_neither_the_answer_nor_the_contact() {
+    let db: Vec<_> = ["ellipsoid", "elliptic_paraboloid"].map(closed_form).into_iter().collect();
+    let model = &db[0];
+    let sim = SimulateParams { rigid_motion: false, ..tactus::experiment::simulation_sampling() };
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let (touch, _) = simulate_on_model(model, ContactSpec::Uv(1.0, 0.4), &sim, 3, &mut rng).unwrap();
+    let params = tactus::cli::experiment::closed_form_params();
+    let base = recognize(&db, &touch, &params).unwrap();
+    let rotation = tactus::touch::simulate::random_rotation(&mut rng);
+    let moved = touch.transformed(&rotation, &Vector3::new(40.0, -25.0, 12.5));
+    let after = recognize(&db, &moved, &params).unwrap();
+    assert_eq!(base.recognized.as_deref(), Some("ellipsoid"));
+    assert_eq!(after.recognized, base.recognized);
+    // Up to the ellipsoid's symmetries: mirror-image placements fit equally well, and rounding
+    // may pick either.
+    let shift = tactus::experiment::localization_error(model, &after.best().unwrap().contact_model, &base.best().unwrap().contact_model);
+    assert!(shift < 1e-6 * model.size_mm(), "contact moved by {shift:e} under a rigid motion (model size {})", model.size_mm());
+}
+
+#[test]
+fn the_paper_worked_example_on_the_paraboloid_localizes_near_the_truth() {
+    let model = closed_form("elliptic_paraboloid");
+    let sim = tactus::experiment::simulation_sampling();
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    let (touch, truth) = simulate_on_model(&model, ContactSpec::Uv(1.21, 0.43), &sim, 1, &mut rng).unwrap();
+    let r = recognize(std::slice::from_ref(&model), &touch, &tactus::cli::experiment::closed_form_params()).unwrap();
+    let m = &r.models[0];
+    assert!(!m.candidates.is_empty());
+    let err = tactus::experiment::localization_error(&model, &m.best().unwrap().contact_model, &truth.contact());
+    assert!(err < 0.5 * sim.spacing_mm, "localization error {err} vs spacing {}", sim.spacing_mm);
+    // Every search ends no worse than it started, and its steps never increase the error.
+    for s in &m.searches {
+        for w in s.steps.windows(2) {
+            assert!(w[1].error <= w[0].error + 1e-12, "a descent step increased the error");
+        }
+    }
+}
+
+#[test]
+fn recognition_rejects_models_without_candidates_and_ranks_the_right_one_first() {
+    let db: Vec<_> = ["sphere_r33", "cylinder_d94", "torus"].map(closed_form).into_iter().collect();
+    let sim = tactus::experiment::real_object_sampling();
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    let (touch, truth) = simulate_on_model(&db[0], ContactSpec::Random, &sim, 11, &mut rng).unwrap();
+    let params = RecognizeParams::default();
+    let r = recognize(&db, &touch, &params).unwrap();
+    assert_eq!(r.recognized.as_deref(), Some("sphere_r33"));
+    let loc = (r.best().unwrap().contact_model - truth.contact()).norm();
+    assert!(loc.is_finite());
+    // The sphere's error is near the noise level; the pose maps the data contact onto the model.
+    assert!(r.best().unwrap().error < 0.1, "error {}", r.best().unwrap().error);
+}

@@ -1,0 +1,149 @@
+//! Triangle-mesh models: loading errors, the table cache, curvature output, and recognition over
+//! a database of bundled meshes.
+
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use tactus::recognition::model::load_models;
+use tactus::recognition::{RecognizeParams, TableParams, recognize};
+use tactus::touch::simulate::{ContactSpec, SimulateParams, simulate_on_model};
+
+use crate::support::{root, scratch, stderr, tactus, write};
+
+fn mesh_rejected(name: &str, bytes: &[u8], needle: &str) {
+    let dir = scratch(&format!("bad-mesh-{name}"));
+    let p = dir.join(name);
+    std::fs::write(&p, bytes).unwrap();
+    let o = tactus(&["curvature", "--mesh", p.to_str().unwrap(), "--out", dir.join("k.csv").to_str().unwrap()]);
+    let err = stderr(&o);
+    assert_eq!(o.status.code(), Some(2), "{name}: {err}");
+    assert!(err.contains(name), "{name}: message does not name the file: {err}");
+    assert!(err.to_lowercase().contains(&needle.to_lowercase()), "{name}: expected `{needle}` in {err}");
+    assert!(!err.contains("panicked"), "{name}: {err}");
+    assert!(!dir.join("k.csv").exists(), "{name}: an output was written for bad input");
+}
+
+const TETRA: &str = "v 0 0 0\nv 10 0 0\nv 0 10 0\nv 0 0 10\nf 1 3 2\nf 1 2 4\nf 1 4 3\nf 2 3 4\n";
+
+#[test]
+fn a_mesh_with_an_out_of_range_index_is_rejected_naming_the_line() {
+    mesh_rejected("bad-index.obj", TETRA.replace("f 2 3 4", "f 2 3 9").as_bytes(), "line 8");
+}
+
+#[test]
+fn a_mesh_with_nan_is_rejected() {
+    mesh_rejected("nan.obj", TETRA.replace("v 10 0 0", "v nan 0 0").as_bytes(), "non-finite");
+}
+
+#[test]
+fn empty_and_garbage_meshes_are_rejected() {
+    mesh_rejected("empty.obj", b"", "no faces");
+    mesh_rejected("only-vertices.obj", b"v 0 0 0\nv 1 0 0\n", "no faces");
+    let garbage: Vec<u8> = (0..4096u32).map(|i| (i.wrapping_mul(2_654_435_761) >> 13) as u8).collect();
+    mesh_rejected("garbage.obj", &garbage, "");
+}
+
+#[test]
+fn curvature_csv_has_one_row_per_vertex_with_all() {
+    let dir = scratch("curv");
+    let mesh = root()
+        .join("assets/meshes")
+        .read_dir()
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .map(|e| e.path())
+        .find(|p| p.extension().is_some_and(|e| e == "obj"))
+        .unwrap();
+    let out = dir.join("k.csv");
+    let o = tactus(&["curvature", "--mesh", mesh.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let text = std::fs::read_to_string(&out).unwrap();
+    let mut lines = text.lines();
+    assert_eq!(lines.next(), Some("vertex,k1,k2,nx,ny,nz"));
+    let rows: Vec<Vec<f64>> = lines.map(|l| l.split(',').map(|x| x.parse().unwrap()).collect()).collect();
+    assert!(rows.len() > 100, "only {} table vertices", rows.len());
+    for r in &rows {
+        assert_eq!(r.len(), 6);
+        assert!(r[1] >= r[2], "k1 < k2 in {r:?}");
+        assert!(((r[3] * r[3] + r[4] * r[4] + r[5] * r[5]).sqrt() - 1.0).abs() < 1e-4);
+    }
+}
+
+#[test]
+fn a_truncated_table_cache_is_rebuilt_with_a_warning() {
+    let dir = scratch("cache-trunc");
+    let cache = dir.join("cache");
+    std::fs::create_dir_all(&cache).unwrap();
+    // A small closed mesh: a tessellated sphere.
+    let model = tactus::recognition::Model::load(&root().join("assets/models/sphere_r33.toml"), &TableParams::default()).unwrap();
+    let tactus::recognition::ModelGeometry::ClosedForm(spec) = &model.geometry else { unreachable!() };
+    let (vs, ts) = tactus::geometry::tessellate::tessellate(spec.surface.as_ref(), &spec.domain, 90, 60);
+    let (mesh, _) = tactus::geometry::mesh::Mesh::from_triangles(vs, ts).unwrap();
+    let obj = dir.join("ball.obj");
+    mesh.write_obj(&obj).unwrap();
+    let run = || {
+        std::process::Command::new(env!("CARGO_BIN_EXE_tactus"))
+            .args(["tables", "--models", obj.to_str().unwrap()])
+            .env("TACTUS_CACHE_DIR", &cache)
+            .output()
+            .unwrap()
+    };
+    let first = run();
+    assert_eq!(first.status.code(), Some(0), "{}", stderr(&first));
+    assert!(String::from_utf8_lossy(&first.stdout).contains("built"));
+    let second = run();
+    assert!(String::from_utf8_lossy(&second.stdout).contains("cache"), "second run did not use the cache");
+    let file = std::fs::read_dir(&cache)
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .map(|e| e.path())
+        .find(|p| p.extension().is_some_and(|e| e == "table"))
+        .unwrap();
+    let bytes = std::fs::read(&file).unwrap();
+    std::fs::write(&file, &bytes[..bytes.len() / 2]).unwrap();
+    let third = run();
+    assert_eq!(third.status.code(), Some(0), "{}", stderr(&third));
+    assert!(stderr(&third).contains("rebuilt"), "no warning: {}", stderr(&third));
+    assert!(String::from_utf8_lossy(&third.stdout).contains("built"));
+    assert_eq!(std::fs::read(&file).unwrap().len(), bytes.len(), "the rebuilt cache differs in size");
+    let _ = write(&dir, "done", "");
+}
+
+#[test]
+fn a_touch_on_a_bundled_mesh_is_recognized_and_registered_at_least_as_well_as_the_truth() {
+    use tactus::recognition::superposition::{ClosedFormDistance, MeshDistance, Superposer};
+    let dir = root().join("assets/meshes");
+    let files: Vec<_> = ["hammer", "teddy_bear", "toy_turtle"].iter().map(|n| dir.join(format!("{n}.obj"))).collect();
+    let db = load_models(&files, &TableParams::default(), &|_| {}).unwrap();
+    let sim = SimulateParams::default();
+    for (i, m) in db.iter().enumerate() {
+        let mut rng = ChaCha8Rng::seed_from_u64(40 + i as u64);
+        let (touch, truth) = simulate_on_model(m, ContactSpec::Random, &sim, 40 + i as u64, &mut rng).unwrap();
+        let r = recognize(&db, &touch, &RecognizeParams::default()).unwrap();
+        assert_eq!(
+            r.recognized.as_deref(),
+            Some(m.name.as_str()),
+            "{:?}",
+            r.models.iter().map(|x| (&x.name, x.error())).collect::<Vec<_>>()
+        );
+        let best = r.best().unwrap();
+        // The registration fits at least as well as the true pose (up to noise): where the
+        // geometry pins the place down, that is the true place; where it does not (a surface
+        // of revolution), any place that fits as well is an honest answer.
+        let true_pose = tactus::app::viewport::truth_model_from_data(&truth);
+        for est in &r.estimates {
+            let mut sp = Superposer {
+                model: m,
+                estimate: est,
+                closed_form_distance: ClosedFormDistance::Taylor,
+                mesh_distance: MeshDistance::Local,
+                evaluations: 0,
+                uv_hint: (0.0, 0.0),
+            };
+            let e_true = tactus::recognition::search::pose_error(&mut sp, &true_pose);
+            assert!(best.error <= 1.05 * e_true + 0.005, "{}: registered error {} vs {} at the true pose", m.name, best.error, e_true);
+        }
+        let (on_surface, _) = m.closest_point(&best.contact_model).unwrap();
+        assert!((on_surface - best.contact_model).norm() < 1e-6, "the contact is on the surface");
+        assert!(best.error < 0.1, "{}: error {} above the noise level", m.name, best.error);
+    }
+}

@@ -1,0 +1,182 @@
+//! The workbench driven headless through egui_kittest (wgpu on Mesa's lavapipe): open a
+//! database, place a touch by clicking on the mesh, recognize, step through a search, save and
+//! reopen a session, and check what the viewport shows.
+
+use egui_kittest::kittest::Queryable;
+use tactus::app::TactusApp;
+use tactus::app::state::Workbench;
+use tactus::app::viewport::{REGISTERED_COLOR, Viewport, curves_in_model};
+
+use crate::support::{root, scratch};
+
+fn small_database() -> Vec<std::path::PathBuf> {
+    vec![root().join("assets/meshes/apple.obj"), root().join("assets/meshes/mug.obj")]
+}
+
+fn click(h: &mut egui_kittest::Harness<'_, TactusApp>, pos: egui::Pos2) {
+    h.event(egui::Event::PointerMoved(pos));
+    h.event(egui::Event::PointerButton { pos, button: egui::PointerButton::Primary, pressed: true, modifiers: Default::default() });
+    h.event(egui::Event::PointerButton { pos, button: egui::PointerButton::Primary, pressed: false, modifiers: Default::default() });
+    h.run_steps(2);
+}
+
+#[test]
+fn the_workbench_places_a_touch_recognizes_steps_and_round_trips_a_session() {
+    let mut app = TactusApp::new(small_database(), None).unwrap();
+    app.wb.wait_idle();
+    assert_eq!(app.wb.models.len(), 2, "{}", app.wb.status);
+    let mut h = tactus::app::harness(app, [1400, 860]);
+    h.run_steps(3);
+    // The viewport is the central panel: click in its middle, where the fitted model is.
+    let centre = egui::Pos2::new(700.0, 440.0);
+    click(&mut h, centre);
+    let touched = h.state().wb.truth.clone().expect("a click on the mesh places a touch");
+    assert_eq!(touched.model, h.state().wb.shown_model().unwrap().name);
+    assert_eq!(h.state().wb.touch.as_ref().unwrap().n_points(), 63);
+
+    h.get_by_label("Recognize").click();
+    h.run_steps(2);
+    assert!(h.state().wb.recognizing.is_some() || h.state().wb.recognition.is_some());
+    h.state_mut().wb.wait_idle();
+    h.run_steps(2);
+    let r = h.state().wb.recognition.clone().expect("recognition finished");
+    assert_eq!(r.models.len(), 2);
+    assert_eq!(
+        r.recognized.as_deref(),
+        Some(touched.model.as_str()),
+        "{:?}",
+        r.models.iter().map(|m| (&m.name, m.error())).collect::<Vec<_>>()
+    );
+
+    // Step-through: to the first step, then one forward.
+    h.get_by_label("|<").click();
+    h.run_steps(1);
+    assert_eq!(h.state().wb.step, 0);
+    h.get_by_label("Step >").click();
+    h.run_steps(1);
+    let n_steps = h.state().wb.current_search().unwrap().steps.len();
+    assert_eq!(h.state().wb.step, 1.min(n_steps - 1));
+    h.key_press(egui::Key::ArrowLeft);
+    h.run_steps(1);
+    assert_eq!(h.state().wb.step, 0);
+
+    // Save the session, reopen it in a fresh app.
+    let dir = scratch("session");
+    let path = dir.join("s.json");
+    h.state_mut().panels.session_path = path.display().to_string();
+    h.get_by_label("Save session").click();
+    h.run_steps(1);
+    assert!(path.exists(), "{}", h.state().wb.status);
+    let mut wb2 = Workbench::new(Vec::new());
+    wb2.open_session_blocking(&path).unwrap();
+    assert_eq!(wb2.models.len(), 2);
+    assert_eq!(wb2.touch, h.state().wb.touch);
+    assert_eq!(wb2.recognition.as_ref().unwrap().recognized, r.recognized);
+    assert_eq!(wb2.step, 0);
+    assert_eq!(wb2.shown_model().unwrap().name, h.state().wb.shown_model().unwrap().name);
+}
+
+#[test]
+fn a_corrupt_or_newer_session_is_refused_and_changes_nothing() {
+    let dir = scratch("bad-session");
+    let corrupt = dir.join("corrupt.json");
+    std::fs::write(&corrupt, "{\"format\": \"tactus.session\", \"version\": 1, \"models\": [").unwrap();
+    let newer = dir.join("newer.json");
+    std::fs::write(&newer, "{\"format\": \"tactus.session\", \"version\": 99}").unwrap();
+    let mut wb = Workbench::new(Vec::new());
+    let before = wb.to_session(&dir.join("x.json"));
+    let e1 = wb.open_session(&corrupt).unwrap_err().to_string();
+    assert!(e1.contains("corrupt.json") && e1.contains("not a tactus session"), "{e1}");
+    let e2 = wb.open_session(&newer).unwrap_err().to_string();
+    assert!(e2.contains("version 99 is newer"), "{e2}");
+    let after = wb.to_session(&dir.join("x.json"));
+    assert_eq!(serde_json::to_string(&before).unwrap(), serde_json::to_string(&after).unwrap());
+    assert_eq!(std::fs::read_to_string(&newer).unwrap(), "{\"format\": \"tactus.session\", \"version\": 99}");
+}
+
+#[test]
+fn the_viewport_draws_the_registered_curves_where_they_project() {
+    let mut wb = Workbench::new(vec![root().join("assets/meshes/apple.obj")]);
+    wb.wait_idle();
+    wb.seed = 3;
+    wb.place_random_touch().unwrap();
+    wb.start_recognition().unwrap();
+    wb.wait_idle();
+    wb.layers = tactus::app::state::Layers {
+        model: true,
+        table: false,
+        candidates: false,
+        touched: false,
+        registered: true,
+        path: false,
+        contact: false,
+        axes: false,
+    };
+    let mut vp = Viewport::default();
+    let size = [640, 480];
+    let (lo, hi) = vp.mesh_for(wb.shown_model().unwrap(), wb.colour_by).0.aabb().unwrap();
+    wb.camera.fit(lo, hi).unwrap();
+    let frame = vp.render_frame(&wb, size);
+    // Not blank: the model covers a good part of the frame.
+    let bg = tactus::app::viewport::BACKGROUND;
+    let covered = frame.color.iter().filter(|c| [c[0], c[1], c[2]] != bg).count();
+    assert!(covered > size[0] * size[1] / 20, "only {covered} pixels differ from the background");
+    // The registered curves' samples project onto pixels of the curve colour (when visible).
+    let step = wb.current_step().unwrap();
+    let curves = curves_in_model(wb.touch.as_ref().unwrap(), &step.model_from_data);
+    let (mut hits, mut tried) = (0, 0);
+    for p in curves.iter().flatten() {
+        let Some(q) = wb.camera.project(*p, size) else { continue };
+        let (x, y) = (q.x as usize, q.y as usize);
+        if x >= size[0] || y >= size[1] || !tactus::app::raster::is_visible(&frame, &wb.camera, *p, 0.1) {
+            continue;
+        }
+        tried += 1;
+        let c = frame.color[y * size[0] + x];
+        let d = (c[0] as i32 - REGISTERED_COLOR[0] as i32).abs()
+            + (c[1] as i32 - REGISTERED_COLOR[1] as i32).abs()
+            + (c[2] as i32 - REGISTERED_COLOR[2] as i32).abs();
+        if d < 90 {
+            hits += 1;
+        }
+    }
+    assert!(tried >= 20, "only {tried} visible curve samples");
+    assert!(hits * 10 >= tried * 8, "{hits} of {tried} curve samples land on curve-coloured pixels");
+}
+
+#[test]
+fn the_screenshot_command_renders_the_example_session() {
+    let dir = scratch("shot");
+    let out = dir.join("shot.png");
+    let o = crate::support::tactus(&[
+        "screenshot",
+        "--session",
+        root().join("sessions/example.json").to_str().unwrap(),
+        "--size",
+        "1200x800",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", crate::support::stderr(&o));
+    let img = image::open(&out).unwrap().to_rgba8();
+    assert_eq!((img.width(), img.height()), (1200, 800));
+    let count = |target: [u8; 3], tol: i32| {
+        img.pixels().filter(|p| (0..3).map(|k| (p[k] as i32 - target[k] as i32).abs()).sum::<i32>() < tol).count()
+    };
+    let registered = count(REGISTERED_COLOR, 60);
+    let path = count(tactus::app::viewport::PATH_COLOR, 60);
+    let distinct: std::collections::HashSet<[u8; 4]> = img.pixels().map(|p| p.0).collect();
+    assert!(distinct.len() > 500, "the image looks blank ({} colours)", distinct.len());
+    assert!(registered > 30, "registered curves not visible ({registered} pixels)");
+    assert!(path > 5, "descent path not visible ({path} pixels)");
+}
+
+#[test]
+fn snapshot_of_the_example_session_matches_within_a_software_tolerance() {
+    let mut app = TactusApp::new(Vec::new(), None).unwrap();
+    app.wb.open_session_blocking(&root().join("sessions/example.json")).unwrap();
+    let mut h = tactus::app::harness(app, [1200, 800]);
+    h.run_steps(3);
+    let opts = egui_kittest::SnapshotOptions::new().threshold(2.0).max_failed_pixels(6000);
+    h.snapshot_options("example_session", &opts);
+}
