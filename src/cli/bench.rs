@@ -26,6 +26,9 @@ pub struct BenchArgs {
     /// Print one line per touch.
     #[arg(long)]
     pub verbose: bool,
+    /// Also write a Rerun recording of every recognition (to measure the logging's cost).
+    #[arg(long)]
+    pub rrd: Option<PathBuf>,
     /// Recognition parameters.
     #[command(flatten)]
     pub params: ParamArgs,
@@ -48,7 +51,7 @@ pub fn wilson(k: usize, n: usize) -> (f64, f64) {
 pub fn run(args: BenchArgs) -> anyhow::Result<()> {
     let params = args.params.apply(RecognizeParams::default())?;
     let t_load = std::time::Instant::now();
-    let models = super::recognize::load_database(&args.models, true)?;
+    let models = super::recognize::load_database(&args.models, &args.params.table_params(), true)?;
     let load_secs = t_load.elapsed().as_secs_f64();
     let rd = std::fs::read_dir(&args.touches).with_context(|| format!("{}: cannot list the folder", args.touches.display()))?;
     let mut files: Vec<PathBuf> = rd
@@ -60,6 +63,9 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
         files.truncate(args.limit);
     }
     anyhow::ensure!(!files.is_empty(), "{}: no touch files", args.touches.display());
+    let mut logger = crate::rerun_log::Logger::from_args(args.rrd.as_deref(), None, "tactus bench")?;
+    logger.log_models(&models);
+    let t_all = std::time::Instant::now();
     let (mut ok, mut within5) = (0, 0);
     let (mut locs, mut secs) = (Vec::new(), Vec::new());
     let mut misses = Vec::new();
@@ -71,6 +77,7 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
             .with_context(|| format!("{}: no truth file beside it or in ../truth/", f.display()))?;
         let truth = Truth::read(&truth_path)?;
         let r = recognize_with(&models, &touch, &params, &Progress::default()).with_context(|| f.display().to_string())?;
+        logger.log_recognition(secs.len(), &touch, &models, &r);
         secs.push(r.seconds);
         let correct = r.recognized.as_deref() == Some(truth.model.as_str());
         let loc = r.model(&truth.model).and_then(|m| m.best()).map(|b| (b.contact_model - truth.contact()).norm());
@@ -102,6 +109,8 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
             );
         }
     }
+    logger.finish()?;
+    let total_secs = t_all.elapsed().as_secs_f64();
     let n = files.len();
     let (lo, hi) = wilson(ok, n);
     let (lm, lp) = median_p90(&locs).unwrap_or((f64::NAN, f64::NAN));
@@ -117,6 +126,7 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
         100.0 * hi,
         100.0 * within5 as f64 / n as f64
     );
+    println!("\nwall time over all touches (reading, recognition{}): {total_secs:.2} s", if args.rrd.is_some() { ", Rerun logging" } else { "" });
     if !misses.is_empty() {
         println!("\nmisses: {}", misses.join(", "));
     }

@@ -70,11 +70,24 @@ pub struct ParamArgs {
     /// Normal orientations to try.
     #[arg(long, value_enum)]
     pub sides: Option<SidesArg>,
+    /// Start from the method as published (its table sampling, fixed box, full rotation sweep,
+    /// greedy descent, no screening or refinement) instead of our defaults; other flags apply
+    /// on top.
+    #[arg(long)]
+    pub method: bool,
 }
 
 impl ParamArgs {
+    /// The table parameters these flags ask for: the method's with `--method`, else ours.
+    pub fn table_params(&self) -> crate::recognition::TableParams {
+        if self.method { crate::recognition::TableParams::method() } else { crate::recognition::TableParams::default() }
+    }
+
     /// Applies the flags given on top of `base`.
     pub fn apply(&self, mut p: RecognizeParams) -> anyhow::Result<RecognizeParams> {
+        if self.method {
+            p = RecognizeParams::method();
+        }
         if let Some(t) = self.tolerance {
             anyhow::ensure!(t > 0.0 && t.is_finite(), "--tolerance must be positive, got {t}");
             p.lookup.tolerance = t;

@@ -35,9 +35,9 @@ pub struct RecognizeArgs {
 }
 
 /// Loads the models named on the command line (or the default database), reporting warnings.
-pub fn load_database(paths: &[PathBuf], quiet: bool) -> anyhow::Result<Vec<Model>> {
+pub fn load_database(paths: &[PathBuf], table: &TableParams, quiet: bool) -> anyhow::Result<Vec<Model>> {
     let paths = if paths.is_empty() { super::default_models() } else { paths.to_vec() };
-    let models = crate::recognition::model::load_models(&paths, &TableParams::default(), &|_| {})?;
+    let models = crate::recognition::model::load_models(&paths, table, &|_| {})?;
     if !quiet {
         for m in &models {
             for w in &m.warnings {
@@ -109,7 +109,7 @@ pub fn recognition_table(touch: &str, r: &Recognition) -> String {
 pub fn run(args: RecognizeArgs) -> anyhow::Result<()> {
     let params = args.params.apply(RecognizeParams::default())?;
     let touches: Vec<(PathBuf, Touch)> = args.touch.iter().map(|p| Touch::read(p).map(|t| (p.clone(), t))).collect::<Result<_, _>>()?;
-    let models = load_database(&args.models, args.json)?;
+    let models = load_database(&args.models, &args.params.table_params(), args.json)?;
     let mut logger = crate::rerun_log::Logger::from_args(args.rrd.as_deref(), args.connect.as_deref(), "tactus recognize")?;
     logger.log_models(&models);
     for (i, (path, touch)) in touches.iter().enumerate() {
