@@ -180,3 +180,19 @@ fn snapshot_of_the_example_session_matches_within_a_software_tolerance() {
     let opts = egui_kittest::SnapshotOptions::new().threshold(2.0).max_failed_pixels(6000);
     h.snapshot_options("example_session", &opts);
 }
+
+#[test]
+fn the_error_matrix_runs_off_the_ui_thread_and_has_its_minimum_on_the_diagonal() {
+    let mut wb = Workbench::new(vec![root().join("assets/meshes/hammer.obj"), root().join("assets/meshes/teddy_bear.obj")]);
+    wb.wait_idle();
+    wb.seed = 5;
+    wb.params = tactus::recognition::RecognizeParams::default();
+    wb.start_error_matrix().unwrap();
+    assert!(wb.busy());
+    wb.wait_idle();
+    let trials = wb.matrix.clone().unwrap_or_else(|| panic!("no matrix: {}", wb.status));
+    assert_eq!(trials.len(), 2);
+    for t in trials.iter() {
+        assert!(t.correct(), "touch on {} recognized as {:?}", t.truth.model, t.recognition.recognized);
+    }
+}

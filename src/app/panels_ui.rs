@@ -204,6 +204,53 @@ pub fn left_panel_ui(ui: &mut egui::Ui, wb: &mut Workbench, ps: &mut PanelState)
             ui.checkbox(&mut wb.params.search.refine, "");
             ui.end_row();
         });
+        ui.horizontal(|ui| {
+            let can = wb.matrix_job.is_none() && wb.loading.is_none() && !wb.models.is_empty();
+            if ui
+                .add_enabled(can, egui::Button::new("Error matrix"))
+                .on_hover_text("one simulated touch per model, each recognized against all")
+                .clicked()
+                && let Err(e) = wb.start_error_matrix()
+            {
+                wb.status = format!("error: {e}");
+            }
+            if let Some(job) = &wb.matrix_job {
+                ui.add(egui::ProgressBar::new(job.fraction()).show_percentage());
+                if ui.button("Stop").clicked() {
+                    job.progress.cancel.store(true, std::sync::atomic::Ordering::Relaxed);
+                }
+            }
+        });
+        if let Some(trials) = wb.matrix.clone() {
+            egui::CollapsingHeader::new("error matrix, mm (rows: models, columns: touched)").default_open(true).show(ui, |ui| {
+                egui::ScrollArea::horizontal().id_salt("matrix-scroll").show(ui, |ui| {
+                    egui::Grid::new("matrix").striped(true).show(ui, |ui| {
+                        ui.label("");
+                        for t in trials.iter() {
+                            ui.label(RichText::new(&t.truth.model).small());
+                        }
+                        ui.end_row();
+                        for m in wb.models.iter() {
+                            ui.label(RichText::new(&m.name).small());
+                            for t in trials.iter() {
+                                let err = t.recognition.model(&m.name).and_then(|r| r.error());
+                                let best = t.recognition.models.first().is_some_and(|b| b.name == m.name);
+                                let text = err.map_or("NC".to_string(), |e| format!("{e:.3}"));
+                                let text = if best {
+                                    RichText::new(text).strong().color(Color32::LIGHT_GREEN)
+                                } else {
+                                    RichText::new(text).small()
+                                };
+                                ui.label(text);
+                            }
+                            ui.end_row();
+                        }
+                    });
+                });
+                let ok = trials.iter().filter(|t| t.correct()).count();
+                ui.label(format!("{ok}/{} touches recognized", trials.len()));
+            });
+        }
         if let Some(r) = wb.recognition.clone() {
             let e = &r.estimates[0];
             ui.label(format!("k1 = {:.4}, k2 = {:.4} 1/mm (σ {:.4})", e.k1, e.k2, e.curvature_sigma));

@@ -171,6 +171,10 @@ pub struct Workbench {
     pub recorder: Option<crate::rerun_log::Logger>,
     /// Model to select once the database has loaded (from a session).
     pending_model: Option<String>,
+    /// The last error matrix: one simulated touch per model, recognized against all.
+    pub matrix: Option<Arc<Vec<crate::experiment::Trial>>>,
+    /// An error matrix being computed.
+    pub matrix_job: Option<Job<Result<Vec<crate::experiment::Trial>, String>>>,
 }
 
 impl Workbench {
@@ -200,6 +204,8 @@ impl Workbench {
             record_rerun: false,
             recorder: None,
             pending_model: None,
+            matrix: None,
+            matrix_job: None,
         };
         wb.load_database(model_paths);
         wb
@@ -222,6 +228,20 @@ impl Workbench {
             self.finish_loading(r);
             changed = true;
         }
+        if let Some(job) = &mut self.matrix_job
+            && let Some(r) = job.poll()
+        {
+            self.matrix_job = None;
+            match r {
+                Ok(Ok(trials)) => {
+                    self.status = format!("error matrix of {} touches done", trials.len());
+                    self.matrix = Some(Arc::new(trials));
+                }
+                Ok(Err(e)) => self.status = format!("error: {e}"),
+                Err(_) => self.status = "error: the error matrix failed unexpectedly".into(),
+            }
+            changed = true;
+        }
         if let Some(job) = &mut self.recognizing
             && let Some(r) = job.poll()
         {
@@ -242,6 +262,13 @@ impl Workbench {
             && let Some(r) = job.wait()
         {
             self.finish_recognition(r);
+        }
+        if let Some(mut job) = self.matrix_job.take() {
+            match job.wait() {
+                Some(Ok(Ok(trials))) => self.matrix = Some(Arc::new(trials)),
+                Some(Ok(Err(e))) => self.status = format!("error: {e}"),
+                _ => self.status = "error: the error matrix failed unexpectedly".into(),
+            }
         }
     }
 
@@ -458,6 +485,31 @@ impl Workbench {
         Ok(())
     }
 
+    /// Starts the error matrix of an experiment on another thread: one touch simulated on each
+    /// model with the touch panel's settings, each recognized against the whole database.
+    pub fn start_error_matrix(&mut self) -> Result<(), String> {
+        if self.models.is_empty() {
+            return Err("no models loaded".into());
+        }
+        let models = self.models.clone();
+        let (sim, params, seed) = (self.simulate, self.params, self.seed);
+        self.matrix_job = Some(Job::spawn("error matrix", move |progress| {
+            progress.total.store(models.len(), std::sync::atomic::Ordering::Relaxed);
+            let mut trials = Vec::with_capacity(models.len());
+            for (i, m) in models.iter().enumerate() {
+                if progress.cancel.load(std::sync::atomic::Ordering::Relaxed) {
+                    return Err("error matrix cancelled".into());
+                }
+                let mut t = crate::experiment::run_trials(m, &models, &sim, &params, 1, seed + i as u64).map_err(|e| e.to_string())?;
+                trials.append(&mut t);
+                progress.done.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+            }
+            Ok(trials)
+        }));
+        self.status = "computing the error matrix...".into();
+        Ok(())
+    }
+
     /// Asks the running recognition to stop.
     pub fn cancel_recognition(&mut self) {
         if let Some(job) = &self.recognizing {
@@ -468,7 +520,7 @@ impl Workbench {
 
     /// Whether a background job is running.
     pub fn busy(&self) -> bool {
-        self.loading.is_some() || self.recognizing.is_some()
+        self.loading.is_some() || self.recognizing.is_some() || self.matrix_job.is_some()
     }
 
     /// The session describing this state.

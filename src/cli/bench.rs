@@ -126,7 +126,10 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
         100.0 * hi,
         100.0 * within5 as f64 / n as f64
     );
-    println!("\nwall time over all touches (reading, recognition{}): {total_secs:.2} s", if args.rrd.is_some() { ", Rerun logging" } else { "" });
+    println!(
+        "\nwall time over all touches (reading, recognition{}): {total_secs:.2} s",
+        if args.rrd.is_some() { ", Rerun logging" } else { "" }
+    );
     if !misses.is_empty() {
         println!("\nmisses: {}", misses.join(", "));
     }
