@@ -158,3 +158,13 @@ fn csv_import_builds_a_touch_and_rejects_bad_rows() {
     assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("bad.csv: line 2: expected 3 numbers"), "{}", stderr(&o));
 }
+
+#[test]
+fn a_missing_model_path_is_rejected() {
+    let dir = scratch("missing-model");
+    let t = write(&dir, "touch.json", &good_touch_json());
+    let missing = dir.join("no-such-models");
+    let o = tactus(&["recognize", "--models", missing.to_str().unwrap(), "--touch", t.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("no-such-models: no such model file or folder"), "{}", stderr(&o));
+}

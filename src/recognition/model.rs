@@ -75,6 +75,9 @@ pub enum ModelError {
     /// Nothing to load.
     #[error("{path}: no model files (.toml closed forms, .obj meshes) found")]
     Empty { path: PathBuf },
+    /// A named file or folder does not exist.
+    #[error("{path}: no such model file or folder")]
+    Missing { path: PathBuf },
     /// An unknown file type was named explicitly.
     #[error("{path}: not a model file (expected .toml for a closed form or .obj for a mesh)")]
     UnknownType { path: PathBuf },
@@ -144,7 +147,9 @@ pub fn model_files(paths: &[PathBuf]) -> Result<Vec<PathBuf>, ModelError> {
                 return Err(ModelError::Empty { path: path.clone() });
             }
             out.extend(files);
-        } else if is_model_file(path) || !path.exists() {
+        } else if !path.exists() {
+            return Err(ModelError::Missing { path: path.clone() });
+        } else if is_model_file(path) {
             out.push(path.clone());
         } else {
             return Err(ModelError::UnknownType { path: path.clone() });
