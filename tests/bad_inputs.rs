@@ -44,8 +44,6 @@ fn a_well_formed_touch_is_accepted() {
 #[test]
 fn a_touch_with_two_curves_is_rejected() {
     let text = good_touch_json();
-    let two = text.replacen("]], [[", "]]]] [[", 1);
-    let _ = two;
     let v: serde_json::Value = serde_json::from_str(&text).unwrap();
     let mut v2 = v.clone();
     v2["curves"].as_array_mut().unwrap().pop();

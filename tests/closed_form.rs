@@ -80,8 +80,6 @@ fn curvature_under_noise_is_within_five_percent_on_the_paraboloid_and_the_ellips
             let (touch, truth) = simulate_on_model(&model, ContactSpec::Random, &sim, seed, &mut rng).unwrap();
             let ModelGeometry::ClosedForm(spec) = &model.geometry else { unreachable!() };
             let p = truth.contact();
-            let (u, v, _) = tactus::geometry::surface::closest_point(spec.surface.as_ref(), &spec.domain, &p, 0.0, 0.0);
-            let _ = (u, v);
             let est = estimate_contact(&touch, &tactus::cli::experiment::closed_form_params().estimate).unwrap();
             // Exact curvature at the true contact, found by the table's nearest parameters.
             let e = model.table.entries.iter().min_by(|a, b| (a.point - p).norm().total_cmp(&(b.point - p).norm())).unwrap();

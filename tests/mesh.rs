@@ -7,7 +7,7 @@ use tactus::recognition::model::load_models;
 use tactus::recognition::{RecognizeParams, TableParams, recognize};
 use tactus::touch::simulate::{ContactSpec, SimulateParams, simulate_on_model};
 
-use crate::support::{root, scratch, stderr, tactus, write};
+use crate::support::{root, scratch, stderr, tactus};
 
 fn mesh_rejected(name: &str, bytes: &[u8], needle: &str) {
     let dir = scratch(&format!("bad-mesh-{name}"));
@@ -105,7 +105,6 @@ fn a_truncated_table_cache_is_rebuilt_with_a_warning() {
     assert!(stderr(&third).contains("rebuilt"), "no warning: {}", stderr(&third));
     assert!(String::from_utf8_lossy(&third.stdout).contains("built"));
     assert_eq!(std::fs::read(&file).unwrap().len(), bytes.len(), "the rebuilt cache differs in size");
-    let _ = write(&dir, "done", "");
 }
 
 #[test]

@@ -329,13 +329,12 @@ impl<'a> LocalSearch<'a> {
                     kind: StepKind::Refine,
                     site: self.site,
                     point_model: p_model,
-                    theta: frame.map_or(
-                        self.placement.theta_in(&SiteFrame { point: p_model, t1: Vector3::x(), t2: Vector3::y(), normal: Vector3::z() }),
-                        |f| {
-                            let t1 = pose.rotation * estimate.dir1;
-                            t1.dot(&f.t2).atan2(t1.dot(&f.t1)).rem_euclid(std::f64::consts::TAU)
-                        },
-                    ),
+                    // The refined u1 measured in the site's tangent basis; the last step's
+                    // angle if the site has no frame.
+                    theta: frame.map_or(self.steps.last().map_or(0.0, |s| s.theta), |f| {
+                        let t1 = pose.rotation * estimate.dir1;
+                        t1.dot(&f.t2).atan2(t1.dot(&f.t1)).rem_euclid(std::f64::consts::TAU)
+                    }),
                     error,
                     model_from_data: pose,
                     theta_profile: Vec::new(),
