@@ -46,7 +46,6 @@
 //! otherwise block the run once its queue fills with nobody listening.
 
 use std::cell::OnceCell;
-use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
@@ -224,9 +223,8 @@ impl Logger {
         let scale = curvature_scale(entries.iter().map(|e| 0.5 * (e.k1 + e.k2)));
         let entry_colors: Vec<[u8; 3]> = entries.iter().map(|e| diverging_color(0.5 * (e.k1 + e.k2) / scale)).collect();
         let (vertices, triangles, normals) = surface_mesh(model);
-        let grid = NearestGrid::new(entries.iter().map(|e| e.point).collect());
-        let vertex_colors: Vec<[u8; 3]> = match &grid {
-            Some(g) => vertices.iter().map(|p| entry_colors[g.nearest(p)]).collect(),
+        let vertex_colors: Vec<[u8; 3]> = match model.table.nearest_entries(&vertices) {
+            Some(nearest) => nearest.iter().map(|&i| entry_colors[i]).collect(),
             None => vec![[200, 200, 200]; vertices.len()],
         };
         let mesh = rerun::Mesh3D::new(vertices.iter().map(p3))
@@ -589,84 +587,9 @@ pub fn diverging_color(t: f64) -> [u8; 3] {
     [0, 1, 2].map(|k| (a[k] + (b[k] - a[k]) * f).round().clamp(0.0, 255.0) as u8)
 }
 
-/// Nearest-point queries on a fixed point set by a uniform grid of buckets.
-struct NearestGrid {
-    points: Vec<Point3<f64>>,
-    origin: Point3<f64>,
-    cell: f64,
-    /// Cells spanned by the points' bounding box along each axis.
-    extent: [i64; 3],
-    buckets: HashMap<[i64; 3], Vec<usize>>,
-}
-
-impl NearestGrid {
-    /// A grid over `points` (`None` when there are none or none is finite).
-    fn new(points: Vec<Point3<f64>>) -> Option<NearestGrid> {
-        let finite: Vec<&Point3<f64>> = points.iter().filter(|p| p.coords.iter().all(|x| x.is_finite())).collect();
-        let first = finite.first()?;
-        let (mut lo, mut hi) = (first.coords, first.coords);
-        for p in &finite {
-            lo = lo.inf(&p.coords);
-            hi = hi.sup(&p.coords);
-        }
-        // Points on a surface: spacing ≈ diagonal / √n; two spacings per cell.
-        let diagonal = (hi - lo).norm();
-        let cell = (2.0 * diagonal / (finite.len() as f64).sqrt()).max(1e-9);
-        let origin = Point3::from(lo);
-        let mut grid = NearestGrid { points: Vec::new(), origin, cell, extent: [0; 3], buckets: HashMap::new() };
-        grid.extent = grid.key(&Point3::from(hi));
-        for (i, p) in points.iter().enumerate() {
-            if p.coords.iter().all(|x| x.is_finite()) {
-                grid.buckets.entry(grid.key(p)).or_default().push(i);
-            }
-        }
-        grid.points = points;
-        Some(grid)
-    }
-
-    fn key(&self, p: &Point3<f64>) -> [i64; 3] {
-        let d = (p - self.origin) / self.cell;
-        [d.x, d.y, d.z].map(|x| x.floor().clamp(-1e9, 1e9) as i64)
-    }
-
-    /// Index of the point closest to `q`.
-    fn nearest(&self, q: &Point3<f64>) -> usize {
-        let k = self.key(q);
-        // Beyond this shell radius every bucket has been visited.
-        let r_max = (0..3).map(|a| (k[a]).abs().max((k[a] - self.extent[a]).abs())).max().unwrap_or(0) + 1;
-        let mut best = (f64::INFINITY, 0usize);
-        for r in 0..=r_max {
-            for dx in -r..=r {
-                for dy in -r..=r {
-                    for dz in -r..=r {
-                        if dx.abs().max(dy.abs()).max(dz.abs()) != r {
-                            continue;
-                        }
-                        if let Some(bucket) = self.buckets.get(&[k[0] + dx, k[1] + dy, k[2] + dz]) {
-                            for &i in bucket {
-                                let d = (self.points[i] - q).norm_squared();
-                                if d < best.0 {
-                                    best = (d, i);
-                                }
-                            }
-                        }
-                    }
-                }
-            }
-            // Unvisited buckets lie at least r cells away from q's cell, i.e. ≥ r·cell from q.
-            let reach = r as f64 * self.cell;
-            if best.0.is_finite() && best.0 <= reach * reach {
-                break;
-            }
-        }
-        best.1
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-    use rand::{Rng, SeedableRng};
 
     #[test]
     fn diverging_map_has_blue_grey_red_ends_and_is_symmetric_in_shape() {
@@ -689,30 +612,6 @@ mod tests {
         assert_eq!(curvature_scale(values.into_iter()), 95.0);
         assert_eq!(curvature_scale([0.0, 0.0].into_iter()), 1.0);
         assert_eq!(curvature_scale(std::iter::empty()), 1.0);
-    }
-
-    #[test]
-    fn nearest_grid_agrees_with_brute_force_on_a_sphere() {
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
-        let points: Vec<Point3<f64>> = (0..2000)
-            .map(|_| {
-                let v = Vector3::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0));
-                Point3::from(v.try_normalize(1e-9).unwrap_or_else(Vector3::z) * 30.0)
-            })
-            .collect();
-        let grid = NearestGrid::new(points.clone()).unwrap();
-        for _ in 0..300 {
-            let q = Point3::new(rng.random_range(-45.0..45.0), rng.random_range(-45.0..45.0), rng.random_range(-45.0..45.0));
-            let brute =
-                (0..points.len()).min_by(|&a, &b| (points[a] - q).norm_squared().total_cmp(&(points[b] - q).norm_squared())).unwrap();
-            let got = grid.nearest(&q);
-            assert_eq!((points[got] - q).norm(), (points[brute] - q).norm());
-        }
-        // Far outside the bounding box too.
-        let far = Point3::new(500.0, -300.0, 20.0);
-        let brute =
-            (0..points.len()).min_by(|&a, &b| (points[a] - far).norm_squared().total_cmp(&(points[b] - far).norm_squared())).unwrap();
-        assert_eq!(grid.nearest(&far), brute);
     }
 
     #[test]

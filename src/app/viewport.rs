@@ -88,15 +88,10 @@ pub fn robust_range(values: &[f64]) -> f64 {
 /// Per mesh vertex, the measure at the nearest table entry.
 fn nearest_table_values(model: &Model, colour_by: ColourBy) -> Vec<f64> {
     let ModelGeometry::Mesh(mesh) = &model.geometry else { return Vec::new() };
-    let points: Vec<[f64; 3]> = model.table.entries.iter().map(|e| [e.point.x, e.point.y, e.point.z]).collect();
-    let Ok(tree) = kiddo::ImmutableKdTree::<f64, 3>::new_from_slice(&points) else { return vec![0.0; mesh.vertices().len()] };
-    mesh.vertices()
-        .iter()
-        .map(|p| {
-            let nn = tree.query(&[p.x, p.y, p.z]).nearest_one::<kiddo::SquaredEuclidean<f64>>().execute();
-            model.table.entries.get(nn.item as usize).map_or(0.0, |e| colour_by.value(e.k1, e.k2))
-        })
-        .collect()
+    match model.table.nearest_entries(mesh.vertices()) {
+        Some(nearest) => nearest.iter().map(|&i| colour_by.value(model.table.entries[i].k1, model.table.entries[i].k2)).collect(),
+        None => vec![0.0; mesh.vertices().len()],
+    }
 }
 
 fn f32p(p: &nalgebra::Point3<f64>) -> [f32; 3] {

@@ -96,4 +96,47 @@ impl LookupTable {
         }
         hits
     }
+
+    /// For each query point, the index of the entry whose point is nearest (k-d tree); `None`
+    /// when the table is empty. Used to colour a model's surface by its table's curvature.
+    pub fn nearest_entries(&self, points: &[Point3<f64>]) -> Option<Vec<usize>> {
+        let coords: Vec<[f64; 3]> = self.entries.iter().map(|e| [e.point.x, e.point.y, e.point.z]).collect();
+        if coords.is_empty() {
+            return None;
+        }
+        let tree = kiddo::ImmutableKdTree::<f64, 3>::new_from_slice(&coords).ok()?;
+        Some(
+            points
+                .iter()
+                .map(|p| tree.query(&[p.x, p.y, p.z]).nearest_one::<kiddo::SquaredEuclidean<f64>>().execute().item as usize)
+                .collect(),
+        )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+
+    #[test]
+    fn nearest_entries_agree_with_brute_force() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let entries: Vec<TableEntry> = (0..400)
+            .map(|_| {
+                let point = Point3::new(rng.random_range(-30.0..30.0), rng.random_range(-30.0..30.0), rng.random_range(-30.0..30.0));
+                TableEntry { site: Site::Vertex(0), point, normal: Vector3::z(), k1: 0.0, k2: 0.0, dir1: Vector3::x() }
+            })
+            .collect();
+        let table = LookupTable { entries };
+        let queries: Vec<Point3<f64>> = (0..300)
+            .map(|_| Point3::new(rng.random_range(-60.0..60.0), rng.random_range(-60.0..60.0), rng.random_range(-60.0..60.0)))
+            .collect();
+        let got = table.nearest_entries(&queries).unwrap();
+        for (q, &i) in queries.iter().zip(&got) {
+            let best = table.entries.iter().map(|e| (e.point - q).norm()).fold(f64::INFINITY, f64::min);
+            assert_eq!((table.entries[i].point - q).norm(), best);
+        }
+        assert!(LookupTable::default().nearest_entries(&queries).is_none());
+    }
 }
