@@ -245,15 +245,92 @@ pub fn replace_section(path: &Path, name: &str, title: &str, body: &str) -> std:
     crate::io::write_atomic(path, new.as_bytes())
 }
 
+/// One row of the mesh study's recognition table.
+#[derive(Default)]
+struct StudyRow {
+    touches: usize,
+    correct: usize,
+    tied: usize,
+    tied_wrong: usize,
+    localization: Vec<f64>,
+    flagged: usize,
+    unflagged_localization: Vec<f64>,
+    widened: usize,
+    seconds: Vec<f64>,
+}
+
+impl StudyRow {
+    fn of(model: &Model, trials: &[Trial]) -> StudyRow {
+        let mut row = StudyRow { touches: trials.len(), ..StudyRow::default() };
+        for t in trials {
+            let r = &t.recognition;
+            let tied = !r.tied_with().is_empty();
+            row.tied += usize::from(tied);
+            row.tied_wrong += usize::from(tied && !t.correct());
+            row.widened += usize::from(r.widened);
+            row.seconds.push(r.seconds);
+            if !t.correct() {
+                continue;
+            }
+            row.correct += 1;
+            let Some(loc) = t.localization_error(model) else { continue };
+            row.localization.push(loc);
+            if r.location_determined() == Some(false) {
+                row.flagged += 1;
+            } else {
+                row.unflagged_localization.push(loc);
+            }
+        }
+        row
+    }
+
+    fn absorb(&mut self, other: StudyRow) {
+        self.touches += other.touches;
+        self.correct += other.correct;
+        self.tied += other.tied;
+        self.tied_wrong += other.tied_wrong;
+        self.localization.extend(other.localization);
+        self.flagged += other.flagged;
+        self.unflagged_localization.extend(other.unflagged_localization);
+        self.widened += other.widened;
+        self.seconds.extend(other.seconds);
+    }
+
+    fn markdown(&self, name: &str) -> String {
+        let (lm, lp) = median_p90(&self.localization).unwrap_or((f64::NAN, f64::NAN));
+        let (um, _) = median_p90(&self.unflagged_localization).unwrap_or((f64::NAN, f64::NAN));
+        let (sm, _) = median_p90(&self.seconds).unwrap_or((f64::NAN, f64::NAN));
+        format!(
+            "| {name} | {}/{} ({:.0}%) | {} ({}) | {lm:.2} | {lp:.2} | {}/{} | {um:.2} | {} | {sm:.2} |\n",
+            self.correct,
+            self.touches,
+            100.0 * self.correct as f64 / self.touches.max(1) as f64,
+            self.tied,
+            self.tied_wrong,
+            self.flagged,
+            self.localization.len(),
+            self.widened
+        )
+    }
+}
+
 /// Sampling of the mesh study (method §1): 21 points at 1.2 mm, ±0.1 mm.
 pub fn mesh_sampling() -> SimulateParams {
     SimulateParams::default()
 }
 
 /// The mesh study (method §VI): the models table, the registration-error matrix of one touch per
-/// model, then recognition rate and localization over `touches` random touches per model.
+/// model (and its diagonal over `matrix_repeats` more seeds), then recognition rate and
+/// localization over `touches` random touches per model, with how often the answer flagged its
+/// own ambiguity (a tie between models, an undetermined location).
 /// Returns the Markdown and the one-touch-per-model trials.
-pub fn mesh_study(db: &[Model], params: &RecognizeParams, touches: usize, seed: u64) -> anyhow::Result<(String, Vec<Trial>)> {
+pub fn mesh_study(
+    db: &[Model],
+    params: &RecognizeParams,
+    touches: usize,
+    seed: u64,
+    matrix_repeats: usize,
+) -> anyhow::Result<(String, Vec<Trial>)> {
     use crate::recognition::ModelGeometry;
     let mut md = String::new();
     md += "| model | vertices | faces | mean edge, mm | table entries | table build, s |\n|---|---:|---:|---:|---:|---:|\n";
@@ -293,30 +370,51 @@ pub fn mesh_study(db: &[Model], params: &RecognizeParams, touches: usize, seed: 
     }
     md += &error_matrix_markdown(db, &one);
     let _ = writeln!(md, "\nMinimum on the diagonal of every column: **{}**.\n", if diagonal_minimum(&one) { "yes" } else { "no" });
-    if touches > 0 {
-        let _ = writeln!(md, "### Recognition over {touches} random touches per model\n");
-        md += "| model | top-1 | localization median, mm | p90, mm | s per touch (median) |\n|---|---:|---:|---:|---:|\n";
-        let (mut all_ok, mut all_n, mut all_loc, mut all_secs) = (0, 0, Vec::new(), Vec::new());
-        for (i, m) in db.iter().enumerate() {
-            let trials = run_trials(m, db, &sim, params, touches, seed + 500 + i as u64)?;
-            let ok = trials.iter().filter(|t| t.correct()).count();
-            let loc: Vec<f64> = trials.iter().filter(|t| t.correct()).filter_map(|t| t.localization_error(m)).collect();
-            let secs: Vec<f64> = trials.iter().map(|t| t.recognition.seconds).collect();
-            let (lm, lp) = median_p90(&loc).unwrap_or((f64::NAN, f64::NAN));
-            let (sm, _) = median_p90(&secs).unwrap_or((f64::NAN, f64::NAN));
-            let _ = writeln!(md, "| {} | {ok}/{} | {lm:.2} | {lp:.2} | {sm:.2} |", m.name, trials.len());
-            all_ok += ok;
-            all_n += trials.len();
-            all_loc.extend(loc);
-            all_secs.extend(secs);
+    if matrix_repeats > 0 {
+        // The same matrix with other seeds: how often a column's minimum is its diagonal.
+        let mut rows = String::new();
+        let (mut on, mut all) = (0, 0);
+        for r in 1..=matrix_repeats as u64 {
+            let s = seed + 1000 * r;
+            let mut misses = Vec::new();
+            for (i, m) in db.iter().enumerate() {
+                for t in run_trials(m, db, &sim, params, 1, s + i as u64)? {
+                    all += 1;
+                    if t.correct() {
+                        on += 1;
+                    } else {
+                        misses.push(format!("{} → {}", m.name, t.recognition.recognized.as_deref().unwrap_or("nothing")));
+                    }
+                }
+            }
+            let _ = writeln!(
+                rows,
+                "| {s} | {}/{} | {} |",
+                db.len() - misses.len(),
+                db.len(),
+                if misses.is_empty() { "—".into() } else { misses.join(", ") }
+            );
         }
-        let (lm, lp) = median_p90(&all_loc).unwrap_or((f64::NAN, f64::NAN));
-        let (sm, _) = median_p90(&all_secs).unwrap_or((f64::NAN, f64::NAN));
         let _ = writeln!(
             md,
-            "| **all** | **{all_ok}/{all_n}** ({:.1}%) | **{lm:.2}** | **{lp:.2}** | {sm:.2} |",
-            100.0 * all_ok as f64 / all_n.max(1) as f64
+            "The same matrix with {matrix_repeats} other seeds ({on}/{all} columns with their minimum on the diagonal):\n\n| seed | diagonal | columns missed (touched → winner) |\n|---|---:|---|\n{rows}"
         );
+    }
+    if touches > 0 {
+        let _ = writeln!(md, "### Recognition over {touches} random touches per model\n");
+        md += "Top-1 counts the touched model winning; *tied* counts touches whose answer named other models fitting \
+               within the noise (of them, how many the winner was wrong); *location flagged* counts right answers that \
+               said their contact was not determined, with the localization error of the others beside.\n\n";
+        md += "| model | top-1 | tied (wrong) | localization median, mm | p90, mm | location flagged | median of the rest, mm | widened | s per touch (median) |\n\
+               |---|---:|---:|---:|---:|---:|---:|---:|---:|\n";
+        let mut all = StudyRow::default();
+        for (i, m) in db.iter().enumerate() {
+            let trials = run_trials(m, db, &sim, params, touches, seed + 500 + i as u64)?;
+            let row = StudyRow::of(m, &trials);
+            md += &row.markdown(&m.name);
+            all.absorb(row);
+        }
+        md += &all.markdown("**all**");
     }
     Ok((md, one))
 }

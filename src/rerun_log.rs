@@ -303,8 +303,9 @@ impl Logger {
         self.check(rec.log("ranking", &rerun::TextDocument::from_markdown(ranking_markdown(touch_index, r))));
         let line = match (&r.recognized, r.best()) {
             (Some(name), Some(b)) => format!(
-                "touch {touch_index}: recognized {name}, error {:.4} mm{}, {:.3} s",
+                "touch {touch_index}: recognized {name}, error {:.4} mm{}{}, {:.3} s",
                 b.error,
+                r.fit_ratio().map_or(String::new(), |x| format!(" ({x:.2} × noise floor)")),
                 r.margin().map_or(String::new(), |x| format!(", runner-up ×{x:.2}")),
                 r.seconds
             ),
@@ -526,6 +527,9 @@ fn ranking_markdown(touch_index: usize, r: &Recognition) -> String {
     }
     if let Some(x) = r.margin() {
         out += &format!("\nrunner-up / winner error ratio: {x:.3}\n");
+    }
+    for line in r.verdict() {
+        out += &format!("\n{line}\n");
     }
     out
 }

@@ -4,10 +4,10 @@
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use tactus::recognition::model::load_models;
-use tactus::recognition::{RecognizeParams, TableParams, recognize};
+use tactus::recognition::{Model, ModelStatus, RecognizeParams, TableParams, recognize};
 use tactus::touch::simulate::{ContactSpec, SimulateParams, simulate_on_model};
 
-use crate::support::{root, scratch, stderr, tactus};
+use crate::support::{root, scratch, stderr, tactus, write};
 
 fn mesh_rejected(name: &str, bytes: &[u8], needle: &str) {
     let dir = scratch(&format!("bad-mesh-{name}"));
@@ -145,4 +145,56 @@ fn a_touch_on_a_bundled_mesh_is_recognized_and_registered_at_least_as_well_as_th
         assert!((on_surface - best.contact_model).norm() < 1e-6, "the contact is on the surface");
         assert!(best.error < 0.1, "{}: error {} above the noise level", m.name, best.error);
     }
+}
+
+#[test]
+fn the_noise_floor_follows_the_simulated_noise_and_a_right_registration_reaches_it() {
+    let m = Model::load(&root().join("assets/meshes/teddy_bear.obj"), &TableParams::default()).unwrap();
+    for (noise, seed) in [(0.1, 60u64), (0.1, 61), (0.2, 62), (0.2, 63)] {
+        let sim = SimulateParams { noise_mm: noise, ..SimulateParams::default() };
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let (touch, _) = simulate_on_model(&m, ContactSpec::Random, &sim, seed, &mut rng).unwrap();
+        // Uniform noise on [−a, a] per coordinate has σ = a / √3.
+        let sigma = tactus::touch::noise_sigma(&touch).unwrap();
+        let expected = noise / 3f64.sqrt();
+        assert!((sigma / expected - 1.0).abs() < 0.25, "noise ±{noise}: σ estimated {sigma}, expected {expected}");
+        let r = recognize(std::slice::from_ref(&m), &touch, &RecognizeParams::default()).unwrap();
+        let ratio = r.fit_ratio().unwrap();
+        assert!((0.6..1.4).contains(&ratio), "noise ±{noise}: the right model fits at {ratio} × the noise floor");
+    }
+}
+
+#[test]
+fn the_widened_pass_runs_when_asked_and_keeps_each_models_better_result() {
+    let files: Vec<_> = ["apple", "mug"].iter().map(|n| root().join(format!("assets/meshes/{n}.obj"))).collect();
+    let db = load_models(&files, &TableParams::default(), &|_| {}).unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(70);
+    let (touch, _) = simulate_on_model(&db[0], ContactSpec::Random, &SimulateParams::default(), 70, &mut rng).unwrap();
+    let mut never = RecognizeParams::default();
+    never.widen.ratio = 0.0;
+    let mut always = RecognizeParams::default();
+    always.widen.ratio = 1e-9;
+    let a = recognize(&db, &touch, &never).unwrap();
+    let b = recognize(&db, &touch, &always).unwrap();
+    assert!(!a.widened && b.widened);
+    for m in &a.models {
+        let (ea, eb) = (m.error().unwrap(), b.model(&m.name).unwrap().error().unwrap());
+        assert!(eb <= ea + 1e-12, "{}: widened {eb} worse than {ea}", m.name);
+    }
+    assert!(b.models.iter().all(|m| m.status == ModelStatus::Ok));
+}
+
+#[test]
+fn twin_models_tie_and_a_sphere_leaves_the_location_undetermined() {
+    let dir = scratch("twins");
+    let twin = write(&dir, "sphere_twin.toml", "family = \"sphere\"\nradius = 33.0\n");
+    let db = load_models(&[root().join("assets/models/sphere_r33.toml"), twin], &TableParams::default(), &|_| {}).unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(80);
+    let (touch, _) = simulate_on_model(&db[0], ContactSpec::Random, &SimulateParams::default(), 80, &mut rng).unwrap();
+    let r = recognize(&db, &touch, &RecognizeParams::default()).unwrap();
+    let winner = r.recognized.clone().unwrap();
+    let other = if winner == "sphere_r33" { "sphere_twin" } else { "sphere_r33" };
+    assert_eq!(r.tied_with(), vec![other], "{:?}", r.models.iter().map(|m| (&m.name, m.error())).collect::<Vec<_>>());
+    assert_eq!(r.location_determined(), Some(false), "spread {:?}", r.location_spread_mm());
+    assert!(r.verdict().iter().any(|l| l.starts_with("location: not determined")));
 }

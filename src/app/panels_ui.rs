@@ -277,6 +277,9 @@ pub fn left_panel_ui(ui: &mut egui::Ui, wb: &mut Workbench, ps: &mut PanelState)
                     ui.end_row();
                 }
             });
+            for line in r.verdict() {
+                ui.label(line);
+            }
         }
     });
 }

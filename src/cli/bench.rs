@@ -69,6 +69,9 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
     let (mut ok, mut within5) = (0, 0);
     let (mut locs, mut secs) = (Vec::new(), Vec::new());
     let mut misses = Vec::new();
+    // Right answers that flagged their location as not determined; the others' errors.
+    let (mut flagged, mut unflagged_locs) = (0, Vec::new());
+    let (mut tied, mut tied_wrong) = (0, 0);
     for f in &files {
         let touch = Touch::read(f)?;
         let truth_path = Truth::path_for(f)
@@ -81,10 +84,18 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
         secs.push(r.seconds);
         let correct = r.recognized.as_deref() == Some(truth.model.as_str());
         let loc = r.model(&truth.model).and_then(|m| m.best()).map(|b| (b.contact_model - truth.contact()).norm());
+        let is_tied = !r.tied_with().is_empty();
+        tied += usize::from(is_tied);
+        tied_wrong += usize::from(is_tied && !correct);
         if correct {
             ok += 1;
             if let Some(l) = loc {
                 locs.push(l);
+                if r.location_determined() == Some(false) {
+                    flagged += 1;
+                } else {
+                    unflagged_locs.push(l);
+                }
                 if l < 5.0 {
                     within5 += 1;
                 }
@@ -130,6 +141,12 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
         "\nwall time over all touches (reading, recognition{}): {total_secs:.2} s",
         if args.rrd.is_some() { ", Rerun logging" } else { "" }
     );
+    let (um, up) = median_p90(&unflagged_locs).unwrap_or((f64::NAN, f64::NAN));
+    println!(
+        "\nlocation flagged as not determined: {flagged}/{} right answers; the others: localization median / p90 {um:.2} / {up:.2} mm",
+        locs.len()
+    );
+    println!("tied within the noise: {tied}/{n} touches, {tied_wrong} of them wrong");
     if !misses.is_empty() {
         println!("\nmisses: {}", misses.join(", "));
     }

@@ -42,6 +42,9 @@ pub enum Study {
         /// Random touches per model for the recognition rate.
         #[arg(long, default_value_t = 20)]
         touches: usize,
+        /// Repeat the one-touch matrix with this many more seeds (its diagonal only).
+        #[arg(long, default_value_t = 4)]
+        matrix_repeats: usize,
         /// Markdown file to update.
         #[arg(long, default_value = "EXPERIMENTS.md")]
         out: PathBuf,
@@ -97,13 +100,13 @@ pub fn run(args: ExperimentArgs) -> anyhow::Result<()> {
             println!("\nwritten to {}", out.display());
             Ok(())
         }
-        Study::Mesh { models, touches, out, seed, rrd, params } => {
+        Study::Mesh { models, touches, matrix_repeats, out, seed, rrd, params } => {
             let params = params.apply(RecognizeParams::default())?;
             let paths = if models.is_empty() { super::default_models() } else { models };
             let db = load_models(&paths, &TableParams::default(), &|m| {
                 eprintln!("loaded {} ({} table entries)", m.name, m.table.entries.len())
             })?;
-            let (md, trials) = crate::experiment::mesh_study(&db, &params, touches, seed)?;
+            let (md, trials) = crate::experiment::mesh_study(&db, &params, touches, seed, matrix_repeats)?;
             if let Some(path) = rrd {
                 let mut logger = crate::rerun_log::Logger::from_args(Some(&path), None, "tactus experiment mesh")?;
                 logger.log_models(&db);
@@ -112,7 +115,8 @@ pub fn run(args: ExperimentArgs) -> anyhow::Result<()> {
                 }
                 logger.finish()?;
             }
-            let body = format!("Command: `tactus experiment mesh --touches {touches} --seed {seed}`\n\n{md}");
+            let body =
+                format!("Command: `tactus experiment mesh --touches {touches} --matrix-repeats {matrix_repeats} --seed {seed}`\n\n{md}");
             crate::experiment::replace_section(&out, "mesh", "Mesh study (method §VI)", &body)
                 .map_err(|e| anyhow::anyhow!("{}: {e}", out.display()))?;
             print!("{md}");

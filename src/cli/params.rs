@@ -70,6 +70,10 @@ pub struct ParamArgs {
     /// Normal orientations to try.
     #[arg(long, value_enum)]
     pub sides: Option<SidesArg>,
+    /// Search again with a widened lookup when the best error exceeds this multiple of the
+    /// touch's noise floor (`0` = never).
+    #[arg(long)]
+    pub widen_ratio: Option<f64>,
     /// Start from the method as published (its table sampling, fixed box, full rotation sweep,
     /// greedy descent, no screening or refinement) instead of our defaults; other flags apply
     /// on top.
@@ -129,6 +133,10 @@ impl ParamArgs {
         }
         if self.no_refine {
             p.search.refine = false;
+        }
+        if let Some(w) = self.widen_ratio {
+            anyhow::ensure!(w >= 0.0 && w.is_finite(), "--widen-ratio must be zero or positive, got {w}");
+            p.widen.ratio = w;
         }
         if let Some(s) = self.sides {
             p.sides = match s {

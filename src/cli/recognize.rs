@@ -67,6 +67,7 @@ pub fn recognition_json(touch: &str, r: &Recognition) -> serde_json::Value {
                 "lookup_secs": m.lookup_secs,
                 "search_secs": m.search_secs,
                 "evaluations": m.evaluations(),
+                "widened": m.widened,
             })
         })
         .collect();
@@ -77,6 +78,12 @@ pub fn recognition_json(touch: &str, r: &Recognition) -> serde_json::Value {
         "k1": r.estimates.first().map(|e| e.k1),
         "k2": r.estimates.first().map(|e| e.k2),
         "seconds": r.seconds,
+        "noise_floor_mm": r.noise_floor_mm,
+        "fit_ratio": r.fit_ratio(),
+        "widened": r.widened,
+        "tied_with": r.tied_with(),
+        "location_spread_mm": r.location_spread_mm(),
+        "location_determined": r.location_determined(),
     })
 }
 
@@ -101,6 +108,9 @@ pub fn recognition_table(touch: &str, r: &Recognition) -> String {
             None => (format!("{:>9}", if m.status == ModelStatus::NoCandidates { "NC" } else { "-" }), String::from("-")),
         };
         out += &format!("  {:>4}  {:<24} {err}  {:>10}  {:<34} {:8.3}\n", i + 1, m.name, m.candidates.len(), contact, m.search_secs);
+    }
+    for line in r.verdict() {
+        out += &format!("  {line}\n");
     }
     out
 }

@@ -73,13 +73,13 @@ const MODELS: [ModelSpec; 12] = [
     },
     ModelSpec {
         name: "teapot",
-        description: "round teapot with lid, knob, curved spout and ring handle, 206 mm long, 106 mm tall",
+        description: "melon-ribbed round teapot with lid, knob, curved spout and ring handle, 206 mm long, 106 mm tall",
         kind: SurfaceKind::Closed,
         build: teapot,
     },
     ModelSpec {
         name: "vase",
-        description: "bulbous flower vase as an open thin shell (open mouth), 102 mm wide, 182 mm tall",
+        description: "bulbous fluted flower vase as an open thin shell (open mouth), 102 mm wide, 182 mm tall",
         kind: SurfaceKind::OpenShell,
         build: vase,
     },
@@ -103,7 +103,7 @@ const MODELS: [ModelSpec; 12] = [
     },
     ModelSpec {
         name: "apple",
-        description: "apple with stem and calyx dimples and five low lobes, 76 mm diameter, 65 mm tall",
+        description: "apple with stem and calyx dimples and five lobes, 76 mm diameter, 65 mm tall",
         kind: SurfaceKind::Closed,
         build: apple,
     },
@@ -641,7 +641,12 @@ fn vase(budget: f64) -> Soup {
         [35.0, 182.0],
     ]);
     // Profile runs upward with the inside on its left, so ∂φ × ∂t faces the outside.
-    let surface = |t: f64, phi: f64| revolve(profile.eval(t), phi);
+    let surface = |t: f64, phi: f64| {
+        let [r, z] = profile.eval(t);
+        // Eight broad flutes on the belly, faded in above the foot and out below the neck.
+        let window = if (10.0..=140.0).contains(&z) { (PI * (z - 10.0) / 130.0).sin().powi(3) } else { 0.0 };
+        revolve([r + 1.6 * window * (8.0 * phi).cos(), z], phi)
+    };
     tessellate_sweep(&surface, End::Pole, End::Open, budgeted(TARGET_VERTICES, budget))
 }
 
@@ -709,7 +714,7 @@ fn apple(budget: f64) -> Soup {
         let theta = PI * (1.0 - t);
         let stem_dimple = 0.3 * (-(theta / 0.36).powi(2)).exp();
         let calyx_dimple = 0.14 * (-((PI - theta) / 0.4).powi(2)).exp();
-        let lobes = 0.03 * (5.0 * phi).cos() * theta.sin().powi(5) * 0.5 * (1.0 - theta.cos());
+        let lobes = 0.06 * (5.0 * phi).cos() * theta.sin().powi(5) * 0.5 * (1.0 - theta.cos());
         let rho = radius * (1.0 + 0.08 * theta.cos() - stem_dimple - calyx_dimple) * (1.0 + lobes);
         Point3::new(rho * theta.sin() * phi.cos(), rho * theta.sin() * phi.sin(), rho * theta.cos() + 36.0)
     };
@@ -1200,6 +1205,11 @@ fn mug(budget: f64) -> Soup {
     })
 }
 
+/// Lobes round the teapot's melon-ribbed body.
+const MELON_RIBS: f64 = 10.0;
+/// Half the radial depth of those lobes, mm.
+const MELON_RIB_DEPTH: f64 = 1.5;
+
 fn teapot(budget: f64) -> Soup {
     let body = Ellipsoid::new(p3(0.0, 0.0, 48.0), [62.0, 62.0, 48.0], [0.0; 3]);
     // Lid and knob sink into what they sit on, so each meets it at a steep angle (an overhang
@@ -1209,7 +1219,11 @@ fn teapot(budget: f64) -> Soup {
     let spout = Tube::new([p3(42.0, 0.0, 30.0), p3(70.0, 0.0, 40.0), p3(86.0, 0.0, 64.0), p3(100.0, 0.0, 88.0)], &[13.0, 10.0, 7.5, 6.2]);
     let handle = TorusY { centre: p3(-70.0, 0.0, 56.0), major: 24.0, tube_in_plane: 5.5, tube_y: 7.0 };
     let field = |p: &Point3<f64>| {
-        let pot = smooth_max(body.sd(p), 4.0 - p.z, 2.0);
+        // Melon ribs: ten shallow lobes round the body, faded out towards the axis so that the
+        // field stays smooth there.
+        let rho = (p.x * p.x + p.y * p.y).sqrt();
+        let ribs = MELON_RIB_DEPTH * (MELON_RIBS * p.y.atan2(p.x)).cos() * smootherstep((rho - 12.0) / 24.0);
+        let pot = smooth_max(body.sd(p) - ribs, 4.0 - p.z, 2.0);
         let top = smooth_union(&[lid.sd(p), knob.sd(p)], 1.5);
         let spout = spout.sd(p);
         let ring = smooth_max(handle.sd(p), p.x + 55.0, 0.5);

@@ -10,7 +10,8 @@ pub mod table;
 
 pub use model::{Model, ModelError, ModelGeometry, TableParams};
 pub use recognize::{
-    ModelResult, ModelStatus, Progress, Recognition, RecognizeParams, Recognizer, ScreenParams, Sides, recognize, recognize_with,
+    ModelResult, ModelStatus, Progress, Recognition, RecognizeParams, Recognizer, ScreenParams, Sides, WidenParams, noise_floor_mm,
+    recognize, recognize_with,
 };
 pub use search::{LocalSearch, SearchParams};
 pub use table::{LookupParams, LookupTable, TableEntry};

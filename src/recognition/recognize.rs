@@ -14,7 +14,7 @@ use super::model::{Model, ModelGeometry};
 use super::search::{LocalSearch, SearchParams, refine_pose_subset};
 use super::superposition::{Placement, Superposer, subset_error};
 use super::table::LookupParams;
-use crate::touch::{ContactEstimate, EstimateError, EstimateParams, Touch, estimate_contact};
+use crate::touch::{ContactEstimate, EstimateError, EstimateParams, Touch, estimate_contact, noise_sigma};
 use crate::trace::{Candidate, Registration, SearchTrace, Site};
 
 /// Every knob of a recognition, with the method's defaults (see each field's type).
@@ -30,6 +30,50 @@ pub struct RecognizeParams {
     pub sides: Sides,
     /// Cheap screening of the candidates before the local searches (ours).
     pub screen: ScreenParams,
+    /// A second, wider pass when no model fits the touch to its noise (ours).
+    #[serde(default)]
+    pub widen: WidenParams,
+}
+
+/// The wider second pass (ours). The first pass looks up candidates near the touch's estimated
+/// curvature; where the curves cross a feature smaller than they are long (a rim, a foot ring,
+/// a flute), that estimate can miss every true location. The touch's own noise
+/// ([`noise_floor_mm`]) says what error a right registration should reach: when even the best
+/// model's error is above `ratio` times that floor, every model is searched again from a lookup
+/// with the box widened to `tolerance`, and each model keeps the better of its two results.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct WidenParams {
+    /// Widen when the best error exceeds this multiple of the noise floor (`0` = never).
+    pub ratio: f64,
+    /// Half-width of the widened curvature box, mm⁻¹.
+    pub tolerance: f64,
+    /// Lookup cap per side in the widened pass.
+    pub candidates: usize,
+    /// Lookup thinning in the widened pass, mm.
+    pub separation_mm: f64,
+}
+
+impl Default for WidenParams {
+    fn default() -> Self {
+        WidenParams { ratio: 1.3, tolerance: 0.05, candidates: 400, separation_mm: 3.0 }
+    }
+}
+
+impl WidenParams {
+    /// Never widen (the method).
+    pub fn off() -> WidenParams {
+        WidenParams { ratio: 0.0, ..WidenParams::default() }
+    }
+}
+
+/// The registration error a right model should reach on `touch`, mm: the mean distance to
+/// the surface of noise of standard deviation `σ` ([`noise_sigma`]) per coordinate,
+/// `√(2/π) σ` for Gaussian noise, less the share of the six pose parameters fitted to it,
+/// `√(1 − 6/n)` for `n` points. `None` for a touch too short to tell.
+pub fn noise_floor_mm(touch: &Touch) -> Option<f64> {
+    let n = touch.n_points() as f64;
+    let sigma = noise_sigma(touch)?;
+    Some((2.0 / std::f64::consts::PI).sqrt() * sigma * (1.0 - 6.0 / n.max(7.0)).sqrt())
 }
 
 /// Screening of mesh candidates (ours): the lookup takes up to `candidates` entries per side,
@@ -93,7 +137,12 @@ impl RecognizeParams {
     /// The method's recognition (method §3–§6): every lookup candidate (τ box, capped) gets
     /// the full rotation sweep and the greedy descent, no screening, no rigid refinement.
     pub fn method() -> RecognizeParams {
-        RecognizeParams { search: SearchParams::method(), screen: ScreenParams::off(), ..RecognizeParams::default() }
+        RecognizeParams {
+            search: SearchParams::method(),
+            screen: ScreenParams::off(),
+            widen: WidenParams::off(),
+            ..RecognizeParams::default()
+        }
     }
 }
 
@@ -141,6 +190,9 @@ pub struct ModelResult {
     pub lookup_secs: f64,
     /// Seconds spent in the local searches.
     pub search_secs: f64,
+    /// Whether this result comes from the widened pass ([`WidenParams`]).
+    #[serde(default)]
+    pub widened: bool,
 }
 
 impl ModelResult {
@@ -152,6 +204,22 @@ impl ModelResult {
     /// The registration error, mm, if registered.
     pub fn error(&self) -> Option<f64> {
         self.best().map(|r| r.error)
+    }
+
+    /// How far apart the placements are that fit as well as the best one (ours, METHOD §7: a
+    /// result should say when the location is not determined): the largest distance, mm, from
+    /// the best registration's contact to that of any other search whose error is within
+    /// `tolerance_mm` of the best. `0` with a single such search; `None` when unregistered.
+    pub fn location_spread_mm(&self, tolerance_mm: f64) -> Option<f64> {
+        let best = self.best()?;
+        Some(
+            self.searches
+                .iter()
+                .map(|s| &s.registration)
+                .filter(|r| r.error.is_finite() && r.error <= best.error + tolerance_mm)
+                .map(|r| (r.contact_model - best.contact_model).norm())
+                .fold(0.0, f64::max),
+        )
     }
 
     /// Distance queries spent on this model.
@@ -171,6 +239,12 @@ pub struct Recognition {
     pub recognized: Option<String>,
     /// Wall-clock seconds.
     pub seconds: f64,
+    /// The error a right model should reach on this touch ([`noise_floor_mm`]), mm.
+    #[serde(default)]
+    pub noise_floor_mm: Option<f64>,
+    /// Whether the widened pass ran ([`WidenParams`]).
+    #[serde(default)]
+    pub widened: bool,
 }
 
 impl Recognition {
@@ -184,6 +258,64 @@ impl Recognition {
         self.models.first().and_then(ModelResult::best)
     }
 
+    /// The winner's error over the noise floor: near 1 when the touch fits the model as well
+    /// as its noise allows, well above 1 when no model explains it.
+    pub fn fit_ratio(&self) -> Option<f64> {
+        Some(self.models.first()?.error()? / self.noise_floor_mm?.max(1e-300))
+    }
+
+    /// Errors closer than this to the best one cannot be told apart on this touch, mm: a
+    /// fraction [`INDISTINGUISHABLE_FRACTION`] of the noise floor (of the best error when the
+    /// touch is too short to estimate its noise). `None` when nothing registered.
+    pub fn indistinguishable_mm(&self) -> Option<f64> {
+        let scale = self.noise_floor_mm.or_else(|| self.models.first()?.error())?;
+        Some(INDISTINGUISHABLE_FRACTION * scale)
+    }
+
+    /// The other models whose error is within [`Recognition::indistinguishable_mm`] of the
+    /// winner's: the touch fits them as well, so the decision between them is a coin toss.
+    pub fn tied_with(&self) -> Vec<&str> {
+        let (Some(best), Some(tol)) = (self.models.first().and_then(ModelResult::error), self.indistinguishable_mm()) else {
+            return Vec::new();
+        };
+        self.models.iter().skip(1).filter(|m| m.error().is_some_and(|e| e <= best + tol)).map(|m| m.name.as_str()).collect()
+    }
+
+    /// The winner's [`ModelResult::location_spread_mm`] at [`Recognition::indistinguishable_mm`].
+    pub fn location_spread_mm(&self) -> Option<f64> {
+        self.models.first()?.location_spread_mm(self.indistinguishable_mm()?)
+    }
+
+    /// Whether the winner's contact is determined: no placement as good lies farther than
+    /// [`LOCATION_DETERMINED_MM`] from it (a sphere, a cylinder or a surface of revolution
+    /// leaves it undetermined). `None` when nothing registered.
+    pub fn location_determined(&self) -> Option<bool> {
+        Some(self.location_spread_mm()? <= LOCATION_DETERMINED_MM)
+    }
+
+    /// What the ranking means, one sentence per line: how well the winner fits against the
+    /// touch's noise, which models it cannot be told apart from, whether the contact is
+    /// determined. Shared by the command line, the workbench and the Rerun log.
+    pub fn verdict(&self) -> Vec<String> {
+        let mut out = Vec::new();
+        if let (Some(floor), Some(ratio)) = (self.noise_floor_mm, self.fit_ratio()) {
+            out.push(format!(
+                "fit: error {ratio:.2} × the noise floor {floor:.4} mm{}",
+                if self.widened { " (lookup widened: the first pass fitted nothing to the noise)" } else { "" }
+            ));
+        }
+        let tied = self.tied_with();
+        if !tied.is_empty() {
+            out.push(format!("tied: {} fit as well within the noise; one touch cannot tell them apart", tied.join(", ")));
+        }
+        match (self.location_determined(), self.location_spread_mm()) {
+            (Some(false), Some(spread)) => out.push(format!("location: not determined, equally good placements {spread:.1} mm apart")),
+            (Some(true), _) => out.push("location: no equally good placement found elsewhere".to_string()),
+            _ => {}
+        }
+        out
+    }
+
     /// Ratio of the runner-up's error over the winner's (≥ 1), a margin of the decision.
     pub fn margin(&self) -> Option<f64> {
         let a = self.models.first()?.error()?;
@@ -191,6 +323,15 @@ impl Recognition {
         Some(b / a.max(1e-300))
     }
 }
+
+/// Share of the noise floor within which two registration errors are called equal: the
+/// standard error of a mean of `n ≈ 63` absolute residuals is about `0.6 / √n ≈ 0.075` of the
+/// floor, so 0.15 is two standard errors.
+pub const INDISTINGUISHABLE_FRACTION: f64 = 0.15;
+
+/// Placements farther apart than this, mm, with errors that cannot be told apart, leave the
+/// location undetermined.
+pub const LOCATION_DETERMINED_MM: f64 = 5.0;
 
 /// Progress reported while recognizing.
 #[derive(Debug, Default)]
@@ -229,6 +370,72 @@ pub fn recognize_with(
     if params.sides == Sides::Both {
         estimates.push(est.flipped());
     }
+    let noise_floor_mm = noise_floor_mm(touch);
+    let first = |m: &Model, e: &ContactEstimate| {
+        if screened(m, params) {
+            // Thinning never wider than the radius of curvature: small features need
+            // candidates closer together to fall into the refinement's basin.
+            let radius = 1.0 / e.k1.abs().max(e.k2.abs()).max(1e-9);
+            LookupParams {
+                max_candidates: params.screen.candidates,
+                min_separation_mm: params.screen.lookup_separation_mm.min(radius),
+                ..params.lookup
+            }
+        } else {
+            params.lookup
+        }
+    };
+    let mut results = search_pass(models, &estimates, params, &first, progress);
+    let best = results.iter().filter_map(ModelResult::error).fold(f64::INFINITY, f64::min);
+    let w = &params.widen;
+    let widened = w.ratio > 0.0 && !progress.cancel.load(Ordering::Relaxed) && noise_floor_mm.is_some_and(|floor| best > w.ratio * floor);
+    if widened {
+        let wide = |m: &Model, _: &ContactEstimate| LookupParams {
+            tolerance: w.tolerance.max(params.lookup.tolerance),
+            sigma_scale: 0.0,
+            max_candidates: if screened(m, params) { w.candidates } else { params.lookup.max_candidates },
+            min_separation_mm: w.separation_mm,
+        };
+        let second = search_pass(models, &estimates, params, &wide, progress);
+        for (r, mut s) in results.iter_mut().zip(second) {
+            let better = match (r.error(), s.error()) {
+                (Some(a), Some(b)) => b < a,
+                (None, Some(_)) => true,
+                _ => false,
+            };
+            if better || (r.status == ModelStatus::NoCandidates && s.status != ModelStatus::NoCandidates) {
+                s.widened = true;
+                s.lookup_secs += r.lookup_secs;
+                s.search_secs += r.search_secs;
+                *r = s;
+            } else {
+                r.lookup_secs += s.lookup_secs;
+                r.search_secs += s.search_secs;
+                if s.status == ModelStatus::Cancelled {
+                    r.status = ModelStatus::Cancelled;
+                }
+            }
+        }
+    }
+    results.sort_by(|a, b| match (a.error(), b.error()) {
+        (Some(x), Some(y)) => x.total_cmp(&y),
+        (Some(_), None) => std::cmp::Ordering::Less,
+        (None, Some(_)) => std::cmp::Ordering::Greater,
+        (None, None) => a.name.cmp(&b.name),
+    });
+    let recognized = results.first().filter(|m| m.error().is_some() && m.status == ModelStatus::Ok).map(|m| m.name.clone());
+    Ok(Recognition { estimates, models: results, recognized, seconds: start.elapsed().as_secs_f64(), noise_floor_mm, widened })
+}
+
+/// One pass over every model: the lookup per side with `lookup_for`, the screening, and the
+/// local searches; results in model order. Adds its planned searches to `progress.total`.
+fn search_pass(
+    models: &[Model],
+    estimates: &[ContactEstimate],
+    params: &RecognizeParams,
+    lookup_for: &(dyn Fn(&Model, &ContactEstimate) -> LookupParams + Sync),
+    progress: &Progress,
+) -> Vec<ModelResult> {
     use rayon::prelude::*;
     let lookups: Vec<(Vec<Candidate>, f64)> = models
         .iter()
@@ -236,33 +443,21 @@ pub fn recognize_with(
             let t = Instant::now();
             let mut c: Vec<Candidate> = Vec::new();
             for (side, e) in estimates.iter().enumerate() {
-                let lookup = if screened(m, params) {
-                    // Thinning never wider than the radius of curvature: small features need
-                    // candidates closer together to fall into the refinement's basin.
-                    let radius = 1.0 / e.k1.abs().max(e.k2.abs()).max(1e-9);
-                    LookupParams {
-                        max_candidates: params.screen.candidates,
-                        min_separation_mm: params.screen.lookup_separation_mm.min(radius),
-                        ..params.lookup
-                    }
-                } else {
-                    params.lookup
-                };
-                c.extend(m.table.lookup(e.k1, e.k2, e.curvature_sigma, &lookup, side as u8));
+                c.extend(m.table.lookup(e.k1, e.k2, e.curvature_sigma, &lookup_for(m, e), side as u8));
             }
             c.sort_by(|a, b| a.curvature_distance.total_cmp(&b.curvature_distance));
             (c, t.elapsed().as_secs_f64())
         })
         .collect();
     let planned = |m: &Model, n: usize| if screened(m, params) { n.min(params.screen.keep) } else { n };
-    progress.total.store(models.iter().zip(&lookups).map(|(m, l)| planned(m, l.0.len())).sum(), Ordering::Relaxed);
+    progress.total.fetch_add(models.iter().zip(&lookups).map(|(m, l)| planned(m, l.0.len())).sum(), Ordering::Relaxed);
     let cancel = || progress.cancel.load(Ordering::Relaxed);
-    let mut results: Vec<ModelResult> = models
+    models
         .par_iter()
         .zip(lookups.into_par_iter())
         .map(|(model, (candidates, lookup_secs))| {
             let t = Instant::now();
-            let (screening, chosen, screening_evaluations) = screen(model, &estimates, &candidates, params);
+            let (screening, chosen, screening_evaluations) = screen(model, estimates, &candidates, params);
             let mut searches = Vec::with_capacity(chosen.len());
             let mut cancelled = false;
             for &rank in &chosen {
@@ -302,17 +497,10 @@ pub fn recognize_with(
                 best_search,
                 lookup_secs,
                 search_secs: t.elapsed().as_secs_f64(),
+                widened: false,
             }
         })
-        .collect();
-    results.sort_by(|a, b| match (a.error(), b.error()) {
-        (Some(x), Some(y)) => x.total_cmp(&y),
-        (Some(_), None) => std::cmp::Ordering::Less,
-        (None, Some(_)) => std::cmp::Ordering::Greater,
-        (None, None) => a.name.cmp(&b.name),
-    });
-    let recognized = results.first().filter(|m| m.error().is_some() && m.status == ModelStatus::Ok).map(|m| m.name.clone());
-    Ok(Recognition { estimates, models: results, recognized, seconds: start.elapsed().as_secs_f64() })
+        .collect()
 }
 
 /// Whether `model`'s candidates are screened (meshes, with `screen.keep > 0`).

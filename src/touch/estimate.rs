@@ -127,6 +127,24 @@ fn polyfit(xs: &[f64], ys: &[f64], degree: usize) -> Option<(Vec<f64>, Vec<f64>,
     Some((coef, var, rms))
 }
 
+/// The touch's measurement noise, mm: the standard deviation of one coordinate of one sample,
+/// estimated from the curves' fourth differences (ours). For samples `p_i = c(s_i) + e_i` at
+/// even spacing `h` along a smooth curve, `Δ⁴p_i` is `h⁴ c⁗` (negligible at millimetre
+/// spacing) plus `Σ_k C(4,k) (−1)^k e_(i+k)`, whose variance is `70 σ²` per coordinate for
+/// independent noise of standard deviation `σ`. `None` when no curve has five samples.
+pub fn noise_sigma(touch: &Touch) -> Option<f64> {
+    const BINOMIAL: [f64; 5] = [1.0, -4.0, 6.0, -4.0, 1.0];
+    let (mut sum, mut count) = (0.0, 0usize);
+    for curve in &touch.curves {
+        for w in curve.windows(5) {
+            let d: Vector3<f64> = w.iter().zip(BINOMIAL).map(|(p, b)| p.coords * b).sum();
+            sum += d.norm_squared();
+            count += 1;
+        }
+    }
+    (count > 0).then(|| (sum / (70.0 * 3.0 * count as f64)).sqrt())
+}
+
 /// Estimates the contact geometry of a touch (method §2). The normal is oriented towards the
 /// convex side (mean curvature `>= 0`), the method's default.
 pub fn estimate_contact(touch: &Touch, params: &EstimateParams) -> Result<ContactEstimate, EstimateError> {
