@@ -255,6 +255,9 @@ pub fn left_panel_ui(ui: &mut egui::Ui, wb: &mut Workbench, ps: &mut PanelState)
             let e = &r.estimates[0];
             ui.label(format!("k1 = {:.4}, k2 = {:.4} 1/mm (σ {:.4})", e.k1, e.k2, e.curvature_sigma));
             ui.label(RichText::new(format!("recognized: {}", r.recognized.as_deref().unwrap_or("nothing"))).strong());
+            for line in r.verdict() {
+                ui.label(line);
+            }
             egui::Grid::new("ranking").striped(true).num_columns(4).show(ui, |ui| {
                 ui.label("model");
                 ui.label("error, mm");
@@ -277,9 +280,6 @@ pub fn left_panel_ui(ui: &mut egui::Ui, wb: &mut Workbench, ps: &mut PanelState)
                     ui.end_row();
                 }
             });
-            for line in r.verdict() {
-                ui.label(line);
-            }
         }
     });
 }
