@@ -39,6 +39,7 @@
 //! ```
 
 pub mod app;
+pub mod calibration;
 pub mod cli;
 pub mod experiment;
 pub mod geometry;

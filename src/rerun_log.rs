@@ -303,13 +303,19 @@ impl Logger {
         self.check(rec.log("ranking", &rerun::TextDocument::from_markdown(ranking_markdown(touch_index, r))));
         let line = match (&r.recognized, r.best()) {
             (Some(name), Some(b)) => format!(
-                "touch {touch_index}: recognized {name}, error {:.4} mm{}{}, {:.3} s",
+                "touch {touch_index}: recognized {name} (confidence {:.3}), error {:.4} mm{}{}, {:.3} s",
+                r.confidence,
                 b.error,
                 r.fit_ratio().map_or(String::new(), |x| format!(" ({x:.2} × noise floor)")),
                 r.margin().map_or(String::new(), |x| format!(", runner-up ×{x:.2}")),
                 r.seconds
             ),
-            _ => format!("touch {touch_index}: no model registered ({:.3} s)", r.seconds),
+            _ => format!(
+                "touch {touch_index}: unknown, {} (confidence {:.3}, {:.3} s)",
+                r.unknown.as_deref().unwrap_or("no model registered"),
+                r.confidence,
+                r.seconds
+            ),
         };
         self.check(rec.log("log", &rerun::TextLog::new(line).with_level(rerun::TextLogLevel::INFO)));
     }
@@ -504,21 +510,27 @@ fn registered_curves(touch: &Touch, model_from_data: &Isometry3<f64>) -> rerun::
 fn ranking_markdown(touch_index: usize, r: &Recognition) -> String {
     let mut out = format!(
         "# Touch {touch_index}: {}\n\n",
-        r.recognized.as_deref().map_or("no model registered".to_string(), |n| format!("recognized **{n}**"))
+        match (&r.recognized, &r.unknown) {
+            (Some(n), _) => format!("recognized **{n}** (confidence {:.3})", r.confidence),
+            (None, Some(_)) => format!("**unknown** (confidence {:.3})", r.confidence),
+            (None, None) => "no model registered".to_string(),
+        }
     );
     if let Some(e) = r.estimates.first() {
         out += &format!("k1 = {:.5} mm⁻¹, k2 = {:.5} mm⁻¹, σ = {:.5} mm⁻¹; {:.3} s\n\n", e.k1, e.k2, e.curvature_sigma, r.seconds);
     }
-    out += "| rank | model | status | error mm | candidates | searches | distance queries | search s |\n|---:|---|---|---:|---:|---:|---:|---:|\n";
+    out += "| rank | model | status | error mm | × floor | P(model) | candidates | searches | distance queries | search s |\n|---:|---|---|---:|---:|---:|---:|---:|---:|---:|\n";
     for (i, m) in r.models.iter().enumerate() {
         let err = m
             .error()
             .map_or_else(|| if m.status == ModelStatus::NoCandidates { "NC".to_string() } else { "–".to_string() }, |e| format!("{e:.5}"));
         out += &format!(
-            "| {} | {} | {} | {err} | {} | {} | {} | {:.4} |\n",
+            "| {} | {} | {} | {err} | {} | {:.3} | {} | {} | {} | {:.4} |\n",
             i + 1,
             m.name,
             status_text(m.status),
+            m.fit_ratio().map_or("–".to_string(), |z| format!("{z:.2}")),
+            m.confidence,
             m.candidates.len(),
             m.searches.len(),
             m.evaluations(),

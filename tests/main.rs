@@ -4,6 +4,7 @@ mod bad_inputs;
 mod closed_form;
 mod experiment;
 mod mesh;
+mod open_set;
 mod rerun_log;
 mod support;
 mod workbench;

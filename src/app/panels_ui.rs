@@ -254,7 +254,11 @@ pub fn left_panel_ui(ui: &mut egui::Ui, wb: &mut Workbench, ps: &mut PanelState)
         if let Some(r) = wb.recognition.clone() {
             let e = &r.estimates[0];
             ui.label(format!("k1 = {:.4}, k2 = {:.4} 1/mm (σ {:.4})", e.k1, e.k2, e.curvature_sigma));
-            ui.label(RichText::new(format!("recognized: {}", r.recognized.as_deref().unwrap_or("nothing"))).strong());
+            let answer = match &r.recognized {
+                Some(name) => RichText::new(format!("recognized: {name} (confidence {:.2})", r.confidence)).strong(),
+                None => RichText::new(format!("unknown (confidence {:.2})", r.confidence)).strong().color(Color32::from_rgb(255, 170, 60)),
+            };
+            ui.label(answer);
             for line in r.verdict() {
                 ui.label(line);
             }

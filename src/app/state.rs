@@ -301,11 +301,12 @@ impl Workbench {
         self.recognizing = None;
         match r {
             Ok(Ok(rec)) => {
-                self.status = format!("recognized {} in {:.2} s", rec.recognized.as_deref().unwrap_or("nothing"), rec.seconds);
+                self.status = format!("recognized {} in {:.2} s", rec.recognized.as_deref().unwrap_or("unknown"), rec.seconds);
                 if let (Some(logger), Some(touch)) = (&mut self.recorder, &self.touch) {
                     logger.log_recognition(0, touch, &self.models, &rec);
                 }
-                let winner = rec.recognized.clone();
+                // An unknown answer still shows its best fit, to see why it was refused.
+                let winner = rec.recognized.clone().or_else(|| rec.models.first().filter(|m| m.error().is_some()).map(|m| m.name.clone()));
                 self.recognition = Some(Arc::new(rec));
                 if let Some(w) = winner {
                     self.select_model_by_name(&w);

@@ -8,7 +8,7 @@ use clap::Args;
 
 use super::params::ParamArgs;
 use crate::experiment::median_p90;
-use crate::recognition::{Progress, RecognizeParams, recognize_with};
+use crate::recognition::{Model, Progress, RecognizeParams, recognize_with};
 use crate::touch::{Touch, Truth};
 
 /// Arguments of `tactus bench`.
@@ -29,6 +29,10 @@ pub struct BenchArgs {
     /// Also write a Rerun recording of every recognition (to measure the logging's cost).
     #[arg(long)]
     pub rrd: Option<PathBuf>,
+    /// Recognize each touch against the database without its own model (every answer should
+    /// then be unknown).
+    #[arg(long)]
+    pub leave_one_out: bool,
     /// Recognition parameters.
     #[command(flatten)]
     pub params: ParamArgs,
@@ -72,6 +76,9 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
     // Right answers that flagged their location as not determined; the others' errors.
     let (mut flagged, mut unflagged_locs) = (0, Vec::new());
     let (mut tied, mut tied_wrong) = (0, 0);
+    // Unknown answers; wrong named answers and those of them naming the truth among their ties.
+    let (mut unknown, mut wrong, mut wrong_hedged) = (0, 0, 0);
+    let mut named_answers: Vec<(f64, bool)> = Vec::new();
     for f in &files {
         let touch = Touch::read(f)?;
         let truth_path = Truth::path_for(f)
@@ -79,10 +86,22 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
             .find(|p| p.exists())
             .with_context(|| format!("{}: no truth file beside it or in ../truth/", f.display()))?;
         let truth = Truth::read(&truth_path)?;
-        let r = recognize_with(&models, &touch, &params, &Progress::default()).with_context(|| f.display().to_string())?;
+        let db: Vec<&Model> = models.iter().filter(|m| !(args.leave_one_out && m.name == truth.model)).collect();
+        anyhow::ensure!(!db.is_empty(), "{}: leaving {} out leaves no model", f.display(), truth.model);
+        let r = recognize_with(&db, &touch, &params, &Progress::default()).with_context(|| f.display().to_string())?;
         logger.log_recognition(secs.len(), &touch, &models, &r);
         secs.push(r.seconds);
-        let correct = r.recognized.as_deref() == Some(truth.model.as_str());
+        let correct = if args.leave_one_out { r.recognized.is_none() } else { r.recognized.as_deref() == Some(truth.model.as_str()) };
+        match &r.recognized {
+            None => unknown += 1,
+            Some(name) => {
+                named_answers.push((r.confidence, name == &truth.model));
+                if name != &truth.model {
+                    wrong += 1;
+                    wrong_hedged += usize::from(r.tied_with().contains(&truth.model.as_str()));
+                }
+            }
+        }
         let loc = r.model(&truth.model).and_then(|m| m.best()).map(|b| (b.contact_model - truth.contact()).norm());
         let is_tied = !r.tied_with().is_empty();
         tied += usize::from(is_tied);
@@ -102,18 +121,22 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
             }
         } else {
             misses.push(format!(
-                "{} → {}",
+                "{} → {} ({:.2} × floor, confidence {:.2})",
                 f.file_name().and_then(|s| s.to_str()).unwrap_or("?"),
-                r.recognized.as_deref().unwrap_or("none")
+                r.recognized.as_deref().unwrap_or("unknown"),
+                r.fit_ratio().unwrap_or(f64::NAN),
+                r.confidence
             ));
         }
         if args.verbose {
             let cands: usize = r.models.iter().map(|m| m.candidates.len()).sum();
             eprintln!(
-                "{:<28} truth {:<16} got {:<16} loc {:>8} mm  {:.2} s  {} candidates",
+                "{:<28} truth {:<16} got {:<16} conf {:.3}  fit {:>6.2} × floor  loc {:>8} mm  {:.2} s  {} candidates",
                 f.file_name().and_then(|s| s.to_str()).unwrap_or("?"),
                 truth.model,
-                r.recognized.as_deref().unwrap_or("none"),
+                r.recognized.as_deref().unwrap_or("unknown"),
+                r.confidence,
+                r.fit_ratio().unwrap_or(f64::NAN),
                 loc.map_or("-".into(), |l| format!("{l:.2}")),
                 r.seconds,
                 cands
@@ -147,6 +170,18 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
         locs.len()
     );
     println!("tied within the noise: {tied}/{n} touches, {tied_wrong} of them wrong");
+    println!(
+        "\nanswers{}: {} named right, {unknown} unknown, {wrong} named wrong ({wrong_hedged} of them name the right model among their ties, {} confidently wrong)",
+        if args.leave_one_out { " (each touch's model left out)" } else { "" },
+        n - unknown - wrong,
+        wrong - wrong_hedged
+    );
+    if !named_answers.is_empty() {
+        println!(
+            "\nreliability of the named answers (confidence = probability that the named model is right):\n\n{}",
+            crate::calibration::Reliability::of(&named_answers).markdown()
+        );
+    }
     if !misses.is_empty() {
         println!("\nmisses: {}", misses.join(", "));
     }

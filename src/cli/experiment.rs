@@ -58,6 +58,35 @@ pub enum Study {
         #[command(flatten)]
         params: ParamArgs,
     },
+    /// Fits the confidence and the open-set threshold on simulated touches: each touch is
+    /// recognized against its database and against the database without its model.
+    Calibrate {
+        /// Databases: each path (a folder, or a model file) is a database of its own
+        /// (default: the bundled meshes).
+        #[arg(long, num_args = 1..)]
+        models: Vec<PathBuf>,
+        /// Touches per model and noise level (even ones fit, odd ones check).
+        #[arg(long, default_value_t = 6)]
+        touches: usize,
+        /// Noise half-widths, mm.
+        #[arg(long, value_delimiter = ',', default_values_t = vec![0.05, 0.1, 0.2, 0.3])]
+        noise: Vec<f64>,
+        /// Keep the raw records (JSON lines) here.
+        #[arg(long)]
+        data: Option<PathBuf>,
+        /// Refit from records written by an earlier `--data` instead of simulating.
+        #[arg(long)]
+        from: Option<PathBuf>,
+        /// Markdown file to update.
+        #[arg(long, default_value = "EXPERIMENTS.md")]
+        out: PathBuf,
+        /// Seed.
+        #[arg(long, default_value_t = 2012)]
+        seed: u64,
+        /// Recognition parameters.
+        #[command(flatten)]
+        params: ParamArgs,
+    },
 }
 
 /// The recognition parameters of the closed-form study: the library defaults, with the curve
@@ -123,5 +152,87 @@ pub fn run(args: ExperimentArgs) -> anyhow::Result<()> {
             println!("\nwritten to {}", out.display());
             Ok(())
         }
+        Study::Calibrate { models, touches, noise, data, from, out, seed, params } => {
+            calibrate(models, touches, noise, data, from, out, seed, params)
+        }
     }
+}
+
+/// `tactus experiment calibrate`.
+#[allow(clippy::too_many_arguments)]
+fn calibrate(
+    models: Vec<PathBuf>,
+    touches: usize,
+    noise: Vec<f64>,
+    data: Option<PathBuf>,
+    from: Option<PathBuf>,
+    out: PathBuf,
+    seed: u64,
+    params: ParamArgs,
+) -> anyhow::Result<()> {
+    use crate::calibration::{Record, choose_unknown_ratio, fit, report};
+    let rparams = params.apply(RecognizeParams::default())?;
+    for &n in &noise {
+        anyhow::ensure!(n >= 0.0 && n.is_finite(), "--noise must be zero or positive, got {n}");
+    }
+    let records: Vec<Record> = if let Some(path) = &from {
+        let text = std::fs::read_to_string(path).map_err(|e| anyhow::anyhow!("{}: cannot read: {e}", path.display()))?;
+        text.lines()
+            .enumerate()
+            .filter(|(_, l)| !l.trim().is_empty())
+            .map(|(i, l)| serde_json::from_str(l).map_err(|e| anyhow::anyhow!("{}: line {}: {e}", path.display(), i + 1)))
+            .collect::<anyhow::Result<_>>()?
+    } else {
+        anyhow::ensure!(touches >= 2, "--touches must be at least 2 (one to fit, one to check), got {touches}");
+        let paths = if models.is_empty() { vec![super::assets_dir().join("meshes")] } else { models.clone() };
+        let mut all = Vec::new();
+        for db_path in &paths {
+            let db = load_models(std::slice::from_ref(db_path), &TableParams::default(), &|_| {})?;
+            anyhow::ensure!(db.len() >= 2, "{}: a database for calibration needs at least two models", db_path.display());
+            let label = db_path.display().to_string();
+            let planned = db.len() * noise.len() * touches * 2;
+            let mut done = 0usize;
+            let recs =
+                crate::calibration::collect(&label, &db, &rparams, &crate::experiment::mesh_sampling(), &noise, touches, seed, &mut |r| {
+                    done += 1;
+                    eprintln!(
+                        "[{done}/{planned}] {label}: {} ±{} {}: best {} ({:.2})",
+                        r.truth,
+                        r.noise_mm,
+                        if r.in_database { "in" } else { "left out" },
+                        r.ratios.first().map_or("-", |x| x.0.as_str()),
+                        r.ratios.first().and_then(|x| x.1).unwrap_or(f64::NAN)
+                    );
+                })?;
+            all.extend(recs);
+        }
+        if let Some(path) = &data {
+            let mut text = String::new();
+            for r in &all {
+                text += &serde_json::to_string(r)?;
+                text.push('\n');
+            }
+            crate::io::write_atomic(path, text.as_bytes()).map_err(|e| anyhow::anyhow!("{}: cannot write: {e}", path.display()))?;
+        }
+        all
+    };
+    anyhow::ensure!(records.iter().any(|r| r.fit) && records.iter().any(|r| !r.fit), "calibration needs records in both halves");
+    let fitset: Vec<&Record> = records.iter().filter(|r| r.fit).collect();
+    let mut fitted = fit(&fitset, &rparams.confidence);
+    let (threshold, curve) = choose_unknown_ratio(&fitset, &fitted);
+    fitted.unknown_ratio = threshold;
+    let md = report(&records, &fitted, &curve);
+    let dbs = if models.is_empty() {
+        "assets/meshes".to_string()
+    } else {
+        models.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(" ")
+    };
+    let noise_list = noise.iter().map(|n| n.to_string()).collect::<Vec<_>>().join(",");
+    let body =
+        format!("Command: `tactus experiment calibrate --models {dbs} --touches {touches} --noise {noise_list} --seed {seed}`\n\n{md}");
+    crate::experiment::replace_section(&out, "confidence", "Confidence and unknown answers (calibration)", &body)
+        .map_err(|e| anyhow::anyhow!("{}: {e}", out.display()))?;
+    print!("{md}");
+    println!("\nfitted: {fitted:?}\nwritten to {}", out.display());
+    Ok(())
 }

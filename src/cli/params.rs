@@ -74,6 +74,13 @@ pub struct ParamArgs {
     /// touch's noise floor (`0` = never).
     #[arg(long)]
     pub widen_ratio: Option<f64>,
+    /// Answer unknown when even the best model's error exceeds this multiple of its floor
+    /// (`0` = always name the best-fitting model).
+    #[arg(long)]
+    pub unknown_ratio: Option<f64>,
+    /// Prior probability that the touched object is not in the database (for the confidence).
+    #[arg(long)]
+    pub prior_unknown: Option<f64>,
     /// Start from the method as published (its table sampling, fixed box, full rotation sweep,
     /// greedy descent, no screening or refinement) instead of our defaults; other flags apply
     /// on top.
@@ -137,6 +144,14 @@ impl ParamArgs {
         if let Some(w) = self.widen_ratio {
             anyhow::ensure!(w >= 0.0 && w.is_finite(), "--widen-ratio must be zero or positive, got {w}");
             p.widen.ratio = w;
+        }
+        if let Some(u) = self.unknown_ratio {
+            anyhow::ensure!(u >= 0.0 && u.is_finite(), "--unknown-ratio must be zero or positive, got {u}");
+            p.confidence.unknown_ratio = u;
+        }
+        if let Some(q) = self.prior_unknown {
+            anyhow::ensure!((0.0..1.0).contains(&q), "--prior-unknown must be in [0, 1), got {q}");
+            p.confidence.prior_unknown = q;
         }
         if let Some(s) = self.sides {
             p.sides = match s {

@@ -68,17 +68,24 @@ pub fn recognition_json(touch: &str, r: &Recognition) -> serde_json::Value {
                 "search_secs": m.search_secs,
                 "evaluations": m.evaluations(),
                 "widened": m.widened,
+                "floor_mm": m.floor_mm,
+                "fit_ratio": m.fit_ratio(),
+                "confidence": m.confidence,
             })
         })
         .collect();
     json!({
         "touch": touch,
         "recognized": r.recognized,
+        "unknown": r.unknown,
+        "confidence": r.confidence,
+        "p_unknown": r.p_unknown,
         "models": models,
         "k1": r.estimates.first().map(|e| e.k1),
         "k2": r.estimates.first().map(|e| e.k2),
         "seconds": r.seconds,
         "noise_floor_mm": r.noise_floor_mm,
+        "floor_mm": r.floor_mm(),
         "fit_ratio": r.fit_ratio(),
         "widened": r.widened,
         "tied_with": r.tied_with(),
@@ -92,14 +99,14 @@ pub fn recognition_table(touch: &str, r: &Recognition) -> String {
     let mut out = String::new();
     let e = &r.estimates[0];
     out += &format!(
-        "{touch}: recognized {} in {:.3} s  (k1 = {:.5}, k2 = {:.5} mm⁻¹, σ = {:.5})\n",
-        r.recognized.as_deref().unwrap_or("nothing"),
+        "{touch}: {} in {:.3} s  (k1 = {:.5}, k2 = {:.5} mm⁻¹, σ = {:.5})\n",
+        r.recognized.as_ref().map_or_else(|| "unknown".to_string(), |n| format!("recognized {n} (confidence {:.3})", r.confidence)),
         r.seconds,
         e.k1,
         e.k2,
         e.curvature_sigma
     );
-    out += "  rank  model                     error mm  candidates  contact (model frame, mm)          search s\n";
+    out += "  rank  model                     error mm  × floor  P(model)  candidates  contact (model frame, mm)          search s\n";
     for (i, m) in r.models.iter().enumerate() {
         let (err, contact) = match m.best() {
             Some(b) => {
@@ -107,7 +114,16 @@ pub fn recognition_table(touch: &str, r: &Recognition) -> String {
             }
             None => (format!("{:>9}", if m.status == ModelStatus::NoCandidates { "NC" } else { "-" }), String::from("-")),
         };
-        out += &format!("  {:>4}  {:<24} {err}  {:>10}  {:<34} {:8.3}\n", i + 1, m.name, m.candidates.len(), contact, m.search_secs);
+        let ratio = m.fit_ratio().map_or_else(|| format!("{:>7}", "-"), |z| format!("{z:7.2}"));
+        out += &format!(
+            "  {:>4}  {:<24} {err}  {ratio}  {:8.3}  {:>10}  {:<34} {:8.3}\n",
+            i + 1,
+            m.name,
+            m.confidence,
+            m.candidates.len(),
+            contact,
+            m.search_secs
+        );
     }
     for line in r.verdict() {
         out += &format!("  {line}\n");

@@ -2,12 +2,14 @@
 //! a database of models (method §3–§6).
 
 pub mod cache;
+pub mod confidence;
 pub mod model;
 pub mod recognize;
 pub mod search;
 pub mod superposition;
 pub mod table;
 
+pub use confidence::ConfidenceParams;
 pub use model::{Model, ModelError, ModelGeometry, TableParams};
 pub use recognize::{
     ModelResult, ModelStatus, Progress, Recognition, RecognizeParams, Recognizer, ScreenParams, Sides, WidenParams, noise_floor_mm,

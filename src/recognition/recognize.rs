@@ -4,12 +4,14 @@
 //! lookup is screened cheaply first and only the best few candidates get the full search
 //! ([`ScreenParams`]); [`RecognizeParams::method`] is the method's recognition.
 
+use std::borrow::Borrow;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::time::Instant;
 
 use nalgebra::Isometry3;
 use serde::{Deserialize, Serialize};
 
+use super::confidence::{ConfidenceParams, model_precision_mm};
 use super::model::{Model, ModelGeometry};
 use super::search::{LocalSearch, SearchParams, refine_pose_subset};
 use super::superposition::{Placement, Superposer, subset_error};
@@ -33,6 +35,9 @@ pub struct RecognizeParams {
     /// A second, wider pass when no model fits the touch to its noise (ours).
     #[serde(default)]
     pub widen: WidenParams,
+    /// The open-set rule and the confidence's error model (ours).
+    #[serde(default)]
+    pub confidence: ConfidenceParams,
 }
 
 /// The wider second pass (ours). The first pass looks up candidates near the touch's estimated
@@ -141,6 +146,7 @@ impl RecognizeParams {
             search: SearchParams::method(),
             screen: ScreenParams::off(),
             widen: WidenParams::off(),
+            confidence: ConfidenceParams::always_name(),
             ..RecognizeParams::default()
         }
     }
@@ -193,9 +199,23 @@ pub struct ModelResult {
     /// Whether this result comes from the widened pass ([`WidenParams`]).
     #[serde(default)]
     pub widened: bool,
+    /// The error a right registration onto this model should reach on this touch, mm: the
+    /// touch's noise floor, at least the model's own precision
+    /// ([`super::confidence::model_precision_mm`]).
+    #[serde(default)]
+    pub floor_mm: Option<f64>,
+    /// Probability that this model is the touched object ([`ConfidenceParams`]).
+    #[serde(default)]
+    pub confidence: f64,
 }
 
 impl ModelResult {
+    /// This model's error over its floor ([`ModelResult::floor_mm`]): near 1 when it fits the
+    /// touch as well as the noise allows.
+    pub fn fit_ratio(&self) -> Option<f64> {
+        Some(self.error()? / self.floor_mm?.max(1e-300))
+    }
+
     /// The best registration, if any.
     pub fn best(&self) -> Option<&Registration> {
         self.best_search.map(|i| &self.searches[i].registration)
@@ -245,6 +265,17 @@ pub struct Recognition {
     /// Whether the widened pass ran ([`WidenParams`]).
     #[serde(default)]
     pub widened: bool,
+    /// Why no model is named, in words, when the answer is unknown (nothing fits the touch
+    /// within its noise, every lookup came back empty, or the recognition was cancelled).
+    #[serde(default)]
+    pub unknown: Option<String>,
+    /// Probability that the answer is right: that the named model was touched, or, for an
+    /// unknown answer, that the touched object is not in the database ([`ConfidenceParams`]).
+    #[serde(default)]
+    pub confidence: f64,
+    /// Probability that the touched object is none of the models.
+    #[serde(default)]
+    pub p_unknown: f64,
 }
 
 impl Recognition {
@@ -258,17 +289,23 @@ impl Recognition {
         self.models.first().and_then(ModelResult::best)
     }
 
-    /// The winner's error over the noise floor: near 1 when the touch fits the model as well
-    /// as its noise allows, well above 1 when no model explains it.
+    /// The best-fitting model's error over its floor ([`ModelResult::fit_ratio`]): near 1 when
+    /// the touch fits the model as well as its noise allows, well above 1 when no model
+    /// explains it.
     pub fn fit_ratio(&self) -> Option<f64> {
-        Some(self.models.first()?.error()? / self.noise_floor_mm?.max(1e-300))
+        self.models.first()?.fit_ratio()
+    }
+
+    /// The best-fitting model's floor, mm ([`ModelResult::floor_mm`]).
+    pub fn floor_mm(&self) -> Option<f64> {
+        self.models.first()?.floor_mm.or(self.noise_floor_mm)
     }
 
     /// Errors closer than this to the best one cannot be told apart on this touch, mm: a
-    /// fraction [`INDISTINGUISHABLE_FRACTION`] of the noise floor (of the best error when the
+    /// fraction [`INDISTINGUISHABLE_FRACTION`] of the floor (of the best error when the
     /// touch is too short to estimate its noise). `None` when nothing registered.
     pub fn indistinguishable_mm(&self) -> Option<f64> {
-        let scale = self.noise_floor_mm.or_else(|| self.models.first()?.error())?;
+        let scale = self.floor_mm().or_else(|| self.models.first()?.error())?;
         Some(INDISTINGUISHABLE_FRACTION * scale)
     }
 
@@ -298,9 +335,15 @@ impl Recognition {
     /// determined. Shared by the command line, the workbench and the Rerun log.
     pub fn verdict(&self) -> Vec<String> {
         let mut out = Vec::new();
-        if let (Some(floor), Some(ratio)) = (self.noise_floor_mm, self.fit_ratio()) {
+        match (&self.recognized, &self.unknown) {
+            (Some(name), _) => out.push(format!("answer: {name}, confidence {:.3}", self.confidence)),
+            (None, Some(why)) => out.push(format!("answer: unknown, {why} (confidence {:.3})", self.confidence)),
+            (None, None) => {}
+        }
+        if let (Some(floor), Some(ratio)) = (self.floor_mm(), self.fit_ratio()) {
             out.push(format!(
-                "fit: error {ratio:.2} × the noise floor {floor:.4} mm{}",
+                "fit: error {ratio:.2} × the noise floor {floor:.4} mm{}{}",
+                self.models.first().map_or(String::new(), |m| format!(" ({})", m.name)),
                 if self.widened { " (lookup widened: the first pass fitted nothing to the noise)" } else { "" }
             ));
         }
@@ -353,13 +396,14 @@ pub struct Recognizer {
 }
 
 /// One-off recognition of a touch against models.
-pub fn recognize(models: &[Model], touch: &Touch, params: &RecognizeParams) -> Result<Recognition, EstimateError> {
+pub fn recognize<M: Borrow<Model> + Sync>(models: &[M], touch: &Touch, params: &RecognizeParams) -> Result<Recognition, EstimateError> {
     recognize_with(models, touch, params, &Progress::default())
 }
 
-/// Recognition with progress and cancellation.
-pub fn recognize_with(
-    models: &[Model],
+/// Recognition with progress and cancellation. `models` may be the models themselves or
+/// references to them (a database with one model left out, say).
+pub fn recognize_with<M: Borrow<Model> + Sync>(
+    models: &[M],
     touch: &Touch,
     params: &RecognizeParams,
     progress: &Progress,
@@ -371,6 +415,9 @@ pub fn recognize_with(
         estimates.push(est.flipped());
     }
     let noise_floor_mm = noise_floor_mm(touch);
+    // Each model's floor: the touch's noise, never below what the model itself can resolve.
+    let floors: Vec<f64> =
+        models.iter().map(|m| noise_floor_mm.unwrap_or(0.0).max(model_precision_mm(m.borrow(), &params.confidence))).collect();
     let first = |m: &Model, e: &ContactEstimate| {
         if screened(m, params) {
             // Thinning never wider than the radius of curvature: small features need
@@ -386,9 +433,9 @@ pub fn recognize_with(
         }
     };
     let mut results = search_pass(models, &estimates, params, &first, progress);
-    let best = results.iter().filter_map(ModelResult::error).fold(f64::INFINITY, f64::min);
+    let best_ratio = results.iter().zip(&floors).filter_map(|(r, f)| Some(r.error()? / f.max(1e-300))).fold(f64::INFINITY, f64::min);
     let w = &params.widen;
-    let widened = w.ratio > 0.0 && !progress.cancel.load(Ordering::Relaxed) && noise_floor_mm.is_some_and(|floor| best > w.ratio * floor);
+    let widened = w.ratio > 0.0 && !progress.cancel.load(Ordering::Relaxed) && best_ratio > w.ratio;
     if widened {
         let wide = |m: &Model, _: &ContactEstimate| LookupParams {
             tolerance: w.tolerance.max(params.lookup.tolerance),
@@ -417,20 +464,68 @@ pub fn recognize_with(
             }
         }
     }
+    for (r, f) in results.iter_mut().zip(&floors) {
+        r.floor_mm = Some(*f);
+    }
     results.sort_by(|a, b| match (a.error(), b.error()) {
         (Some(x), Some(y)) => x.total_cmp(&y),
         (Some(_), None) => std::cmp::Ordering::Less,
         (None, Some(_)) => std::cmp::Ordering::Greater,
         (None, None) => a.name.cmp(&b.name),
     });
-    let recognized = results.first().filter(|m| m.error().is_some() && m.status == ModelStatus::Ok).map(|m| m.name.clone());
-    Ok(Recognition { estimates, models: results, recognized, seconds: start.elapsed().as_secs_f64(), noise_floor_mm, widened })
+    let mut r = Recognition {
+        estimates,
+        models: results,
+        recognized: None,
+        seconds: 0.0,
+        noise_floor_mm,
+        widened,
+        unknown: None,
+        confidence: 0.0,
+        p_unknown: 0.0,
+    };
+    r.assess(&params.confidence);
+    r.seconds = start.elapsed().as_secs_f64();
+    Ok(r)
+}
+
+impl Recognition {
+    /// Decides the answer from the ranked results and states its confidence (see
+    /// [`ConfidenceParams`]): every model's probability, that of "not in the database", the
+    /// named model or why none is named. The ranking must be sorted best first.
+    pub fn assess(&mut self, params: &ConfidenceParams) {
+        let cancelled = self.models.iter().any(|m| m.status == ModelStatus::Cancelled);
+        let ratios: Vec<Option<f64>> = self.models.iter().map(|m| if cancelled { None } else { m.fit_ratio() }).collect();
+        let (posterior, p_unknown) = params.posterior(&ratios);
+        for (m, p) in self.models.iter_mut().zip(&posterior) {
+            m.confidence = *p;
+        }
+        self.p_unknown = p_unknown;
+        let best = self.models.first().filter(|m| m.status == ModelStatus::Ok && m.error().is_some());
+        let (recognized, unknown) = match best {
+            _ if cancelled => (None, Some("cancelled before every model was searched".to_string())),
+            None => (None, Some("no model's table has the touch's curvature (every lookup came back empty)".to_string())),
+            Some(m) => match m.fit_ratio() {
+                Some(z) if params.unknown_ratio > 0.0 && z > params.unknown_ratio => (
+                    None,
+                    Some(format!(
+                        "no model fits the touch within its noise: the best, {}, is at {z:.2} × its floor (the limit is {:.2})",
+                        m.name, params.unknown_ratio
+                    )),
+                ),
+                _ => (Some(m.name.clone()), None),
+            },
+        };
+        self.confidence = if recognized.is_some() { posterior.first().copied().unwrap_or(0.0) } else { p_unknown };
+        self.recognized = recognized;
+        self.unknown = unknown;
+    }
 }
 
 /// One pass over every model: the lookup per side with `lookup_for`, the screening, and the
 /// local searches; results in model order. Adds its planned searches to `progress.total`.
-fn search_pass(
-    models: &[Model],
+fn search_pass<M: Borrow<Model> + Sync>(
+    models: &[M],
     estimates: &[ContactEstimate],
     params: &RecognizeParams,
     lookup_for: &(dyn Fn(&Model, &ContactEstimate) -> LookupParams + Sync),
@@ -440,6 +535,7 @@ fn search_pass(
     let lookups: Vec<(Vec<Candidate>, f64)> = models
         .iter()
         .map(|m| {
+            let m: &Model = m.borrow();
             let t = Instant::now();
             let mut c: Vec<Candidate> = Vec::new();
             for (side, e) in estimates.iter().enumerate() {
@@ -450,12 +546,13 @@ fn search_pass(
         })
         .collect();
     let planned = |m: &Model, n: usize| if screened(m, params) { n.min(params.screen.keep) } else { n };
-    progress.total.fetch_add(models.iter().zip(&lookups).map(|(m, l)| planned(m, l.0.len())).sum(), Ordering::Relaxed);
+    progress.total.fetch_add(models.iter().zip(&lookups).map(|(m, l)| planned(m.borrow(), l.0.len())).sum(), Ordering::Relaxed);
     let cancel = || progress.cancel.load(Ordering::Relaxed);
     models
         .par_iter()
         .zip(lookups.into_par_iter())
         .map(|(model, (candidates, lookup_secs))| {
+            let model: &Model = model.borrow();
             let t = Instant::now();
             let (screening, chosen, screening_evaluations) = screen(model, estimates, &candidates, params);
             let mut searches = Vec::with_capacity(chosen.len());
@@ -498,6 +595,8 @@ fn search_pass(
                 lookup_secs,
                 search_secs: t.elapsed().as_secs_f64(),
                 widened: false,
+                floor_mm: None,
+                confidence: 0.0,
             }
         })
         .collect()
