@@ -129,17 +129,34 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
             ));
         }
         if args.verbose {
+            // Search failure or a real confusion? The true pose, refined, on the true model.
+            let truth_fit = db.iter().find(|m| m.name == truth.model).zip(r.estimates.first()).map(|(m, est)| {
+                let mut sp = crate::recognition::superposition::Superposer {
+                    model: m,
+                    estimate: est,
+                    closed_form_distance: params.search.closed_form_distance,
+                    mesh_distance: params.search.mesh_distance,
+                    evaluations: 0,
+                    uv_hint: (0.0, 0.0),
+                };
+                let pose = crate::app::viewport::truth_model_from_data(&truth);
+                let (_, e) = crate::recognition::search::refine_pose(&mut sp, pose, params.search.refine_iterations);
+                e / r.model(&m.name).and_then(|x| x.floor_mm).unwrap_or(f64::NAN)
+            });
             let cands: usize = r.models.iter().map(|m| m.candidates.len()).sum();
             eprintln!(
-                "{:<28} truth {:<16} got {:<16} conf {:.3}  fit {:>6.2} × floor  loc {:>8} mm  {:.2} s  {} candidates",
+                "{:<28} truth {:<16} got {:<16} conf {:.3}  fit {:>6.2} × floor  truth model {:>6.2}, at the true pose {:>6.2}  loc {:>8} mm  {:.2} s  {} candidates{}",
                 f.file_name().and_then(|s| s.to_str()).unwrap_or("?"),
                 truth.model,
                 r.recognized.as_deref().unwrap_or("unknown"),
                 r.confidence,
                 r.fit_ratio().unwrap_or(f64::NAN),
+                r.model(&truth.model).and_then(|m| m.fit_ratio()).unwrap_or(f64::NAN),
+                truth_fit.unwrap_or(f64::NAN),
                 loc.map_or("-".into(), |l| format!("{l:.2}")),
                 r.seconds,
-                cands
+                cands,
+                if r.scanned { "  (scanned)" } else if r.widened { "  (widened)" } else { "" }
             );
         }
     }

@@ -88,6 +88,7 @@ pub fn recognition_json(touch: &str, r: &Recognition) -> serde_json::Value {
         "floor_mm": r.floor_mm(),
         "fit_ratio": r.fit_ratio(),
         "widened": r.widened,
+        "scanned": r.scanned,
         "tied_with": r.tied_with(),
         "location_spread_mm": r.location_spread_mm(),
         "location_determined": r.location_determined(),

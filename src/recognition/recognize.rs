@@ -56,18 +56,49 @@ pub struct WidenParams {
     pub candidates: usize,
     /// Lookup thinning in the widened pass, mm.
     pub separation_mm: f64,
+    /// The last resort (ours): when even after widening the best error exceeds this multiple
+    /// of the floor, every model's whole table is scanned regardless of curvature, thinned to
+    /// `scan_separation_mm`, each entry screened over a full sweep of rotations (the touch's
+    /// curvature and principal directions are not trusted: its curves may cross a crease or
+    /// be too noisy). `0` = never.
+    #[serde(default = "default_scan_ratio")]
+    pub scan_ratio: f64,
+    /// Table thinning of the scan, mm.
+    #[serde(default = "default_scan_separation_mm")]
+    pub scan_separation_mm: f64,
+    /// Screened entries of the scan that get the rigid refinement before the final choice.
+    #[serde(default = "default_scan_prefilter")]
+    pub scan_prefilter: usize,
+}
+
+fn default_scan_ratio() -> f64 {
+    1.6
+}
+fn default_scan_separation_mm() -> f64 {
+    4.0
+}
+fn default_scan_prefilter() -> usize {
+    300
 }
 
 impl Default for WidenParams {
     fn default() -> Self {
-        WidenParams { ratio: 1.3, tolerance: 0.05, candidates: 400, separation_mm: 3.0 }
+        WidenParams {
+            ratio: 1.3,
+            tolerance: 0.05,
+            candidates: 400,
+            separation_mm: 3.0,
+            scan_ratio: default_scan_ratio(),
+            scan_separation_mm: default_scan_separation_mm(),
+            scan_prefilter: default_scan_prefilter(),
+        }
     }
 }
 
 impl WidenParams {
     /// Never widen (the method).
     pub fn off() -> WidenParams {
-        WidenParams { ratio: 0.0, ..WidenParams::default() }
+        WidenParams { ratio: 0.0, scan_ratio: 0.0, ..WidenParams::default() }
     }
 }
 
@@ -112,6 +143,10 @@ pub struct ScreenParams {
     /// Only the best `prefilter` candidates by the unrefined score get that refinement (`0` =
     /// all); the others keep their unrefined score.
     pub prefilter: usize,
+    /// Sweep the rotations of every candidate instead of seeding them from the principal
+    /// directions (the last-resort scan sets it).
+    #[serde(default)]
+    pub always_sweep: bool,
 }
 
 impl Default for ScreenParams {
@@ -127,6 +162,7 @@ impl Default for ScreenParams {
             min_separation_mm: 1.0,
             refine_iterations: 3,
             prefilter: 0,
+            always_sweep: false,
         }
     }
 }
@@ -265,6 +301,9 @@ pub struct Recognition {
     /// Whether the widened pass ran ([`WidenParams`]).
     #[serde(default)]
     pub widened: bool,
+    /// Whether the last-resort scan of every table ran ([`WidenParams::scan_ratio`]).
+    #[serde(default)]
+    pub scanned: bool,
     /// Why no model is named, in words, when the answer is unknown (nothing fits the touch
     /// within its noise, every lookup came back empty, or the recognition was cancelled).
     #[serde(default)]
@@ -344,7 +383,13 @@ impl Recognition {
             out.push(format!(
                 "fit: error {ratio:.2} × the noise floor {floor:.4} mm{}{}",
                 self.models.first().map_or(String::new(), |m| format!(" ({})", m.name)),
-                if self.widened { " (lookup widened: the first pass fitted nothing to the noise)" } else { "" }
+                if self.scanned {
+                    " (every table scanned: the curvature lookups fitted nothing to the noise)"
+                } else if self.widened {
+                    " (lookup widened: the first pass fitted nothing to the noise)"
+                } else {
+                    ""
+                }
             ));
         }
         let tied = self.tied_with();
@@ -444,25 +489,23 @@ pub fn recognize_with<M: Borrow<Model> + Sync>(
             min_separation_mm: w.separation_mm,
         };
         let second = search_pass(models, &estimates, params, &wide, progress);
-        for (r, mut s) in results.iter_mut().zip(second) {
-            let better = match (r.error(), s.error()) {
-                (Some(a), Some(b)) => b < a,
-                (None, Some(_)) => true,
-                _ => false,
-            };
-            if better || (r.status == ModelStatus::NoCandidates && s.status != ModelStatus::NoCandidates) {
-                s.widened = true;
-                s.lookup_secs += r.lookup_secs;
-                s.search_secs += r.search_secs;
-                *r = s;
-            } else {
-                r.lookup_secs += s.lookup_secs;
-                r.search_secs += s.search_secs;
-                if s.status == ModelStatus::Cancelled {
-                    r.status = ModelStatus::Cancelled;
-                }
-            }
-        }
+        keep_better(&mut results, second);
+    }
+    let best_ratio = results.iter().zip(&floors).filter_map(|(r, f)| Some(r.error()? / f.max(1e-300))).fold(f64::INFINITY, f64::min);
+    let scanned = w.scan_ratio > 0.0 && !progress.cancel.load(Ordering::Relaxed) && best_ratio > w.scan_ratio;
+    if scanned {
+        let scan = |m: &Model, _: &ContactEstimate| LookupParams {
+            tolerance: f64::INFINITY,
+            sigma_scale: 0.0,
+            max_candidates: if screened(m, params) { 0 } else { params.lookup.max_candidates.max(100) },
+            min_separation_mm: if screened(m, params) { w.scan_separation_mm } else { 0.0 },
+        };
+        let mut scan_params = *params;
+        scan_params.screen.always_sweep = true;
+        scan_params.screen.prefilter = w.scan_prefilter;
+        scan_params.search.theta_seed = false;
+        let third = search_pass(models, &estimates, &scan_params, &scan, progress);
+        keep_better(&mut results, third);
     }
     for (r, f) in results.iter_mut().zip(&floors) {
         r.floor_mm = Some(*f);
@@ -480,6 +523,7 @@ pub fn recognize_with<M: Borrow<Model> + Sync>(
         seconds: 0.0,
         noise_floor_mm,
         widened,
+        scanned,
         unknown: None,
         confidence: 0.0,
         p_unknown: 0.0,
@@ -519,6 +563,29 @@ impl Recognition {
         self.confidence = if recognized.is_some() { posterior.first().copied().unwrap_or(0.0) } else { p_unknown };
         self.recognized = recognized;
         self.unknown = unknown;
+    }
+}
+
+/// Each model keeps the better of its result so far and that of a later pass (marked widened).
+fn keep_better(results: &mut [ModelResult], later: Vec<ModelResult>) {
+    for (r, mut s) in results.iter_mut().zip(later) {
+        let better = match (r.error(), s.error()) {
+            (Some(a), Some(b)) => b < a,
+            (None, Some(_)) => true,
+            _ => false,
+        };
+        if better || (r.status == ModelStatus::NoCandidates && s.status != ModelStatus::NoCandidates) {
+            s.widened = true;
+            s.lookup_secs += r.lookup_secs;
+            s.search_secs += r.search_secs;
+            *r = s;
+        } else {
+            r.lookup_secs += s.lookup_secs;
+            r.search_secs += s.search_secs;
+            if s.status == ModelStatus::Cancelled {
+                r.status = ModelStatus::Cancelled;
+            }
+        }
     }
 }
 
@@ -640,7 +707,7 @@ fn screen(model: &Model, estimates: &[ContactEstimate], candidates: &[Candidate]
             let mut thetas: Vec<f64> = Vec::new();
             let seeded = dir1.and_then(|d| (d - base.normal * base.normal.dot(&d)).try_normalize(1e-9));
             match seeded {
-                Some(d) if sp_params.seed_trusted(c.k1, c.k2, e.k1, e.k2, e.curvature_sigma) => {
+                Some(d) if !sc.always_sweep && sp_params.seed_trusted(c.k1, c.k2, e.k1, e.k2, e.curvature_sigma) => {
                     let t2 = base.normal.cross(&base.t1);
                     let theta0 = d.dot(&t2).atan2(d.dot(&base.t1));
                     let step = sc.seed_step_deg.max(0.1).to_radians();
