@@ -29,7 +29,9 @@ pub struct Candidate {
     pub k2: f64,
     /// `max(|Δk1|, |Δk2|)` to the touch's estimate, mm⁻¹.
     pub curvature_distance: f64,
-    /// `0` for the estimate's own normal orientation, `1` for the flipped one.
+    /// Which estimate placed it (an index into `Recognition::estimates`): `0` for the
+    /// estimate's own normal orientation, `1` for the flipped one; `2` and `3` the same on the
+    /// touch's patch normal (the last-resort scan).
     pub side: u8,
 }
 

@@ -156,7 +156,13 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
                 loc.map_or("-".into(), |l| format!("{l:.2}")),
                 r.seconds,
                 cands,
-                if r.scanned { "  (scanned)" } else if r.widened { "  (widened)" } else { "" }
+                if r.scanned {
+                    "  (scanned)"
+                } else if r.widened {
+                    "  (widened)"
+                } else {
+                    ""
+                }
             );
         }
     }

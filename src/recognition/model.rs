@@ -247,6 +247,51 @@ impl Model {
         }
     }
 
+    /// The reference frame at a site with the normal of the patch around it (ours): on a mesh,
+    /// the normal of the plane fitted through the vertices within `radius_mm`, each weighted by
+    /// `1 / distance` so that every distance from the site counts as much as on the touch's
+    /// radial curves ([`crate::touch::ContactEstimate::patch_normal`]), oriented like the vertex
+    /// normal. Closed forms and degenerate patches: [`Model::frame_at`].
+    pub fn patch_frame_at(&self, site: Site, radius_mm: f64) -> Option<SiteFrame> {
+        let frame = self.frame_at(site)?;
+        let ModelGeometry::Mesh(mesh) = &self.geometry else { return Some(frame) };
+        if !(radius_mm > 0.0) {
+            return Some(frame);
+        }
+        let floor = 0.5 * mesh.mean_edge_length().max(1e-9);
+        let near = mesh.vertices_within(&frame.point, radius_mm);
+        let (mut wsum, mut mean) = (0.0, Vector3::zeros());
+        let weighted: Vec<(f64, Vector3<f64>)> = near
+            .iter()
+            .map(|&v| {
+                let d = mesh.vertices()[v as usize] - frame.point;
+                (1.0 / d.norm().max(floor), d)
+            })
+            .collect();
+        for (w, d) in &weighted {
+            wsum += w;
+            mean += *d * *w;
+        }
+        if weighted.len() < 6 || wsum <= 0.0 {
+            return Some(frame);
+        }
+        mean /= wsum;
+        let mut cov = nalgebra::Matrix3::zeros();
+        for (w, d) in &weighted {
+            let c = d - mean;
+            cov += c * c.transpose() * *w;
+        }
+        let eig = cov.symmetric_eigen();
+        let (imin, _) = eig.eigenvalues.iter().enumerate().min_by(|a, b| a.1.total_cmp(b.1))?;
+        let mut normal: Vector3<f64> = eig.eigenvectors.column(imin).into_owned();
+        normal = normal.try_normalize(1e-12)?;
+        if normal.dot(&frame.normal) < 0.0 {
+            normal = -normal;
+        }
+        let t1 = crate::geometry::any_perpendicular(&normal);
+        Some(SiteFrame { point: frame.point, t1, t2: normal.cross(&t1), normal })
+    }
+
     /// The closed form's domain, if it is one.
     pub fn domain(&self) -> Option<&Domain> {
         match &self.geometry {

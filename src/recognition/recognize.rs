@@ -69,6 +69,27 @@ pub struct WidenParams {
     /// Screened entries of the scan that get the rigid refinement before the final choice.
     #[serde(default = "default_scan_prefilter")]
     pub scan_prefilter: usize,
+    /// Rotation step of the scan's screening sweep, degrees.
+    #[serde(default = "default_scan_sweep_deg")]
+    pub scan_sweep_deg: f64,
+    /// Candidates per model that get the full search after the scan's screening.
+    #[serde(default = "default_scan_keep")]
+    pub scan_keep: usize,
+    /// Place the scan's candidates with patch normals (the touch's and the model's, over the
+    /// touch's span) instead of the normals at the contact and at the site.
+    #[serde(default = "default_true")]
+    pub scan_patch_normals: bool,
+}
+
+fn default_true() -> bool {
+    true
+}
+
+fn default_scan_sweep_deg() -> f64 {
+    15.0
+}
+fn default_scan_keep() -> usize {
+    8
 }
 
 fn default_scan_ratio() -> f64 {
@@ -78,7 +99,7 @@ fn default_scan_separation_mm() -> f64 {
     4.0
 }
 fn default_scan_prefilter() -> usize {
-    300
+    600
 }
 
 impl Default for WidenParams {
@@ -91,6 +112,9 @@ impl Default for WidenParams {
             scan_ratio: default_scan_ratio(),
             scan_separation_mm: default_scan_separation_mm(),
             scan_prefilter: default_scan_prefilter(),
+            scan_sweep_deg: default_scan_sweep_deg(),
+            scan_keep: default_scan_keep(),
+            scan_patch_normals: true,
         }
     }
 }
@@ -147,6 +171,15 @@ pub struct ScreenParams {
     /// directions (the last-resort scan sets it).
     #[serde(default)]
     pub always_sweep: bool,
+    /// Candidates of the patch-normal estimates (sides 2 and 3, the scan's) are placed with the
+    /// model's patch normal over this radius, mm, instead of the site's own normal
+    /// ([`Model::patch_frame_at`]; the scan sets it).
+    #[serde(default)]
+    pub patch_radius_mm: f64,
+    /// Start each full search from its candidate's best screened pose instead of a new rotation
+    /// search at the site (the scan sets it: its placements are swept, not seeded).
+    #[serde(default)]
+    pub start_from_screened: bool,
 }
 
 impl Default for ScreenParams {
@@ -163,6 +196,8 @@ impl Default for ScreenParams {
             refine_iterations: 3,
             prefilter: 0,
             always_sweep: false,
+            patch_radius_mm: 0.0,
+            start_from_screened: false,
         }
     }
 }
@@ -287,7 +322,9 @@ impl ModelResult {
 /// Recognition of one touch against a database.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct Recognition {
-    /// The touch's local geometry, convex side, and the flipped one when both were tried.
+    /// The touch's local geometry, convex side, and the flipped one when both were tried; when
+    /// the scan ran, the same again re-framed on the touch's patch normal (candidates' sides
+    /// index this list).
     pub estimates: Vec<ContactEstimate>,
     /// Per model, ranked best first (NC last).
     pub models: Vec<ModelResult>,
@@ -500,9 +537,23 @@ pub fn recognize_with<M: Borrow<Model> + Sync>(
             max_candidates: if screened(m, params) { 0 } else { params.lookup.max_candidates.max(100) },
             min_separation_mm: if screened(m, params) { w.scan_separation_mm } else { 0.0 },
         };
+        // The touch's normal at the contact is not trusted either: each side is also tried
+        // with the normal of the touch's whole patch against each site's patch normal over the
+        // touch's span (sides 2 and 3 of the candidates).
+        let radius = estimates.first().map_or(0.0, ContactEstimate::span_radius_mm);
+        if w.scan_patch_normals {
+            let patched: Vec<ContactEstimate> = estimates.iter().filter_map(|e| e.patch_normal().and_then(|n| e.with_normal(n))).collect();
+            if patched.len() == estimates.len() {
+                estimates.extend(patched);
+            }
+        }
         let mut scan_params = *params;
         scan_params.screen.always_sweep = true;
         scan_params.screen.prefilter = w.scan_prefilter;
+        scan_params.screen.patch_radius_mm = radius;
+        scan_params.screen.sweep_step_deg = w.scan_sweep_deg;
+        scan_params.screen.keep = w.scan_keep.max(1);
+        scan_params.screen.start_from_screened = true;
         scan_params.search.theta_seed = false;
         let third = search_pass(models, &estimates, &scan_params, &scan, progress);
         keep_better(&mut results, third);
@@ -621,7 +672,8 @@ fn search_pass<M: Borrow<Model> + Sync>(
         .map(|(model, (candidates, lookup_secs))| {
             let model: &Model = model.borrow();
             let t = Instant::now();
-            let (screening, chosen, screening_evaluations) = screen(model, estimates, &candidates, params);
+            let Screening { scores: screening, chosen, poses, evaluations: screening_evaluations } =
+                screen(model, estimates, &candidates, params);
             let mut searches = Vec::with_capacity(chosen.len());
             let mut cancelled = false;
             for &rank in &chosen {
@@ -631,7 +683,12 @@ fn search_pass<M: Borrow<Model> + Sync>(
                     break;
                 }
                 let e = &estimates[c.side as usize];
-                if let Some(s) = LocalSearch::new(model, e, *c, rank, &params.search) {
+                let start = if params.screen.start_from_screened { poses.get(rank).copied().flatten() } else { None };
+                let search = match start {
+                    Some(pose) => LocalSearch::from_pose(model, e, *c, rank, pose, &params.search),
+                    None => LocalSearch::new(model, e, *c, rank, &params.search),
+                };
+                if let Some(s) = search {
                     let trace = s.run(&cancel);
                     cancelled |= trace.interrupted;
                     searches.push(trace);
@@ -669,6 +726,18 @@ fn search_pass<M: Borrow<Model> + Sync>(
         .collect()
 }
 
+/// What the screening of one model's candidates found.
+struct Screening {
+    /// Each candidate's score (mean distance of the screened points, mm); empty when off.
+    scores: Vec<f64>,
+    /// The ranks chosen for the full search, in candidate order.
+    chosen: Vec<usize>,
+    /// Each candidate's best screened pose (data → model); empty when off.
+    poses: Vec<Option<Isometry3<f64>>>,
+    /// Distance queries spent.
+    evaluations: u64,
+}
+
 /// Whether `model`'s candidates are screened (meshes, with `screen.keep > 0`).
 fn screened(model: &Model, params: &RecognizeParams) -> bool {
     params.screen.keep > 0 && matches!(model.geometry, ModelGeometry::Mesh(_))
@@ -677,10 +746,10 @@ fn screened(model: &Model, params: &RecognizeParams) -> bool {
 /// Screens a model's candidates (see [`ScreenParams`]): their scores in candidate order (empty
 /// when off), the ranks chosen for the full search, in candidate order, and the distance
 /// queries spent.
-fn screen(model: &Model, estimates: &[ContactEstimate], candidates: &[Candidate], params: &RecognizeParams) -> (Vec<f64>, Vec<usize>, u64) {
+fn screen(model: &Model, estimates: &[ContactEstimate], candidates: &[Candidate], params: &RecognizeParams) -> Screening {
     let sc = &params.screen;
     if !screened(model, params) || candidates.len() <= sc.keep {
-        return (Vec::new(), (0..candidates.len()).collect(), 0);
+        return Screening { scores: Vec::new(), chosen: (0..candidates.len()).collect(), poses: Vec::new(), evaluations: 0 };
     }
     let mut evaluations = 0u64;
     let sp_params = &params.search;
@@ -697,7 +766,8 @@ fn screen(model: &Model, estimates: &[ContactEstimate], candidates: &[Candidate]
         .iter()
         .map(|c| {
             let e = &estimates[c.side as usize];
-            let Some(frame) = model.frame_at(c.site) else { return (f64::INFINITY, None) };
+            let frame = if c.side >= 2 { model.patch_frame_at(c.site, sc.patch_radius_mm) } else { model.frame_at(c.site) };
+            let Some(frame) = frame else { return (f64::INFINITY, None) };
             let mut sp = superposer(e);
             if let Site::Uv { u, v } = c.site {
                 sp.uv_hint = (u, v);
@@ -706,8 +776,12 @@ fn screen(model: &Model, estimates: &[ContactEstimate], candidates: &[Candidate]
             let dir1 = model.table.entries.get(c.entry).map(|t| t.dir1);
             let mut thetas: Vec<f64> = Vec::new();
             let seeded = dir1.and_then(|d| (d - base.normal * base.normal.dot(&d)).try_normalize(1e-9));
+            if sc.always_sweep {
+                let k = ((std::f64::consts::TAU / sc.sweep_step_deg.max(1.0).to_radians()).round() as usize).max(3);
+                thetas.extend((0..k).map(|i| i as f64 * std::f64::consts::TAU / k as f64));
+            }
             match seeded {
-                Some(d) if !sc.always_sweep && sp_params.seed_trusted(c.k1, c.k2, e.k1, e.k2, e.curvature_sigma) => {
+                Some(d) if sp_params.seed_trusted(c.k1, c.k2, e.k1, e.k2, e.curvature_sigma) => {
                     let t2 = base.normal.cross(&base.t1);
                     let theta0 = d.dot(&t2).atan2(d.dot(&base.t1));
                     let step = sc.seed_step_deg.max(0.1).to_radians();
@@ -716,6 +790,7 @@ fn screen(model: &Model, estimates: &[ContactEstimate], candidates: &[Candidate]
                         thetas.extend((-n..=n).map(|k| seed + k as f64 * step));
                     }
                 }
+                _ if sc.always_sweep => {}
                 _ => {
                     let k = ((std::f64::consts::TAU / sc.sweep_step_deg.max(1.0).to_radians()).round() as usize).max(3);
                     thetas.extend((0..k).map(|i| i as f64 * std::f64::consts::TAU / k as f64));
@@ -734,6 +809,8 @@ fn screen(model: &Model, estimates: &[ContactEstimate], candidates: &[Candidate]
         .collect();
     // Stage 2: a short rigid refinement of the best `prefilter` placements (all when 0).
     let mut scores: Vec<f64> = placed.iter().map(|p| p.0).collect();
+    let mut poses: Vec<Option<Isometry3<f64>>> =
+        placed.iter().zip(candidates).map(|(p, c)| p.1.map(|pl| pl.model_from_data(&estimates[c.side as usize]))).collect();
     if sc.refine_iterations > 0 {
         let mut order: Vec<usize> = (0..candidates.len()).collect();
         order.sort_by(|&a, &b| scores[a].total_cmp(&scores[b]).then(a.cmp(&b)));
@@ -747,7 +824,11 @@ fn screen(model: &Model, estimates: &[ContactEstimate], candidates: &[Candidate]
             }
             let e = &estimates[candidates[i].side as usize];
             let mut sp = superposer(e);
-            scores[i] = refine_pose_subset(&mut sp, pl.model_from_data(e), sc.refine_iterations, sc.stride).1.min(score);
+            let (refined, e_refined) = refine_pose_subset(&mut sp, pl.model_from_data(e), sc.refine_iterations, sc.stride);
+            if e_refined < score {
+                scores[i] = e_refined;
+                poses[i] = Some(refined);
+            }
             evaluations += sp.evaluations;
         }
     }
@@ -768,7 +849,7 @@ fn screen(model: &Model, estimates: &[ContactEstimate], candidates: &[Candidate]
         }
     }
     chosen.sort_unstable();
-    (scores, chosen, evaluations)
+    Screening { scores, chosen, poses, evaluations }
 }
 
 impl Recognizer {

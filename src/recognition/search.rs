@@ -98,6 +98,8 @@ pub struct LocalSearch<'a> {
     visited: HashSet<u32>,
     steps: Vec<SearchStep>,
     converged: bool,
+    /// A start off the normal-aligned placements ([`LocalSearch::from_pose`]).
+    start_pose: Option<Isometry3<f64>>,
 }
 
 impl SearchParams {
@@ -166,11 +168,66 @@ impl<'a> LocalSearch<'a> {
             visited: HashSet::new(),
             steps: Vec::new(),
             converged: false,
+            start_pose: None,
         };
         if let Site::Vertex(v) = candidate.site {
             search.visited.insert(v);
         }
         search.record(StepKind::Start, &frame, fit.profile);
+        Some(search)
+    }
+
+    /// Starts a search at a candidate from a given pose (data → model), such as the best pose
+    /// the screening found there: its error is the first step, and the search goes on from it
+    /// (only the final rigid refinement moves it: the pose is off the normal-aligned placements
+    /// the descent steps between).
+    pub fn from_pose(
+        model: &'a Model,
+        estimate: &'a ContactEstimate,
+        candidate: Candidate,
+        rank: usize,
+        model_from_data: Isometry3<f64>,
+        params: &SearchParams,
+    ) -> Option<LocalSearch<'a>> {
+        let frame = model.frame_at(candidate.site)?;
+        let mut sp = Superposer {
+            model,
+            estimate,
+            closed_form_distance: params.closed_form_distance,
+            mesh_distance: params.mesh_distance,
+            evaluations: 0,
+            uv_hint: match candidate.site {
+                Site::Uv { u, v } => (u, v),
+                Site::Vertex(_) => (0.0, 0.0),
+            },
+        };
+        let error = pose_error(&mut sp, &model_from_data);
+        let placement = Placement::at(&frame, 0.0);
+        let mut search = LocalSearch {
+            sp,
+            params: *params,
+            candidate,
+            rank,
+            site: candidate.site,
+            placement,
+            error,
+            uv_step: 0.0,
+            visited: HashSet::new(),
+            steps: Vec::new(),
+            converged: true,
+            start_pose: Some(model_from_data),
+        };
+        let t1 = model_from_data.rotation * estimate.dir1;
+        search.steps.push(SearchStep {
+            kind: StepKind::Start,
+            site: candidate.site,
+            point_model: model_from_data * estimate.contact,
+            theta: t1.dot(&frame.t2).atan2(t1.dot(&frame.t1)).rem_euclid(std::f64::consts::TAU),
+            error,
+            model_from_data,
+            theta_profile: Vec::new(),
+            evaluations: search.sp.evaluations,
+        });
         Some(search)
     }
 
@@ -316,7 +373,7 @@ impl<'a> LocalSearch<'a> {
     /// Ends the search where it stands: refines if asked and packs the trace.
     pub fn finish(mut self, interrupted: bool) -> SearchTrace {
         let estimate = self.sp.estimate;
-        let mut pose = self.placement.model_from_data(estimate);
+        let mut pose = self.start_pose.unwrap_or_else(|| self.placement.model_from_data(estimate));
         let mut error = self.error;
         if self.params.refine && !interrupted {
             let (refined, e) = refine_pose(&mut self.sp, pose, self.params.refine_iterations);

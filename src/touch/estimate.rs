@@ -105,6 +105,67 @@ impl ContactEstimate {
         e.local_points = self.local_points.iter().map(|q| [q[1], q[0], -q[2]]).collect();
         e
     }
+
+    /// The normal of the plane fitted through every data point (data frame, oriented like
+    /// `normal`): the touch's normal at the scale of its whole span. Where the curves cross a
+    /// crease or a small feature, the normal from the three tangents at the contact is off,
+    /// while this one is the patch's mean orientation, which a model's patch of the same size
+    /// reproduces ([`crate::recognition::Model::patch_frame_at`]). `None` when the points are
+    /// collinear.
+    pub fn patch_normal(&self) -> Option<Vector3<f64>> {
+        let n = self.local_points.len();
+        if n < 3 {
+            return None;
+        }
+        let mean: Vector3<f64> = self.local_points.iter().map(|q| Vector3::new(q[0], q[1], q[2])).sum::<Vector3<f64>>() / n as f64;
+        let mut cov = Matrix3::zeros();
+        for q in &self.local_points {
+            let d = Vector3::new(q[0], q[1], q[2]) - mean;
+            cov += d * d.transpose();
+        }
+        let eig = cov.symmetric_eigen();
+        let mut order = [0usize, 1, 2];
+        order.sort_by(|&a, &b| eig.eigenvalues[a].total_cmp(&eig.eigenvalues[b]));
+        if !(eig.eigenvalues[order[1]] > 1e-12 * eig.eigenvalues[order[2]].abs().max(1e-300)) {
+            return None;
+        }
+        let local: Vector3<f64> = eig.eigenvectors.column(order[0]).into_owned();
+        let n_data = (self.data_from_local() * local).try_normalize(1e-12)?;
+        Some(if n_data.dot(&self.normal) < 0.0 { -n_data } else { n_data })
+    }
+
+    /// The same data with the local frame turned so that its normal is `normal` (unit, data
+    /// frame): `u1` is the old one projected on the new tangent plane, and every local point is
+    /// re-expressed. The curvatures are kept as estimated. `None` when `normal` is (nearly)
+    /// along `u1` and `u2` at once, which a unit vector cannot be, or is not finite.
+    pub fn with_normal(&self, normal: Vector3<f64>) -> Option<ContactEstimate> {
+        let n = normal.try_normalize(1e-12)?;
+        let u1 =
+            (self.dir1 - n * n.dot(&self.dir1)).try_normalize(1e-6).or_else(|| (self.dir2 - n * n.dot(&self.dir2)).try_normalize(1e-6))?;
+        let u2 = n.cross(&u1);
+        let old = self.data_from_local();
+        let new = Matrix3::from_columns(&[u1, u2, n]);
+        let to_new = new.transpose() * old;
+        let mut e = self.clone();
+        e.normal = n;
+        e.dir1 = u1;
+        e.dir2 = u2;
+        e.local_points = self
+            .local_points
+            .iter()
+            .map(|q| {
+                let l = to_new * Vector3::new(q[0], q[1], q[2]);
+                [l.x, l.y, l.z]
+            })
+            .collect();
+        Some(e)
+    }
+
+    /// The largest distance of a data point from the contact across the normal, mm (the
+    /// touch's radius).
+    pub fn span_radius_mm(&self) -> f64 {
+        self.local_points.iter().map(|q| q[0].hypot(q[1])).fold(0.0, f64::max)
+    }
 }
 
 /// Fits a polynomial `y = Σ a_k x^k` by least squares; returns the coefficients and their
