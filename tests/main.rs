@@ -4,6 +4,7 @@ mod bad_inputs;
 mod closed_form;
 mod experiment;
 mod mesh;
+mod mesh_formats;
 mod rerun_log;
 mod support;
 mod workbench;

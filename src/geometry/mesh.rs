@@ -2,7 +2,8 @@
 //! face normals, vertex→triangle and triangle→triangle adjacency, vertex 1-rings and k-rings,
 //! a k-d tree over the vertices and a parry3d BVH for closest-point and ray queries.
 //!
-//! Built once from a vertex and an index buffer (or an OBJ file) and immutable afterwards.
+//! Built once from a vertex and an index buffer (or an OBJ, PLY or STL file: [`Mesh::load`]) and
+//! immutable afterwards.
 //! Exactly duplicated vertices are merged, degenerate and unreferenced elements dropped, so the
 //! stored [`Mesh::vertices`] and [`Mesh::triangles`] are canonical and hashing them is stable.
 
@@ -13,6 +14,7 @@ use std::num::NonZeroUsize;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
+use crate::geometry::mesh_io::{self, FormatError, MeshFormat};
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
 use nalgebra::{Point3, Vector3};
 use parry3d::query::{PointQuery, Ray, RayCast};
@@ -69,6 +71,9 @@ pub enum MeshError {
         /// The parser's message.
         reason: String,
     },
+    /// A PLY or STL file is malformed (see [`FormatError`]), or the extension names no format.
+    #[error(transparent)]
+    Format(#[from] FormatError),
     /// parry3d refused to build its triangle mesh.
     #[error("cannot build the collision mesh: {reason}")]
     Collision {
@@ -448,15 +453,46 @@ impl Mesh {
         })
     }
 
-    /// Loads an OBJ file (all objects and groups merged, polygons triangulated) and cleans it
-    /// as [`Mesh::from_triangles`] does. Materials, normals and texture coordinates are ignored.
+    /// Loads a mesh file, the format chosen by the extension (`.obj`, `.ply`, `.stl`, any case),
+    /// and cleans it as [`Mesh::from_triangles`] does: OBJ with all objects and groups merged and
+    /// polygons triangulated; PLY ascii or binary, faces triangulated as fans
+    /// ([`mesh_io::read_ply`]); STL ascii or binary ([`mesh_io::read_stl`]). Materials, normals,
+    /// colours and texture coordinates are ignored.
     ///
-    /// Every error names the file. OBJ positions are read as `f32` (tobj's precision).
+    /// Every error names the file and, where the format allows, the element and its line or
+    /// byte offset.
+    ///
+    /// # Example
+    /// ```
+    /// # use tactus::geometry::mesh::Mesh;
+    /// let path = std::env::temp_dir().join(format!("tactus-doc-{}.ply", std::process::id()));
+    /// std::fs::write(&path, "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\n\
+    ///     property float y\nproperty float z\nelement face 1\nproperty list uchar int vertex_indices\n\
+    ///     end_header\n0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n").unwrap();
+    /// let (mesh, _warnings) = Mesh::load(&path).unwrap();
+    /// assert_eq!((mesh.n_vertices(), mesh.n_triangles()), (3, 1));
+    /// # std::fs::remove_file(&path).unwrap();
+    /// ```
     pub fn load(path: &Path) -> Result<(Mesh, Vec<String>), MeshError> {
         Self::load_inner(path).map_err(|e| e.in_file(path))
     }
 
     fn load_inner(path: &Path) -> Result<(Mesh, Vec<String>), MeshError> {
+        let read = || std::fs::read(path).map_err(|source| MeshError::Io { action: "read the file".into(), source });
+        let (vertices, triangles) = match MeshFormat::from_path(path) {
+            Some(MeshFormat::Obj) => return Self::load_obj(path),
+            Some(MeshFormat::Ply) => mesh_io::read_ply(&read()?)?,
+            Some(MeshFormat::Stl) => mesh_io::read_stl(&read()?)?,
+            None => {
+                let ext = path.extension().map(|e| e.to_string_lossy().into_owned()).unwrap_or_default();
+                return Err(FormatError::UnknownExtension { ext }.into());
+            }
+        };
+        Self::from_triangles(vertices, triangles)
+    }
+
+    /// Reads an OBJ file through tobj (positions as `f64`).
+    fn load_obj(path: &Path) -> Result<(Mesh, Vec<String>), MeshError> {
         let file = std::fs::File::open(path).map_err(|source| MeshError::Io { action: "open the file".into(), source })?;
         let mut reader = BufReader::new(file);
         let options = tobj::LoadOptions { triangulate: true, single_index: true, ignore_points: true, ignore_lines: true };

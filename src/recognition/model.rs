@@ -73,13 +73,13 @@ pub enum ModelError {
     #[error("{path}: cannot list the folder: {source}")]
     Folder { path: PathBuf, source: std::io::Error },
     /// Nothing to load.
-    #[error("{path}: no model files (.toml closed forms, .obj meshes) found")]
+    #[error("{path}: no model files (.toml closed forms, .obj, .ply or .stl meshes) found")]
     Empty { path: PathBuf },
     /// A named file or folder does not exist.
     #[error("{path}: no such model file or folder")]
     Missing { path: PathBuf },
     /// An unknown file type was named explicitly.
-    #[error("{path}: not a model file (expected .toml for a closed form or .obj for a mesh)")]
+    #[error("{path}: not a model file (expected .toml for a closed form or .obj, .ply or .stl for a mesh)")]
     UnknownType { path: PathBuf },
     /// The table has no entries.
     #[error("{path}: the lookup table came out empty ({reason})")]
@@ -130,9 +130,10 @@ pub struct SiteFrame {
     pub normal: Vector3<f64>,
 }
 
-/// Whether a path looks like a model file.
+/// Whether a path looks like a model file: `.toml` (closed form) or `.obj`, `.ply`, `.stl` (mesh),
+/// any case.
 pub fn is_model_file(path: &Path) -> bool {
-    matches!(path.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase).as_deref(), Some("toml" | "obj"))
+    matches!(path.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase).as_deref(), Some("toml" | "obj" | "ply" | "stl"))
 }
 
 /// Every model file named by `paths` (files, or folders whose model files are taken, sorted).
@@ -181,7 +182,7 @@ impl Model {
                     warnings: Vec::new(),
                 })
             }
-            Some("obj") => {
+            Some("obj" | "ply" | "stl") => {
                 let (mesh, mut warnings) = Mesh::load(path)?;
                 let start = Instant::now();
                 let (table, from_cache, cache_warnings) = cache::load_or_build(path, &mesh, params, || mesh_table(&mesh, params));
