@@ -258,7 +258,8 @@ fn a_ply_without_vertices_or_coordinates_is_refused() {
     let no_vertex = no_vertex.replace("0 0 0\n10 0 0\n0 10 0\n0 0 10\n", "");
     refused("no-vertex.ply", no_vertex.as_bytes(), &["declares no `vertex` element", "it declares: face"]);
     refused("no-z.ply", text.replace("property float z\n", "").as_bytes(), &["`vertex` has no `z` property"]);
-    refused("nan.ply", text.replace("10 0 0\n", "10 inf 0\n").as_bytes(), &["vertex 1 (line 12) has a non-finite coordinate"]);
+    refused("inf.ply", text.replace("10 0 0\n", "10 -1e999 0\n").as_bytes(), &["vertex 1 (line 12) has a non-finite coordinate (10, -inf, 0)"]);
+    refused("nan.ply", text.replace("10 0 0\n", "10 nan 0\n").as_bytes(), &["`vertex` 1 (line 12): Couldn't parse element line"]);
 }
 
 #[test]

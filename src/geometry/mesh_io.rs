@@ -111,10 +111,8 @@ pub enum FormatError {
         /// What would have been accepted.
         expected: &'static str,
     },
-    /// An element declares more entries than the rest of the file can hold.
-    #[error(
-        "the PLY header declares {count} `{element}` entries of at least {min_bytes} bytes each, but only {available} bytes follow"
-    )]
+    /// An element of empty entries declares more of them than the file has bytes left.
+    #[error("the PLY header declares {count} `{element}` entries of {min_bytes} bytes each, more than the {available} bytes that follow")]
     CountTooLarge {
         /// The element.
         element: String,
@@ -393,10 +391,13 @@ struct Payload<'a> {
 }
 
 impl Payload<'_> {
-    /// Refuses an element whose declared count cannot fit in the bytes left.
-    fn check_count(&self, def: &ElementDef) -> Result<(), FormatError> {
+    /// How many entries of `def` the bytes left can hold at most: the capacity to reserve.
+    ///
+    /// Each entry takes at least a line (ascii) or its scalars and list counts (binary), so
+    /// reading stops at the file's end whatever the header claims; only a binary element without
+    /// properties takes no bytes, and its count is refused when it exceeds the bytes left.
+    fn capacity(&self, def: &ElementDef) -> Result<usize, FormatError> {
         let min_bytes = match self.encoding {
-            // At least a line break per entry.
             Encoding::Ascii => 1,
             _ => def
                 .properties
@@ -405,14 +406,13 @@ impl Payload<'_> {
                     PropertyType::Scalar(t) => scalar_bytes(t),
                     PropertyType::List(count, _) => scalar_bytes(count),
                 })
-                .sum::<usize>()
-                .max(1),
+                .sum::<usize>(),
         };
         let available = self.bytes.len() - self.pos;
-        if def.count.checked_mul(min_bytes).is_none_or(|need| need > available) {
+        if min_bytes == 0 && def.count > available {
             return Err(FormatError::CountTooLarge { element: def.name.clone(), count: def.count, min_bytes, available });
         }
-        Ok(())
+        Ok(def.count.min(available / min_bytes.max(1)))
     }
 
     /// Reads every entry of `def`, handing each with its index and place to `each`.
@@ -421,7 +421,7 @@ impl Payload<'_> {
         def: &ElementDef,
         mut each: impl FnMut(usize, Place, E) -> Result<(), FormatError>,
     ) -> Result<(), FormatError> {
-        self.check_count(def)?;
+        self.capacity(def)?;
         let parser = Parser::<E>::new();
         for index in 0..def.count {
             let truncated = |place| FormatError::Truncated { element: def.name.clone(), index, count: def.count, place };
@@ -491,8 +491,7 @@ pub fn read_ply(bytes: &[u8]) -> Result<Buffers, FormatError> {
     for def in header.elements.values() {
         match def.name.as_str() {
             "vertex" => {
-                // Bounded by check_count: at least one byte of file per vertex.
-                vertices.reserve(def.count.min(1 << 20));
+                vertices.reserve(payload.capacity(def)?);
                 payload.read(def, |index, place, PlyVertex([x, y, z])| {
                     if !(x.is_finite() && y.is_finite() && z.is_finite()) {
                         return Err(FormatError::NonFinite { what: format!("vertex {index}"), place, x, y, z });
@@ -502,7 +501,7 @@ pub fn read_ply(bytes: &[u8]) -> Result<Buffers, FormatError> {
                 })?;
             }
             "face" => {
-                triangles.reserve(def.count.min(1 << 20));
+                triangles.reserve(payload.capacity(def)?);
                 payload.read(def, |face, place, PlyFace(corners)| {
                     if corners.len() < 3 {
                         return Err(FormatError::ShortFace { face, place, n_corners: corners.len() });
@@ -693,7 +692,8 @@ mod tests {
             (good.replace("3 0 1 2", "3 0 1 3"), "face 0 (line 14) references vertex 3 but the file has 3 vertices"),
             (good.replace("3 0 1 2", "3 0 -1 2"), "face 0 (line 14) references vertex -1"),
             (good.replace("3 0 1 2", "2 0 1"), "face 0 (line 14) has 2 corners"),
-            (good.replace("1 0 0\n", "1 nan 0\n"), "vertex 1 (line 12) has a non-finite coordinate (1, NaN, 0)"),
+            (good.replace("1 0 0\n", "1 1e999 0\n"), "vertex 1 (line 12) has a non-finite coordinate (1, inf, 0)"),
+            (good.replace("1 0 0\n", "1 nan 0\n"), "`vertex` 1 (line 12): Couldn't parse element line"),
             (good.replace("1 0 0\n", "1 zero 0\n"), "`vertex` 1 (line 12): "),
             (good.replace("3 0 1 2\n", ""), "truncated: the file ends inside `face` 0 of 1 (line 14)"),
             (good.replace("property float z\n", ""), "the PLY element `vertex` has no `z` property (it has: x, y)"),
@@ -702,7 +702,7 @@ mod tests {
             (good.replace("uchar int vertex_indices", "uchar float vertex_indices"), "`face.vertex_indices` is a List(UChar, Float); expected a list of integers"),
             (good.replace("property float x", "property list uchar float x"), "`vertex.x` is a List"),
             (good.replace("element face 1", "element face 0"), "the file has no faces (the PLY `face` element has 0 entries)"),
-            (good.replace("element vertex 3", "element vertex 3000000000"), "declares 3000000000 `vertex` entries of at least 1 bytes each"),
+            (good.replace("element vertex 3", "element vertex 3000000000"), "truncated: the file ends inside `vertex` 4 of 3000000000 (line 15)"),
             (good.replace("format ascii", "format nonsense"), "cannot read the PLY header"),
             ("solid x\n".to_string(), "not a PLY file"),
         ];
@@ -717,11 +717,16 @@ mod tests {
     }
 
     #[test]
-    fn ply_binary_counts_are_checked_against_the_bytes_before_reading() {
+    fn ply_counts_beyond_the_file_end_at_the_file_not_in_an_allocation() {
         let mut bytes = ply_head("binary_little_endian", XYZ, 2_000_000_000, FACE, 1).into_bytes();
         bytes.extend([0u8; 36]);
         let e = err(read_ply(&bytes));
-        assert!(e.contains("declares 2000000000 `vertex` entries of at least 12 bytes each, but only 36 bytes follow"), "{e}");
+        assert!(e.starts_with("truncated: the file ends inside `vertex` 3 of 2000000000 (byte "), "{e}");
+        // Entries without properties take no bytes: their count is held against the file's size.
+        let mut bytes = ply_head("binary_little_endian", XYZ, 3, FACE, 1).replace("test\n", "test\nelement nothing 4000000000\n").into_bytes();
+        bytes.extend([0u8; 36 + 13]);
+        let e = err(read_ply(&bytes));
+        assert!(e.contains("declares 4000000000 `nothing` entries of 0 bytes each, more than the 49 bytes that follow"), "{e}");
         // A face list claiming four billion corners ends at the file's end, not in an allocation.
         let mut bytes = ply_head("binary_little_endian", XYZ, 3, "property list uint int vertex_indices\n", 1).into_bytes();
         bytes.extend([0u8; 36]);
@@ -760,7 +765,7 @@ mod tests {
         assert!(e.contains("the header says 7 triangles, which take 84 + 50 × 7 = 434 bytes, but the file has 184 bytes"), "{e}");
         let e = err(read_stl(&stl_binary(b"x", &TWO, u32::MAX)));
         assert!(e.contains("the header says 4294967295 triangles"), "{e}");
-        assert!(err(read_stl(&stl_binary(b"x", &[], 0))).contains("the header says 0 triangles"));
+        assert!(err(read_stl(&stl_binary(b"x", &[], 0))).contains("the binary STL header says 0 triangles"));
         let mut nan = TWO;
         nan[1][2][1] = f32::INFINITY;
         assert_eq!(err(read_stl(&stl_binary(b"x", &nan, 2))), "facet 1 (byte 134) has a non-finite coordinate (0, inf, -0)");
