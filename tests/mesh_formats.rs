@@ -243,7 +243,11 @@ fn a_truncated_binary_ply_is_refused_naming_the_element_and_offset() {
 fn a_ply_face_with_a_bad_index_is_refused_naming_the_face() {
     let (v, _) = tetrahedron();
     let faces = vec![vec![0, 2, 1], vec![0, 1, 3], vec![0, 3, 2], vec![1, 2, 9]];
-    refused("bad-index.ply", ply_ascii(&v, &faces, "float").as_bytes(), &["face 3 (line 18) references vertex 9 but the file has 4 vertices"]);
+    refused(
+        "bad-index.ply",
+        ply_ascii(&v, &faces, "float").as_bytes(),
+        &["face 3 (line 18) references vertex 9 but the file has 4 vertices"],
+    );
     let (v, mut t) = tetrahedron();
     t[1] = [0, 1, 4];
     refused("bad-index-be.ply", &ply_binary(&v, &t, true, false), &["face 1 (byte ", "references vertex 4 but the file has 4 vertices"]);
@@ -258,7 +262,11 @@ fn a_ply_without_vertices_or_coordinates_is_refused() {
     let no_vertex = no_vertex.replace("0 0 0\n10 0 0\n0 10 0\n0 0 10\n", "");
     refused("no-vertex.ply", no_vertex.as_bytes(), &["declares no `vertex` element", "it declares: face"]);
     refused("no-z.ply", text.replace("property float z\n", "").as_bytes(), &["`vertex` has no `z` property"]);
-    refused("inf.ply", text.replace("10 0 0\n", "10 -1e999 0\n").as_bytes(), &["vertex 1 (line 12) has a non-finite coordinate (10, -inf, 0)"]);
+    refused(
+        "inf.ply",
+        text.replace("10 0 0\n", "10 -1e999 0\n").as_bytes(),
+        &["vertex 1 (line 12) has a non-finite coordinate (10, -inf, 0)"],
+    );
     refused("nan.ply", text.replace("10 0 0\n", "10 nan 0\n").as_bytes(), &["`vertex` 1 (line 12): Couldn't parse element line"]);
 }
 

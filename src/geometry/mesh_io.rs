@@ -202,7 +202,9 @@ pub enum FormatError {
         actual: usize,
     },
     /// Too short to be a binary STL and not an ascii one.
-    #[error("not an STL file: {actual} bytes is shorter than a binary STL header (84 bytes) and it does not start with `solid` (ascii STL)")]
+    #[error(
+        "not an STL file: {actual} bytes is shorter than a binary STL header (84 bytes) and it does not start with `solid` (ascii STL)"
+    )]
     StlTooShort {
         /// The file's size.
         actual: usize,
@@ -334,26 +336,47 @@ fn is_integer(t: &ScalarType) -> bool {
 
 /// Checks the header has what a mesh needs; returns the declared vertex count.
 fn check_ply_header(header: &Header) -> Result<usize, FormatError> {
-    let declared = |names: Vec<&String>| if names.is_empty() { "nothing".to_string() } else { names.iter().map(|s| s.as_str()).collect::<Vec<_>>().join(", ") };
+    let declared = |names: Vec<&String>| {
+        if names.is_empty() { "nothing".to_string() } else { names.iter().map(|s| s.as_str()).collect::<Vec<_>>().join(", ") }
+    };
     let element = |name: &'static str| {
-        header.elements.get(name).ok_or_else(|| FormatError::MissingElement { element: name, declared: declared(header.elements.keys().collect()) })
+        header
+            .elements
+            .get(name)
+            .ok_or_else(|| FormatError::MissingElement { element: name, declared: declared(header.elements.keys().collect()) })
     };
     let vertex = element("vertex")?;
     for axis in ["x", "y", "z"] {
         let Some(p) = vertex.properties.get(axis) else {
-            return Err(FormatError::MissingProperty { element: "vertex", property: axis, declared: declared(vertex.properties.keys().collect()) });
+            return Err(FormatError::MissingProperty {
+                element: "vertex",
+                property: axis,
+                declared: declared(vertex.properties.keys().collect()),
+            });
         };
         if let PropertyType::List(..) = p.data_type {
-            return Err(FormatError::PropertyType { element: "vertex", property: axis.into(), found: format!("{:?}", p.data_type), expected: "a number" });
+            return Err(FormatError::PropertyType {
+                element: "vertex",
+                property: axis.into(),
+                found: format!("{:?}", p.data_type),
+                expected: "a number",
+            });
         }
     }
     let face = element("face").map_err(|_| FormatError::NoFaces {
-        detail: format!("the PLY header declares no `face` element, only {}: a point cloud is not a model", declared(header.elements.keys().collect())),
+        detail: format!(
+            "the PLY header declares no `face` element, only {}: a point cloud is not a model",
+            declared(header.elements.keys().collect())
+        ),
     })?;
     let lists: Vec<&str> = FACE_LISTS.into_iter().filter(|n| face.properties.contains_key(*n)).collect();
     match lists.as_slice() {
         [] => {
-            return Err(FormatError::MissingProperty { element: "face", property: "vertex_indices", declared: declared(face.properties.keys().collect()) });
+            return Err(FormatError::MissingProperty {
+                element: "face",
+                property: "vertex_indices",
+                declared: declared(face.properties.keys().collect()),
+            });
         }
         [name] => match &face.properties[*name].data_type {
             PropertyType::List(_, t) if is_integer(t) => {}
@@ -477,15 +500,12 @@ pub fn read_ply(bytes: &[u8]) -> Result<Buffers, FormatError> {
         return Err(FormatError::NotPly);
     }
     let mut reader = Reader::new(bytes);
-    let header = Parser::<PlySkip>::new().read_header(&mut reader).map_err(|e| FormatError::PlyHeader { reason: one_line(&e.to_string()) })?;
+    let header =
+        Parser::<PlySkip>::new().read_header(&mut reader).map_err(|e| FormatError::PlyHeader { reason: one_line(&e.to_string()) })?;
     let header_len = bytes.len() - reader.get_ref().len();
     let n_vertices = check_ply_header(&header)?;
-    let mut payload = Payload {
-        bytes,
-        pos: header_len,
-        line: bytes[..header_len].iter().filter(|&&b| b == b'\n').count(),
-        encoding: header.encoding,
-    };
+    let mut payload =
+        Payload { bytes, pos: header_len, line: bytes[..header_len].iter().filter(|&&b| b == b'\n').count(), encoding: header.encoding };
     let mut vertices: Vec<Point3<f64>> = Vec::new();
     let mut triangles: Vec<[u32; 3]> = Vec::new();
     for def in header.elements.values() {
@@ -636,7 +656,9 @@ mod tests {
 
     /// An ascii PLY header for `n_vertices` vertices with the given vertex property lines.
     fn ply_head(format: &str, vertex_props: &str, n_vertices: usize, face_prop: &str, n_faces: usize) -> String {
-        format!("ply\nformat {format} 1.0\ncomment made by a test\nelement vertex {n_vertices}\n{vertex_props}element face {n_faces}\n{face_prop}end_header\n")
+        format!(
+            "ply\nformat {format} 1.0\ncomment made by a test\nelement vertex {n_vertices}\n{vertex_props}element face {n_faces}\n{face_prop}end_header\n"
+        )
     }
 
     const XYZ: &str = "property float x\nproperty float y\nproperty float z\n";
@@ -664,7 +686,14 @@ mod tests {
     #[test]
     fn ply_binary_big_and_little_endian_read_the_same_numbers() {
         for (format, be) in [("binary_big_endian", true), ("binary_little_endian", false)] {
-            let mut bytes = ply_head(format, "property double x\nproperty float y\nproperty short z\n", 3, "property list uchar ushort vertex_indices\n", 1).into_bytes();
+            let mut bytes = ply_head(
+                format,
+                "property double x\nproperty float y\nproperty short z\n",
+                3,
+                "property list uchar ushort vertex_indices\n",
+                1,
+            )
+            .into_bytes();
             for (x, y, z) in [(0.25f64, -2.5f32, 7i16), (1.0, 0.0, -3), (0.0, 1.0, 0)] {
                 if be {
                     bytes.extend(x.to_be_bytes().iter().chain(&y.to_be_bytes()).chain(&z.to_be_bytes()));
@@ -699,10 +728,16 @@ mod tests {
             (good.replace("property float z\n", ""), "the PLY element `vertex` has no `z` property (it has: x, y)"),
             (good.replace("element vertex 3", "element point 3"), "declares no `vertex` element (it declares: point, face)"),
             (good.replace("vertex_indices", "corners"), "the PLY element `face` has no `vertex_indices` property (it has: corners)"),
-            (good.replace("uchar int vertex_indices", "uchar float vertex_indices"), "`face.vertex_indices` is a List(UChar, Float); expected a list of integers"),
+            (
+                good.replace("uchar int vertex_indices", "uchar float vertex_indices"),
+                "`face.vertex_indices` is a List(UChar, Float); expected a list of integers",
+            ),
             (good.replace("property float x", "property list uchar float x"), "`vertex.x` is a List"),
             (good.replace("element face 1", "element face 0"), "the file has no faces (the PLY `face` element has 0 entries)"),
-            (good.replace("element vertex 3", "element vertex 3000000000"), "truncated: the file ends inside `vertex` 4 of 3000000000 (line 15)"),
+            (
+                good.replace("element vertex 3", "element vertex 3000000000"),
+                "truncated: the file ends inside `vertex` 4 of 3000000000 (line 15)",
+            ),
             (good.replace("format ascii", "format nonsense"), "cannot read the PLY header"),
             ("solid x\n".to_string(), "not a PLY file"),
         ];
@@ -723,7 +758,8 @@ mod tests {
         let e = err(read_ply(&bytes));
         assert!(e.starts_with("truncated: the file ends inside `vertex` 3 of 2000000000 (byte "), "{e}");
         // Entries without properties take no bytes: their count is held against the file's size.
-        let mut bytes = ply_head("binary_little_endian", XYZ, 3, FACE, 1).replace("test\n", "test\nelement nothing 4000000000\n").into_bytes();
+        let mut bytes =
+            ply_head("binary_little_endian", XYZ, 3, FACE, 1).replace("test\n", "test\nelement nothing 4000000000\n").into_bytes();
         bytes.extend([0u8; 36 + 13]);
         let e = err(read_ply(&bytes));
         assert!(e.contains("declares 4000000000 `nothing` entries of 0 bytes each, more than the 49 bytes that follow"), "{e}");
@@ -751,7 +787,8 @@ mod tests {
         b
     }
 
-    const TWO: [[[f32; 3]; 3]; 2] = [[[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]], [[1.0, 0.0, 0.0], [1.0, 1.0, 0.0], [0.0, 1.0, -0.0]]];
+    const TWO: [[[f32; 3]; 3]; 2] =
+        [[[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]], [[1.0, 0.0, 0.0], [1.0, 1.0, 0.0], [0.0, 1.0, -0.0]]];
 
     #[test]
     fn stl_binary_is_told_by_its_size_even_when_it_starts_with_solid() {
@@ -775,7 +812,9 @@ mod tests {
 
     #[test]
     fn stl_ascii_accepts_a_bare_solid_line_and_names_the_bad_facet() {
-        let facet = |a: &str, b: &str, c: &str| format!("facet normal 0 0 1\n outer loop\n  vertex {a}\n  vertex {b}\n  vertex {c}\n endloop\nendfacet\n");
+        let facet = |a: &str, b: &str, c: &str| {
+            format!("facet normal 0 0 1\n outer loop\n  vertex {a}\n  vertex {b}\n  vertex {c}\n endloop\nendfacet\n")
+        };
         let text = format!("solid\r\n{}{}endsolid\n", facet("0 0 0", "1 0 0", "0 1 0"), facet("1 0 0", "1 1 0", "0 1 0"));
         let (v, t) = read_stl(text.as_bytes()).unwrap();
         assert_eq!((v.len(), t.len()), (4, 2));
