@@ -4,6 +4,7 @@ mod bad_inputs;
 mod closed_form;
 mod experiment;
 mod mesh;
+mod mesh_formats;
 mod open_set;
 mod rerun_log;
 mod support;
