@@ -1,21 +1,7 @@
 //! Bad input never panics: each malformed touch, model or mesh file exits with code 2 and one
 //! line that names the file and the problem.
 
-use crate::support::{scratch, stderr, tactus, write};
-
-fn good_touch_json() -> String {
-    // Three straight-ish curves crossing at the origin, 7 points each.
-    let curve = |dx: f64, dy: f64| -> String {
-        let pts: Vec<String> = (-3..=3).map(|i| format!("[{}, {}, {}]", dx * i as f64, dy * i as f64, 0.01 * (i * i) as f64)).collect();
-        format!("[{}]", pts.join(", "))
-    };
-    format!(
-        r#"{{"format": "tactus.touch.v1", "units": "mm", "curves": [{}, {}, {}]}}"#,
-        curve(1.0, 0.0),
-        curve(0.5, 0.866),
-        curve(-0.5, 0.866)
-    )
-}
+use crate::support::{good_touch_json, scratch, stderr, tactus, write};
 
 /// Runs `tactus estimate` on a touch text and returns (exit code, stderr).
 fn estimate(name: &str, text: &str) -> (i32, String) {

@@ -1,0 +1,402 @@
+//! Every user-error path of every subcommand exits with code 2 and a line on stderr that names
+//! the file or the flag and says what is wrong; none panics. One table per subcommand.
+
+use std::path::{Path, PathBuf};
+
+use crate::support::{good_touch_json, root, scratch, stderr, tactus, write};
+
+/// One bad invocation and the words its message must contain (case-insensitive, all on one
+/// line of stderr).
+struct Case {
+    what: &'static str,
+    args: Vec<String>,
+    needles: Vec<String>,
+    /// Also somewhere in stderr, on any line.
+    anywhere: Vec<String>,
+}
+
+fn case(what: &'static str, args: &[&str], needles: &[&str]) -> Case {
+    let strings = |v: &[&str]| v.iter().map(|s| s.to_string()).collect();
+    Case { what, args: strings(args), needles: strings(needles), anywhere: vec![] }
+}
+
+/// A required flag left out: clap lists it, indented, under its complaint.
+fn required(what: &'static str, args: &[&str], flag: &str) -> Case {
+    Case { anywhere: vec!["required arguments were not provided".into()], ..case(what, args, &[&format!("  {flag}")]) }
+}
+
+/// Runs every case and reports all that fail at once.
+fn assert_each_exits_2(cases: Vec<Case>) {
+    let mut failures = Vec::new();
+    for c in &cases {
+        let args: Vec<&str> = c.args.iter().map(String::as_str).collect();
+        let o = tactus(&args);
+        let err = stderr(&o);
+        let code = o.status.code();
+        let line = err.lines().find(|l| c.needles.iter().all(|n| l.to_lowercase().contains(&n.to_lowercase())));
+        let anywhere = c.anywhere.iter().all(|n| err.contains(n.as_str()));
+        if code != Some(2) || line.is_none() || !anywhere || err.contains("panicked") {
+            failures.push(format!(
+                "{}: `tactus {}` exited {code:?}, expected 2 and a line with {:?} (and {:?}); stderr:
+{err}",
+                c.what,
+                args.join(" "),
+                c.needles,
+                c.anywhere
+            ));
+        }
+    }
+    assert!(failures.is_empty(), "{} of {} cases failed:\n\n{}", failures.len(), cases.len(), failures.join("\n\n"));
+}
+
+/// The files the cases point at, in one scratch folder per subcommand.
+struct Fixtures {
+    dir: PathBuf,
+}
+
+const TETRA: &str = "v 0 0 0\nv 10 0 0\nv 0 10 0\nv 0 0 10\nf 1 3 2\nf 1 2 4\nf 1 4 3\nf 2 3 4\n";
+
+impl Fixtures {
+    fn new(name: &str) -> Fixtures {
+        let dir = scratch(&format!("exit2-{name}"));
+        write(&dir, "touch.json", &good_touch_json());
+        write(&dir, "broken.json", "{\"format\": \"tactus.touch.v1\", \"curves\": [[");
+        write(&dir, "broken.toml", "family = \"sphere\nradius = 3\n");
+        write(&dir, "blob.toml", "family = \"blob\"\n");
+        write(&dir, "empty.obj", "");
+        write(&dir, "tetra.obj", TETRA);
+        // A regular file: nothing can be written below it.
+        write(&dir, "blocker", "not a folder\n");
+        std::fs::create_dir_all(dir.join("empty-folder")).unwrap();
+        Fixtures { dir }
+    }
+
+    /// A path in the fixture folder, as an argument.
+    fn p(&self, name: &str) -> String {
+        self.dir.join(name).display().to_string()
+    }
+}
+
+fn sphere() -> String {
+    root().join("assets/models/sphere_r33.toml").display().to_string()
+}
+
+fn s(p: &Path) -> String {
+    p.display().to_string()
+}
+
+#[test]
+fn simulate_exits_2_naming_the_file_or_flag_on_each_bad_input() {
+    let f = Fixtures::new("simulate");
+    let (sph, out) = (sphere(), f.p("out"));
+    let sim = |extra: &[&str]| -> Vec<String> {
+        let mut v: Vec<String> = ["simulate", "--model", &sph, "--out", &out].iter().map(|s| s.to_string()).collect();
+        v.extend(extra.iter().map(|s| s.to_string()));
+        v
+    };
+    let with =
+        |what, extra: &[&str], needles: &[&str]| Case { args: sim(extra), ..case(what, &[], needles) };
+    assert_each_exits_2(vec![
+        case("missing model", &["simulate", "--model", &f.p("missing.toml"), "--out", &out], &["missing.toml", "no such file"]),
+        case("broken model", &["simulate", "--model", &f.p("broken.toml"), "--out", &out], &["broken.toml", "not valid TOML"]),
+        case("unknown family", &["simulate", "--model", &f.p("blob.toml"), "--out", &out], &["blob.toml", "unknown family `blob`"]),
+        case("not a model file", &["simulate", "--model", &f.p("touch.json"), "--out", &out], &["touch.json", "not a model file"]),
+        case("bad mesh", &["simulate", "--model", &f.p("empty.obj"), "--out", &out], &["empty.obj", "no faces"]),
+        with("even point count", &["--points", "4"], &["points per curve must be odd", "got 4"]),
+        with("zero spacing", &["--spacing", "0"], &["spacing must be positive", "got 0"]),
+        with("negative noise", &["--noise=-0.5"], &["noise must be zero or positive", "-0.5"]),
+        with("plane angle of 90°", &["--angle", "90"], &["plane angle must be in (0°, 90°)", "90"]),
+        with("zero count", &["--count", "0"], &["--count must be at least 1"]),
+        with("both --uv and --near", &["--uv", "1,1", "--near", "0,0,0"], &["give --uv or --near, not both"]),
+        with("unparsable --uv", &["--uv", "1,abc"], &["--uv", "abc"]),
+        with("--uv with one number", &["--uv", "1"], &["--uv", "expected two finite numbers"]),
+        with("--near with a NaN", &["--near", "0,NaN,0"], &["--near", "expected three finite numbers"]),
+        case(
+            "single .json output with --count 2",
+            &["simulate", "--model", &sph, "--count", "2", "--out", &f.p("one.json")],
+            &["one.json", "a single .json output takes --count 1"],
+        ),
+        case(
+            "output below a regular file",
+            &["simulate", "--model", &sph, "--out", &f.p("blocker/sub")],
+            &["blocker/sub"],
+        ),
+        required("no --out", &["simulate", "--model", &sph], "--out <OUT>"),
+    ]);
+}
+
+#[test]
+fn estimate_exits_2_naming_the_file_or_flag_on_each_bad_input() {
+    let f = Fixtures::new("estimate");
+    let t = f.p("touch.json");
+    assert_each_exits_2(vec![
+        case("missing touch", &["estimate", "--touch", &f.p("missing.json")], &["missing.json", "no such file"]),
+        case("broken touch", &["estimate", "--touch", &f.p("broken.json")], &["broken.json", "not valid JSON"]),
+        case("a model given as touch", &["estimate", "--touch", &sphere()], &["sphere_r33.toml", "not valid JSON"]),
+        case("degree out of range", &["estimate", "--touch", &t, "--degree", "9"], &["--degree must be from 2 to 6", "got 9"]),
+        case("unparsable degree", &["estimate", "--touch", &t, "--degree", "two"], &["--degree", "two"]),
+        case(
+            "window too small for the degree",
+            &["estimate", "--touch", &t, "--half-window", "1", "--degree", "4"],
+            &["touch.json", "fitting window"],
+        ),
+        required("no --touch", &["estimate"], "--touch <TOUCH>"),
+    ]);
+}
+
+#[test]
+fn recognize_exits_2_naming_the_file_or_flag_on_each_bad_input() {
+    let f = Fixtures::new("recognize");
+    let (t, sph) = (f.p("touch.json"), sphere());
+    // Two files whose models share a name.
+    let twin_dir = f.dir.join("twin");
+    std::fs::create_dir_all(&twin_dir).unwrap();
+    let twin = write(&twin_dir, "sphere_r33.toml", "family = \"sphere\"\nradius = 20.0\n");
+    let rec = |extra: &[&str]| -> Vec<String> {
+        let mut v: Vec<String> = ["recognize", "--models", &sph, "--touch", &t].iter().map(|s| s.to_string()).collect();
+        v.extend(extra.iter().map(|s| s.to_string()));
+        v
+    };
+    let with =
+        |what, extra: &[&str], needles: &[&str]| Case { args: rec(extra), ..case(what, &[], needles) };
+    assert_each_exits_2(vec![
+        case("missing touch", &["recognize", "--models", &sph, "--touch", &f.p("missing.json")], &["missing.json", "no such file"]),
+        case("broken touch", &["recognize", "--models", &sph, "--touch", &f.p("broken.json")], &["broken.json", "not valid JSON"]),
+        case(
+            "second touch broken",
+            &["recognize", "--models", &sph, "--touch", &t, &f.p("broken.json")],
+            &["broken.json", "not valid JSON"],
+        ),
+        case(
+            "missing model",
+            &["recognize", "--models", &f.p("missing.toml"), "--touch", &t],
+            &["missing.toml", "no such model file or folder"],
+        ),
+        case("broken model", &["recognize", "--models", &f.p("broken.toml"), "--touch", &t], &["broken.toml", "not valid TOML"]),
+        case("bad mesh", &["recognize", "--models", &f.p("empty.obj"), "--touch", &t], &["empty.obj", "no faces"]),
+        case("empty model folder", &["recognize", "--models", &f.p("empty-folder"), "--touch", &t], &["empty-folder", "no model files"]),
+        case("not a model file", &["recognize", "--models", &t, "--touch", &t], &["touch.json", "not a model file"]),
+        case(
+            "two models of one name",
+            &["recognize", "--models", &sph, &s(&twin), "--touch", &t],
+            &["two models are both named `sphere_r33`"],
+        ),
+        with("zero tolerance", &["--tolerance", "0"], &["--tolerance must be positive", "got 0"]),
+        with("negative sigma scale", &["--sigma-scale=-1"], &["--sigma-scale must be zero or positive", "-1"]),
+        with("negative separation", &["--min-separation=-2"], &["--min-separation must be zero or positive", "-2"]),
+        with("degree out of range", &["--degree", "1"], &["--degree must be from 2 to 6", "got 1"]),
+        with("zero theta step", &["--theta-step", "0"], &["--theta-step must be in (0, 90] degrees", "got 0"]),
+        with("theta step above 90°", &["--theta-step", "120"], &["--theta-step must be in (0, 90] degrees", "120"]),
+        with("negative widen ratio", &["--widen-ratio=-1"], &["--widen-ratio must be zero or positive", "-1"]),
+        with("unknown mesh distance", &["--mesh-distance", "bogus"], &["--mesh-distance", "bogus"]),
+        with("unknown sides", &["--sides", "left"], &["--sides", "left"]),
+        with(
+            "rrd below a regular file",
+            &["--rrd", &f.p("blocker/run.rrd")],
+            &["blocker/run.rrd", "cannot create the Rerun recording file"],
+        ),
+        with("bad viewer address", &["--connect", "not a url"], &["not a url", "not a Rerun viewer address"]),
+        with("touch that cannot be estimated", &["--half-window", "1", "--degree", "4"], &["touch.json", "fitting window"]),
+        required("no --touch", &["recognize", "--models", &sph], "--touch <TOUCH>..."),
+    ]);
+}
+
+#[test]
+fn touch_import_exits_2_naming_the_file_on_each_bad_input() {
+    let f = Fixtures::new("touch-import");
+    let v: serde_json::Value = serde_json::from_str(&good_touch_json()).unwrap();
+    let csv: Vec<String> = (0..3)
+        .map(|c| {
+            let rows: Vec<String> = v["curves"][c].as_array().unwrap().iter().map(|p| format!("{},{},{}", p[0], p[1], p[2])).collect();
+            s(&write(&f.dir, &format!("c{c}.csv"), &format!("x,y,z\n{}\n", rows.join("\n"))))
+        })
+        .collect();
+    write(&f.dir, "short-row.csv", "1,2,3\n4,5\n");
+    write(&f.dir, "nan.csv", "0,0,0\nnan,1,1\n");
+    write(&f.dir, "word.csv", "0,0,0\n1,one,1\n");
+    let far: Vec<String> =
+        v["curves"][1].as_array().unwrap().iter().map(|p| format!("{},{},{}", p[0], p[1], p[2].as_f64().unwrap() + 50.0)).collect();
+    write(&f.dir, "far.csv", &far.join("\n"));
+    let out = f.p("t.json");
+    let import = |c1: &str, out: &str| -> Vec<String> {
+        ["touch", "import", &csv[0], c1, &csv[2], "--out", out].iter().map(|s| s.to_string()).collect()
+    };
+    let with = |what, c1: &str, out: &str, needles: &[&str]| Case { args: import(c1, out), ..case(what, &[], needles) };
+    assert_each_exits_2(vec![
+        with("missing curve file", &f.p("missing.csv"), &out, &["missing.csv", "no such file"]),
+        with("a row of two numbers", &f.p("short-row.csv"), &out, &["short-row.csv: line 2: expected 3 numbers"]),
+        with("a NaN coordinate", &f.p("nan.csv"), &out, &["nan.csv: line 2", "finite"]),
+        with("a word for a number", &f.p("word.csv"), &out, &["word.csv: line 2: not a number"]),
+        with("curves that do not cross", &f.p("far.csv"), &out, &["the curves do not cross"]),
+        with("output below a regular file", &csv[1], &f.p("blocker/t.json"), &["blocker/t.json"]),
+        case("two curve files", &["touch", "import", &csv[0], &csv[1], "--out", &out], &["3 values required"]),
+    ]);
+    assert!(!f.dir.join("t.json").exists(), "a touch was written for bad input");
+}
+
+#[test]
+fn curvature_and_tables_exit_2_naming_the_file_on_each_bad_input() {
+    let f = Fixtures::new("curvature-tables");
+    let k = f.p("k.csv");
+    assert_each_exits_2(vec![
+        case("curvature: missing mesh", &["curvature", "--mesh", &f.p("missing.obj"), "--out", &k], &["missing.obj", "no such file"]),
+        case("curvature: empty mesh", &["curvature", "--mesh", &f.p("empty.obj"), "--out", &k], &["empty.obj", "no faces"]),
+        case(
+            "curvature: output below a regular file",
+            &["curvature", "--mesh", &f.p("tetra.obj"), "--out", &f.p("blocker/k.csv")],
+            &["blocker/k.csv"],
+        ),
+        required("curvature: no --mesh", &["curvature", "--out", &k], "--mesh <MESH>"),
+        case("tables: missing model", &["tables", "--models", &f.p("missing.toml")], &["missing.toml", "no such model file or folder"]),
+        case("tables: broken model", &["tables", "--models", &f.p("broken.toml")], &["broken.toml", "not valid TOML"]),
+        case("tables: unknown family", &["tables", "--models", &f.p("blob.toml")], &["blob.toml", "unknown family `blob`"]),
+        case("tables: empty folder", &["tables", "--models", &f.p("empty-folder")], &["empty-folder", "no model files"]),
+        case("tables: not a model file", &["tables", "--models", &f.p("touch.json")], &["touch.json", "not a model file"]),
+    ]);
+    assert!(!f.dir.join("k.csv").exists(), "a curvature file was written for bad input");
+}
+
+#[test]
+fn experiment_and_bench_exit_2_naming_the_file_or_flag_on_each_bad_input() {
+    let f = Fixtures::new("experiment-bench");
+    let sph = sphere();
+    // Touch folders: one without truth files, one with a broken truth, one with a broken touch.
+    let no_truth = f.dir.join("no-truth");
+    std::fs::create_dir_all(&no_truth).unwrap();
+    write(&no_truth, "a.json", &good_touch_json());
+    let bad_truth = f.dir.join("bad-truth");
+    std::fs::create_dir_all(&bad_truth).unwrap();
+    write(&bad_truth, "a.json", &good_touch_json());
+    write(&bad_truth, "a.truth.json", "{\"model\": ");
+    let bad_touch = f.dir.join("bad-touch");
+    std::fs::create_dir_all(&bad_touch).unwrap();
+    write(&bad_touch, "a.json", "[1, 2");
+    let bench = |touches: &Path, extra: &[&str]| -> Vec<String> {
+        let mut v: Vec<String> = vec!["bench".into(), "--models".into(), sph.clone(), "--touches".into(), s(touches)];
+        v.extend(extra.iter().map(|s| s.to_string()));
+        v
+    };
+    let with = |what, touches: &Path, extra: &[&str], needles: &[&str]| Case { args: bench(touches, extra), ..case(what, &[], needles) };
+    let md = f.p("E.md");
+    assert_each_exits_2(vec![
+        case(
+            "experiment closed-form: zero tolerance",
+            &["experiment", "closed-form", "--out", &md, "--tolerance", "0"],
+            &["--tolerance must be positive"],
+        ),
+        case(
+            "experiment mesh: bad degree",
+            &["experiment", "mesh", "--models", &sph, "--out", &md, "--degree", "7"],
+            &["--degree must be from 2 to 6"],
+        ),
+        case(
+            "experiment mesh: missing model",
+            &["experiment", "mesh", "--models", &f.p("missing.obj"), "--out", &md],
+            &["missing.obj", "no such model file or folder"],
+        ),
+        case(
+            "experiment mesh: broken model",
+            &["experiment", "mesh", "--models", &f.p("broken.toml"), "--out", &md],
+            &["broken.toml", "not valid TOML"],
+        ),
+        case("experiment: unknown study", &["experiment", "closed-forms"], &["closed-forms"]),
+        with("bench: missing touch folder", &f.dir.join("missing-folder"), &[], &["missing-folder", "cannot list the folder"]),
+        with("bench: no touch files", &f.dir.join("empty-folder"), &[], &["empty-folder", "no touch files"]),
+        with("bench: a touch without truth", &no_truth, &[], &["a.json", "no truth file"]),
+        with("bench: a broken truth file", &bad_truth, &[], &["a.truth.json", "not valid JSON"]),
+        with("bench: a broken touch file", &bad_touch, &[], &["a.json", "not valid JSON"]),
+        with("bench: zero tolerance", &no_truth, &["--tolerance", "0"], &["--tolerance must be positive"]),
+        with("bench: rrd below a regular file", &no_truth, &["--rrd", &f.p("blocker/b.rrd")], &["blocker/b.rrd", "cannot create"]),
+        case(
+            "bench: missing model",
+            &["bench", "--models", &f.p("missing.toml"), "--touches", &s(&no_truth)],
+            &["missing.toml", "no such model file or folder"],
+        ),
+        required("bench: no --models", &["bench", "--touches", &s(&no_truth)], "--models <MODELS>..."),
+    ]);
+    assert!(!f.dir.join("E.md").exists(), "an experiment file was written for bad input");
+}
+
+#[test]
+fn gui_and_screenshot_exit_2_naming_the_file_or_flag_on_each_bad_input() {
+    let f = Fixtures::new("gui-screenshot");
+    let sph = sphere();
+    // A small valid session: the sphere and a touch on it, not yet recognized.
+    let session = f.dir.join("session.json");
+    {
+        let mut wb = tactus::app::state::Workbench::new(vec![root().join("assets/models/sphere_r33.toml")]);
+        wb.wait_idle();
+        wb.seed = 2;
+        wb.place_random_touch().unwrap();
+        wb.save_session(&session).unwrap();
+    }
+    write(&f.dir, "corrupt-session.json", "{\"format\": \"tactus.session\", \"version\": 1, \"models\": [");
+    let shot = f.p("shot.png");
+    let ses = s(&session);
+    assert_each_exits_2(vec![
+        case(
+            "gui: missing model",
+            &["gui", "--headless", "--models", &f.p("missing.toml"), "--screenshot", &shot],
+            &["missing.toml", "no such model file or folder"],
+        ),
+        case(
+            "gui: broken model",
+            &["gui", "--headless", "--models", &f.p("broken.toml"), "--screenshot", &shot],
+            &["broken.toml", "not valid TOML"],
+        ),
+        case(
+            "gui: unknown example model",
+            &["gui", "--headless", "--models", &sph, "--example-model", "teapot", "--screenshot", &shot],
+            &["no model named `teapot`"],
+        ),
+        case(
+            "gui: missing session",
+            &["gui", "--headless", "--session", &f.p("missing-session.json"), "--screenshot", &shot],
+            &["missing-session.json", "no such file"],
+        ),
+        case(
+            "gui: corrupt session",
+            &["gui", "--headless", "--session", &f.p("corrupt-session.json"), "--screenshot", &shot],
+            &["corrupt-session.json", "not a tactus session"],
+        ),
+        case(
+            "gui: session saved below a regular file",
+            &["gui", "--headless", "--models", &sph, "--save", &f.p("blocker/s.json"), "--screenshot", &shot],
+            &["blocker/s.json"],
+        ),
+        case(
+            "screenshot: bad size",
+            &["screenshot", "--session", &ses, "--size", "10x10", "--out", &shot],
+            &["--size must be WxH", "10x10"],
+        ),
+        case("screenshot: unparsable size", &["screenshot", "--session", &ses, "--size", "wide", "--out", &shot], &["--size", "wide"]),
+        case(
+            "screenshot: missing session",
+            &["screenshot", "--session", &f.p("missing-session.json"), "--out", &shot],
+            &["missing-session.json", "no such file"],
+        ),
+        case(
+            "screenshot: corrupt session",
+            &["screenshot", "--session", &f.p("corrupt-session.json"), "--out", &shot],
+            &["corrupt-session.json", "not a tactus session"],
+        ),
+        case(
+            "screenshot: unknown view",
+            &["screenshot", "--session", &ses, "--view", "sideways", "--out", &shot],
+            &["unknown view `sideways`"],
+        ),
+        case(
+            "screenshot: unknown model",
+            &["screenshot", "--session", &ses, "--model", "teapot", "--out", &shot],
+            &["session.json", "no model named `teapot`"],
+        ),
+        case(
+            "screenshot: step past the search",
+            &["screenshot", "--session", &ses, "--step", "99", "--out", &shot],
+            &["--step 99", "steps"],
+        ),
+        required("screenshot: no --out", &["screenshot", "--session", &ses], "--out <OUT>"),
+        case("assets: unknown subcommand", &["assets", "regenerate"], &["regenerate"]),
+    ]);
+    assert!(!f.dir.join("shot.png").exists(), "a screenshot was written for bad input");
+}
