@@ -1,6 +1,11 @@
 //! The one integration-test binary: each module proves one capability.
 
+mod assets;
 mod bad_inputs;
+mod cache;
+mod cancel;
+mod cli_errors;
+mod cli_json;
 mod closed_form;
 mod experiment;
 mod mesh;

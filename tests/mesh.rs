@@ -39,72 +39,48 @@ fn empty_and_garbage_meshes_are_rejected() {
     mesh_rejected("empty.obj", b"", "no faces");
     mesh_rejected("only-vertices.obj", b"v 0 0 0\nv 1 0 0\n", "no faces");
     let garbage: Vec<u8> = (0..4096u32).map(|i| (i.wrapping_mul(2_654_435_761) >> 13) as u8).collect();
-    mesh_rejected("garbage.obj", &garbage, "");
+    mesh_rejected("garbage.obj", &garbage, "cannot parse the OBJ file");
+}
+
+/// The rows of a `tactus curvature` CSV, after checking its header.
+fn curvature_rows(path: &std::path::Path) -> Vec<Vec<f64>> {
+    let text = std::fs::read_to_string(path).unwrap();
+    let mut lines = text.lines();
+    assert_eq!(lines.next(), Some("vertex,k1,k2,nx,ny,nz"));
+    lines.map(|l| l.split(',').map(|x| x.parse().unwrap()).collect()).collect()
 }
 
 #[test]
-fn curvature_csv_has_one_row_per_vertex_with_all() {
+fn curvature_csv_has_one_row_per_vertex_with_all_and_the_spheres_curvature_in_each() {
     let dir = scratch("curv");
-    let mesh = root()
-        .join("assets/meshes")
-        .read_dir()
-        .unwrap()
-        .filter_map(|e| e.ok())
-        .map(|e| e.path())
-        .find(|p| p.extension().is_some_and(|e| e == "obj"))
-        .unwrap();
-    let out = dir.join("k.csv");
-    let o = tactus(&["curvature", "--mesh", mesh.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    let obj = crate::support::ball_obj(&dir, "ball.obj", 25.0);
+    let n_vertices = tactus::geometry::mesh::Mesh::load(&obj).unwrap().0.vertices().len();
+    let all = dir.join("all.csv");
+    let o = tactus(&["curvature", "--mesh", obj.to_str().unwrap(), "--all", "--out", all.to_str().unwrap()]);
     assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
-    let text = std::fs::read_to_string(&out).unwrap();
-    let mut lines = text.lines();
-    assert_eq!(lines.next(), Some("vertex,k1,k2,nx,ny,nz"));
-    let rows: Vec<Vec<f64>> = lines.map(|l| l.split(',').map(|x| x.parse().unwrap()).collect()).collect();
-    assert!(rows.len() > 100, "only {} table vertices", rows.len());
+    let rows = curvature_rows(&all);
+    let mut ids: Vec<usize> = rows.iter().map(|r| r[0] as usize).collect();
+    ids.dedup();
+    assert_eq!(ids, (0..n_vertices).collect::<Vec<_>>(), "--all: one row per vertex, in order");
     for r in &rows {
         assert_eq!(r.len(), 6);
         assert!(r[1] >= r[2], "k1 < k2 in {r:?}");
+        // Within 15% everywhere (the tessellation's poles fit worst), 3% typically.
+        assert!((r[1] * 25.0 - 1.0).abs() < 0.15 && (r[2] * 25.0 - 1.0).abs() < 0.15, "not 1/25 on the 25 mm ball: {r:?}");
         assert!(((r[3] * r[3] + r[4] * r[4] + r[5] * r[5]).sqrt() - 1.0).abs() < 1e-4);
     }
-}
-
-#[test]
-fn a_truncated_table_cache_is_rebuilt_with_a_warning() {
-    let dir = scratch("cache-trunc");
-    let cache = dir.join("cache");
-    std::fs::create_dir_all(&cache).unwrap();
-    // A small closed mesh: a tessellated sphere.
-    let model = tactus::recognition::Model::load(&root().join("assets/models/sphere_r33.toml"), &TableParams::default()).unwrap();
-    let tactus::recognition::ModelGeometry::ClosedForm(spec) = &model.geometry else { unreachable!() };
-    let (vs, ts) = tactus::geometry::tessellate::tessellate(spec.surface.as_ref(), &spec.domain, 90, 60);
-    let (mesh, _) = tactus::geometry::mesh::Mesh::from_triangles(vs, ts).unwrap();
-    let obj = dir.join("ball.obj");
-    mesh.write_obj(&obj).unwrap();
-    let run = || {
-        std::process::Command::new(env!("CARGO_BIN_EXE_tactus"))
-            .args(["tables", "--models", obj.to_str().unwrap()])
-            .env("TACTUS_CACHE_DIR", &cache)
-            .output()
-            .unwrap()
-    };
-    let first = run();
-    assert_eq!(first.status.code(), Some(0), "{}", stderr(&first));
-    assert!(String::from_utf8_lossy(&first.stdout).contains("built"));
-    let second = run();
-    assert!(String::from_utf8_lossy(&second.stdout).contains("cache"), "second run did not use the cache");
-    let file = std::fs::read_dir(&cache)
-        .unwrap()
-        .filter_map(|e| e.ok())
-        .map(|e| e.path())
-        .find(|p| p.extension().is_some_and(|e| e == "table"))
-        .unwrap();
-    let bytes = std::fs::read(&file).unwrap();
-    std::fs::write(&file, &bytes[..bytes.len() / 2]).unwrap();
-    let third = run();
-    assert_eq!(third.status.code(), Some(0), "{}", stderr(&third));
-    assert!(stderr(&third).contains("rebuilt"), "no warning: {}", stderr(&third));
-    assert!(String::from_utf8_lossy(&third.stdout).contains("built"));
-    assert_eq!(std::fs::read(&file).unwrap().len(), bytes.len(), "the rebuilt cache differs in size");
+    let mut k: Vec<f64> = rows.iter().map(|r| r[1] * 25.0).collect();
+    k.sort_by(f64::total_cmp);
+    assert!((k[k.len() / 2] - 1.0).abs() < 0.03, "median k1 × radius {}", k[k.len() / 2]);
+    // Without --all: the table's sampled vertices only, a strict subset.
+    let table = dir.join("table.csv");
+    let o = tactus(&["curvature", "--mesh", obj.to_str().unwrap(), "--out", table.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let sampled = curvature_rows(&table);
+    assert!(sampled.len() > 10 && sampled.len() < rows.len(), "{} table vertices of {}", sampled.len(), rows.len());
+    for r in &sampled {
+        assert_eq!(Some(r), rows.get(r[0] as usize), "a table vertex's row differs from its --all row");
+    }
 }
 
 #[test]

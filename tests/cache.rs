@@ -1,0 +1,168 @@
+//! The lookup-table cache of meshes, through `tactus tables`: a cached table is read back as
+//! stored, and a changed mesh, a stale hash, an older format version, a foreign or a truncated
+//! file each lead to a fresh table (with a warning when a cache file was there but unusable).
+
+use std::path::{Path, PathBuf};
+use std::process::Output;
+
+use serde::{Deserialize, Serialize};
+use tactus::recognition::cache::TABLE_FORMAT_VERSION;
+use tactus::recognition::table::LookupTable;
+
+use crate::support::{ball_obj, scratch, stderr, stdout, tactus_with_cache};
+
+/// The cache file's layout (`src/recognition/cache.rs`), to read and craft cache files.
+#[derive(Serialize, Deserialize)]
+struct CacheFile {
+    magic: String,
+    version: u32,
+    hash: [u8; 32],
+    table: LookupTable,
+}
+
+/// `tactus tables --models obj` with the cache in `cache`.
+fn tables(obj: &Path, cache: &Path) -> Output {
+    let o = tactus_with_cache(&["tables", "--models", obj.to_str().unwrap()], cache);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    o
+}
+
+/// The `(entries, source)` columns of model `name` in the output of `tactus tables`.
+fn row(o: &Output, name: &str) -> (usize, String) {
+    let out = stdout(o);
+    let line = out.lines().find(|l| l.split_whitespace().next() == Some(name)).unwrap_or_else(|| panic!("no row for {name} in:\n{out}"));
+    let cols: Vec<&str> = line.split_whitespace().collect();
+    (cols[2].parse().unwrap(), cols[4].to_string())
+}
+
+/// The cache files in `cache`, sorted.
+fn cache_files(cache: &Path) -> Vec<PathBuf> {
+    let mut v: Vec<PathBuf> = std::fs::read_dir(cache)
+        .map(|rd| rd.filter_map(|e| e.ok()).map(|e| e.path()).filter(|p| p.extension().is_some_and(|e| e == "table")).collect())
+        .unwrap_or_default();
+    v.sort();
+    v
+}
+
+fn read_cache(path: &Path) -> CacheFile {
+    postcard::from_bytes(&std::fs::read(path).unwrap()).expect("the cache file decodes with the documented layout")
+}
+
+fn write_cache(path: &Path, file: &CacheFile) {
+    std::fs::write(path, postcard::to_stdvec(file).unwrap()).unwrap();
+}
+
+/// A mesh whose table was built and cached once: (mesh, cache folder, the cache file).
+fn cached_ball(test: &str) -> (PathBuf, PathBuf, PathBuf) {
+    let dir = scratch(&format!("cache-{test}"));
+    let cache = dir.join("cache");
+    let _ = std::fs::remove_dir_all(&cache);
+    let obj = ball_obj(&dir, "ball.obj", 33.0);
+    let first = tables(&obj, &cache);
+    assert_eq!(row(&first, "ball").1, "built");
+    let files = cache_files(&cache);
+    assert_eq!(files.len(), 1, "one cache file after the first build: {files:?}");
+    (obj, cache, files[0].clone())
+}
+
+#[test]
+fn a_cached_table_is_read_back_as_stored_not_rebuilt() {
+    let (obj, cache, file) = cached_ball("read-back");
+    let mut stored = read_cache(&file);
+    assert_eq!(stored.version, TABLE_FORMAT_VERSION);
+    let n = stored.table.entries.len();
+    assert!(n > 100, "only {n} entries");
+    // Keep 7 entries under a valid header: a run that says "cache" must show those 7.
+    stored.table.entries.truncate(7);
+    write_cache(&file, &stored);
+    let o = tables(&obj, &cache);
+    assert_eq!(row(&o, "ball"), (7, "cache".to_string()), "{}", stdout(&o));
+    assert!(!stderr(&o).contains("warning"), "a valid cache file gave a warning: {}", stderr(&o));
+}
+
+#[test]
+fn a_mesh_changed_under_the_same_name_gets_a_fresh_table_not_the_cached_one() {
+    let (obj, cache, old_file) = cached_ball("changed-mesh");
+    let again = tables(&obj, &cache);
+    assert_eq!(row(&again, "ball").1, "cache");
+    // Same file name, another sphere: radius 20 instead of 33.
+    ball_obj(obj.parent().unwrap(), "ball.obj", 20.0);
+    let o = tables(&obj, &cache);
+    assert_eq!(row(&o, "ball").1, "built", "{}", stdout(&o));
+    let files = cache_files(&cache);
+    assert_eq!(files.len(), 2, "the new mesh has its own cache file: {files:?}");
+    let new_file = files.iter().find(|f| **f != old_file).unwrap();
+    // The fresh table is the new sphere's: its sites lie at 20 mm and its curvature is 1/20.
+    let table = read_cache(new_file).table;
+    assert!(!table.entries.is_empty());
+    for e in &table.entries {
+        assert!((e.point.coords.norm() - 20.0).abs() < 1e-3, "entry at radius {} on the 20 mm sphere", e.point.coords.norm());
+    }
+    let mean_k1 = table.entries.iter().map(|e| e.k1).sum::<f64>() / table.entries.len() as f64;
+    assert!((mean_k1 * 20.0 - 1.0).abs() < 0.05, "mean k1 {mean_k1} on the 20 mm sphere, expected 0.05");
+    // And the next run reads it back.
+    assert_eq!(row(&tables(&obj, &cache), "ball").1, "cache");
+}
+
+#[test]
+fn a_cache_file_with_a_stale_hash_is_rebuilt_with_a_warning() {
+    let (obj, cache, file) = cached_ball("stale-hash");
+    let original = std::fs::read(&file).unwrap();
+    let mut stored = read_cache(&file);
+    // The file name carries the first 8 bytes of the hash; change one it does not.
+    stored.hash[31] ^= 0xff;
+    stored.table.entries.truncate(7);
+    write_cache(&file, &stored);
+    let o = tables(&obj, &cache);
+    let err = stderr(&o);
+    assert!(err.contains(file.to_str().unwrap()) && err.contains("rebuilt") && err.contains("stale"), "no stale-hash warning: {err}");
+    let (entries, source) = row(&o, "ball");
+    assert_eq!(source, "built");
+    assert!(entries > 100, "the stale table's 7 entries were used");
+    assert_eq!(std::fs::read(&file).unwrap(), original, "the rebuilt cache file is not the one a fresh build writes");
+    assert_eq!(row(&tables(&obj, &cache), "ball").1, "cache");
+}
+
+#[test]
+fn a_cache_file_of_an_older_format_version_is_rebuilt_with_a_warning() {
+    let (obj, cache, file) = cached_ball("old-version");
+    let mut stored = read_cache(&file);
+    stored.version = TABLE_FORMAT_VERSION - 1;
+    stored.table.entries.truncate(7);
+    write_cache(&file, &stored);
+    let o = tables(&obj, &cache);
+    let err = stderr(&o);
+    let expected = format!("format version {} (this build writes {TABLE_FORMAT_VERSION})", TABLE_FORMAT_VERSION - 1);
+    assert!(err.contains(file.to_str().unwrap()) && err.contains("rebuilt") && err.contains(&expected), "expected `{expected}` in: {err}");
+    let (entries, source) = row(&o, "ball");
+    assert_eq!(source, "built");
+    assert!(entries > 100, "the old version's 7 entries were used");
+    assert_eq!(read_cache(&file).version, TABLE_FORMAT_VERSION, "the cache file was not rewritten in the current version");
+    assert_eq!(row(&tables(&obj, &cache), "ball").1, "cache");
+}
+
+#[test]
+fn a_foreign_cache_file_is_rebuilt_with_a_warning() {
+    let (obj, cache, file) = cached_ball("foreign");
+    let mut stored = read_cache(&file);
+    stored.magic = "other-tool".into();
+    write_cache(&file, &stored);
+    let o = tables(&obj, &cache);
+    assert!(stderr(&o).contains("not a tactus table"), "{}", stderr(&o));
+    assert_eq!(row(&o, "ball").1, "built");
+    assert_eq!(read_cache(&file).magic, "tactus-table");
+}
+
+#[test]
+fn a_truncated_table_cache_is_rebuilt_with_a_warning() {
+    let (obj, cache, file) = cached_ball("truncated");
+    let second = tables(&obj, &cache);
+    assert_eq!(row(&second, "ball").1, "cache", "second run did not use the cache");
+    let bytes = std::fs::read(&file).unwrap();
+    std::fs::write(&file, &bytes[..bytes.len() / 2]).unwrap();
+    let third = tables(&obj, &cache);
+    let err = stderr(&third);
+    assert!(err.contains("rebuilt") && err.contains("corrupt or truncated"), "no warning: {err}");
+    assert_eq!(row(&third, "ball").1, "built");
+    assert_eq!(std::fs::read(&file).unwrap(), bytes, "the rebuilt cache differs from the first build's");
+}
