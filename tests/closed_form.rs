@@ -5,7 +5,7 @@ use nalgebra::Vector3;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use tactus::geometry::surface::{curvature_at, tangent_frame};
-use tactus::recognition::{ModelGeometry, RecognizeParams, recognize};
+use tactus::recognition::{ModelGeometry, ModelStatus, RecognizeParams, recognize};
 use tactus::touch::simulate::{ContactSpec, SimulateParams, closed_form_sections, finish_touch, simulate_on_model};
 use tactus::touch::{EstimateParams, estimate_contact};
 
@@ -137,15 +137,36 @@ fn the_paper_worked_example_on_the_paraboloid_localizes_near_the_truth() {
 
 #[test]
 fn recognition_rejects_models_without_candidates_and_ranks_the_right_one_first() {
-    let db: Vec<_> = ["sphere_r33", "cylinder_d94", "torus"].map(closed_form).into_iter().collect();
+    // With the touch's noise (±0.1 mm) the lookup box is wide: the cylinder and the torus get
+    // candidates. A marble (radius 5 mm, curvature 0.2 mm⁻¹) gets none.
+    let marble_dir = crate::support::scratch("marble");
+    let marble = crate::support::write(&marble_dir, "marble.toml", "family = \"sphere\"\nradius = 5.0\n");
+    let mut db: Vec<_> = ["sphere_r33", "cylinder_d94", "torus"].map(closed_form).into_iter().collect();
+    db.push(tactus::recognition::Model::load(&marble, &tactus::recognition::TableParams::default()).unwrap());
     let sim = tactus::experiment::real_object_sampling();
     let mut rng = ChaCha8Rng::seed_from_u64(11);
-    let (touch, truth) = simulate_on_model(&db[0], ContactSpec::Random, &sim, 11, &mut rng).unwrap();
+    let (touch, _) = simulate_on_model(&db[0], ContactSpec::Random, &sim, 11, &mut rng).unwrap();
     let params = RecognizeParams::default();
     let r = recognize(&db, &touch, &params).unwrap();
-    assert_eq!(r.recognized.as_deref(), Some("sphere_r33"));
-    let loc = (r.best().unwrap().contact_model - truth.contact()).norm();
-    assert!(loc.is_finite());
-    // The sphere's error is near the noise level; the pose maps the data contact onto the model.
-    assert!(r.best().unwrap().error < 0.1, "error {}", r.best().unwrap().error);
+    let ranking: Vec<_> = r.models.iter().map(|m| (m.name.as_str(), m.status, m.candidates.len(), m.error())).collect();
+    assert_eq!(r.recognized.as_deref(), Some("sphere_r33"), "{ranking:?}");
+    assert!(!r.widened, "the sphere fits to the noise: no second, wider lookup ({ranking:?})");
+    // No entry of the marble's table falls in the lookup box (either side): it is rejected
+    // without a search and ranked last, after every registered model.
+    for (side, e) in r.estimates.iter().enumerate() {
+        let tol = params.lookup.effective_tolerance(e.curvature_sigma);
+        let inside = db[3].table.entries.iter().filter(|t| (t.k1 - e.k1).abs() <= tol && (t.k2 - e.k2).abs() <= tol).count();
+        assert_eq!(inside, 0, "side {side}: {inside} marble entries within {tol} of ({}, {})", e.k1, e.k2);
+    }
+    let marble = r.models.last().unwrap();
+    assert_eq!((marble.name.as_str(), marble.status), ("marble", ModelStatus::NoCandidates), "{ranking:?}");
+    assert!(marble.candidates.is_empty() && marble.searches.is_empty() && marble.error().is_none());
+    assert!(r.models[..3].iter().all(|m| m.status == ModelStatus::Ok && m.error().is_some()), "{ranking:?}");
+    // The sphere's error is near the noise level, and its pose puts the data contact on the
+    // sphere at the reported contact.
+    let best = r.best().unwrap();
+    assert!(best.error < 0.1, "error {}", best.error);
+    let p = best.model_from_data * touch.contact_point();
+    assert!((p.coords.norm() - 33.0).abs() < 0.3, "the data contact lands {} mm from the centre", p.coords.norm());
+    assert!((p - best.contact_model).norm() < 0.3, "pose maps the contact to {p:?}, reported {:?}", best.contact_model);
 }
