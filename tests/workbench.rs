@@ -20,6 +20,19 @@ fn click(h: &mut egui_kittest::Harness<'_, TactusApp>, pos: egui::Pos2) {
     h.run_steps(2);
 }
 
+/// Runs harness frames (the app polls its jobs each frame) until `done` holds. Bounded: panics
+/// after 6000 frames of at least 10 ms, far beyond any job here.
+fn run_until(h: &mut egui_kittest::Harness<'_, TactusApp>, done: impl Fn(&TactusApp) -> bool) {
+    for _ in 0..6000 {
+        if done(h.state()) {
+            return;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(10));
+        h.run_steps(1);
+    }
+    panic!("the job did not finish within 6000 frames: {}", h.state().wb.status);
+}
+
 #[test]
 fn the_workbench_places_a_touch_recognizes_steps_and_round_trips_a_session() {
     let mut app = TactusApp::new(small_database(), None).unwrap();
@@ -34,12 +47,12 @@ fn the_workbench_places_a_touch_recognizes_steps_and_round_trips_a_session() {
     assert_eq!(touched.model, h.state().wb.shown_model().unwrap().name);
     assert_eq!(h.state().wb.touch.as_ref().unwrap().n_points(), 63);
 
+    assert!(h.state().wb.recognition.is_none());
     h.get_by_label("Recognize").click();
-    h.run_steps(2);
-    assert!(h.state().wb.recognizing.is_some() || h.state().wb.recognition.is_some());
-    h.state_mut().wb.wait_idle();
-    h.run_steps(2);
-    let r = h.state().wb.recognition.clone().expect("recognition finished");
+    // The frames go on while the job runs; one of them collects its result.
+    run_until(&mut h, |app| app.wb.recognition.is_some());
+    assert!(!h.state().wb.busy(), "{}", h.state().wb.status);
+    let r = h.state().wb.recognition.clone().unwrap();
     assert_eq!(r.models.len(), 2);
     assert_eq!(
         r.recognized.as_deref(),
@@ -188,11 +201,25 @@ fn the_error_matrix_runs_off_the_ui_thread_and_has_its_minimum_on_the_diagonal()
     wb.seed = 5;
     wb.params = tactus::recognition::RecognizeParams::default();
     wb.start_error_matrix().unwrap();
-    assert!(wb.busy());
-    wb.wait_idle();
-    let trials = wb.matrix.clone().unwrap_or_else(|| panic!("no matrix: {}", wb.status));
-    assert_eq!(trials.len(), 2);
+    // The result comes back through `poll`, the call the UI makes once per frame.
+    let mut polls = 0;
+    while wb.matrix.is_none() {
+        assert!(wb.matrix_job.is_some() && polls < 6000, "no matrix: {}", wb.status);
+        std::thread::sleep(std::time::Duration::from_millis(10));
+        wb.poll();
+        polls += 1;
+    }
+    assert!(!wb.busy());
+    let trials = wb.matrix.clone().unwrap();
+    // One touch per model, each recognized against the whole database: its row's minimum is
+    // the touched model (the diagonal), and by a margin.
+    let touched: Vec<&str> = trials.iter().map(|t| t.truth.model.as_str()).collect();
+    assert_eq!(touched, ["hammer", "teddy_bear"]);
     for t in trials.iter() {
         assert!(t.correct(), "touch on {} recognized as {:?}", t.truth.model, t.recognition.recognized);
+        assert_eq!(t.recognition.models.len(), 2);
+        let own = t.recognition.model(&t.truth.model).unwrap().error().unwrap();
+        let other = t.recognition.models.iter().find(|m| m.name != t.truth.model).unwrap();
+        assert!(other.error().is_none_or(|e| e > own), "{}: {own} vs {:?} on {}", t.truth.model, other.error(), other.name);
     }
 }
