@@ -618,14 +618,59 @@ mod tests {
         assert_eq!(curvature_scale(std::iter::empty()), 1.0);
     }
 
+    /// A sphere and a simulated, recognized touch on it: something worth logging.
+    fn sphere_recognition() -> (Vec<Model>, Touch, Recognition) {
+        use rand::SeedableRng;
+        let path = Path::new("sphere.toml");
+        let spec =
+            crate::geometry::surfaces::parse_model_text(path, "family = \"sphere\"\nradius = 33.0\n[table]\nnu = 30\nnv = 20\n").unwrap();
+        let table = crate::recognition::model::closed_form_table(&spec);
+        let model = Model {
+            name: "sphere".into(),
+            path: path.into(),
+            geometry: ModelGeometry::ClosedForm(spec),
+            table,
+            table_secs: 0.0,
+            table_from_cache: false,
+            warnings: vec![],
+        };
+        let sim = crate::touch::simulate::SimulateParams { noise_mm: 0.0, ..Default::default() };
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(4);
+        let (touch, _) =
+            crate::touch::simulate::simulate_on_model(&model, crate::touch::simulate::ContactSpec::Random, &sim, 4, &mut rng).unwrap();
+        let mut params = crate::recognition::RecognizeParams::default();
+        params.lookup.max_candidates = 2;
+        let r = crate::recognition::recognize(std::slice::from_ref(&model), &touch, &params).unwrap();
+        (vec![model], touch, r)
+    }
+
+    /// The recording's data messages in a memory sink.
+    fn data_messages(storage: &MemorySinkStorage) -> usize {
+        storage.take().iter().filter(|m| matches!(m, rerun::log::LogMsg::ArrowMsg(..))).count()
+    }
+
     #[test]
-    fn disabled_logger_is_a_no_op() {
-        let mut logger = Logger::disabled();
-        assert!(!logger.is_enabled());
-        logger.log_models(&[]);
-        assert!(logger.finish().is_ok());
-        let none = Logger::from_args(None, None, "tactus-test").unwrap();
-        assert!(!none.is_enabled());
+    fn a_disabled_logger_records_nothing_of_what_an_enabled_one_records() {
+        let (models, touch, r) = sphere_recognition();
+        // What a memory stream holds before anything is logged (its recording properties).
+        let (_idle, idle_storage) = Logger::memory("tactus-test");
+        let baseline = data_messages(&idle_storage);
+        let (mut on, on_storage) = Logger::memory("tactus-test");
+        on.log_models(&models);
+        on.log_recognition(0, &touch, &models, &r);
+        assert!(data_messages(&on_storage) > baseline + 10, "the enabled logger recorded nothing");
+        // The same memory stream behind the disabled flag: nothing at all gets through.
+        let (mut off, off_storage) = Logger::memory("tactus-test");
+        off.enabled = false;
+        off.log_models(&models);
+        off.log_recognition(0, &touch, &models, &r);
+        assert_eq!(off.next_step_base, 0, "a disabled logger advanced its step timeline");
+        assert!(off.finish().is_ok());
+        assert_eq!(data_messages(&off_storage), baseline, "a disabled logger wrote to its stream");
+        // `disabled()` and `from_args(None, None)` are that flag over a stream that drops everything.
+        for logger in [Logger::disabled(), Logger::from_args(None, None, "tactus-test").unwrap()] {
+            assert!(!logger.is_enabled() && !logger.rec.is_enabled() && logger.rrd.is_none() && !logger.live);
+        }
     }
 
     #[test]

@@ -154,27 +154,39 @@ fn rerun_second_touch_plays_after_the_first_on_the_step_timeline() {
 }
 
 #[test]
-fn rerun_rrd_file_is_written_and_disabled_logger_writes_nothing() {
+fn rerun_rrd_file_holds_the_same_entities_as_the_recording_in_memory() {
     let models = two_models();
     let touch = sphere_touch(&models);
     let r = recognition(&models, &touch);
-    let dir = std::env::temp_dir().join(format!("tactus-rerun-test-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = crate::support::scratch("rerun-rrd");
     let path = dir.join("out.rrd");
     let mut logger = Logger::from_args(Some(&path), None, "tactus-test").unwrap();
     assert!(logger.is_enabled());
     logger.log_models(&models);
     logger.log_recognition(0, &touch, &models, &r);
     logger.finish().unwrap();
+    // Decode the file's recording chunks, and compare with the same calls logged to memory.
     let bytes = std::fs::read(&path).unwrap();
-    assert!(bytes.len() > 10_000, "{} bytes", bytes.len());
-    std::fs::remove_dir_all(&dir).ok();
-
-    let mut off = Logger::disabled();
-    off.log_models(&models);
-    off.log_recognition(0, &touch, &models, &r);
-    assert!(!off.is_enabled());
-    off.finish().unwrap();
+    let mut from_file: BTreeMap<String, usize> = BTreeMap::new();
+    let mut store = None;
+    for msg in rerun::external::re_log_encoding::DecoderApp::decode_lazy(bytes.as_slice()) {
+        let msg = msg.expect("the .rrd file decodes");
+        if let LogMsg::ArrowMsg(id, arrow) = msg {
+            if id.kind() != rerun::StoreKind::Recording {
+                continue;
+            }
+            store.get_or_insert(id.clone());
+            let chunk = Chunk::from_arrow_msg(&arrow).unwrap();
+            *from_file.entry(chunk.entity_path().to_string().trim_start_matches('/').to_string()).or_default() += chunk.num_rows();
+        }
+    }
+    let (mut mem, storage) = Logger::memory("tactus-test");
+    mem.log_models(&models);
+    mem.log_recognition(0, &touch, &models, &r);
+    let from_memory: BTreeMap<String, usize> = chunks_by_entity(&storage).into_iter().map(|(k, v)| (k, rows(&v))).collect();
+    assert!(store.is_some(), "no recording chunk in the file");
+    assert!(from_memory.contains_key("models/sphere/search/0/error") && from_memory.contains_key("ranking"));
+    assert_eq!(from_file, from_memory, "the file and the memory recording hold different entities or row counts");
 }
 
 #[test]
