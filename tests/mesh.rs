@@ -141,22 +141,29 @@ fn the_noise_floor_follows_the_simulated_noise_and_a_right_registration_reaches_
 }
 
 #[test]
-fn the_widened_pass_runs_when_asked_and_keeps_each_models_better_result() {
+fn the_widened_pass_finds_the_right_registration_where_a_starved_first_pass_misses() {
     let files: Vec<_> = ["apple", "mug"].iter().map(|n| root().join(format!("assets/meshes/{n}.obj"))).collect();
     let db = load_models(&files, &TableParams::default(), &|_| {}).unwrap();
     let mut rng = ChaCha8Rng::seed_from_u64(70);
     let (touch, _) = simulate_on_model(&db[0], ContactSpec::Random, &SimulateParams::default(), 70, &mut rng).unwrap();
-    let mut never = RecognizeParams::default();
-    never.widen.ratio = 0.0;
-    let mut always = RecognizeParams::default();
-    always.widen.ratio = 1e-9;
-    let a = recognize(&db, &touch, &never).unwrap();
-    let b = recognize(&db, &touch, &always).unwrap();
-    assert!(!a.widened && b.widened);
-    for m in &a.models {
-        let (ea, eb) = (m.error().unwrap(), b.model(&m.name).unwrap().error().unwrap());
-        assert!(eb <= ea + 1e-12, "{}: widened {eb} worse than {ea}", m.name);
-    }
+    // A first pass that sees one candidate per side, at the nearest curvature in a narrow box:
+    // it misses the touched place, as a touch across a rim or a flute does.
+    let mut starved = RecognizeParams::default();
+    starved.lookup.sigma_scale = 0.0;
+    starved.lookup.tolerance = 1e-3;
+    starved.screen.candidates = 1;
+    let first_only = RecognizeParams { widen: tactus::recognition::WidenParams::off(), ..starved };
+    let a = recognize(&db, &touch, &first_only).unwrap();
+    let ranking = |r: &tactus::recognition::Recognition| r.models.iter().map(|m| (m.name.clone(), m.status, m.error())).collect::<Vec<_>>();
+    assert!(!a.widened);
+    assert!(a.fit_ratio().is_none_or(|f| f > starved.widen.ratio), "the starved pass fitted already: {:?} {:?}", a.fit_ratio(), ranking(&a));
+    // With widening, the second pass finds the apple at the noise floor.
+    let b = recognize(&db, &touch, &starved).unwrap();
+    assert!(b.widened, "{:?}", ranking(&b));
+    assert_eq!(b.recognized.as_deref(), Some("apple"), "{:?}", ranking(&b));
+    let ratio = b.fit_ratio().unwrap();
+    assert!(ratio < 1.4, "the widened pass fits at {ratio} × the noise floor: {:?}", ranking(&b));
+    assert!(b.models[0].widened, "the winning registration is not the widened pass's");
     assert!(b.models.iter().all(|m| m.status == ModelStatus::Ok));
 }
 
