@@ -94,8 +94,7 @@ fn simulate_exits_2_naming_the_file_or_flag_on_each_bad_input() {
         v.extend(extra.iter().map(|s| s.to_string()));
         v
     };
-    let with =
-        |what, extra: &[&str], needles: &[&str]| Case { args: sim(extra), ..case(what, &[], needles) };
+    let with = |what, extra: &[&str], needles: &[&str]| Case { args: sim(extra), ..case(what, &[], needles) };
     assert_each_exits_2(vec![
         case("missing model", &["simulate", "--model", &f.p("missing.toml"), "--out", &out], &["missing.toml", "no such file"]),
         case("broken model", &["simulate", "--model", &f.p("broken.toml"), "--out", &out], &["broken.toml", "not valid TOML"]),
@@ -116,11 +115,7 @@ fn simulate_exits_2_naming_the_file_or_flag_on_each_bad_input() {
             &["simulate", "--model", &sph, "--count", "2", "--out", &f.p("one.json")],
             &["one.json", "a single .json output takes --count 1"],
         ),
-        case(
-            "output below a regular file",
-            &["simulate", "--model", &sph, "--out", &f.p("blocker/sub")],
-            &["blocker/sub"],
-        ),
+        case("output below a regular file", &["simulate", "--model", &sph, "--out", &f.p("blocker/sub")], &["blocker/sub"]),
         required("no --out", &["simulate", "--model", &sph], "--out <OUT>"),
     ]);
 }
@@ -157,8 +152,7 @@ fn recognize_exits_2_naming_the_file_or_flag_on_each_bad_input() {
         v.extend(extra.iter().map(|s| s.to_string()));
         v
     };
-    let with =
-        |what, extra: &[&str], needles: &[&str]| Case { args: rec(extra), ..case(what, &[], needles) };
+    let with = |what, extra: &[&str], needles: &[&str]| Case { args: rec(extra), ..case(what, &[], needles) };
     assert_each_exits_2(vec![
         case("missing touch", &["recognize", "--models", &sph, "--touch", &f.p("missing.json")], &["missing.json", "no such file"]),
         case("broken touch", &["recognize", "--models", &sph, "--touch", &f.p("broken.json")], &["broken.json", "not valid JSON"]),

@@ -186,7 +186,11 @@ fn estimate_json_reports_the_contact_geometry_in_the_data_frame() {
     let exact = curvature_at(spec.surface.as_ref(), 1.0, 0.4).unwrap();
     let p_data = rt * spec.surface.point(1.0, 0.4).coords + tt;
     assert!((contact - p_data).norm() < 1e-9, "contact {contact:?} is not R·p + t = {p_data:?}");
-    assert!((normal.norm() - 1.0).abs() < 1e-9 && normal.dot(&(rt * exact.normal)) > 1.0 - 1e-6, "normal {normal:?}, exact {:?}", rt * exact.normal);
+    assert!(
+        (normal.norm() - 1.0).abs() < 1e-9 && normal.dot(&(rt * exact.normal)) > 1.0 - 1e-6,
+        "normal {normal:?}, exact {:?}",
+        rt * exact.normal
+    );
     assert!(k1 >= k2 && k2 > 0.0, "the ellipsoid is convex: ({k1}, {k2})");
     assert!(
         (k1 - exact.k1).abs() < 1e-3 * exact.k1 && (k2 - exact.k2).abs() < 1e-3 * exact.k1,

@@ -156,7 +156,12 @@ fn the_widened_pass_finds_the_right_registration_where_a_starved_first_pass_miss
     let a = recognize(&db, &touch, &first_only).unwrap();
     let ranking = |r: &tactus::recognition::Recognition| r.models.iter().map(|m| (m.name.clone(), m.status, m.error())).collect::<Vec<_>>();
     assert!(!a.widened);
-    assert!(a.fit_ratio().is_none_or(|f| f > starved.widen.ratio), "the starved pass fitted already: {:?} {:?}", a.fit_ratio(), ranking(&a));
+    assert!(
+        a.fit_ratio().is_none_or(|f| f > starved.widen.ratio),
+        "the starved pass fitted already: {:?} {:?}",
+        a.fit_ratio(),
+        ranking(&a)
+    );
     // With widening, the second pass finds the apple at the noise floor.
     let b = recognize(&db, &touch, &starved).unwrap();
     assert!(b.widened, "{:?}", ranking(&b));
