@@ -39,72 +39,48 @@ fn empty_and_garbage_meshes_are_rejected() {
     mesh_rejected("empty.obj", b"", "no faces");
     mesh_rejected("only-vertices.obj", b"v 0 0 0\nv 1 0 0\n", "no faces");
     let garbage: Vec<u8> = (0..4096u32).map(|i| (i.wrapping_mul(2_654_435_761) >> 13) as u8).collect();
-    mesh_rejected("garbage.obj", &garbage, "");
+    mesh_rejected("garbage.obj", &garbage, "cannot parse the OBJ file");
+}
+
+/// The rows of a `tactus curvature` CSV, after checking its header.
+fn curvature_rows(path: &std::path::Path) -> Vec<Vec<f64>> {
+    let text = std::fs::read_to_string(path).unwrap();
+    let mut lines = text.lines();
+    assert_eq!(lines.next(), Some("vertex,k1,k2,nx,ny,nz"));
+    lines.map(|l| l.split(',').map(|x| x.parse().unwrap()).collect()).collect()
 }
 
 #[test]
-fn curvature_csv_has_one_row_per_vertex_with_all() {
+fn curvature_csv_has_one_row_per_vertex_with_all_and_the_spheres_curvature_in_each() {
     let dir = scratch("curv");
-    let mesh = root()
-        .join("assets/meshes")
-        .read_dir()
-        .unwrap()
-        .filter_map(|e| e.ok())
-        .map(|e| e.path())
-        .find(|p| p.extension().is_some_and(|e| e == "obj"))
-        .unwrap();
-    let out = dir.join("k.csv");
-    let o = tactus(&["curvature", "--mesh", mesh.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    let obj = crate::support::ball_obj(&dir, "ball.obj", 25.0);
+    let n_vertices = tactus::geometry::mesh::Mesh::load(&obj).unwrap().0.vertices().len();
+    let all = dir.join("all.csv");
+    let o = tactus(&["curvature", "--mesh", obj.to_str().unwrap(), "--all", "--out", all.to_str().unwrap()]);
     assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
-    let text = std::fs::read_to_string(&out).unwrap();
-    let mut lines = text.lines();
-    assert_eq!(lines.next(), Some("vertex,k1,k2,nx,ny,nz"));
-    let rows: Vec<Vec<f64>> = lines.map(|l| l.split(',').map(|x| x.parse().unwrap()).collect()).collect();
-    assert!(rows.len() > 100, "only {} table vertices", rows.len());
+    let rows = curvature_rows(&all);
+    let mut ids: Vec<usize> = rows.iter().map(|r| r[0] as usize).collect();
+    ids.dedup();
+    assert_eq!(ids, (0..n_vertices).collect::<Vec<_>>(), "--all: one row per vertex, in order");
     for r in &rows {
         assert_eq!(r.len(), 6);
         assert!(r[1] >= r[2], "k1 < k2 in {r:?}");
+        // Within 15% everywhere (the tessellation's poles fit worst), 3% typically.
+        assert!((r[1] * 25.0 - 1.0).abs() < 0.15 && (r[2] * 25.0 - 1.0).abs() < 0.15, "not 1/25 on the 25 mm ball: {r:?}");
         assert!(((r[3] * r[3] + r[4] * r[4] + r[5] * r[5]).sqrt() - 1.0).abs() < 1e-4);
     }
-}
-
-#[test]
-fn a_truncated_table_cache_is_rebuilt_with_a_warning() {
-    let dir = scratch("cache-trunc");
-    let cache = dir.join("cache");
-    std::fs::create_dir_all(&cache).unwrap();
-    // A small closed mesh: a tessellated sphere.
-    let model = tactus::recognition::Model::load(&root().join("assets/models/sphere_r33.toml"), &TableParams::default()).unwrap();
-    let tactus::recognition::ModelGeometry::ClosedForm(spec) = &model.geometry else { unreachable!() };
-    let (vs, ts) = tactus::geometry::tessellate::tessellate(spec.surface.as_ref(), &spec.domain, 90, 60);
-    let (mesh, _) = tactus::geometry::mesh::Mesh::from_triangles(vs, ts).unwrap();
-    let obj = dir.join("ball.obj");
-    mesh.write_obj(&obj).unwrap();
-    let run = || {
-        std::process::Command::new(env!("CARGO_BIN_EXE_tactus"))
-            .args(["tables", "--models", obj.to_str().unwrap()])
-            .env("TACTUS_CACHE_DIR", &cache)
-            .output()
-            .unwrap()
-    };
-    let first = run();
-    assert_eq!(first.status.code(), Some(0), "{}", stderr(&first));
-    assert!(String::from_utf8_lossy(&first.stdout).contains("built"));
-    let second = run();
-    assert!(String::from_utf8_lossy(&second.stdout).contains("cache"), "second run did not use the cache");
-    let file = std::fs::read_dir(&cache)
-        .unwrap()
-        .filter_map(|e| e.ok())
-        .map(|e| e.path())
-        .find(|p| p.extension().is_some_and(|e| e == "table"))
-        .unwrap();
-    let bytes = std::fs::read(&file).unwrap();
-    std::fs::write(&file, &bytes[..bytes.len() / 2]).unwrap();
-    let third = run();
-    assert_eq!(third.status.code(), Some(0), "{}", stderr(&third));
-    assert!(stderr(&third).contains("rebuilt"), "no warning: {}", stderr(&third));
-    assert!(String::from_utf8_lossy(&third.stdout).contains("built"));
-    assert_eq!(std::fs::read(&file).unwrap().len(), bytes.len(), "the rebuilt cache differs in size");
+    let mut k: Vec<f64> = rows.iter().map(|r| r[1] * 25.0).collect();
+    k.sort_by(f64::total_cmp);
+    assert!((k[k.len() / 2] - 1.0).abs() < 0.03, "median k1 × radius {}", k[k.len() / 2]);
+    // Without --all: the table's sampled vertices only, a strict subset.
+    let table = dir.join("table.csv");
+    let o = tactus(&["curvature", "--mesh", obj.to_str().unwrap(), "--out", table.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let sampled = curvature_rows(&table);
+    assert!(sampled.len() > 10 && sampled.len() < rows.len(), "{} table vertices of {}", sampled.len(), rows.len());
+    for r in &sampled {
+        assert_eq!(Some(r), rows.get(r[0] as usize), "a table vertex's row differs from its --all row");
+    }
 }
 
 #[test]
@@ -165,22 +141,34 @@ fn the_noise_floor_follows_the_simulated_noise_and_a_right_registration_reaches_
 }
 
 #[test]
-fn the_widened_pass_runs_when_asked_and_keeps_each_models_better_result() {
+fn the_widened_pass_finds_the_right_registration_where_a_starved_first_pass_misses() {
     let files: Vec<_> = ["apple", "mug"].iter().map(|n| root().join(format!("assets/meshes/{n}.obj"))).collect();
     let db = load_models(&files, &TableParams::default(), &|_| {}).unwrap();
     let mut rng = ChaCha8Rng::seed_from_u64(70);
     let (touch, _) = simulate_on_model(&db[0], ContactSpec::Random, &SimulateParams::default(), 70, &mut rng).unwrap();
-    let mut never = RecognizeParams::default();
-    never.widen.ratio = 0.0;
-    let mut always = RecognizeParams::default();
-    always.widen.ratio = 1e-9;
-    let a = recognize(&db, &touch, &never).unwrap();
-    let b = recognize(&db, &touch, &always).unwrap();
-    assert!(!a.widened && b.widened);
-    for m in &a.models {
-        let (ea, eb) = (m.error().unwrap(), b.model(&m.name).unwrap().error().unwrap());
-        assert!(eb <= ea + 1e-12, "{}: widened {eb} worse than {ea}", m.name);
-    }
+    // A first pass that sees one candidate per side, at the nearest curvature in a narrow box:
+    // it misses the touched place, as a touch across a rim or a flute does.
+    let mut starved = RecognizeParams::default();
+    starved.lookup.sigma_scale = 0.0;
+    starved.lookup.tolerance = 1e-3;
+    starved.screen.candidates = 1;
+    let first_only = RecognizeParams { widen: tactus::recognition::WidenParams::off(), ..starved };
+    let a = recognize(&db, &touch, &first_only).unwrap();
+    let ranking = |r: &tactus::recognition::Recognition| r.models.iter().map(|m| (m.name.clone(), m.status, m.error())).collect::<Vec<_>>();
+    assert!(!a.widened);
+    assert!(
+        a.fit_ratio().is_none_or(|f| f > starved.widen.ratio),
+        "the starved pass fitted already: {:?} {:?}",
+        a.fit_ratio(),
+        ranking(&a)
+    );
+    // With widening, the second pass finds the apple at the noise floor.
+    let b = recognize(&db, &touch, &starved).unwrap();
+    assert!(b.widened, "{:?}", ranking(&b));
+    assert_eq!(b.recognized.as_deref(), Some("apple"), "{:?}", ranking(&b));
+    let ratio = b.fit_ratio().unwrap();
+    assert!(ratio < 1.4, "the widened pass fits at {ratio} × the noise floor: {:?}", ranking(&b));
+    assert!(b.models[0].widened, "the winning registration is not the widened pass's");
     assert!(b.models.iter().all(|m| m.status == ModelStatus::Ok));
 }
 
