@@ -115,7 +115,9 @@ impl ParamArgs {
             p.lookup.min_separation_mm = m;
         }
         if let Some(h) = self.half_window {
+            // A window asked for is used as it is, whatever the touch's noise.
             p.estimate.half_window = h;
+            p.estimate.noise_ref_mm = 0.0;
         }
         if let Some(d) = self.degree {
             anyhow::ensure!((2..=6).contains(&d), "--degree must be from 2 to 6, got {d}");

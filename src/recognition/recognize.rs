@@ -93,7 +93,7 @@ fn default_scan_keep() -> usize {
 }
 
 fn default_scan_ratio() -> f64 {
-    1.6
+    1.12
 }
 fn default_scan_separation_mm() -> f64 {
     4.0
@@ -214,6 +214,7 @@ impl RecognizeParams {
     /// the full rotation sweep and the greedy descent, no screening, no rigid refinement.
     pub fn method() -> RecognizeParams {
         RecognizeParams {
+            estimate: EstimateParams::method(),
             search: SearchParams::method(),
             screen: ScreenParams::off(),
             widen: WidenParams::off(),

@@ -14,11 +14,35 @@ pub struct EstimateParams {
     pub half_window: usize,
     /// Degree of the polynomial fitted per curve (method §2: a parabola, 2).
     pub degree: usize,
+    /// Noisier sensors get longer windows (ours): when the touch's measured noise `σ`
+    /// ([`noise_sigma`]) exceeds this, mm, the half window grows to
+    /// `⌈half_window · √(σ / noise_ref_mm)⌉` samples (`0` = fixed window). The default is the
+    /// `σ` of the method's ±0.1 mm sensor, at which the 6-sample window was measured best.
+    #[serde(default)]
+    pub noise_ref_mm: f64,
 }
 
 impl Default for EstimateParams {
     fn default() -> Self {
-        EstimateParams { half_window: 6, degree: 2 }
+        EstimateParams { half_window: 6, degree: 2, noise_ref_mm: 0.06 }
+    }
+}
+
+impl EstimateParams {
+    /// The method's estimation: a parabola over 6 samples on each side, whatever the noise.
+    pub fn method() -> EstimateParams {
+        EstimateParams { noise_ref_mm: 0.0, ..EstimateParams::default() }
+    }
+
+    /// The half window used on a touch of measured noise `sigma_mm` (see `noise_ref_mm`).
+    pub fn half_window_for(&self, sigma_mm: Option<f64>) -> usize {
+        match sigma_mm {
+            Some(sigma) if self.half_window > 0 && self.noise_ref_mm > 0.0 && sigma > self.noise_ref_mm => {
+                let grown = (self.half_window as f64 * (sigma / self.noise_ref_mm).sqrt()).ceil();
+                if grown.is_finite() { (grown as usize).max(self.half_window) } else { 0 }
+            }
+            _ => self.half_window,
+        }
     }
 }
 
@@ -211,6 +235,7 @@ pub fn noise_sigma(touch: &Touch) -> Option<f64> {
 pub fn estimate_contact(touch: &Touch, params: &EstimateParams) -> Result<ContactEstimate, EstimateError> {
     let p = touch.contact_point();
     let indices = touch.contact_indices();
+    let params = &EstimateParams { half_window: params.half_window_for(noise_sigma(touch)), ..*params };
     let mut partial = Vec::with_capacity(3);
     for (ci, curve) in touch.curves.iter().enumerate() {
         partial.push(fit_curve(ci, curve, indices[ci], &p, params)?);
