@@ -172,7 +172,7 @@ pub fn closed_form_study(
     md += "| family | min | max | mean | candidates (mean) | s per run |\n|---|---:|---:|---:|---:|---:|\n";
     let mut all_loc = Vec::new();
     for (i, m) in sim_models.iter().enumerate() {
-        let trials = run_trials(m, std::slice::from_ref(m), &sim, params, 10, seed + i as u64)?;
+        let trials = run_trials(m, std::slice::from_ref(m), &sim, params, 10, seed.wrapping_add(i as u64))?;
         let loc: Vec<f64> = trials.iter().map(|t| t.localization_error(m).unwrap_or(f64::INFINITY)).collect();
         let cands: f64 = trials.iter().map(|t| t.recognition.models[0].candidates.len() as f64).sum::<f64>() / trials.len() as f64;
         let secs: f64 = trials.iter().map(|t| t.recognition.seconds).sum::<f64>() / trials.len() as f64;
@@ -190,7 +190,7 @@ pub fn closed_form_study(
     let mut total_lookup = 0;
     let mut margins = Vec::new();
     for (i, m) in sim_models.iter().enumerate() {
-        let trials = run_trials(m, sim_models, &sim, params, 10, seed + 100 + i as u64)?;
+        let trials = run_trials(m, sim_models, &sim, params, 10, seed.wrapping_add(100 + i as u64))?;
         let ok = trials.iter().filter(|t| t.correct()).count();
         let by_lookup = trials.iter().filter(|t| t.decided_by_lookup()).count();
         let ms: Vec<f64> = trials
@@ -221,7 +221,7 @@ pub fn closed_form_study(
     let real = real_object_sampling();
     let mut real_trials = Vec::new();
     for (i, m) in real_models.iter().enumerate() {
-        let mut t = run_trials(m, real_models, &real, params, 1, seed + 200 + i as u64)?;
+        let mut t = run_trials(m, real_models, &real, params, 1, seed.wrapping_add(200 + i as u64))?;
         real_trials.append(&mut t);
     }
     md += &error_matrix_markdown(real_models, &real_trials);
@@ -366,7 +366,7 @@ pub fn mesh_study(
     md += "### Registration-error matrix (one touch per model)\n\nmm; rows are models, columns the touched model; bold is the column minimum, NC = no candidate.\n\n";
     let mut one = Vec::new();
     for (i, m) in db.iter().enumerate() {
-        one.append(&mut run_trials(m, db, &sim, params, 1, seed + i as u64)?);
+        one.append(&mut run_trials(m, db, &sim, params, 1, seed.wrapping_add(i as u64))?);
     }
     md += &error_matrix_markdown(db, &one);
     let _ = writeln!(md, "\nMinimum on the diagonal of every column: **{}**.\n", if diagonal_minimum(&one) { "yes" } else { "no" });
@@ -375,10 +375,10 @@ pub fn mesh_study(
         let mut rows = String::new();
         let (mut on, mut all) = (0, 0);
         for r in 1..=matrix_repeats as u64 {
-            let s = seed + 1000 * r;
+            let s = seed.wrapping_add(1000u64.wrapping_mul(r));
             let mut misses = Vec::new();
             for (i, m) in db.iter().enumerate() {
-                for t in run_trials(m, db, &sim, params, 1, s + i as u64)? {
+                for t in run_trials(m, db, &sim, params, 1, s.wrapping_add(i as u64))? {
                     all += 1;
                     if t.correct() {
                         on += 1;
@@ -409,7 +409,7 @@ pub fn mesh_study(
                |---|---:|---:|---:|---:|---:|---:|---:|---:|\n";
         let mut all = StudyRow::default();
         for (i, m) in db.iter().enumerate() {
-            let trials = run_trials(m, db, &sim, params, touches, seed + 500 + i as u64)?;
+            let trials = run_trials(m, db, &sim, params, touches, seed.wrapping_add(500 + i as u64))?;
             let row = StudyRow::of(m, &trials);
             md += &row.markdown(&m.name);
             all.absorb(row);

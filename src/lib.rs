@@ -41,6 +41,7 @@
 pub mod app;
 pub mod cli;
 pub mod experiment;
+pub mod fuzz;
 pub mod geometry;
 pub mod io;
 pub mod recognition;

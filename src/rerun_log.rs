@@ -92,8 +92,8 @@ pub enum RerunLogError {
 pub struct Logger {
     rec: RecordingStream,
     enabled: bool,
-    /// The `.rrd` file, checked by `finish`.
-    rrd: Option<PathBuf>,
+    /// The `.rrd` file, written under a temporary name beside it and renamed by `finish`.
+    rrd: Option<crate::io::PendingFile>,
     /// Whether a live viewer is among the sinks (bounded flush wait).
     live: bool,
     /// Where the recording goes, for error messages.
@@ -127,9 +127,15 @@ impl Logger {
         let check_url = |url: &str| -> Result<rerun::external::re_uri::ProxyUri, RerunLogError> {
             url.parse().map_err(|e: rerun::external::re_uri::Error| RerunLogError::BadUrl { url: url.to_string(), reason: e.to_string() })
         };
+        // The recording goes to a temporary file beside the target until `finish` renames it.
+        let mut pending: Option<crate::io::PendingFile> = None;
         let (rec, target) = match (rrd, url.as_deref()) {
             (None, None) => return Ok(Logger::disabled()),
-            (Some(path), None) => (builder.save(path).map_err(|e| file_error(path, e.to_string()))?, path.display().to_string()),
+            (Some(path), None) => {
+                pending = Some(crate::io::PendingFile::new(path));
+                let tmp = pending.as_ref().map_or(path, |p| p.temp_path());
+                (builder.save(tmp).map_err(|e| file_error(path, e.to_string()))?, path.display().to_string())
+            }
             (None, Some(url)) => {
                 check_url(url)?;
                 let rec = builder.connect_grpc_opts(url).map_err(|e| RerunLogError::Start { reason: e.to_string() })?;
@@ -137,7 +143,9 @@ impl Logger {
             }
             (Some(path), Some(url)) => {
                 let grpc = rerun::sink::GrpcSink::new(check_url(url)?);
-                let file = rerun::sink::FileSink::new(path).map_err(|e| file_error(path, e.to_string()))?;
+                pending = Some(crate::io::PendingFile::new(path));
+                let tmp = pending.as_ref().map_or(path, |p| p.temp_path());
+                let file = rerun::sink::FileSink::new(tmp).map_err(|e| file_error(path, e.to_string()))?;
                 let rec = builder.set_sinks((file, grpc)).map_err(|e| RerunLogError::Start { reason: e.to_string() })?;
                 (rec, format!("{} and {url}", path.display()))
             }
@@ -154,7 +162,7 @@ impl Logger {
         Ok(Logger {
             rec,
             enabled,
-            rrd: rrd.map(Path::to_owned),
+            rrd: pending,
             live: url.is_some(),
             target,
             next_step_base: 0,
@@ -454,12 +462,14 @@ impl Logger {
         let Logger { rec, rrd, .. } = self;
         // Dropping the last handle shuts the pipeline down and lets the file sink write its footer.
         drop(rec);
-        if let Some(path) = rrd {
-            match std::fs::metadata(&path) {
+        if let Some(pending) = rrd {
+            let target = pending.target().display().to_string();
+            match std::fs::metadata(pending.temp_path()) {
                 Ok(meta) if meta.len() > 0 => {}
-                Ok(_) => return Err(RerunLogError::Write { target: path.display().to_string(), reason: "the file is empty".into() }.into()),
-                Err(e) => return Err(RerunLogError::Write { target: path.display().to_string(), reason: e.to_string() }.into()),
+                Ok(_) => return Err(RerunLogError::Write { target, reason: "the file is empty".into() }.into()),
+                Err(e) => return Err(RerunLogError::Write { target, reason: e.to_string() }.into()),
             }
+            pending.commit().map_err(|e| RerunLogError::Write { target, reason: format!("renaming the finished recording: {e}") })?;
         }
         Ok(())
     }

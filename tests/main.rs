@@ -3,6 +3,7 @@
 mod bad_inputs;
 mod closed_form;
 mod experiment;
+mod hostile;
 mod mesh;
 mod rerun_log;
 mod support;

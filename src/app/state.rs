@@ -500,7 +500,7 @@ impl Workbench {
                 if progress.cancel.load(std::sync::atomic::Ordering::Relaxed) {
                     return Err("error matrix cancelled".into());
                 }
-                let mut t = crate::experiment::run_trials(m, &models, &sim, &params, 1, seed + i as u64).map_err(|e| e.to_string())?;
+                let mut t = crate::experiment::run_trials(m, &models, &sim, &params, 1, seed.wrapping_add(i as u64)).map_err(|e| e.to_string())?;
                 trials.append(&mut t);
                 progress.done.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
             }
@@ -557,6 +557,11 @@ impl Workbench {
     /// Opens a session: reads and validates it fully before changing anything.
     pub fn open_session(&mut self, path: &Path) -> Result<(), SessionError> {
         let s = Session::read(path)?;
+        self.apply_session(path, s)
+    }
+
+    /// Applies a session already read and validated.
+    fn apply_session(&mut self, path: &Path, s: Session) -> Result<(), SessionError> {
         let touch = match &s.touch {
             Some(t) => Some(t.to_touch(path)?),
             None => None,
@@ -587,10 +592,16 @@ impl Workbench {
     }
 
     /// Opens a session and waits until its models are loaded; restores its stepping position.
+    /// The session is checked against the loaded database as well
+    /// ([`Session::validate_against`]).
     pub fn open_session_blocking(&mut self, path: &Path) -> Result<(), SessionError> {
-        self.open_session(path)?;
+        let session = Session::read(path)?;
+        self.apply_session(path, session.clone())?;
         let (search, step) = (self.search, self.step);
         self.wait_idle();
+        if !self.models.is_empty() {
+            session.validate_against(path, &self.models)?;
+        }
         self.search = search;
         self.step = step;
         Ok(())

@@ -102,6 +102,8 @@ pub fn run(args: ExperimentArgs) -> anyhow::Result<()> {
         }
         Study::Mesh { models, touches, matrix_repeats, out, seed, rrd, params } => {
             let params = params.apply(RecognizeParams::default())?;
+            anyhow::ensure!((1..=10_000).contains(&touches), "--touches must be from 1 to 10000, got {touches}");
+            anyhow::ensure!(matrix_repeats <= 1000, "--matrix-repeats must be at most 1000, got {matrix_repeats}");
             let paths = if models.is_empty() { super::default_models() } else { models };
             let db = load_models(&paths, &TableParams::default(), &|m| {
                 eprintln!("loaded {} ({} table entries)", m.name, m.table.entries.len())

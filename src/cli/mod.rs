@@ -8,6 +8,7 @@ pub mod bench;
 pub mod curvature;
 pub mod estimate;
 pub mod experiment;
+pub mod fuzz;
 pub mod gui;
 pub mod params;
 pub mod recognize;
@@ -56,6 +57,8 @@ pub enum Command {
     Screenshot(screenshot::ScreenshotArgs),
     /// Benchmark recognition on a folder of touches with truth files; writes a Markdown table.
     Bench(bench::BenchArgs),
+    /// Fuzz a file reader with mutated inputs (panics are bugs; crashes saved to the corpus).
+    Fuzz(fuzz::FuzzArgs),
 }
 
 /// Parses `args` and runs; returns the process exit code.
@@ -102,6 +105,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Gui(a) => gui::run(a),
         Command::Screenshot(a) => screenshot::run(a),
         Command::Bench(a) => bench::run(a),
+        Command::Fuzz(a) => fuzz::run(a),
     }
 }
 

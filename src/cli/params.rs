@@ -5,6 +5,9 @@ use clap::{Args, ValueEnum};
 use crate::recognition::superposition::{ClosedFormDistance, MeshDistance};
 use crate::recognition::{RecognizeParams, Sides};
 
+/// Most candidates per model and side `--max-candidates` accepts.
+pub const MAX_CANDIDATES: usize = 10_000;
+
 /// Distance on meshes.
 #[derive(Clone, Copy, Debug, ValueEnum)]
 pub enum MeshDistanceArg {
@@ -43,7 +46,7 @@ pub struct ParamArgs {
     /// Widen τ to this many σ of the touch's curvature uncertainty (0 = fixed box).
     #[arg(long)]
     pub sigma_scale: Option<f64>,
-    /// Most candidates per model and side (0 = all).
+    /// Most candidates per model and side, from 1 to [`MAX_CANDIDATES`].
     #[arg(long)]
     pub max_candidates: Option<usize>,
     /// Drop candidates closer than this to a better one, mm.
@@ -101,6 +104,10 @@ impl ParamArgs {
             p.lookup.sigma_scale = s;
         }
         if let Some(m) = self.max_candidates {
+            anyhow::ensure!(
+                (1..=MAX_CANDIDATES).contains(&m),
+                "--max-candidates must be from 1 to {MAX_CANDIDATES}, got {m} (the library's 0, every entry in the box, can mean thousands of full searches per model)"
+            );
             p.lookup.max_candidates = m;
         }
         if let Some(m) = self.min_separation {
@@ -108,6 +115,8 @@ impl ParamArgs {
             p.lookup.min_separation_mm = m;
         }
         if let Some(h) = self.half_window {
+            let max = crate::touch::format::MAX_POINTS_PER_CURVE;
+            anyhow::ensure!(h <= max, "--half-window must be at most {max} (0 = all samples), got {h}");
             p.estimate.half_window = h;
         }
         if let Some(d) = self.degree {

@@ -10,6 +10,9 @@ use rand_chacha::ChaCha8Rng;
 use crate::recognition::{Model, TableParams};
 use crate::touch::simulate::{ContactSpec, SimulateParams, simulate_on_model};
 
+/// Most touches one run writes.
+pub const MAX_COUNT: usize = 100_000;
+
 /// Arguments of `tactus simulate`.
 #[derive(Args, Debug)]
 pub struct SimulateArgs {
@@ -40,7 +43,7 @@ pub struct SimulateArgs {
     /// Angle between the section planes, degrees.
     #[arg(long, default_value_t = 60.0)]
     pub angle: f64,
-    /// Random seed (touch k uses seed + k).
+    /// Random seed (touch k uses seed + k, wrapping past `u64::MAX`).
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
     /// Keep the touch in the model frame (no random rigid motion).
@@ -79,7 +82,7 @@ pub fn run(args: SimulateArgs) -> anyhow::Result<()> {
         translation_mm: 100.0,
     };
     params.validate()?;
-    anyhow::ensure!(args.count >= 1, "--count must be at least 1");
+    anyhow::ensure!((1..=MAX_COUNT).contains(&args.count), "--count must be from 1 to {MAX_COUNT}, got {}", args.count);
     let model = Model::load(&args.model, &TableParams::default())?;
     let contact = match (args.uv, args.near) {
         (Some((u, v)), None) => ContactSpec::Uv(u, v),
@@ -90,7 +93,7 @@ pub fn run(args: SimulateArgs) -> anyhow::Result<()> {
     let single_file = args.out.extension().is_some_and(|e| e == "json");
     anyhow::ensure!(!single_file || args.count == 1, "{}: a single .json output takes --count 1", args.out.display());
     for k in 0..args.count {
-        let seed = args.seed + k as u64;
+        let seed = args.seed.wrapping_add(k as u64);
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let (touch, truth) = simulate_on_model(&model, contact, &params, seed, &mut rng)
             .with_context(|| format!("{}: simulating touch {k}", args.model.display()))?;

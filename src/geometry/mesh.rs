@@ -457,8 +457,10 @@ impl Mesh {
     }
 
     fn load_inner(path: &Path) -> Result<(Mesh, Vec<String>), MeshError> {
-        let file = std::fs::File::open(path).map_err(|source| MeshError::Io { action: "open the file".into(), source })?;
-        let mut reader = BufReader::new(file);
+        let bytes = crate::io::read_capped(path, crate::io::MAX_MESH_FILE_BYTES, "mesh file")
+            .map_err(|source| MeshError::Io { action: "read the file".into(), source })?;
+        let text = String::from_utf8(bytes).map_err(|_| MeshError::Obj { reason: "read error (is it a text OBJ file?)".into() })?;
+        let mut reader = BufReader::new(std::io::Cursor::new(positions_and_faces_only(&text)));
         let options = tobj::LoadOptions { triangulate: true, single_index: true, ignore_points: true, ignore_lines: true };
         // Materials are irrelevant here; refusing them keeps tobj from opening other files.
         let (models, _materials) =
@@ -515,8 +517,7 @@ impl Mesh {
     }
 
     fn write_obj_inner(&self, path: &Path) -> Result<(), MeshError> {
-        let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "mesh.obj".into());
-        let tmp = path.with_file_name(format!(".{name}.{}.tmp", std::process::id()));
+        let tmp = crate::io::temp_path_beside(path);
         let io = |action: &str| {
             let action = action.to_string();
             move |source| MeshError::Io { action: action.clone(), source }
@@ -770,6 +771,31 @@ impl Mesh {
             + self.vertex_normals[t[2] as usize] * w[2];
         Some(n.try_normalize(1e-12).unwrap_or(self.face_normals[face as usize]))
     }
+}
+
+/// The OBJ text with what tactus ignores removed before tobj sees it: `vt`/`vn` lines become
+/// empty (line numbers stay) and face corners keep only their vertex index. tobj 4.0.5 computes
+/// `vt * 2 + 1` and `vn * 3 + 2` unchecked, so a huge texture or normal index made it overflow
+/// (found by `tactus fuzz --target obj`).
+fn positions_and_faces_only(text: &str) -> String {
+    let mut out = String::with_capacity(text.len());
+    for line in text.lines() {
+        let trimmed = line.trim_start();
+        let mut words = trimmed.split_whitespace();
+        match words.next() {
+            Some("vt" | "vn" | "vp") => {}
+            Some("f") => {
+                out.push('f');
+                for w in words {
+                    out.push(' ');
+                    out.push_str(w.split('/').next().unwrap_or(""));
+                }
+            }
+            _ => out.push_str(line),
+        }
+        out.push('\n');
+    }
+    out
 }
 
 /// Finds the first `f` line of an OBJ file with an unparsable or out-of-range vertex index and

@@ -1,5 +1,6 @@
 //! Lookup tables cached on disk: built once per mesh and parameter set, stored with a format
-//! version and a content hash; a stale, foreign or corrupt cache is rebuilt with a warning.
+//! version, a content hash and a SHA-256 checksum of the payload; a stale, foreign, old or corrupt
+//! cache is rebuilt with a warning that says which.
 //!
 //! Location: `$TACTUS_CACHE_DIR` if set, else `$HOME/.cache/tactus/tables`, one file per model
 //! named `STEM-HASH.table` (postcard).
@@ -13,14 +14,21 @@ use super::model::TableParams;
 use super::table::LookupTable;
 use crate::geometry::mesh::Mesh;
 
-/// Bumped whenever the table's meaning or layout changes.
-pub const TABLE_FORMAT_VERSION: u32 = 3;
+/// Bumped whenever the table's meaning or the file's layout changes (4: payload checksum).
+pub const TABLE_FORMAT_VERSION: u32 = 4;
 const MAGIC: &str = "tactus-table";
 
+/// The head of every cache file, read before anything else (postcard, so files of every version
+/// start alike): magic, version, then the SHA-256 of the payload that follows.
 #[derive(Serialize, Deserialize)]
-struct CacheFile {
+struct CacheHeader {
     magic: String,
     version: u32,
+}
+
+/// The payload: the content hash it was built for and the table.
+#[derive(Serialize, Deserialize)]
+struct CachePayload {
     hash: [u8; 32],
     table: LookupTable,
 }
@@ -69,37 +77,153 @@ pub fn load_or_build(
     build: impl FnOnce() -> LookupTable,
 ) -> (LookupTable, bool, Vec<String>) {
     let hash = content_hash(mesh, params);
-    let path = cache_path(model_path, &hash);
+    load_or_build_at(&cache_path(model_path, &hash), &hash, build)
+}
+
+/// [`load_or_build`] with the cache file and the content hash given.
+pub fn load_or_build_at(path: &Path, hash: &[u8; 32], build: impl FnOnce() -> LookupTable) -> (LookupTable, bool, Vec<String>) {
     let mut warnings = Vec::new();
     if path.exists() {
-        match std::fs::read(&path).map_err(|e| e.to_string()).and_then(|bytes| decode(&bytes, &hash)) {
+        let read = crate::io::read_capped(path, crate::io::MAX_CACHE_FILE_BYTES, "table cache").map_err(|e| e.to_string());
+        match read.and_then(|bytes| decode(&bytes, hash)) {
             Ok(table) => return (table, true, warnings),
             Err(reason) => warnings.push(format!("{}: cached table ignored and rebuilt: {reason}", path.display())),
         }
     }
     let table = build();
-    let file = CacheFile { magic: MAGIC.into(), version: TABLE_FORMAT_VERSION, hash, table };
-    match postcard::to_stdvec(&file) {
+    match encode(hash, &table) {
         Ok(bytes) => {
-            if let Err(e) = crate::io::write_atomic(&path, &bytes) {
+            if let Err(e) = crate::io::write_atomic(path, &bytes) {
                 warnings.push(format!("{}: could not store the table cache: {e}", path.display()));
             }
         }
         Err(e) => warnings.push(format!("could not encode the table cache: {e}")),
     }
-    (file.table, false, warnings)
+    (table, false, warnings)
 }
 
-fn decode(bytes: &[u8], hash: &[u8; 32]) -> Result<LookupTable, String> {
-    let file: CacheFile = postcard::from_bytes(bytes).map_err(|e| format!("corrupt or truncated ({e})"))?;
-    if file.magic != MAGIC {
+/// The bytes of a cache file holding `table` for content hash `hash`: header, SHA-256 of the
+/// payload, payload (postcard).
+pub fn encode(hash: &[u8; 32], table: &LookupTable) -> Result<Vec<u8>, String> {
+    encode_version(TABLE_FORMAT_VERSION, hash, table)
+}
+
+/// [`encode`] with another format version written in the header (to test old files).
+pub fn encode_version(version: u32, hash: &[u8; 32], table: &LookupTable) -> Result<Vec<u8>, String> {
+    let payload = postcard::to_stdvec(&CachePayload { hash: *hash, table: table.clone() }).map_err(|e| e.to_string())?;
+    let mut bytes = postcard::to_stdvec(&CacheHeader { magic: MAGIC.into(), version }).map_err(|e| e.to_string())?;
+    bytes.extend_from_slice(&Sha256::digest(&payload));
+    bytes.extend_from_slice(&payload);
+    Ok(bytes)
+}
+
+/// Reads a cache file's bytes: the table if the header, the checksum and the content hash all
+/// match, else why not (a sentence for the rebuild warning).
+pub fn decode(bytes: &[u8], hash: &[u8; 32]) -> Result<LookupTable, String> {
+    let (header, rest): (CacheHeader, &[u8]) = postcard::take_from_bytes(bytes).map_err(|e| format!("corrupt or truncated header ({e})"))?;
+    if header.magic != MAGIC {
         return Err("not a tactus table".into());
     }
-    if file.version != TABLE_FORMAT_VERSION {
-        return Err(format!("format version {} (this build writes {TABLE_FORMAT_VERSION})", file.version));
+    if header.version != TABLE_FORMAT_VERSION {
+        return Err(format!("format version {} (this build writes {TABLE_FORMAT_VERSION})", header.version));
     }
+    let Some((checksum, payload)) = rest.split_at_checked(32) else {
+        return Err(format!("truncated: {} bytes after the header, the checksum alone is 32", rest.len()));
+    };
+    if Sha256::digest(payload).as_slice() != checksum {
+        return Err(format!("payload checksum mismatch (SHA-256 of {} payload bytes differs from the stored one): corrupt", payload.len()));
+    }
+    let file: CachePayload = postcard::from_bytes(payload).map_err(|e| format!("corrupt payload ({e})"))?;
     if &file.hash != hash {
         return Err("stale: the mesh or the table parameters changed".into());
     }
     Ok(file.table)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::trace::Site;
+    use nalgebra::{Point3, Vector3};
+
+    fn table() -> LookupTable {
+        let e = |i: u32| super::super::table::TableEntry {
+            site: Site::Vertex(i),
+            point: Point3::new(i as f64, 0.0, 1.0),
+            normal: Vector3::z(),
+            k1: 0.1,
+            k2: 0.05 * i as f64,
+            dir1: Vector3::x(),
+        };
+        LookupTable { entries: (0..20).map(e).collect() }
+    }
+
+    fn scratch(name: &str) -> PathBuf {
+        let dir = std::env::temp_dir().join(format!("tactus-cache-{}-{name}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        dir.join("m-0123.table")
+    }
+
+    #[test]
+    fn a_stored_table_reads_back_from_the_cache() {
+        let path = scratch("roundtrip");
+        let hash = [7u8; 32];
+        let (t, cached, w) = load_or_build_at(&path, &hash, table);
+        assert!(!cached && w.is_empty(), "{w:?}");
+        let (again, cached, w) = load_or_build_at(&path, &hash, || panic!("must not rebuild"));
+        assert!(cached && w.is_empty(), "{w:?}");
+        assert_eq!(again, t);
+    }
+
+    #[test]
+    fn a_flipped_payload_byte_is_rebuilt_with_a_checksum_warning() {
+        let path = scratch("flip");
+        let hash = [7u8; 32];
+        let mut bytes = encode(&hash, &table()).unwrap();
+        let last = bytes.len() - 10;
+        bytes[last] ^= 0x40;
+        std::fs::write(&path, &bytes).unwrap();
+        let mut rebuilt = false;
+        let (t, cached, w) = load_or_build_at(&path, &hash, || {
+            rebuilt = true;
+            table()
+        });
+        assert!(rebuilt && !cached);
+        assert_eq!(t, table());
+        assert_eq!(w.len(), 1);
+        assert!(w[0].contains("checksum mismatch") && w[0].contains("rebuilt"), "{w:?}");
+        // The rebuilt file replaced the corrupt one.
+        assert!(decode(&std::fs::read(&path).unwrap(), &hash).is_ok());
+    }
+
+    #[test]
+    fn a_table_built_for_other_content_is_rebuilt_as_stale() {
+        let path = scratch("stale");
+        std::fs::write(&path, encode(&[1u8; 32], &table()).unwrap()).unwrap();
+        let (_, cached, w) = load_or_build_at(&path, &[2u8; 32], table);
+        assert!(!cached);
+        assert!(w.len() == 1 && w[0].contains("stale: the mesh or the table parameters changed"), "{w:?}");
+    }
+
+    #[test]
+    fn an_older_format_version_is_rebuilt_with_a_version_warning() {
+        let path = scratch("version");
+        let hash = [3u8; 32];
+        std::fs::write(&path, encode_version(TABLE_FORMAT_VERSION - 1, &hash, &table()).unwrap()).unwrap();
+        let (_, cached, w) = load_or_build_at(&path, &hash, table);
+        assert!(!cached);
+        let expected = format!("format version {} (this build writes {TABLE_FORMAT_VERSION})", TABLE_FORMAT_VERSION - 1);
+        assert!(w.len() == 1 && w[0].contains(&expected), "{w:?}");
+    }
+
+    #[test]
+    fn every_truncation_of_a_cache_file_is_refused() {
+        let hash = [9u8; 32];
+        let bytes = encode(&hash, &table()).unwrap();
+        for n in 0..bytes.len() {
+            assert!(decode(&bytes[..n], &hash).is_err(), "prefix of {n} bytes accepted");
+        }
+        assert_eq!(decode(&bytes, &hash).unwrap(), table());
+    }
 }

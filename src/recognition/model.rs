@@ -69,6 +69,9 @@ pub enum ModelError {
     /// A mesh file is bad.
     #[error(transparent)]
     Mesh(#[from] crate::geometry::mesh::MeshError),
+    /// A model file could not be read, or is larger than a model file may be.
+    #[error("{path}: {source}")]
+    Read { path: PathBuf, source: std::io::Error },
     /// A folder could not be listed.
     #[error("{path}: cannot list the folder: {source}")]
     Folder { path: PathBuf, source: std::io::Error },
@@ -163,6 +166,11 @@ impl Model {
     pub fn load(path: &Path, params: &TableParams) -> Result<Model, ModelError> {
         let name = path.file_stem().and_then(|s| s.to_str()).unwrap_or("model").to_string();
         let ext = path.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase);
+        if ext.as_deref() != Some("toml") && path.is_file() {
+            // Meshes are read in one go by their parsers: refuse a huge one before it starts.
+            crate::io::check_size(path, crate::io::MAX_MESH_FILE_BYTES, "mesh file")
+                .map_err(|source| ModelError::Read { path: path.to_owned(), source })?;
+        }
         match ext.as_deref() {
             Some("toml") => {
                 let spec = surfaces::read_model_file(path)?;

@@ -19,6 +19,10 @@ pub const TOUCH_FORMAT: &str = "tactus.touch.v1";
 /// Fewest samples a curve may have: the parabola fit needs two on each side of the contact.
 pub const MIN_POINTS_PER_CURVE: usize = 5;
 
+/// Most samples a curve may have: the crossing search is quadratic in it, and a real tactile
+/// sweep has hundreds, not millions.
+pub const MAX_POINTS_PER_CURVE: usize = 10_000;
+
 /// Three data curves through one contact point, in the data (sensor) frame.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Touch {
@@ -46,6 +50,9 @@ pub enum TouchError {
     /// A curve too short to fit.
     #[error("{path}: curve {curve} has {found} points; at least {MIN_POINTS_PER_CURVE} are needed for the fits")]
     TooFewPoints { path: PathBuf, curve: usize, found: usize },
+    /// A curve too long to be a touch (bounds the work a file can cause).
+    #[error("{path}: curve {curve} has more than {MAX_POINTS_PER_CURVE} points; a touch curve is at most {MAX_POINTS_PER_CURVE} samples")]
+    TooManyPoints { path: PathBuf, curve: usize },
     /// NaN or infinity.
     #[error("{path}: curve {curve}, point {point}: coordinate {coord} is not a finite number")]
     NonFinite { path: PathBuf, curve: usize, point: usize, coord: usize },
@@ -77,7 +84,8 @@ struct TouchFileOut<'a> {
 impl Touch {
     /// Reads and validates a touch file.
     pub fn read(path: &Path) -> Result<Touch, TouchError> {
-        let text = std::fs::read_to_string(path).map_err(|source| TouchError::Io { path: path.to_owned(), source })?;
+        let text = crate::io::read_text_capped(path, crate::io::MAX_TOUCH_FILE_BYTES, "touch file")
+            .map_err(|source| TouchError::Io { path: path.to_owned(), source })?;
         Touch::parse(path, &text)
     }
 
@@ -104,6 +112,9 @@ impl Touch {
         let mut curves: [Vec<Point3<f64>>; 3] = Default::default();
         for (ci, cv) in curves_a.iter().enumerate() {
             let pts = cv.as_array().ok_or_else(|| shape(format!("curve {ci} must be an array of [x, y, z] points")))?;
+            if pts.len() > MAX_POINTS_PER_CURVE {
+                return Err(TouchError::TooManyPoints { path: p(), curve: ci });
+            }
             for (pi, pv) in pts.iter().enumerate() {
                 curves[ci].push(parse_point(pv).map_err(|coord| match coord {
                     Some(coord) => TouchError::NonFinite { path: p(), curve: ci, point: pi, coord },
@@ -125,6 +136,9 @@ impl Touch {
         for (ci, c) in self.curves.iter().enumerate() {
             if c.len() < MIN_POINTS_PER_CURVE {
                 return Err(TouchError::TooFewPoints { path: path.to_owned(), curve: ci, found: c.len() });
+            }
+            if c.len() > MAX_POINTS_PER_CURVE {
+                return Err(TouchError::TooManyPoints { path: path.to_owned(), curve: ci });
             }
             for (pi, q) in c.iter().enumerate() {
                 if let Some(coord) = (0..3).find(|&k| !q[k].is_finite()) {
@@ -231,9 +245,18 @@ impl Touch {
     /// Builds a touch from three text files of `x,y,z` lines (commas, semicolons, tabs or spaces;
     /// `#` comments and one header line allowed), as robot logs usually come.
     pub fn from_csv(paths: &[PathBuf; 3]) -> Result<Touch, TouchError> {
+        let mut texts: [String; 3] = Default::default();
+        for (text, path) in texts.iter_mut().zip(paths) {
+            *text = crate::io::read_text_capped(path, crate::io::MAX_CSV_FILE_BYTES, "CSV curve file")
+                .map_err(|source| TouchError::Io { path: path.clone(), source })?;
+        }
+        Touch::from_csv_texts(paths, &texts)
+    }
+
+    /// [`Touch::from_csv`] on texts already read; `paths` name them in errors.
+    pub fn from_csv_texts(paths: &[PathBuf; 3], texts: &[String; 3]) -> Result<Touch, TouchError> {
         let mut curves: [Vec<Point3<f64>>; 3] = Default::default();
-        for (ci, path) in paths.iter().enumerate() {
-            let text = std::fs::read_to_string(path).map_err(|source| TouchError::Io { path: path.clone(), source })?;
+        for (ci, (path, text)) in paths.iter().zip(texts).enumerate() {
             for (li, line) in text.lines().enumerate() {
                 let line = line.split('#').next().unwrap_or("").trim();
                 if line.is_empty() {
@@ -245,6 +268,9 @@ impl Touch {
                     Ok(v) if v.len() == 3 => {
                         if v.iter().any(|x| !x.is_finite()) {
                             return Err(TouchError::Csv { path: path.clone(), line: li + 1, message: "coordinates must be finite".into() });
+                        }
+                        if curves[ci].len() == MAX_POINTS_PER_CURVE {
+                            return Err(TouchError::TooManyPoints { path: path.clone(), curve: ci });
                         }
                         curves[ci].push(Point3::new(v[0], v[1], v[2]));
                     }
@@ -317,7 +343,8 @@ pub struct Truth {
 impl Truth {
     /// Reads a truth file.
     pub fn read(path: &Path) -> Result<Truth, TouchError> {
-        let text = std::fs::read_to_string(path).map_err(|source| TouchError::Io { path: path.to_owned(), source })?;
+        let text = crate::io::read_text_capped(path, crate::io::MAX_TRUTH_FILE_BYTES, "truth file")
+            .map_err(|source| TouchError::Io { path: path.to_owned(), source })?;
         serde_json::from_str(&text).map_err(|e| TouchError::Json { path: path.to_owned(), message: e.to_string() })
     }
 

@@ -112,7 +112,8 @@ pub fn build_surface(family: &str, params: &[(String, f64)]) -> Result<Box<dyn S
 
 /// Reads and validates a closed-form model file.
 pub fn read_model_file(path: &Path) -> Result<ClosedFormSpec, ModelFileError> {
-    let text = std::fs::read_to_string(path).map_err(|source| ModelFileError::Io { path: path.to_owned(), source })?;
+    let text = crate::io::read_text_capped(path, crate::io::MAX_MODEL_FILE_BYTES, "closed-form model file")
+        .map_err(|source| ModelFileError::Io { path: path.to_owned(), source })?;
     parse_model_text(path, &text)
 }
 
