@@ -458,7 +458,7 @@ impl Mesh {
 
     fn load_inner(path: &Path) -> Result<(Mesh, Vec<String>), MeshError> {
         let bytes = crate::io::read_capped(path, crate::io::MAX_MESH_FILE_BYTES, "mesh file")
-            .map_err(|source| MeshError::Io { action: "read the file".into(), source })?;
+            .map_err(|source| MeshError::Io { action: "open the file".into(), source })?;
         let text = String::from_utf8(bytes).map_err(|_| MeshError::Obj { reason: "read error (is it a text OBJ file?)".into() })?;
         let mut reader = BufReader::new(std::io::Cursor::new(positions_and_faces_only(&text)));
         let options = tobj::LoadOptions { triangulate: true, single_index: true, ignore_points: true, ignore_lines: true };
