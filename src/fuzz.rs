@@ -133,7 +133,7 @@ impl Target {
 
     /// Adjusts a mutated input so it gets past integrity checks that would otherwise stop
     /// nearly every input at the door (the cache's checksum), half of the time.
-    fn fix_up(self, input: &mut Vec<u8>, rng: &mut ChaCha8Rng) {
+    fn fix_up(self, input: &mut [u8], rng: &mut ChaCha8Rng) {
         if self != Target::Cache || rng.random_bool(0.5) {
             return;
         }
@@ -447,7 +447,7 @@ pub fn fuzz(
         }
     }
     let n_seeds = corpus.len();
-    let max_len = corpus.iter().map(Vec::len).max().unwrap_or(0).saturating_mul(4).max(64 << 10);
+    let max_len = corpus.iter().map(Vec::len).max().unwrap_or(0).saturating_mul(4).max(4 << 10);
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let mut report = FuzzReport::default();
     let start = Instant::now();
@@ -479,7 +479,7 @@ pub fn fuzz(
             }
         }
         report.inputs = k + 1;
-        if (k + 1) % (1 << 16) == 0 {
+        if (k + 1).is_multiple_of(1 << 16) {
             report.seconds = start.elapsed().as_secs_f64();
             on_progress(k + 1, &report);
         }

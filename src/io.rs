@@ -63,7 +63,10 @@ pub fn read_capped(path: &Path, max_bytes: u64, what: &str) -> std::io::Result<V
 pub fn read_text_capped(path: &Path, max_bytes: u64, what: &str) -> std::io::Result<String> {
     let bytes = read_capped(path, max_bytes, what)?;
     String::from_utf8(bytes).map_err(|e| {
-        std::io::Error::new(std::io::ErrorKind::InvalidData, format!("not UTF-8 text (invalid byte at offset {})", e.utf8_error().valid_up_to()))
+        std::io::Error::new(
+            std::io::ErrorKind::InvalidData,
+            format!("not UTF-8 text (invalid byte at offset {})", e.utf8_error().valid_up_to()),
+        )
     })
 }
 

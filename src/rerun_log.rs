@@ -159,15 +159,7 @@ impl Logger {
             }
         }
         let enabled = rec.is_enabled();
-        Ok(Logger {
-            rec,
-            enabled,
-            rrd: pending,
-            live: url.is_some(),
-            target,
-            next_step_base: 0,
-            first_error: OnceCell::new(),
-        })
+        Ok(Logger { rec, enabled, rrd: pending, live: url.is_some(), target, next_step_base: 0, first_error: OnceCell::new() })
     }
 
     /// A logger into memory, for tests: read the messages back from the storage.

@@ -65,6 +65,9 @@ fn a_session_with_an_out_of_range_search_index_exits_2_with_the_field_not_101() 
     }
 }
 
+/// An edit of a session JSON value.
+type Edit = Box<dyn Fn(&mut serde_json::Value)>;
+
 #[test]
 fn every_stored_index_of_a_session_is_checked() {
     let base = seed_session();
@@ -72,7 +75,7 @@ fn every_stored_index_of_a_session_is_checked() {
     let n_searches = base["recognition"]["models"][0]["searches"].as_array().unwrap().len();
     let n_steps = base["recognition"]["models"][0]["searches"][0]["steps"].as_array().unwrap().len();
     let shown = base["model"].as_str().unwrap().to_string();
-    let cases: Vec<(&str, Box<dyn Fn(&mut serde_json::Value)>, String)> = vec![
+    let cases: Vec<(&str, Edit, String)> = vec![
         (
             "rank.json",
             Box::new(|v| v["recognition"]["models"][0]["searches"][0]["candidate_rank"] = 999.into()),
@@ -98,7 +101,7 @@ fn every_stored_index_of_a_session_is_checked() {
         (
             "theta.json",
             Box::new(|v| v["params"]["search"]["theta_step_deg"] = 0.0.into()),
-            "params.search.theta_step_deg must be in [0.001, 90] degrees, got 0".into(),
+            "params.search.theta_step_deg must be in [0.001, 90] degrees, got 0.0".into(),
         ),
         (
             "points.json",
@@ -107,10 +110,13 @@ fn every_stored_index_of_a_session_is_checked() {
         ),
         (
             "quaternion.json",
-            Box::new(|v| v["recognition"]["models"][0]["searches"][0]["registration"]["model_from_data"]["rotation"] = serde_json::json!([0.0, 0.0, 0.0, 0.0])),
+            Box::new(|v| {
+                v["recognition"]["models"][0]["searches"][0]["registration"]["model_from_data"]["rotation"] =
+                    serde_json::json!([0.0, 0.0, 0.0, 0.0])
+            }),
             "recognition.models[0].searches[0].registration.model_from_data has a rotation that is not a unit quaternion (norm 0)".into(),
         ),
-        ("camera.json", Box::new(|v| v["camera"]["distance"] = 0.0.into()), "camera.distance must be positive, got 0".into()),
+        ("camera.json", Box::new(|v| v["camera"]["distance"] = 0.0.into()), "camera.distance must be positive, got 0.0".into()),
     ];
     for (name, edit, expected) in cases {
         let mut v = base.clone();
@@ -171,8 +177,11 @@ fn degenerate_command_line_parameters_get_a_message() {
     for (args, needle) in [
         (vec!["simulate", "--model", model, "--count", "0", "--out", out], "--count must be from 1 to 100000, got 0"),
         (vec!["simulate", "--model", model, "--points", "100001", "--out", out], "points per curve must be at most 10000"),
-        (vec!["simulate", "--model", model, "--spacing", "1e300", "--out", out], "spacing must be positive and at most 1000 mm"),
-        (vec!["recognize", "--models", model, "--touch", "x.json", "--max-candidates", "0"], "--max-candidates must be from 1 to 10000, got 0"),
+        (vec!["simulate", "--model", model, "--spacing", "1e300", "--out", out], "spacing must be positive and at most 1000 mm, got 1e300"),
+        (
+            vec!["recognize", "--models", model, "--touch", "x.json", "--max-candidates", "0"],
+            "--max-candidates must be from 1 to 10000, got 0",
+        ),
         (vec!["recognize", "--models", model, "--touch", "x.json", "--theta-step", "0"], "--theta-step must be in (0, 90] degrees, got 0"),
     ] {
         let o = tactus(&args);
@@ -229,6 +238,7 @@ fn a_recording_appears_only_when_finished() {
     let logger = tactus::rerun_log::Logger::from_args(Some(&target), None, "hostile").unwrap();
     logger.finish().unwrap();
     assert!(std::fs::metadata(&target).unwrap().len() > 0);
-    let stray: Vec<_> = std::fs::read_dir(&dir).unwrap().filter_map(|e| e.ok()).filter(|e| e.file_name().to_string_lossy().ends_with(".tmp")).collect();
+    let stray: Vec<_> =
+        std::fs::read_dir(&dir).unwrap().filter_map(|e| e.ok()).filter(|e| e.file_name().to_string_lossy().ends_with(".tmp")).collect();
     assert!(stray.is_empty(), "temporary files left: {stray:?}");
 }

@@ -10,9 +10,9 @@ use serde::{Deserialize, Serialize};
 use super::camera::OrbitCamera;
 use super::state::{ColourBy, Layers};
 use crate::recognition::{Model, ModelGeometry, Recognition, RecognizeParams};
-use crate::trace::{Registration, SearchTrace, Site};
 use crate::touch::simulate::SimulateParams;
 use crate::touch::{Touch, Truth};
+use crate::trace::{Registration, SearchTrace, Site};
 
 /// The format tag of session files.
 pub const SESSION_FORMAT: &str = "tactus.session";
@@ -153,10 +153,10 @@ impl Session {
         check_params(&self.params)?;
         let c = &self.camera;
         if !(c.distance > 0.0 && c.distance.is_finite()) {
-            return Err(format!("camera.distance must be positive, got {}", c.distance));
+            return Err(format!("camera.distance must be positive, got {:?}", c.distance));
         }
         if !(c.fov_y_deg > 1.0 && c.fov_y_deg < 179.0) {
-            return Err(format!("camera.fov_y_deg must be between 1 and 179 degrees, got {}", c.fov_y_deg));
+            return Err(format!("camera.fov_y_deg must be between 1 and 179 degrees, got {:?}", c.fov_y_deg));
         }
         if c.target.iter().chain([&c.yaw, &c.pitch]).any(|x| !x.is_finite()) {
             return Err("camera has a non-finite number".into());
@@ -192,7 +192,11 @@ impl Session {
         let Some(r) = &self.recognition else { return Ok(()) };
         for (mi, res) in r.models.iter().enumerate() {
             let Some(model) = models.iter().find(|x| x.name == res.name) else {
-                return Err(invalid(format!("recognition.models[{mi}].name `{}` is not in the session's database ({})", res.name, names())));
+                return Err(invalid(format!(
+                    "recognition.models[{mi}].name `{}` is not in the session's database ({})",
+                    res.name,
+                    names()
+                )));
             };
             let n_entries = model.table.entries.len();
             let n_vertices = match &model.geometry {
@@ -240,14 +244,20 @@ impl Session {
 /// The parameters a session may carry: the bounds the command line enforces, so a file cannot
 /// ask for an endless rotation sweep or a search over every table entry.
 fn check_params(p: &RecognizeParams) -> Result<(), String> {
-    let positive = |name: &str, x: f64| if x > 0.0 && x.is_finite() { Ok(()) } else { Err(format!("params.{name} must be positive, got {x}")) };
-    let non_negative =
-        |name: &str, x: f64| if x >= 0.0 && x.is_finite() { Ok(()) } else { Err(format!("params.{name} must be zero or positive, got {x}")) };
+    let positive =
+        |name: &str, x: f64| if x > 0.0 && x.is_finite() { Ok(()) } else { Err(format!("params.{name} must be positive, got {x:?}")) };
+    let non_negative = |name: &str, x: f64| {
+        if x >= 0.0 && x.is_finite() { Ok(()) } else { Err(format!("params.{name} must be zero or positive, got {x:?}")) }
+    };
     positive("lookup.tolerance", p.lookup.tolerance)?;
     non_negative("lookup.sigma_scale", p.lookup.sigma_scale)?;
     non_negative("lookup.min_separation_mm", p.lookup.min_separation_mm)?;
     let max_c = crate::cli::params::MAX_CANDIDATES;
-    for (name, n) in [("lookup.max_candidates", p.lookup.max_candidates), ("screen.candidates", p.screen.candidates), ("widen.candidates", p.widen.candidates)] {
+    for (name, n) in [
+        ("lookup.max_candidates", p.lookup.max_candidates),
+        ("screen.candidates", p.screen.candidates),
+        ("widen.candidates", p.widen.candidates),
+    ] {
         if n > max_c {
             return Err(format!("params.{name} is {n}, at most {max_c} are allowed"));
         }
@@ -257,8 +267,8 @@ fn check_params(p: &RecognizeParams) -> Result<(), String> {
     }
     let s = &p.search;
     for (name, x) in [("search.theta_step_deg", s.theta_step_deg), ("search.theta_tol_deg", s.theta_tol_deg)] {
-        if !(x >= 1e-3 && x <= 90.0) {
-            return Err(format!("params.{name} must be in [0.001, 90] degrees, got {x}"));
+        if !(1e-3..=90.0).contains(&x) {
+            return Err(format!("params.{name} must be in [0.001, 90] degrees, got {x:?}"));
         }
     }
     non_negative("search.theta_local_deg", s.theta_local_deg)?;
@@ -266,15 +276,18 @@ fn check_params(p: &RecognizeParams) -> Result<(), String> {
     positive("search.uv_step_fraction", s.uv_step_fraction)?;
     positive("search.uv_tol_fraction", s.uv_tol_fraction)?;
     if s.max_steps > 100_000 || s.refine_iterations > 10_000 {
-        return Err(format!("params.search: max_steps {} (at most 100000) or refine_iterations {} (at most 10000) too large", s.max_steps, s.refine_iterations));
+        return Err(format!(
+            "params.search: max_steps {} (at most 100000) or refine_iterations {} (at most 10000) too large",
+            s.max_steps, s.refine_iterations
+        ));
     }
     let sc = &p.screen;
     if sc.stride == 0 {
         return Err("params.screen.stride must be at least 1".into());
     }
     for (name, x) in [("screen.seed_step_deg", sc.seed_step_deg), ("screen.sweep_step_deg", sc.sweep_step_deg)] {
-        if !(x >= 1e-3 && x <= 360.0) {
-            return Err(format!("params.{name} must be in [0.001, 360] degrees, got {x}"));
+        if !(1e-3..=360.0).contains(&x) {
+            return Err(format!("params.{name} must be in [0.001, 360] degrees, got {x:?}"));
         }
     }
     non_negative("screen.seed_half_width_deg", sc.seed_half_width_deg)?;

@@ -500,7 +500,8 @@ impl Workbench {
                 if progress.cancel.load(std::sync::atomic::Ordering::Relaxed) {
                     return Err("error matrix cancelled".into());
                 }
-                let mut t = crate::experiment::run_trials(m, &models, &sim, &params, 1, seed.wrapping_add(i as u64)).map_err(|e| e.to_string())?;
+                let mut t =
+                    crate::experiment::run_trials(m, &models, &sim, &params, 1, seed.wrapping_add(i as u64)).map_err(|e| e.to_string())?;
                 trials.append(&mut t);
                 progress.done.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
             }

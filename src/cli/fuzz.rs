@@ -47,7 +47,7 @@ pub fn run(args: FuzzArgs) -> anyhow::Result<()> {
     let mut crashed = 0;
     for t in targets {
         let progress = |done: u64, r: &crate::fuzz::FuzzReport| {
-            if done % (1 << 20) == 0 {
+            if done.is_multiple_of(1 << 20) {
                 eprintln!("{}: {done} inputs, {:.0}/s, {} panics", t.name(), done as f64 / r.seconds.max(1e-9), r.panics.len());
             }
         };

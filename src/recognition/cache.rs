@@ -120,7 +120,8 @@ pub fn encode_version(version: u32, hash: &[u8; 32], table: &LookupTable) -> Res
 /// Reads a cache file's bytes: the table if the header, the checksum and the content hash all
 /// match, else why not (a sentence for the rebuild warning).
 pub fn decode(bytes: &[u8], hash: &[u8; 32]) -> Result<LookupTable, String> {
-    let (header, rest): (CacheHeader, &[u8]) = postcard::take_from_bytes(bytes).map_err(|e| format!("corrupt or truncated header ({e})"))?;
+    let (header, rest): (CacheHeader, &[u8]) =
+        postcard::take_from_bytes(bytes).map_err(|e| format!("corrupt or truncated header ({e})"))?;
     if header.magic != MAGIC {
         return Err("not a tactus table".into());
     }

@@ -57,13 +57,16 @@ impl SimulateParams {
         }
         let max = crate::touch::format::MAX_POINTS_PER_CURVE;
         if self.n_points > max {
-            return Err(SimulateError::Params(format!("points per curve must be at most {max} (a touch file's limit), got {}", self.n_points)));
+            return Err(SimulateError::Params(format!(
+                "points per curve must be at most {max} (a touch file's limit), got {}",
+                self.n_points
+            )));
         }
         if !(self.spacing_mm > 0.0 && self.spacing_mm <= 1000.0) {
-            return Err(SimulateError::Params(format!("spacing must be positive and at most 1000 mm, got {}", self.spacing_mm)));
+            return Err(SimulateError::Params(format!("spacing must be positive and at most 1000 mm, got {:?}", self.spacing_mm)));
         }
         if !(self.translation_mm >= 0.0 && self.translation_mm <= 1e6) {
-            return Err(SimulateError::Params(format!("translation must be from 0 to 1e6 mm, got {}", self.translation_mm)));
+            return Err(SimulateError::Params(format!("translation must be from 0 to 1e6 mm, got {:?}", self.translation_mm)));
         }
         if !(self.noise_mm >= 0.0 && self.noise_mm.is_finite()) {
             return Err(SimulateError::Params(format!("noise must be zero or positive, got {}", self.noise_mm)));
