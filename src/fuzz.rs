@@ -441,13 +441,14 @@ pub fn fuzz(
     on_progress: &dyn Fn(u64, &FuzzReport),
 ) -> Result<FuzzReport, FuzzError> {
     let mut corpus = target.seeds()?;
+    // Inputs grow to four times the largest built-in seed (regression files do not raise it).
+    let max_len = corpus.iter().map(Vec::len).max().unwrap_or(0).saturating_mul(4).max(4 << 10);
     if let Some(dir) = corpus_dir {
         for f in corpus_files(dir, target)? {
             corpus.push(std::fs::read(&f).map_err(|source| FuzzError::Io { path: f.clone(), source })?);
         }
     }
     let n_seeds = corpus.len();
-    let max_len = corpus.iter().map(Vec::len).max().unwrap_or(0).saturating_mul(4).max(4 << 10);
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let mut report = FuzzReport::default();
     let start = Instant::now();
