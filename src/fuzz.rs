@@ -152,7 +152,10 @@ const CACHE_HASH: [u8; 32] = [0x5a; 32];
 fn obj_scratch_path() -> PathBuf {
     thread_local! {
         static PATH: PathBuf = {
-            let dir = std::env::temp_dir().join(format!("tactus-fuzz-{}", std::process::id()));
+            // In memory where there is a tmpfs: one write per input on a disk made the target IO-bound.
+            let shm = Path::new("/dev/shm");
+            let base = if shm.is_dir() { shm.to_path_buf() } else { std::env::temp_dir() };
+            let dir = base.join(format!("tactus-fuzz-{}", std::process::id()));
             let _ = std::fs::create_dir_all(&dir);
             dir.join(format!("input-{:?}.obj", std::thread::current().id()).replace(['(', ')'], ""))
         };
