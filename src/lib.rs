@@ -42,6 +42,7 @@ pub mod app;
 pub mod calibration;
 pub mod cli;
 pub mod experiment;
+pub mod fuzz;
 pub mod geometry;
 pub mod io;
 pub mod recognition;

@@ -11,11 +11,24 @@ use tactus::recognition::table::LookupTable;
 
 use crate::support::{ball_obj, scratch, stderr, stdout, tactus_with_cache};
 
-/// The cache file's layout (`src/recognition/cache.rs`), to read and craft cache files.
-#[derive(Serialize, Deserialize)]
+/// The cache file's layout (`src/recognition/cache.rs`), to read and craft cache files: a
+/// postcard header (magic, version), the SHA-256 of the payload, the postcard payload (content
+/// hash, table).
 struct CacheFile {
     magic: String,
     version: u32,
+    hash: [u8; 32],
+    table: LookupTable,
+}
+
+#[derive(Serialize, Deserialize)]
+struct Header {
+    magic: String,
+    version: u32,
+}
+
+#[derive(Serialize, Deserialize)]
+struct Payload {
     hash: [u8; 32],
     table: LookupTable,
 }
@@ -45,11 +58,23 @@ fn cache_files(cache: &Path) -> Vec<PathBuf> {
 }
 
 fn read_cache(path: &Path) -> CacheFile {
-    postcard::from_bytes(&std::fs::read(path).unwrap()).expect("the cache file decodes with the documented layout")
+    use sha2::Digest;
+    let bytes = std::fs::read(path).unwrap();
+    let (header, rest): (Header, &[u8]) = postcard::take_from_bytes(&bytes).expect("the header decodes with the documented layout");
+    let (checksum, payload) = rest.split_at(32);
+    assert_eq!(checksum, sha2::Sha256::digest(payload).as_slice(), "the stored checksum is the payload's SHA-256");
+    let p: Payload = postcard::from_bytes(payload).expect("the payload decodes with the documented layout");
+    CacheFile { magic: header.magic, version: header.version, hash: p.hash, table: p.table }
 }
 
+/// Writes a crafted cache file with a valid checksum, so that only the field changed is wrong.
 fn write_cache(path: &Path, file: &CacheFile) {
-    std::fs::write(path, postcard::to_stdvec(file).unwrap()).unwrap();
+    use sha2::Digest;
+    let payload = postcard::to_stdvec(&Payload { hash: file.hash, table: file.table.clone() }).unwrap();
+    let mut bytes = postcard::to_stdvec(&Header { magic: file.magic.clone(), version: file.version }).unwrap();
+    bytes.extend_from_slice(&sha2::Sha256::digest(&payload));
+    bytes.extend_from_slice(&payload);
+    std::fs::write(path, bytes).unwrap();
 }
 
 /// A mesh whose table was built and cached once: (mesh, cache folder, the cache file).
@@ -162,7 +187,7 @@ fn a_truncated_table_cache_is_rebuilt_with_a_warning() {
     std::fs::write(&file, &bytes[..bytes.len() / 2]).unwrap();
     let third = tables(&obj, &cache);
     let err = stderr(&third);
-    assert!(err.contains("rebuilt") && err.contains("corrupt or truncated"), "no warning: {err}");
+    assert!(err.contains("rebuilt") && err.contains("corrupt"), "no warning: {err}");
     assert_eq!(row(&third, "ball").1, "built");
     assert_eq!(std::fs::read(&file).unwrap(), bytes, "the rebuilt cache differs from the first build's");
 }

@@ -136,7 +136,17 @@ fn a_cancel_during_the_widened_pass_stops_it_and_names_no_winner() {
     assert!(set, "the widened pass never started");
     assert!(r.widened);
     assert_eq!(r.recognized, None, "a winner claimed while the widened pass was cut short: {:?}", statuses(&r));
+    assert!(!r.scanned, "the scan ran after the cancel");
+    assert!(r.unknown.as_deref().is_some_and(|u| u.contains("cancelled")), "{:?}", r.unknown);
+    // A model whose wider searches all finished before the cancel was seen keeps them; every
+    // other one says it was cut short.
+    let mut cut = 0;
     for m in r.models.iter().filter(|m| m.name != "marble") {
-        assert_eq!(m.status, ModelStatus::Cancelled, "{}: {:?}", m.name, statuses(&r));
+        if m.status == ModelStatus::Cancelled {
+            cut += 1;
+        } else {
+            assert_eq!(m.searches.len(), m.candidates.len(), "{}: not cancelled but unfinished: {:?}", m.name, statuses(&r));
+        }
     }
+    assert!(cut >= 1, "no model was cut short: {:?}", statuses(&r));
 }

@@ -105,7 +105,7 @@ fn simulate_exits_2_naming_the_file_or_flag_on_each_bad_input() {
         with("zero spacing", &["--spacing", "0"], &["spacing must be positive", "got 0"]),
         with("negative noise", &["--noise=-0.5"], &["noise must be zero or positive", "-0.5"]),
         with("plane angle of 90°", &["--angle", "90"], &["plane angle must be in (0°, 90°)", "90"]),
-        with("zero count", &["--count", "0"], &["--count must be at least 1"]),
+        with("zero count", &["--count", "0"], &["--count must be from 1 to 100000", "got 0"]),
         with("both --uv and --near", &["--uv", "1,1", "--near", "0,0,0"], &["give --uv or --near, not both"]),
         with("unparsable --uv", &["--uv", "1,abc"], &["--uv", "abc"]),
         with("--uv with one number", &["--uv", "1"], &["--uv", "expected two finite numbers"]),

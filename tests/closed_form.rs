@@ -53,7 +53,7 @@ fn curvature_from_three_exact_curves_matches_the_fundamental_forms_on_every_fami
             let curves = closed_form_sections(s, &p, &(t1 + 0.3 * exact.dir2), &params).unwrap();
             let mut r = ChaCha8Rng::seed_from_u64(1);
             let (touch, _) = finish_touch(name, &curves, &p, &exact.normal, &params, 1, &mut r);
-            let est = estimate_contact(&touch, &EstimateParams { half_window: 0, degree: 4 }).unwrap();
+            let est = estimate_contact(&touch, &EstimateParams { half_window: 0, degree: 4, noise_ref_mm: 0.0 }).unwrap();
             // Compare with the estimate's sign convention: its normal is on the convex side.
             let (k1, k2) = if est.normal.dot(&exact.normal) > 0.0 { (exact.k1, exact.k2) } else { (-exact.k2, -exact.k1) };
             let scale = k1.abs().max(k2.abs()).max(1e-9);

@@ -8,6 +8,7 @@ mod cli_errors;
 mod cli_json;
 mod closed_form;
 mod experiment;
+mod hostile;
 mod mesh;
 mod mesh_formats;
 mod open_set;
