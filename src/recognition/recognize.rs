@@ -96,10 +96,10 @@ fn default_scan_ratio() -> f64 {
     1.12
 }
 fn default_scan_separation_mm() -> f64 {
-    4.0
+    3.0
 }
 fn default_scan_prefilter() -> usize {
-    600
+    800
 }
 
 impl Default for WidenParams {
