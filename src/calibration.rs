@@ -366,6 +366,44 @@ pub fn report(records: &[Record], fitted: &ConfidenceParams, curve: &[(f64, f64,
     md
 }
 
+/// Records of a benchmark (`tactus bench --records`) scored under `params`: right, unknown and
+/// wrong answers (and how many wrong ones name the truth among the models tied with the winner,
+/// within `INDISTINGUISHABLE_FRACTION` of the floor), and the reliability of the named answers.
+pub fn check_report(records: &[Record], params: &ConfidenceParams) -> String {
+    let (mut right, mut unknown, mut wrong, mut hedged) = (0, 0, 0, 0);
+    let mut named = Vec::new();
+    for r in records {
+        match r.decide(params) {
+            (Some(name), c, ok) => {
+                named.push((c, ok));
+                if ok {
+                    right += 1;
+                } else {
+                    wrong += 1;
+                    let best = r.ratios.first().and_then(|x| x.1).unwrap_or(f64::INFINITY);
+                    let tol = crate::recognition::recognize::INDISTINGUISHABLE_FRACTION;
+                    let tied = r.ratios.iter().skip(1).any(|(n, z)| n == &r.truth && z.is_some_and(|z| z <= best + tol));
+                    hedged += usize::from(tied && name != r.truth);
+                }
+            }
+            (None, _, ok) => {
+                unknown += 1;
+                if ok {
+                    right += 1;
+                }
+            }
+        }
+    }
+    let n = records.len();
+    let mut md = format!(
+        "{n} recognitions: {right} right ({:.1}%), {unknown} unknown, {wrong} named wrong ({hedged} of them with the truth among their ties, {} confidently wrong)\n\n",
+        100.0 * right as f64 / n.max(1) as f64,
+        wrong - hedged
+    );
+    md += &Reliability::of(&named).markdown();
+    md
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

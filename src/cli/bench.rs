@@ -33,6 +33,10 @@ pub struct BenchArgs {
     /// then be unknown).
     #[arg(long)]
     pub leave_one_out: bool,
+    /// Also write each recognition's fit ratios as calibration records (JSON lines), so that
+    /// `tactus experiment calibrate --check FILE` can score them under other parameters.
+    #[arg(long)]
+    pub records: Option<PathBuf>,
     /// Recognition parameters.
     #[command(flatten)]
     pub params: ParamArgs,
@@ -79,6 +83,7 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
     // Unknown answers; wrong named answers and those of them naming the truth among their ties.
     let (mut unknown, mut wrong, mut wrong_hedged) = (0, 0, 0);
     let mut named_answers: Vec<(f64, bool)> = Vec::new();
+    let mut records = String::new();
     for f in &files {
         let touch = Touch::read(f)?;
         let truth_path = Truth::path_for(f)
@@ -128,6 +133,20 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
                 r.confidence
             ));
         }
+        if args.records.is_some() {
+            let loc_truth = if args.leave_one_out { None } else { loc };
+            let rec = crate::calibration::Record::of(
+                &args.models.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(" "),
+                &truth.model,
+                !args.leave_one_out,
+                crate::touch::noise_sigma(&touch).map_or(f64::NAN, |s| s * 3f64.sqrt()),
+                &r,
+                loc_truth,
+                false,
+            );
+            records += &serde_json::to_string(&rec)?;
+            records.push('\n');
+        }
         if args.verbose {
             // Search failure or a real confusion? The true pose, refined, on the true model.
             let truth_fit = db.iter().find(|m| m.name == truth.model).zip(r.estimates.first()).map(|(m, est)| {
@@ -167,6 +186,9 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
         }
     }
     logger.finish()?;
+    if let Some(path) = &args.records {
+        crate::io::write_atomic(path, records.as_bytes()).map_err(|e| anyhow::anyhow!("{}: cannot write: {e}", path.display()))?;
+    }
     let total_secs = t_all.elapsed().as_secs_f64();
     let n = files.len();
     let (lo, hi) = wilson(ok, n);

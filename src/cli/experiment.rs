@@ -74,9 +74,13 @@ pub enum Study {
         /// Keep the raw records (JSON lines) here.
         #[arg(long)]
         data: Option<PathBuf>,
-        /// Refit from records written by an earlier `--data` instead of simulating.
+        /// Refit from records written by earlier `--data` runs instead of simulating.
+        #[arg(long, num_args = 1..)]
+        from: Vec<PathBuf>,
+        /// Only score these records (from `tactus bench --records`) under the fitted
+        /// parameters; nothing is written.
         #[arg(long)]
-        from: Option<PathBuf>,
+        check: Option<PathBuf>,
         /// Markdown file to update.
         #[arg(long, default_value = "EXPERIMENTS.md")]
         out: PathBuf,
@@ -154,8 +158,8 @@ pub fn run(args: ExperimentArgs) -> anyhow::Result<()> {
             println!("\nwritten to {}", out.display());
             Ok(())
         }
-        Study::Calibrate { models, touches, noise, data, from, out, seed, params } => {
-            calibrate(models, touches, noise, data, from, out, seed, params)
+        Study::Calibrate { models, touches, noise, data, from, check, out, seed, params } => {
+            calibrate(models, touches, noise, data, from, check, out, seed, params)
         }
     }
 }
@@ -167,7 +171,8 @@ fn calibrate(
     touches: usize,
     noise: Vec<f64>,
     data: Option<PathBuf>,
-    from: Option<PathBuf>,
+    from: Vec<PathBuf>,
+    check: Option<PathBuf>,
     out: PathBuf,
     seed: u64,
     params: ParamArgs,
@@ -177,13 +182,20 @@ fn calibrate(
     for &n in &noise {
         anyhow::ensure!(n >= 0.0 && n.is_finite(), "--noise must be zero or positive, got {n}");
     }
-    let records: Vec<Record> = if let Some(path) = &from {
+    let read = |path: &PathBuf| -> anyhow::Result<Vec<Record>> {
         let text = std::fs::read_to_string(path).map_err(|e| anyhow::anyhow!("{}: cannot read: {e}", path.display()))?;
         text.lines()
             .enumerate()
             .filter(|(_, l)| !l.trim().is_empty())
             .map(|(i, l)| serde_json::from_str(l).map_err(|e| anyhow::anyhow!("{}: line {}: {e}", path.display(), i + 1)))
-            .collect::<anyhow::Result<_>>()?
+            .collect()
+    };
+    let records: Vec<Record> = if !from.is_empty() {
+        let mut all = Vec::new();
+        for p in &from {
+            all.extend(read(p)?);
+        }
+        all
     } else {
         anyhow::ensure!(touches >= 2, "--touches must be at least 2 (one to fit, one to check), got {touches}");
         let paths = if models.is_empty() { vec![super::assets_dir().join("meshes")] } else { models.clone() };
@@ -223,6 +235,12 @@ fn calibrate(
     let mut fitted = fit(&fitset, &rparams.confidence);
     let (threshold, curve) = choose_unknown_ratio(&fitset, &fitted);
     fitted.unknown_ratio = threshold;
+    if let Some(path) = &check {
+        let scored = read(path)?;
+        print!("{}", crate::calibration::check_report(&scored, &fitted));
+        println!("\nfitted: {fitted:?}");
+        return Ok(());
+    }
     let md = report(&records, &fitted, &curve);
     let dbs = if models.is_empty() {
         "assets/meshes".to_string()
