@@ -77,7 +77,7 @@ impl ConfidenceParams {
     /// The likelihood ratio `Λ(z)` of "this is the touched model" against "this is another
     /// model", for a fit ratio `z > 0` (see the module docs).
     pub fn likelihood_ratio(&self, z: f64) -> f64 {
-        if !(z > 0.0) || !z.is_finite() {
+        if z.is_nan() || z <= 0.0 || !z.is_finite() {
             return self.search_miss.clamp(0.0, 1.0);
         }
         // One-sided: a fit better than typical counts as typical.
@@ -98,7 +98,7 @@ impl ConfidenceParams {
         let prior_m = (1.0 - prior_u) / n;
         let weights: Vec<f64> = ratios.iter().map(|z| z.map_or(0.0, |z| prior_m * self.likelihood_ratio(z))).collect();
         let total = prior_u + weights.iter().sum::<f64>();
-        if !(total > 0.0) || !total.is_finite() {
+        if total.is_nan() || total <= 0.0 || !total.is_finite() {
             // Only possible with prior_unknown = 0 and no registration: nothing to believe in.
             return (vec![0.0; ratios.len()], 1.0);
         }

@@ -264,7 +264,7 @@ impl Model {
     pub fn patch_frame_at(&self, site: Site, radius_mm: f64) -> Option<SiteFrame> {
         let frame = self.frame_at(site)?;
         let ModelGeometry::Mesh(mesh) = &self.geometry else { return Some(frame) };
-        if !(radius_mm > 0.0) {
+        if radius_mm.is_nan() || radius_mm <= 0.0 {
             return Some(frame);
         }
         let floor = 0.5 * mesh.mean_edge_length().max(1e-9);

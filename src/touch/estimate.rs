@@ -150,7 +150,8 @@ impl ContactEstimate {
         let eig = cov.symmetric_eigen();
         let mut order = [0usize, 1, 2];
         order.sort_by(|&a, &b| eig.eigenvalues[a].total_cmp(&eig.eigenvalues[b]));
-        if !(eig.eigenvalues[order[1]] > 1e-12 * eig.eigenvalues[order[2]].abs().max(1e-300)) {
+        let (mid, top) = (eig.eigenvalues[order[1]], eig.eigenvalues[order[2]].abs().max(1e-300));
+        if mid.is_nan() || mid <= 1e-12 * top {
             return None;
         }
         let local: Vector3<f64> = eig.eigenvectors.column(order[0]).into_owned();
