@@ -54,15 +54,18 @@ pub struct ConfidenceParams {
 }
 
 impl Default for ConfidenceParams {
+    /// Fitted by `tactus experiment calibrate --models ../shared/meshes --touches 4 --noise
+    /// 0.1,0.2,0.3 --seed 2012` (EXPERIMENTS.md, "Confidence"): our own simulated touches,
+    /// never the benchmark's.
     fn default() -> Self {
         ConfidenceParams {
-            unknown_ratio: 1.6,
+            unknown_ratio: 1.3,
             prior_unknown: 0.1,
-            right_log_mean: 0.0,
-            right_log_sd: 0.15,
-            search_miss: 0.03,
-            wrong_log_mean: 1.0,
-            wrong_log_sd: 0.6,
+            right_log_mean: -0.241,
+            right_log_sd: 0.333,
+            search_miss: 1e-4,
+            wrong_log_mean: 1.401,
+            wrong_log_sd: 0.414,
             relative_precision: 2e-5,
         }
     }
