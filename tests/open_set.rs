@@ -132,3 +132,60 @@ fn recognize_json_says_unknown_with_a_null_name_and_a_reason() {
     assert!(v["recognized"].is_string() && v["unknown"].is_null(), "{v}");
     assert!(v["confidence"].as_f64().unwrap() < 0.5, "a forced name on a bad fit is not confident: {v}");
 }
+
+#[test]
+fn the_last_resort_scan_finds_the_touch_when_every_curvature_lookup_misses() {
+    let db = meshes(&["teddy_bear", "hammer"]);
+    let mut rng = ChaCha8Rng::seed_from_u64(97);
+    let (touch, truth) = simulate_on_model(&db[1], ContactSpec::Random, &SimulateParams::default(), 97, &mut rng).unwrap();
+    // A lookup box no table entry falls in, and no widened pass: only the scan can find it.
+    let mut starved = RecognizeParams::default();
+    starved.lookup.tolerance = 1e-12;
+    starved.lookup.sigma_scale = 0.0;
+    starved.widen.ratio = 0.0;
+    let mut no_scan = starved;
+    no_scan.widen.scan_ratio = 0.0;
+    let missed = recognize(&db, &touch, &no_scan).unwrap();
+    assert!(missed.models.iter().all(|m| m.status == tactus::recognition::ModelStatus::NoCandidates));
+    assert!(missed.recognized.is_none() && missed.unknown.as_deref().is_some_and(|u| u.contains("every lookup came back empty")));
+    let r = recognize(&db, &touch, &starved).unwrap();
+    assert!(r.scanned && !missed.scanned);
+    assert_eq!(r.recognized.as_deref(), Some("hammer"), "{:?}", r.verdict());
+    assert!(r.fit_ratio().unwrap() < 1.3, "{:?}", r.fit_ratio());
+    // The scan's placements on the touch's patch normal are sides 2 and 3 of the estimates.
+    assert_eq!(r.estimates.len(), 4);
+    assert!(r.models.iter().flat_map(|m| &m.candidates).all(|c| (c.side as usize) < r.estimates.len()));
+    let contact = r.model("hammer").unwrap().best().unwrap().contact_model;
+    let loc = (contact - truth.contact()).norm();
+    assert!(loc < 2.0 || r.location_determined() == Some(false), "contact {loc:.2} mm from the truth");
+}
+
+#[test]
+fn a_patch_normal_averages_a_crease_and_a_new_normal_keeps_the_data_points() {
+    use nalgebra::{Point3, Vector3};
+    use tactus::touch::{EstimateParams, Touch, estimate_contact};
+    // Three straight curves across a symmetric roof crease (two planes at ±20° about x).
+    let roof = |x: f64, y: f64| Point3::new(x, y, 0.36 * y.abs());
+    let curve = |dir: f64| -> Vec<Point3<f64>> {
+        (-10..=10)
+            .map(|i| {
+                let s = i as f64 * 1.2;
+                roof(s * dir.cos(), s * dir.sin())
+            })
+            .collect()
+    };
+    let touch = Touch { curves: [curve(0.3), curve(0.3 + 1.047), curve(0.3 + 2.094)], contact: Some(Point3::origin()) };
+    let e = estimate_contact(&touch, &EstimateParams::default()).unwrap();
+    let n = e.patch_normal().unwrap();
+    assert!(n.z.abs() > 0.99, "the plane through a symmetric roof is level: {n:?}");
+    let want = Vector3::new(0.2, -0.1, 1.0).normalize();
+    let tilted = e.with_normal(want).unwrap();
+    let (a, b) = (e.data_from_local(), tilted.data_from_local());
+    for (q0, q1) in e.local_points.iter().zip(&tilted.local_points) {
+        let p0 = a * Vector3::new(q0[0], q0[1], q0[2]);
+        let p1 = b * Vector3::new(q1[0], q1[1], q1[2]);
+        assert!((p0 - p1).norm() < 1e-9, "the data points do not move");
+    }
+    assert!((tilted.normal - want).norm() < 1e-12);
+    assert!(tilted.dir1.dot(&tilted.normal).abs() < 1e-12 && (tilted.dir2 - tilted.normal.cross(&tilted.dir1)).norm() < 1e-12);
+}
