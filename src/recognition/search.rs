@@ -128,18 +128,7 @@ impl<'a> LocalSearch<'a> {
         params: &SearchParams,
     ) -> Option<LocalSearch<'a>> {
         let frame = model.frame_at(candidate.site)?;
-        let uv_hint = match candidate.site {
-            Site::Uv { u, v } => (u, v),
-            Site::Vertex(_) => (0.0, 0.0),
-        };
-        let mut sp = Superposer {
-            model,
-            estimate,
-            closed_form_distance: params.closed_form_distance,
-            mesh_distance: params.mesh_distance,
-            evaluations: 0,
-            uv_hint,
-        };
+        let mut sp = superposer_at(model, estimate, candidate.site, params);
         let base = Placement::at(&frame, 0.0);
         let dir1 = model.table.entries.get(candidate.entry).map(|e| e.dir1);
         let fit = match dir1 {
@@ -190,17 +179,7 @@ impl<'a> LocalSearch<'a> {
         params: &SearchParams,
     ) -> Option<LocalSearch<'a>> {
         let frame = model.frame_at(candidate.site)?;
-        let mut sp = Superposer {
-            model,
-            estimate,
-            closed_form_distance: params.closed_form_distance,
-            mesh_distance: params.mesh_distance,
-            evaluations: 0,
-            uv_hint: match candidate.site {
-                Site::Uv { u, v } => (u, v),
-                Site::Vertex(_) => (0.0, 0.0),
-            },
-        };
+        let mut sp = superposer_at(model, estimate, candidate.site, params);
         let error = pose_error(&mut sp, &model_from_data);
         let placement = Placement::at(&frame, 0.0);
         let mut search = LocalSearch {
@@ -408,6 +387,22 @@ impl<'a> LocalSearch<'a> {
             registration: Registration { error, contact_model, model_from_data: pose, site: self.site },
             interrupted,
         }
+    }
+}
+
+/// The superposition error of `estimate` on `model` with the search's distances, its
+/// closed-form parameter hint at `site`.
+fn superposer_at<'a>(model: &'a Model, estimate: &'a ContactEstimate, site: Site, params: &SearchParams) -> Superposer<'a> {
+    Superposer {
+        model,
+        estimate,
+        closed_form_distance: params.closed_form_distance,
+        mesh_distance: params.mesh_distance,
+        evaluations: 0,
+        uv_hint: match site {
+            Site::Uv { u, v } => (u, v),
+            Site::Vertex(_) => (0.0, 0.0),
+        },
     }
 }
 
