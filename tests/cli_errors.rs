@@ -294,6 +294,21 @@ fn experiment_and_bench_exit_2_naming_the_file_or_flag_on_each_bad_input() {
             &["broken.toml", "not valid TOML"],
         ),
         case("experiment: unknown study", &["experiment", "closed-forms"], &["closed-forms"]),
+        case(
+            "experiment noise: even points per curve",
+            &["experiment", "noise", "--models", &sph, "--out", &md, "--points", "21,8"],
+            &["points per curve = 8", "must be odd"],
+        ),
+        case(
+            "experiment noise: negative noise",
+            &["experiment", "noise", "--models", &sph, "--out", &md, "--noise", "0.1,-1"],
+            &["noise half-width, mm = -1", "noise must be zero or positive"],
+        ),
+        case(
+            "experiment noise: no touches",
+            &["experiment", "noise", "--models", &sph, "--out", &md, "--touches", "0"],
+            &["--touches must be from 1"],
+        ),
         with("bench: missing touch folder", &f.dir.join("missing-folder"), &[], &["missing-folder", "cannot list the folder"]),
         with("bench: no touch files", &f.dir.join("empty-folder"), &[], &["empty-folder", "no touch files"]),
         with("bench: a touch without truth", &no_truth, &[], &["a.json", "no truth file"]),

@@ -21,3 +21,65 @@ fn the_closed_form_study_recognizes_40_of_40_and_localizes_below_the_spacing() {
     assert!(study.mean_localization < 0.5 * spacing, "mean localization {} vs spacing {spacing}", study.mean_localization);
     assert!(study.real_diagonal, "{}", study.markdown);
 }
+
+#[test]
+fn the_noise_study_counts_every_touch_once_shares_the_base_condition_and_plots_it() {
+    use tactus::experiment::noise::{Axis, Plan, markdown, plot, run};
+    let db = vec![crate::support::closed_form("sphere_r33"), crate::support::closed_form("cylinder_d50")];
+    let plan = Plan {
+        base: tactus::experiment::mesh_sampling(),
+        axes: vec![(Axis::Noise, vec![0.0, 0.1]), (Axis::Points, vec![11.0, 21.0])],
+        per_model: 2,
+        open_set: vec![Axis::Noise],
+        seed: 7,
+    };
+    let mut heard = 0;
+    let cells = run("two closed forms", &db, &tactus::recognition::RecognizeParams::default(), &plan, &mut |_| heard += 1).unwrap();
+    assert_eq!(cells.len(), 4);
+    for c in &cells {
+        assert_eq!(c.touches + c.skipped, 4, "{c:?}");
+        assert_eq!(c.right + c.unknown + c.wrong, c.touches, "{c:?}");
+        assert!(c.wrong_untied <= c.wrong);
+        assert_eq!(c.localization_mm.len(), c.right, "every right answer is localized");
+    }
+    let (noise0, noise01, points11, points21) = (&cells[0], &cells[1], &cells[2], &cells[3]);
+    // Sphere against cylinder without noise: every touch named right, and with its model left
+    // out every touch is answered unknown.
+    assert_eq!((noise0.right, noise0.touches), (4, 4), "{noise0:?}");
+    assert_eq!((noise0.open_unknown, noise0.open_touches), (4, 4), "{noise0:?}");
+    // The points axis has no open-set run; its 21-point value is the base condition, shared.
+    assert_eq!(points11.open_touches, 0);
+    assert_eq!((points21.axis, points21.value), (Some(Axis::Points), 21.0));
+    assert_eq!((points21.right, points21.touches, points21.open_touches), (noise01.right, noise01.touches, noise01.open_touches));
+    assert_eq!(points21.localization_mm, noise01.localization_mm);
+    // In-database and open-set recognitions: 3 distinct conditions × 4, plus 2 × 4 left out.
+    assert_eq!(heard, 3 * 4 + 2 * 4);
+    let md = markdown(&cells);
+    assert!(md.contains("### two closed forms") && md.contains("| noise half-width, mm |") && md.contains("| points per curve |"), "{md}");
+    assert!(md.contains("| 0 | 4 | 4/4 (100%) | 0 | 0 (0) |"), "{md}");
+    let png = plot(&cells, "two closed forms", "test").unwrap();
+    let img = image::load_from_memory(&png).unwrap();
+    assert_eq!((img.width(), img.height()), tactus::experiment::plot::SIZE);
+    // Not a blank canvas: lines of four colours were drawn.
+    let rgb = img.to_rgb8();
+    let coloured = rgb.pixels().filter(|p| !(p[0] == p[1] && p[1] == p[2])).count();
+    assert!(coloured > 2000, "{coloured} coloured pixels");
+}
+
+#[test]
+fn the_noise_study_refuses_a_condition_the_simulator_cannot_make_naming_the_axis() {
+    use tactus::experiment::noise::{Axis, Plan};
+    let plan = Plan {
+        base: tactus::experiment::mesh_sampling(),
+        axes: vec![(Axis::Points, vec![21.0, 8.0])],
+        per_model: 1,
+        open_set: vec![],
+        seed: 1,
+    };
+    let e = plan.validate().unwrap_err().to_string();
+    assert!(e.contains("points per curve = 8") && e.contains("must be odd"), "{e}");
+    let angle = Plan { axes: vec![(Axis::Angle, vec![95.0])], ..plan.clone() };
+    assert!(angle.validate().unwrap_err().to_string().contains("plane angle"));
+    let none = Plan { per_model: 0, ..plan };
+    assert!(none.validate().unwrap_err().to_string().contains("--touches"));
+}

@@ -91,6 +91,48 @@ pub enum Study {
         #[command(flatten)]
         params: ParamArgs,
     },
+    /// How top-1, localization and unknown answers degrade with noise, points per curve,
+    /// spacing and plane angle (one axis at a time, the others at the mesh sampling).
+    Noise {
+        /// Databases: each path (a folder, or a model file) is a database of its own
+        /// (default: the bundled meshes).
+        #[arg(long, num_args = 1..)]
+        models: Vec<PathBuf>,
+        /// Touches per model and condition.
+        #[arg(long, default_value_t = 1)]
+        touches: usize,
+        /// Noise half-widths, mm.
+        #[arg(long, value_delimiter = ',', default_values_t = vec![0.0, 0.05, 0.1, 0.2, 0.3, 0.4, 0.5])]
+        noise: Vec<f64>,
+        /// Points per curve (odd).
+        #[arg(long, value_delimiter = ',', default_values_t = vec![7.0, 11.0, 21.0, 31.0, 41.0])]
+        points: Vec<f64>,
+        /// Arc-length spacings, mm.
+        #[arg(long, value_delimiter = ',', default_values_t = vec![0.6, 0.9, 1.2, 1.8, 2.4])]
+        spacing: Vec<f64>,
+        /// Plane angles, degrees.
+        #[arg(long, value_delimiter = ',', default_values_t = vec![20.0, 30.0, 45.0, 60.0])]
+        angle: Vec<f64>,
+        /// Also recognize each touch with its model left out, on every axis (default: on the
+        /// noise axis only).
+        #[arg(long)]
+        open_set_all: bool,
+        /// Markdown file to update.
+        #[arg(long, default_value = "EXPERIMENTS.md")]
+        out: PathBuf,
+        /// Folder for the figures (`noise_<database>.png`).
+        #[arg(long, default_value = "screenshots")]
+        plots: PathBuf,
+        /// Keep the per-condition results (JSON) here.
+        #[arg(long)]
+        data: Option<PathBuf>,
+        /// Seed.
+        #[arg(long, default_value_t = 2012)]
+        seed: u64,
+        /// Recognition parameters.
+        #[command(flatten)]
+        params: ParamArgs,
+    },
 }
 
 /// The recognition parameters of the closed-form study: the library defaults, with the curve
@@ -161,7 +203,111 @@ pub fn run(args: ExperimentArgs) -> anyhow::Result<()> {
         Study::Calibrate { models, touches, noise, data, from, check, out, seed, params } => {
             calibrate(models, touches, noise, data, from, check, out, seed, params)
         }
+        Study::Noise { models, touches, noise, points, spacing, angle, open_set_all, out, plots, data, seed, params } => {
+            use crate::experiment::noise::{Axis, Plan};
+            let rparams = params.apply(RecognizeParams::default())?;
+            let plan = Plan {
+                base: crate::experiment::mesh_sampling(),
+                axes: vec![(Axis::Noise, noise), (Axis::Points, points), (Axis::Spacing, spacing), (Axis::Angle, angle)],
+                per_model: touches,
+                open_set: if open_set_all { Axis::ALL.to_vec() } else { vec![Axis::Noise] },
+                seed,
+            };
+            plan.validate()?;
+            let paths = if models.is_empty() { vec![super::assets_dir().join("meshes")] } else { models.clone() };
+            let mut cells = Vec::new();
+            let mut figures = Vec::new();
+            for db_path in &paths {
+                let db = load_models(std::slice::from_ref(db_path), &TableParams::default(), &|_| {})?;
+                anyhow::ensure!(db.len() >= 2, "{}: a database for this study needs at least two models", db_path.display());
+                let label = database_label(db_path, models.is_empty());
+                let mut n = 0usize;
+                let mine = crate::experiment::noise::run(&label, &db, &rparams, &plan, &mut |line| {
+                    n += 1;
+                    eprintln!("[{n}] {line}");
+                })?;
+                let png = crate::experiment::noise::plot(
+                    &mine,
+                    &label,
+                    &format!("Degradation on {label} ({} models, {touches} touch(es) per model and condition)", db.len()),
+                )?;
+                let file = plots.join(format!("noise_{}.png", file_stem_of(&label)));
+                crate::io::write_atomic(&file, &png).map_err(|e| anyhow::anyhow!("{}: cannot write: {e}", file.display()))?;
+                figures.push(file);
+                cells.extend(mine);
+            }
+            if let Some(path) = &data {
+                let text = serde_json::to_string_pretty(&cells)?;
+                crate::io::write_atomic(path, text.as_bytes()).map_err(|e| anyhow::anyhow!("{}: cannot write: {e}", path.display()))?;
+            }
+            let list = |v: &[f64]| v.iter().map(|x| x.to_string()).collect::<Vec<_>>().join(",");
+            let (_, nv) = &plan.axes[0];
+            let (_, pv) = &plan.axes[1];
+            let (_, sv) = &plan.axes[2];
+            let (_, av) = &plan.axes[3];
+            let dbs = if models.is_empty() {
+                String::new()
+            } else {
+                format!(" --models {}", models.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(" "))
+            };
+            let mut body = format!(
+                "Command: `tactus experiment noise{dbs} --touches {touches} --noise {} --points {} --spacing {} --angle {}{} --seed {seed}`\n\n",
+                list(nv),
+                list(pv),
+                list(sv),
+                list(av),
+                if open_set_all { " --open-set-all" } else { "" }
+            );
+            body += &noise_study_preamble(&plan);
+            body += &crate::experiment::noise::markdown(&cells);
+            body += "Figures: ";
+            body += &figures.iter().map(|f| format!("`{}`", f.display())).collect::<Vec<_>>().join(", ");
+            body += "\n";
+            crate::experiment::replace_section(&out, "noise", "Degradation: noise, points, spacing, plane angle", &body)
+                .map_err(|e| anyhow::anyhow!("{}: {e}", out.display()))?;
+            print!("{body}");
+            println!("\nwritten to {}", out.display());
+            Ok(())
+        }
     }
+}
+
+/// A database's label in reports: `bundled` for the default, else the path as given.
+fn database_label(path: &std::path::Path, bundled: bool) -> String {
+    if bundled { "bundled meshes".to_string() } else { path.display().to_string() }
+}
+
+/// A label made safe as a file name: letters and digits, the rest `_`, trimmed.
+fn file_stem_of(label: &str) -> String {
+    let s: String = label.chars().map(|c| if c.is_ascii_alphanumeric() { c.to_ascii_lowercase() } else { '_' }).collect();
+    let s = s.trim_matches('_').to_string();
+    let mut out = String::new();
+    for c in s.chars() {
+        if !(c == '_' && out.ends_with('_')) {
+            out.push(c);
+        }
+    }
+    if out.is_empty() { "database".into() } else { out }
+}
+
+/// What the noise study's tables mean.
+fn noise_study_preamble(plan: &crate::experiment::noise::Plan) -> String {
+    let b = &plan.base;
+    format!(
+        "One axis varies at a time; the others stay at {} points per curve, {} mm spacing, {}° between planes and \
+         ±{} mm uniform noise, with a random rigid motion. Touch k of each model has the same contact and pose in every \
+         condition (paired seeds), so a row differs from its neighbours only by the sampling. *top-1*: the touched \
+         model named; *unknown*: answered unknown although the model was in the database; *wrong (untied)*: another model named, \
+         and of those the ones that do not name the touched model among their ties (confidently wrong); *localized*: named right \
+         with the contact within {} mm of the truth (up to the model's symmetries); *left out: unknown*: the same \
+         touch recognized without its model, answered unknown (as it should be). A touch whose sections leave the \
+         surface is not simulated and is counted apart.\n\n",
+        b.n_points,
+        b.spacing_mm,
+        b.plane_angle_deg,
+        b.noise_mm,
+        crate::experiment::noise::LOCALIZED_MM
+    )
 }
 
 /// `tactus experiment calibrate`.

@@ -79,6 +79,10 @@ pub struct WidenParams {
     /// touch's span) instead of the normals at the contact and at the site.
     #[serde(default = "default_true")]
     pub scan_patch_normals: bool,
+    /// The scan's best screened entries per model that are refined again on every data point
+    /// before the `scan_keep` are chosen ([`ScreenParams::rescore`]).
+    #[serde(default = "default_scan_rescore")]
+    pub scan_rescore: usize,
 }
 
 fn default_true() -> bool {
@@ -87,6 +91,9 @@ fn default_true() -> bool {
 
 fn default_scan_sweep_deg() -> f64 {
     15.0
+}
+fn default_scan_rescore() -> usize {
+    64
 }
 fn default_scan_keep() -> usize {
     8
@@ -115,6 +122,7 @@ impl Default for WidenParams {
             scan_sweep_deg: default_scan_sweep_deg(),
             scan_keep: default_scan_keep(),
             scan_patch_normals: true,
+            scan_rescore: default_scan_rescore(),
         }
     }
 }
@@ -180,6 +188,12 @@ pub struct ScreenParams {
     /// search at the site (the scan sets it: its placements are swept, not seeded).
     #[serde(default)]
     pub start_from_screened: bool,
+    /// The best `rescore` candidates after the subset refinement are refined again on every
+    /// data point and chosen by that full score (`0` = choose by the subset score). A subset of
+    /// a noisy touch can be fitted by a wrong placement: at ±0.3 mm a 16-point score ranks
+    /// placements 15 mm off above the true one (EXPERIMENTS.md, the scan).
+    #[serde(default)]
+    pub rescore: usize,
 }
 
 impl Default for ScreenParams {
@@ -198,6 +212,7 @@ impl Default for ScreenParams {
             always_sweep: false,
             patch_radius_mm: 0.0,
             start_from_screened: false,
+            rescore: 0,
         }
     }
 }
@@ -555,6 +570,7 @@ pub fn recognize_with<M: Borrow<Model> + Sync>(
         scan_params.screen.sweep_step_deg = w.scan_sweep_deg;
         scan_params.screen.keep = w.scan_keep.max(1);
         scan_params.screen.start_from_screened = true;
+        scan_params.screen.rescore = w.scan_rescore;
         scan_params.search.theta_seed = false;
         let third = search_pass(models, &estimates, &scan_params, &scan, progress);
         keep_better(&mut results, third);
@@ -835,6 +851,28 @@ fn screen(model: &Model, estimates: &[ContactEstimate], candidates: &[Candidate]
     }
     let mut order: Vec<usize> = (0..candidates.len()).collect();
     order.sort_by(|&a, &b| scores[a].total_cmp(&scores[b]).then(a.cmp(&b)));
+    // Stage 3: the best `rescore` refined again on every data point; they are chosen first, by
+    // that score (subset and full scores are not compared with each other).
+    if sc.rescore > 0 {
+        let n = sc.rescore.min(order.len());
+        let mut full: Vec<(f64, usize)> = Vec::with_capacity(n);
+        for &i in &order[..n] {
+            let Some(pose) = poses[i] else { continue };
+            if !scores[i].is_finite() {
+                continue;
+            }
+            let mut sp = superposer(&estimates[candidates[i].side as usize]);
+            let (refined, e_full) = refine_pose_subset(&mut sp, pose, sc.refine_iterations.max(1), 1);
+            evaluations += sp.evaluations;
+            scores[i] = e_full;
+            poses[i] = Some(refined);
+            full.push((e_full, i));
+        }
+        full.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        let rescored: Vec<usize> = full.iter().map(|x| x.1).collect();
+        let rest = order.iter().copied().filter(|i| !rescored.contains(i));
+        order = rescored.iter().copied().chain(rest).collect();
+    }
     let mut chosen: Vec<usize> = Vec::new();
     for i in order {
         if chosen.len() >= sc.keep {
@@ -872,4 +910,97 @@ pub fn pose_rows(pose: &Isometry3<f64>) -> ([[f64; 3]; 3], [f64; 3]) {
     let rows = [[m[(0, 0)], m[(0, 1)], m[(0, 2)]], [m[(1, 0)], m[(1, 1)], m[(1, 2)]], [m[(2, 0)], m[(2, 1)], m[(2, 2)]]];
     let t = pose.translation.vector;
     (rows, [t.x, t.y, t.z])
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::mesh::test_shapes::torus;
+    use crate::recognition::model::{TableParams, mesh_table};
+    use crate::recognition::search::pose_error_subset;
+    use crate::touch::simulate::{ContactSpec, SimulateParams, simulate_on_model};
+    use nalgebra::Point3;
+    use rand::SeedableRng;
+
+    /// Screens a noisy torus touch the way the scan does (every table entry, swept rotations)
+    /// with `rescore` candidates refined again on every point; returns the screening, the
+    /// candidates, the estimate and the model.
+    fn scan_screening(rescore: usize) -> (Screening, Vec<Candidate>, ContactEstimate, Model) {
+        let mesh = torus(40.0, 15.0, 180, 70);
+        let table = mesh_table(&mesh, &TableParams::default());
+        let model = Model {
+            name: "torus".into(),
+            path: "torus.obj".into(),
+            geometry: ModelGeometry::Mesh(Box::new(mesh)),
+            table,
+            table_secs: 0.0,
+            table_from_cache: false,
+            warnings: Vec::new(),
+        };
+        let sim = SimulateParams { noise_mm: 0.3, ..SimulateParams::default() };
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(21);
+        let (touch, _) = simulate_on_model(&model, ContactSpec::Near(Point3::new(0.0, 55.0, 0.0)), &sim, 21, &mut rng).unwrap();
+        let est = estimate_contact(&touch, &EstimateParams::default()).unwrap();
+        let scan = LookupParams { tolerance: f64::INFINITY, sigma_scale: 0.0, max_candidates: 0, min_separation_mm: 6.0 };
+        let candidates = model.table.lookup(est.k1, est.k2, est.curvature_sigma, &scan, 0);
+        let mut params = RecognizeParams::default();
+        params.screen.always_sweep = true;
+        params.screen.sweep_step_deg = 30.0;
+        params.screen.prefilter = 60;
+        params.screen.keep = 4;
+        params.screen.min_separation_mm = 0.0;
+        params.screen.rescore = rescore;
+        let s = screen(&model, std::slice::from_ref(&est), &candidates, &params);
+        (s, candidates, est, model)
+    }
+
+    #[test]
+    fn rescoring_chooses_the_scan_candidates_by_their_error_over_every_data_point() {
+        let stride = ScreenParams::default().stride;
+        for (rescore, scored_with) in [(0usize, stride), (16, 1)] {
+            let (s, candidates, est, model) = scan_screening(rescore);
+            assert!(candidates.len() > 40, "{} candidates", candidates.len());
+            assert_eq!(s.chosen.len(), 4);
+            for &i in &s.chosen {
+                let pose = s.poses[i].expect("a chosen candidate has its screened pose");
+                let mut sp = Superposer {
+                    model: &model,
+                    estimate: &est,
+                    closed_form_distance: SearchParams::default().closed_form_distance,
+                    mesh_distance: SearchParams::default().mesh_distance,
+                    evaluations: 0,
+                    uv_hint: (0.0, 0.0),
+                };
+                let at_pose = pose_error_subset(&mut sp, &pose, scored_with);
+                assert!(
+                    (s.scores[i] - at_pose).abs() < 1e-9,
+                    "rescore {rescore}: candidate {i} scored {} but its pose has error {at_pose} over every {scored_with}. point",
+                    s.scores[i]
+                );
+            }
+            if rescore > 0 {
+                // The chosen four are the best four full scores: every other finite full score
+                // is at least as high. The rescored ones are those whose score is the full
+                // error at their pose.
+                let worst_chosen = s.chosen.iter().map(|&i| s.scores[i]).fold(f64::NEG_INFINITY, f64::max);
+                let mut sp = Superposer {
+                    model: &model,
+                    estimate: &est,
+                    closed_form_distance: SearchParams::default().closed_form_distance,
+                    mesh_distance: SearchParams::default().mesh_distance,
+                    evaluations: 0,
+                    uv_hint: (0.0, 0.0),
+                };
+                let mut rescored = 0;
+                for i in 0..candidates.len() {
+                    let Some(pose) = s.poses[i] else { continue };
+                    if !s.chosen.contains(&i) && (s.scores[i] - pose_error_subset(&mut sp, &pose, 1)).abs() < 1e-9 {
+                        rescored += 1;
+                        assert!(s.scores[i] >= worst_chosen, "candidate {i} scored {} below a chosen one ({worst_chosen})", s.scores[i]);
+                    }
+                }
+                assert!(rescored >= 11, "only {rescored} others were rescored");
+            }
+        }
+    }
 }

@@ -1,6 +1,9 @@
 //! The method's studies, reproduced: the closed-form simulation study (method §V) and the mesh
 //! study (method §VI). Each returns Markdown for EXPERIMENTS.md; everything is seeded.
 
+pub mod noise;
+pub mod plot;
+
 use std::fmt::Write as _;
 use std::path::Path;
 
