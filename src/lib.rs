@@ -41,11 +41,16 @@
 pub mod app;
 pub mod calibration;
 pub mod cli;
+pub mod colour;
 pub mod experiment;
 pub mod fuzz;
 pub mod geometry;
 pub mod io;
 pub mod recognition;
+#[cfg(feature = "rerun")]
+pub mod rerun_log;
+#[cfg(not(feature = "rerun"))]
+#[path = "rerun_log_off.rs"]
 pub mod rerun_log;
 pub mod touch;
 pub mod trace;

@@ -36,8 +36,9 @@
 //! `base(k)` the per-touch entities are cleared, so nothing of an earlier touch lingers.
 //!
 //! Colours: Rerun has no colormaps for meshes, so the mean curvature `(k1 + k2) / 2` is baked into
-//! the vertex colours with a cool-warm diverging map: blue concave, light grey flat, red convex,
-//! saturating at the 95th percentile of `|H|` over the table. `{rank}` is the candidate's rank
+//! the vertex colours with the workbench's diverging map (`crate::colour`): blue concave, white
+//! flat, red convex, saturating at the 95th percentile of `|H|` over the table, as in the
+//! workbench's "mean" colouring. `{rank}` is the candidate's rank
 //! in the lookup (0 = closest curvature), as in [`SearchTrace::candidate_rank`].
 //!
 //! Layout: `log_models` sends a blueprint with the touch view (origin `touch`), the ranking, one
@@ -220,8 +221,8 @@ impl Logger {
         let rec = &self.rec;
         let name = model.name.as_str();
         let entries = &model.table.entries;
-        let scale = curvature_scale(entries.iter().map(|e| 0.5 * (e.k1 + e.k2)));
-        let entry_colors: Vec<[u8; 3]> = entries.iter().map(|e| diverging_color(0.5 * (e.k1 + e.k2) / scale)).collect();
+        let scale = crate::colour::robust_range(entries.iter().map(|e| 0.5 * (e.k1 + e.k2)));
+        let entry_colors: Vec<[u8; 3]> = entries.iter().map(|e| crate::colour::signed_colour(0.5 * (e.k1 + e.k2), scale)).collect();
         let (vertices, triangles, normals) = surface_mesh(model);
         let vertex_colors: Vec<[u8; 3]> = match model.table.nearest_entries(&vertices) {
             Some(nearest) => nearest.iter().map(|&i| entry_colors[i]).collect(),
@@ -581,56 +582,9 @@ fn v3(v: &Vector3<f64>) -> [f32; 3] {
     [v.x as f32, v.y as f32, v.z as f32]
 }
 
-/// The saturation of the curvature colours: the 95th percentile of `|H|`, or 1 when all vanish.
-pub fn curvature_scale(values: impl Iterator<Item = f64>) -> f64 {
-    let mut a: Vec<f64> = values.filter(|x| x.is_finite()).map(f64::abs).collect();
-    if a.is_empty() {
-        return 1.0;
-    }
-    a.sort_by(f64::total_cmp);
-    let s = a[((a.len() - 1) as f64 * 0.95).round() as usize];
-    if s > 1e-12 { s } else { 1.0 }
-}
-
-/// A cool-warm diverging colormap (after Moreland 2009): `t = −1` blue, `0` light grey, `+1` red;
-/// `t` is clamped to `[−1, 1]`, NaN maps to the middle.
-pub fn diverging_color(t: f64) -> [u8; 3] {
-    const STOPS: [[f64; 3]; 5] =
-        [[59.0, 76.0, 192.0], [124.0, 159.0, 249.0], [221.0, 221.0, 221.0], [244.0, 154.0, 123.0], [180.0, 4.0, 38.0]];
-    let t = if t.is_nan() { 0.0 } else { t.clamp(-1.0, 1.0) };
-    let x = (t + 1.0) * 2.0; // 0..4
-    let i = (x.floor() as usize).min(3);
-    let f = x - i as f64;
-    let (a, b) = (STOPS[i], STOPS[i + 1]);
-    [0, 1, 2].map(|k| (a[k] + (b[k] - a[k]) * f).round().clamp(0.0, 255.0) as u8)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn diverging_map_has_blue_grey_red_ends_and_is_symmetric_in_shape() {
-        assert_eq!(diverging_color(-1.0), [59, 76, 192]);
-        assert_eq!(diverging_color(0.0), [221, 221, 221]);
-        assert_eq!(diverging_color(1.0), [180, 4, 38]);
-        assert_eq!(diverging_color(-7.0), diverging_color(-1.0));
-        assert_eq!(diverging_color(f64::NAN), [221, 221, 221]);
-        // Halfway between stops 2 and 3.
-        assert_eq!(diverging_color(0.25), [233, 188, 172]);
-        let red = diverging_color(0.75);
-        assert!(red[0] > red[2]);
-        let blue = diverging_color(-0.75);
-        assert!(blue[2] > blue[0]);
-    }
-
-    #[test]
-    fn curvature_scale_is_the_95th_percentile_of_magnitudes() {
-        let values: Vec<f64> = (0..=100).map(|i| if i % 2 == 0 { i as f64 } else { -(i as f64) }).collect();
-        assert_eq!(curvature_scale(values.into_iter()), 95.0);
-        assert_eq!(curvature_scale([0.0, 0.0].into_iter()), 1.0);
-        assert_eq!(curvature_scale(std::iter::empty()), 1.0);
-    }
 
     /// A sphere and a simulated, recognized touch on it: something worth logging.
     fn sphere_recognition() -> (Vec<Model>, Touch, Recognition) {

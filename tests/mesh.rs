@@ -104,7 +104,7 @@ fn a_touch_on_a_bundled_mesh_is_recognized_and_registered_at_least_as_well_as_th
         // The registration fits at least as well as the true pose (up to noise): where the
         // geometry pins the place down, that is the true place; where it does not (a surface
         // of revolution), any place that fits as well is an honest answer.
-        let true_pose = tactus::app::viewport::truth_model_from_data(&truth);
+        let true_pose = truth.model_from_data();
         for est in &r.estimates {
             let mut sp = Superposer {
                 model: m,

@@ -5,21 +5,33 @@
 //! `state.rs` holds the state without egui types; `viewport.rs` and `panels_ui.rs` draw it;
 //! heavy work (table building, recognition) runs on background threads (`state::Job`).
 
+//!
+//! Without the `gui` feature only the egui-free parts are built (`state`, `session`, `view`,
+//! `camera`, `raster`): sessions still load, validate and fuzz.
+
 pub mod camera;
+#[cfg(feature = "gui")]
 pub mod panels_ui;
 pub mod raster;
 pub mod session;
 pub mod state;
+pub mod view;
+#[cfg(feature = "gui")]
 pub mod viewport;
 
+#[cfg(feature = "gui")]
 use std::path::{Path, PathBuf};
 
+#[cfg(feature = "gui")]
 use anyhow::Context as _;
 
+#[cfg(feature = "gui")]
 use panels_ui::PanelState;
 use state::Workbench;
+#[cfg(feature = "gui")]
 use viewport::Viewport;
 
+#[cfg(feature = "gui")]
 /// The whole app: state, viewport caches and panel text fields.
 pub struct TactusApp {
     /// The workbench state.
@@ -31,6 +43,7 @@ pub struct TactusApp {
     last_play_step: f64,
 }
 
+#[cfg(feature = "gui")]
 impl TactusApp {
     /// An app on a database, optionally opening a session.
     pub fn new(models: Vec<PathBuf>, session: Option<&Path>) -> anyhow::Result<TactusApp> {
@@ -93,12 +106,14 @@ impl TactusApp {
     }
 }
 
+#[cfg(feature = "gui")]
 impl eframe::App for TactusApp {
     fn ui(&mut self, ui: &mut egui::Ui, _frame: &mut eframe::Frame) {
         self.show(ui);
     }
 }
 
+#[cfg(feature = "gui")]
 /// Opens the workbench in a window.
 pub fn run_native(models: Vec<PathBuf>, session: Option<PathBuf>) -> anyhow::Result<()> {
     let app = TactusApp::new(models, session.as_deref())?;
@@ -139,6 +154,7 @@ pub fn apply_view(wb: &mut Workbench, view: &str) -> anyhow::Result<()> {
     Ok(())
 }
 
+#[cfg(feature = "gui")]
 /// A headless harness around the app, rendering through wgpu (lavapipe on machines without a GPU).
 pub fn harness(app: TactusApp, size: [u32; 2]) -> egui_kittest::Harness<'static, TactusApp> {
     egui_kittest::Harness::builder()
@@ -152,6 +168,7 @@ pub fn harness(app: TactusApp, size: [u32; 2]) -> egui_kittest::Harness<'static,
         .build_ui_state(|ui, app: &mut TactusApp| app.show(ui), app)
 }
 
+#[cfg(feature = "gui")]
 /// Renders a session headless to a PNG (`tactus screenshot`).
 pub fn screenshot(session: &Path, view: &str, model: Option<&str>, step: Option<usize>, size: [u32; 2], out: &Path) -> anyhow::Result<()> {
     let mut app = TactusApp::new(Vec::new(), None)?;
@@ -177,6 +194,7 @@ pub fn screenshot(session: &Path, view: &str, model: Option<&str>, step: Option<
     Ok(())
 }
 
+#[cfg(feature = "gui")]
 /// Writes an image as PNG, atomically.
 pub fn write_png(img: &image::RgbaImage, out: &Path) -> anyhow::Result<()> {
     let mut bytes = Vec::new();

@@ -31,8 +31,7 @@ pub const HIDDEN_OVERLAY_ALPHA: f32 = 0.2;
 /// Colour of vertices whose mesh has no (or too few) colours.
 pub const DEFAULT_MESH_COLOR: [u8; 3] = [190, 190, 196];
 
-/// Colour the maps return for a NaN input (a value that could not be computed).
-pub const NAN_COLOR: [u8; 3] = [128, 128, 128];
+pub use crate::colour::{NAN_COLOR, colormap_diverging, colormap_viridis};
 
 /// Fixed-point subpixel precision: 8 bits.
 const SUBPIXEL: f32 = 256.0;
@@ -203,6 +202,7 @@ impl Frame {
     }
 
     /// The frame as an egui image (same pixels, for a texture or a kittest snapshot).
+    #[cfg(feature = "gui")]
     pub fn to_color_image(&self) -> egui::ColorImage {
         let mut pixels: Vec<egui::Color32> =
             self.color.iter().map(|&[r, g, b, a]| egui::Color32::from_rgba_unmultiplied(r, g, b, a)).collect();
@@ -435,44 +435,7 @@ impl ScreenSegment {
     }
 }
 
-/// Viridis colour map (matplotlib), `t` in `[0, 1]` clamped: dark purple at 0, yellow at 1;
-/// perceptually uniform, for unsigned quantities. NaN gives [`NAN_COLOR`].
-pub fn colormap_viridis(t: f32) -> [u8; 3] {
-    const STOPS: [[u8; 3]; 11] = [
-        [68, 1, 84],
-        [72, 36, 117],
-        [65, 68, 135],
-        [53, 95, 141],
-        [42, 120, 142],
-        [33, 145, 140],
-        [34, 168, 132],
-        [68, 191, 112],
-        [122, 209, 81],
-        [189, 223, 38],
-        [253, 231, 37],
-    ];
-    sample_stops(&STOPS, t)
-}
-
-/// Diverging blue-white-red colour map (ColorBrewer RdBu, reversed) for signed values such as
-/// curvature: `t` in `[0, 1]` clamped, 0 blue (most negative, concave), 0.5 near-white (zero),
-/// 1 red (most positive, convex). NaN gives [`NAN_COLOR`]. Map a curvature `k` shown on a
-/// symmetric range `±k_max` with `t = 0.5 + 0.5 * k / k_max`.
-pub fn colormap_diverging(t: f32) -> [u8; 3] {
-    const STOPS: [[u8; 3]; 9] = [
-        [33, 102, 172],
-        [67, 147, 195],
-        [146, 197, 222],
-        [209, 229, 240],
-        [247, 247, 247],
-        [253, 219, 199],
-        [244, 165, 130],
-        [214, 96, 77],
-        [178, 24, 43],
-    ];
-    sample_stops(&STOPS, t)
-}
-
+#[cfg(feature = "gui")]
 /// A horizontal legend strip of `size` pixels sampling `map` from `t_min` (left) to `t_max`
 /// (right) at pixel centres, to show beside a colour-mapped mesh.
 pub fn colormap_strip(map: impl Fn(f32) -> [u8; 3], t_min: f32, t_max: f32, size: [usize; 2]) -> egui::ColorImage {
@@ -489,17 +452,6 @@ pub fn colormap_strip(map: impl Fn(f32) -> [u8; 3], t_min: f32, t_max: f32, size
         pixels.extend_from_slice(&row);
     }
     egui::ColorImage::new(size, pixels)
-}
-
-fn sample_stops(stops: &[[u8; 3]], t: f32) -> [u8; 3] {
-    if t.is_nan() {
-        return NAN_COLOR;
-    }
-    let s = t.clamp(0.0, 1.0) * (stops.len() - 1) as f32;
-    let i = (s.floor() as usize).min(stops.len() - 2);
-    let f = s - i as f32;
-    let (a, b) = (stops[i], stops[i + 1]);
-    [0, 1, 2].map(|k| (a[k] as f32 + f * (b[k] as f32 - a[k] as f32)).round() as u8)
 }
 
 /// A vertex after lighting: view-space position (mm), lit colour (0..255 floats) and, when in
@@ -775,7 +727,7 @@ fn lerp3(a: [f32; 3], b: [f32; 3], t: f32) -> [f32; 3] {
     [0, 1, 2].map(|i| a[i] + t * (b[i] - a[i]))
 }
 
-#[cfg(test)]
+#[cfg(all(test, feature = "gui"))]
 mod tests {
     use super::*;
 
@@ -1125,24 +1077,7 @@ mod tests {
     }
 
     #[test]
-    fn colormaps_hit_their_stops() {
-        assert_eq!(colormap_viridis(0.0), [68, 1, 84]);
-        assert_eq!(colormap_viridis(0.5), [33, 145, 140]);
-        assert_eq!(colormap_viridis(1.0), [253, 231, 37]);
-        assert_eq!(colormap_viridis(7.0), [253, 231, 37]);
-        assert_eq!(colormap_viridis(0.05), [70, 19, 101]);
-        assert_eq!(colormap_diverging(0.0), [33, 102, 172]);
-        assert_eq!(colormap_diverging(-3.0), [33, 102, 172]);
-        assert_eq!(colormap_diverging(0.5), [247, 247, 247]);
-        assert_eq!(colormap_diverging(1.0), [178, 24, 43]);
-        // Halfway between the stops at 0.5 and 0.625.
-        assert_eq!(colormap_diverging(0.5625), [250, 233, 223]);
-        assert_eq!(colormap_diverging(f32::NAN), NAN_COLOR);
-        assert_eq!(colormap_viridis(f32::NAN), NAN_COLOR);
-        // Viridis brightens monotonically (Rec. 601 luma).
-        let luma = |c: [u8; 3]| 0.299 * c[0] as f32 + 0.587 * c[1] as f32 + 0.114 * c[2] as f32;
-        let l: Vec<f32> = (0..=100).map(|i| luma(colormap_viridis(i as f32 / 100.0))).collect();
-        assert!(l.windows(2).all(|w| w[1] >= w[0]));
+    fn the_legend_strip_samples_the_map_at_pixel_centres() {
         let strip = colormap_strip(colormap_diverging, 0.0, 1.0, [4, 2]);
         assert_eq!(strip.size, [4, 2]);
         assert_eq!(strip.pixels[0], strip.pixels[4]);

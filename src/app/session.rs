@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 
 use super::camera::OrbitCamera;
-use super::state::{ColourBy, Layers};
+use super::view::{ColourBy, Layers};
 use crate::recognition::{Model, ModelGeometry, Recognition, RecognizeParams};
 use crate::touch::simulate::SimulateParams;
 use crate::touch::{Touch, Truth};

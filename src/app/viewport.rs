@@ -64,25 +64,12 @@ pub fn display_mesh(model: &Model, colour_by: ColourBy) -> (RasterMesh, f64) {
             (vs.iter().map(|p| [p.x as f32, p.y as f32, p.z as f32]).collect(), ts, values)
         }
     };
-    let range = robust_range(&values);
-    let colors: Vec<[u8; 3]> = if values.is_empty() {
-        Vec::new()
-    } else {
-        values.iter().map(|v| colormap_diverging((0.5 + 0.5 * v / range).clamp(0.0, 1.0) as f32)).collect()
-    };
+    let range = crate::colour::robust_range(values.iter().copied());
+    let colors: Vec<[u8; 3]> =
+        if values.is_empty() { Vec::new() } else { values.iter().map(|&v| crate::colour::signed_colour(v, range)).collect() };
     let mesh = RasterMesh::new(positions, Vec::new(), colors, triangles)
         .unwrap_or_else(|_| RasterMesh::with_color(Vec::new(), Vec::new(), [160, 160, 160]).expect("an empty mesh is valid"));
     (mesh, range)
-}
-
-/// Symmetric colour range: the 95th percentile of |value| (so a few outliers do not wash it out).
-pub fn robust_range(values: &[f64]) -> f64 {
-    let mut a: Vec<f64> = values.iter().map(|v| v.abs()).filter(|v| v.is_finite()).collect();
-    if a.is_empty() {
-        return 1.0;
-    }
-    a.sort_by(f64::total_cmp);
-    a[(a.len() - 1) * 95 / 100].max(1e-9)
 }
 
 /// Per mesh vertex, the measure at the nearest table entry.
@@ -271,22 +258,14 @@ pub fn curves_in_model(touch: &crate::touch::Touch, model_from_data: &nalgebra::
     touch.curves.iter().map(|c| c.iter().map(|p| f32p(&(model_from_data * p))).collect()).collect()
 }
 
-/// The truth as a pose data → model.
-pub fn truth_model_from_data(truth: &crate::touch::Truth) -> nalgebra::Isometry3<f64> {
-    let r = truth.rotation_matrix();
-    let t = nalgebra::Vector3::from(truth.translation);
-    let rot = nalgebra::UnitQuaternion::from_matrix(&r.transpose());
-    nalgebra::Isometry3::from_parts(nalgebra::Translation3::from(-(r.transpose() * t)), rot)
-}
-
 fn draw_overlays(frame: &mut Frame, camera: &OrbitCamera, wb: &Workbench, model: &Model) {
     let size_mm = model.size_mm().max(1e-6);
     if wb.layers.table {
         let measure = if wb.colour_by == ColourBy::None { ColourBy::Mean } else { wb.colour_by };
         let values: Vec<f64> = model.table.entries.iter().map(|e| measure.value(e.k1, e.k2)).collect();
-        let range = robust_range(&values);
+        let range = crate::colour::robust_range(values.iter().copied());
         let pts: Vec<[f32; 3]> = model.table.entries.iter().map(|e| f32p(&e.point)).collect();
-        let cols: Vec<[u8; 3]> = values.iter().map(|v| colormap_diverging((0.5 + 0.5 * v / range).clamp(0.0, 1.0) as f32)).collect();
+        let cols: Vec<[u8; 3]> = values.iter().map(|&v| crate::colour::signed_colour(v, range)).collect();
         draw_points(frame, camera, &pts, &cols, 2.5);
     }
     if wb.layers.axes {
@@ -307,7 +286,7 @@ fn draw_overlays(frame: &mut Frame, camera: &OrbitCamera, wb: &Workbench, model:
     if let (true, Some(touch), Some(truth)) = (wb.layers.touched, &wb.touch, &wb.truth)
         && truth.model == model.name
     {
-        for c in curves_in_model(touch, &truth_model_from_data(truth)) {
+        for c in curves_in_model(touch, &truth.model_from_data()) {
             draw_polyline(frame, camera, &c, TOUCHED_COLOR, 2.0);
         }
     }

@@ -158,7 +158,7 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
                     evaluations: 0,
                     uv_hint: (0.0, 0.0),
                 };
-                let pose = crate::app::viewport::truth_model_from_data(&truth);
+                let pose = truth.model_from_data();
                 let (_, e) = crate::recognition::search::refine_pose(&mut sp, pose, params.search.refine_iterations);
                 e / r.model(&m.name).and_then(|x| x.floor_mm).unwrap_or(f64::NAN)
             });

@@ -4,9 +4,11 @@
 
 use std::path::PathBuf;
 
+#[cfg(feature = "gui")]
 use anyhow::Context;
 use clap::Args;
 
+#[cfg(feature = "gui")]
 use crate::app::TactusApp;
 
 /// Arguments of `tactus gui`.
@@ -36,6 +38,7 @@ pub struct GuiArgs {
 }
 
 /// Runs `tactus gui`.
+#[cfg(feature = "gui")]
 pub fn run(args: GuiArgs) -> anyhow::Result<()> {
     let has_display = std::env::var_os("DISPLAY").is_some() || std::env::var_os("WAYLAND_DISPLAY").is_some();
     let models = if args.models.is_empty() { super::default_models() } else { args.models.clone() };
@@ -51,6 +54,7 @@ pub fn run(args: GuiArgs) -> anyhow::Result<()> {
     headless(&args, models)
 }
 
+#[cfg(feature = "gui")]
 fn headless(args: &GuiArgs, models: Vec<PathBuf>) -> anyhow::Result<()> {
     let mut app = TactusApp::new(Vec::new(), None)?;
     match &args.session {
@@ -89,4 +93,10 @@ fn headless(args: &GuiArgs, models: Vec<PathBuf>) -> anyhow::Result<()> {
     crate::app::write_png(&img, &args.screenshot)?;
     println!("screenshot: {}", args.screenshot.display());
     Ok(())
+}
+
+/// Without the `gui` feature there is no workbench.
+#[cfg(not(feature = "gui"))]
+pub fn run(_args: GuiArgs) -> anyhow::Result<()> {
+    anyhow::bail!("tactus gui: this tactus was built without the `gui` feature (rebuild with default features)")
 }

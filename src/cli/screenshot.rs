@@ -35,5 +35,16 @@ pub fn run(args: ScreenshotArgs) -> anyhow::Result<()> {
         .and_then(|(w, h)| Some((w.parse::<u32>().ok()?, h.parse::<u32>().ok()?)))
         .filter(|(w, h)| (200..=8000).contains(w) && (200..=8000).contains(h))
         .ok_or_else(|| anyhow::anyhow!("--size must be WxH with each side from 200 to 8000 pixels, got `{}`", args.size))?;
-    crate::app::screenshot(&args.session, &args.view, args.model.as_deref(), args.step, [w, h], &args.out)
+    render(&args, [w, h])
+}
+
+#[cfg(feature = "gui")]
+fn render(args: &ScreenshotArgs, size: [u32; 2]) -> anyhow::Result<()> {
+    crate::app::screenshot(&args.session, &args.view, args.model.as_deref(), args.step, size, &args.out)
+}
+
+/// Without the `gui` feature there is nothing to render with.
+#[cfg(not(feature = "gui"))]
+fn render(_args: &ScreenshotArgs, _size: [u32; 2]) -> anyhow::Result<()> {
+    anyhow::bail!("tactus screenshot: this tactus was built without the `gui` feature (rebuild with default features)")
 }

@@ -744,15 +744,15 @@ fn search_pass<M: Borrow<Model> + Sync>(
 }
 
 /// What the screening of one model's candidates found.
-struct Screening {
+pub struct Screening {
     /// Each candidate's score (mean distance of the screened points, mm); empty when off.
-    scores: Vec<f64>,
+    pub scores: Vec<f64>,
     /// The ranks chosen for the full search, in candidate order.
-    chosen: Vec<usize>,
+    pub chosen: Vec<usize>,
     /// Each candidate's best screened pose (data → model); empty when off.
-    poses: Vec<Option<Isometry3<f64>>>,
+    pub poses: Vec<Option<Isometry3<f64>>>,
     /// Distance queries spent.
-    evaluations: u64,
+    pub evaluations: u64,
 }
 
 /// Whether `model`'s candidates are screened (meshes, with `screen.keep > 0`).
@@ -763,7 +763,7 @@ fn screened(model: &Model, params: &RecognizeParams) -> bool {
 /// Screens a model's candidates (see [`ScreenParams`]): their scores in candidate order (empty
 /// when off), the ranks chosen for the full search, in candidate order, and the distance
 /// queries spent.
-fn screen(model: &Model, estimates: &[ContactEstimate], candidates: &[Candidate], params: &RecognizeParams) -> Screening {
+pub fn screen(model: &Model, estimates: &[ContactEstimate], candidates: &[Candidate], params: &RecognizeParams) -> Screening {
     let sc = &params.screen;
     if !screened(model, params) || candidates.len() <= sc.keep {
         return Screening { scores: Vec::new(), chosen: (0..candidates.len()).collect(), poses: Vec::new(), evaluations: 0 };

@@ -359,6 +359,15 @@ impl Truth {
         Point3::from(self.contact_model)
     }
 
+    /// The pose the recognizer should find, data → model (the inverse of the truth's
+    /// `data = R · model + t`).
+    pub fn model_from_data(&self) -> nalgebra::Isometry3<f64> {
+        let r = self.rotation_matrix();
+        let t = nalgebra::Vector3::from(self.translation);
+        let rot = nalgebra::UnitQuaternion::from_matrix(&r.transpose());
+        nalgebra::Isometry3::from_parts(nalgebra::Translation3::from(-(r.transpose() * t)), rot)
+    }
+
     /// The rotation as a matrix.
     pub fn rotation_matrix(&self) -> Matrix3<f64> {
         let r = &self.rotation;

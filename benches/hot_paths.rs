@@ -1,0 +1,118 @@
+//! The hot paths of a recognition, one at a time, on a bundled mesh (`assets/meshes/mug.obj`)
+//! and a touch simulated on it (±0.1 mm, seed 2012):
+//!
+//! - `distance_query`: one point-to-mesh closest point (the unit every error sum is made of);
+//! - `lookup`: one curvature lookup of the touch's estimate in the model's table;
+//! - `screen_candidates`: the screening of that lookup's candidates (their count is printed);
+//! - `full_search`: one local search from the best screened candidate;
+//! - `recognize_one_model`: a whole recognition against this one model;
+//! - `cached_table_load`: decoding the model's table-cache file.
+//!
+//! Run: `cargo bench --bench hot_paths` (the `bench` profile: thin LTO, one codegen unit), or
+//! `cargo bench --no-default-features --bench hot_paths` to skip egui and rerun in the build.
+//! Figures and the machine are in BENCHMARKS.md.
+
+use std::path::PathBuf;
+use std::sync::OnceLock;
+
+use nalgebra::Point3;
+use rand::SeedableRng;
+use tactus::recognition::recognize::screen;
+use tactus::recognition::{LocalSearch, LookupParams, Model, Progress, RecognizeParams, TableParams, cache, recognize_with};
+use tactus::touch::simulate::{ContactSpec, SimulateParams, simulate_on_model};
+use tactus::touch::{ContactEstimate, Touch, estimate_contact};
+use tactus::trace::Candidate;
+
+fn main() {
+    divan::main();
+}
+
+struct Fixture {
+    model: Model,
+    touch: Touch,
+    estimate: ContactEstimate,
+    candidates: Vec<Candidate>,
+    params: RecognizeParams,
+    queries: Vec<Point3<f64>>,
+    cache_file: PathBuf,
+    cache_hash: [u8; 32],
+}
+
+fn fixture() -> &'static Fixture {
+    static F: OnceLock<Fixture> = OnceLock::new();
+    F.get_or_init(|| {
+        let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("assets/meshes/mug.obj");
+        let model = Model::load(&path, &TableParams::default()).expect("the bundled mug loads");
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(2012);
+        let (touch, truth) = simulate_on_model(&model, ContactSpec::Random, &SimulateParams::default(), 2012, &mut rng).expect("a touch");
+        let params = RecognizeParams::default();
+        let estimate = estimate_contact(&touch, &params.estimate).expect("an estimate");
+        let lookup = LookupParams { max_candidates: params.screen.candidates, ..params.lookup };
+        let candidates = model.table.lookup(estimate.k1, estimate.k2, estimate.curvature_sigma, &lookup, 0);
+        // Query points near the surface: the touch's points under the true pose, as a search sees them.
+        let pose = truth.model_from_data();
+        let queries: Vec<Point3<f64>> = touch.curves.iter().flatten().map(|p| pose * p).collect();
+        let tactus::recognition::ModelGeometry::Mesh(mesh) = &model.geometry else { unreachable!("mug.obj is a mesh") };
+        let cache_hash = cache::content_hash(mesh, &TableParams::default());
+        let cache_file = cache::cache_path(&path, &cache_hash);
+        eprintln!(
+            "fixture: {} ({} table entries), {} candidates, {} query points, cache {}",
+            model.name,
+            model.table.entries.len(),
+            candidates.len(),
+            queries.len(),
+            cache_file.display()
+        );
+        Fixture { model, touch, estimate, candidates, params, queries, cache_file, cache_hash }
+    })
+}
+
+#[divan::bench]
+fn distance_query(b: divan::Bencher) {
+    let f = fixture();
+    let mut i = 0usize;
+    b.bench_local(|| {
+        i = (i + 1) % f.queries.len();
+        f.model.closest_point(divan::black_box(&f.queries[i]))
+    });
+}
+
+#[divan::bench]
+fn lookup(b: divan::Bencher) {
+    let f = fixture();
+    let e = &f.estimate;
+    let p = LookupParams { max_candidates: f.params.screen.candidates, ..f.params.lookup };
+    b.bench_local(|| f.model.table.lookup(e.k1, e.k2, e.curvature_sigma, &p, 0));
+}
+
+#[divan::bench(sample_count = 20)]
+fn screen_candidates(b: divan::Bencher) {
+    let f = fixture();
+    let estimates = std::slice::from_ref(&f.estimate);
+    b.bench_local(|| screen(&f.model, estimates, &f.candidates, &f.params));
+}
+
+#[divan::bench(sample_count = 20)]
+fn full_search(b: divan::Bencher) {
+    let f = fixture();
+    let estimates = std::slice::from_ref(&f.estimate);
+    let s = screen(&f.model, estimates, &f.candidates, &f.params);
+    let rank = *s.chosen.first().expect("a screened candidate");
+    b.bench_local(|| {
+        LocalSearch::new(&f.model, &f.estimate, f.candidates[rank], rank, &f.params.search).map(|s| s.run(&|| false).registration.error)
+    });
+}
+
+#[divan::bench(sample_count = 10)]
+fn recognize_one_model(b: divan::Bencher) {
+    let f = fixture();
+    let db = std::slice::from_ref(&f.model);
+    b.bench_local(|| recognize_with(db, &f.touch, &f.params, &Progress::default()).map(|r| r.confidence));
+}
+
+#[divan::bench(sample_count = 20)]
+fn cached_table_load(b: divan::Bencher) {
+    let f = fixture();
+    let bytes = std::fs::read(&f.cache_file).expect("the fixture's load wrote the cache file");
+    b.bench_local(|| cache::decode(divan::black_box(&bytes), &f.cache_hash).map(|t| t.entries.len()));
+}
