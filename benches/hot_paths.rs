@@ -18,8 +18,9 @@ use std::sync::OnceLock;
 use nalgebra::Point3;
 use rand::SeedableRng;
 use tactus::recognition::recognize::screen;
+use tactus::recognition::simulate_on_model;
 use tactus::recognition::{LocalSearch, LookupParams, Model, Progress, RecognizeParams, TableParams, cache, recognize_with};
-use tactus::touch::simulate::{ContactSpec, SimulateParams, simulate_on_model};
+use tactus::touch::simulate::{ContactSpec, SimulateParams};
 use tactus::touch::{ContactEstimate, Touch, estimate_contact};
 use tactus::trace::Candidate;
 

@@ -11,8 +11,9 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
+use crate::recognition::simulate_on_model;
 use crate::recognition::{ConfidenceParams, Model, Progress, Recognition, RecognizeParams, recognize_with};
-use crate::touch::simulate::{ContactSpec, SimulateParams, simulate_on_model};
+use crate::touch::simulate::{ContactSpec, SimulateParams};
 
 /// What calibration keeps of one recognition: enough to re-decide it under other parameters.
 #[derive(Clone, Debug, Serialize, Deserialize)]

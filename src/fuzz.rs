@@ -20,8 +20,9 @@ use crate::app::session::{SESSION_FORMAT, SESSION_VERSION, Session, SessionTouch
 use crate::geometry::mesh::Mesh;
 use crate::geometry::surfaces::parse_model_text;
 use crate::recognition::model::closed_form_table;
+use crate::recognition::simulate_on_model;
 use crate::recognition::{Model, ModelGeometry, RecognizeParams, cache, recognize};
-use crate::touch::simulate::{ContactSpec, SimulateParams, simulate_on_model};
+use crate::touch::simulate::{ContactSpec, SimulateParams};
 use crate::touch::{EstimateParams, Touch, estimate_contact};
 
 /// A reader under test.

@@ -39,6 +39,7 @@
 //! ```
 
 pub mod app;
+pub mod bundled_assets;
 pub mod calibration;
 pub mod cli;
 pub mod colour;

@@ -605,7 +605,7 @@ mod tests {
         let sim = crate::touch::simulate::SimulateParams { noise_mm: 0.0, ..Default::default() };
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(4);
         let (touch, _) =
-            crate::touch::simulate::simulate_on_model(&model, crate::touch::simulate::ContactSpec::Random, &sim, 4, &mut rng).unwrap();
+            crate::recognition::simulate_on_model(&model, crate::touch::simulate::ContactSpec::Random, &sim, 4, &mut rng).unwrap();
         let mut params = crate::recognition::RecognizeParams::default();
         params.lookup.max_candidates = 2;
         let r = crate::recognition::recognize(std::slice::from_ref(&model), &touch, &params).unwrap();

@@ -20,7 +20,7 @@ fn assets_generate_writes_the_bundled_meshes_byte_for_byte() {
     };
     let bundled = root().join("assets/meshes");
     assert_eq!(names(&out), names(&bundled), "generated and bundled mesh files differ in name");
-    assert_eq!(names(&bundled).len(), tactus::geometry::generate::bundled_model_names().len());
+    assert_eq!(names(&bundled).len(), tactus::bundled_assets::bundled_model_names().len());
     for name in names(&bundled) {
         let (a, b) = (std::fs::read(out.join(&name)).unwrap(), std::fs::read(bundled.join(&name)).unwrap());
         if a != b {

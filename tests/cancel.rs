@@ -6,9 +6,10 @@ use std::sync::atomic::{AtomicBool, Ordering};
 
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
+use tactus::recognition::simulate_on_model;
 use tactus::recognition::{Model, ModelStatus, Progress, Recognition, RecognizeParams, recognize_with};
 use tactus::touch::Touch;
-use tactus::touch::simulate::{ContactSpec, simulate_on_model};
+use tactus::touch::simulate::ContactSpec;
 
 use crate::support::{closed_form, scratch, write};
 

@@ -5,8 +5,9 @@ use nalgebra::Vector3;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use tactus::geometry::surface::{curvature_at, tangent_frame};
+use tactus::recognition::simulate_on_model;
 use tactus::recognition::{ModelGeometry, ModelStatus, RecognizeParams, recognize};
-use tactus::touch::simulate::{ContactSpec, SimulateParams, closed_form_sections, finish_touch, simulate_on_model};
+use tactus::touch::simulate::{ContactSpec, SimulateParams, closed_form_sections, finish_touch};
 use tactus::touch::{EstimateParams, estimate_contact};
 
 use crate::support::closed_form;

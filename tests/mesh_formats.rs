@@ -8,8 +8,9 @@ use nalgebra::Point3;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use tactus::geometry::mesh::Mesh;
+use tactus::recognition::simulate_on_model;
 use tactus::recognition::{Model, ModelGeometry, TableParams};
-use tactus::touch::simulate::{ContactSpec, SimulateParams, simulate_on_model};
+use tactus::touch::simulate::{ContactSpec, SimulateParams};
 
 use crate::support::{root, scratch, stderr, tactus, write};
 

@@ -4,8 +4,9 @@
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use tactus::recognition::model::load_models;
+use tactus::recognition::simulate_on_model;
 use tactus::recognition::{Model, RecognizeParams, TableParams, recognize};
-use tactus::touch::simulate::{ContactSpec, SimulateParams, simulate_on_model};
+use tactus::touch::simulate::{ContactSpec, SimulateParams};
 
 use crate::support::{root, scratch, stderr, tactus, write};
 

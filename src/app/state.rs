@@ -12,8 +12,9 @@ use rand_chacha::ChaCha8Rng;
 use super::camera::OrbitCamera;
 use super::session::{SESSION_FORMAT, SESSION_VERSION, Session, SessionError, SessionTouch};
 use crate::recognition::model::load_models;
+use crate::recognition::simulate_on_model;
 use crate::recognition::{Model, ModelGeometry, Progress, Recognition, RecognizeParams, TableParams, recognize_with};
-use crate::touch::simulate::{ContactSpec, SimulateParams, simulate_on_model};
+use crate::touch::simulate::{ContactSpec, SimulateParams};
 use crate::touch::{Touch, Truth};
 use crate::trace::{SearchStep, SearchTrace};
 

@@ -27,9 +27,9 @@ pub enum AssetsCommand {
 pub fn run(args: AssetsArgs) -> anyhow::Result<()> {
     match args.command {
         AssetsCommand::Generate { out } => {
-            for m in crate::geometry::generate::bundled_models() {
+            for m in crate::bundled_assets::bundled_models() {
                 let path = out.join(format!("{}.obj", m.name));
-                crate::geometry::generate::write_obj(&m, &path).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+                crate::bundled_assets::write_obj(&m, &path).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
                 println!("{}: {} vertices, {} faces", path.display(), m.vertices.len(), m.triangles.len());
             }
             Ok(())

@@ -7,8 +7,9 @@ use clap::Args;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
+use crate::recognition::simulate_on_model;
 use crate::recognition::{Model, TableParams};
-use crate::touch::simulate::{ContactSpec, SimulateParams, simulate_on_model};
+use crate::touch::simulate::{ContactSpec, SimulateParams};
 
 /// Most touches one run writes.
 pub const MAX_COUNT: usize = 100_000;

@@ -10,8 +10,9 @@ use std::path::Path;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
+use crate::recognition::simulate_on_model;
 use crate::recognition::{Model, ModelStatus, Progress, Recognition, RecognizeParams, recognize_with};
-use crate::touch::simulate::{ContactSpec, SimulateParams, simulate_on_model};
+use crate::touch::simulate::{ContactSpec, SimulateParams};
 use crate::touch::{Touch, Truth};
 
 /// One simulated trial: which model was touched, the truth, and the recognition.

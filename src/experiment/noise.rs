@@ -13,8 +13,9 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
+use crate::recognition::simulate_on_model;
 use crate::recognition::{Model, Progress, RecognizeParams, recognize_with};
-use crate::touch::simulate::{ContactSpec, SimulateParams, simulate_on_model};
+use crate::touch::simulate::{ContactSpec, SimulateParams};
 
 /// A contact counts as localized when the estimate is within this of the truth, mm.
 pub const LOCALIZED_MM: f64 = 1.0;

@@ -10,8 +10,7 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 
-use super::model::TableParams;
-use super::table::LookupTable;
+use super::table::{LookupTable, TableParams};
 use crate::geometry::mesh::Mesh;
 
 /// Bumped whenever the table's meaning or the file's layout changes (4: payload checksum).

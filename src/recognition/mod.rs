@@ -10,7 +10,7 @@ pub mod superposition;
 pub mod table;
 
 pub use confidence::ConfidenceParams;
-pub use model::{Model, ModelError, ModelGeometry, TableParams};
+pub use model::{Model, ModelError, ModelGeometry, TableParams, simulate_on_model};
 pub use recognize::{
     ModelResult, ModelStatus, Progress, Recognition, RecognizeParams, Recognizer, ScreenParams, Sides, WidenParams, noise_floor_mm,
     recognize, recognize_with,

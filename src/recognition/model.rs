@@ -5,60 +5,15 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use nalgebra::{Point3, Vector3};
-use serde::{Deserialize, Serialize};
 
 use super::cache;
+pub use super::table::TableParams;
 use super::table::{LookupTable, TableEntry};
 use crate::geometry::mesh::Mesh;
-use crate::geometry::mesh_curvature::{self, MeshCurvatureParams, Neighbourhood, TableSamplingParams};
+use crate::geometry::mesh_curvature;
 use crate::geometry::surface::{self, Domain};
 use crate::geometry::surfaces::{self, ClosedFormSpec};
 use crate::trace::Site;
-
-/// How a model's lookup table is built.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct TableParams {
-    /// Mesh: which vertices get a table entry (method §6).
-    pub sampling: TableSamplingParams,
-    /// Mesh: the neighbourhoods of the paraboloid fits (method §6: 30…70 nearest vertices;
-    /// ours: radii in mm matching the data curves' span, see EXPERIMENTS.md).
-    pub curvature: MeshCurvatureParams,
-    /// Mesh: put every vertex in the table instead of the sampled ones.
-    pub all_vertices: bool,
-    /// Mesh: when positive, sample table vertices at this minimum spacing (mm, greedy
-    /// Poisson-disk in `sampling.seed` order) instead of the method's ring sampling (ours;
-    /// `0` selects the method's `sampling`).
-    pub spacing_mm: f64,
-}
-
-impl Default for TableParams {
-    fn default() -> Self {
-        TableParams {
-            sampling: TableSamplingParams::default(),
-            curvature: MeshCurvatureParams {
-                neighbourhoods: vec![Neighbourhood::RadiusMm(6.0), Neighbourhood::RadiusMm(7.0), Neighbourhood::RadiusMm(8.0)],
-                ..MeshCurvatureParams::default()
-            },
-            all_vertices: false,
-            spacing_mm: 1.5,
-        }
-    }
-}
-
-impl TableParams {
-    /// The method's table (method §6): ring-sampled vertices, fits over the 30…70 nearest
-    /// vertices. The default instead samples vertices 1.5 mm apart and fits over 6, 7 and 8 mm
-    /// radii, the scale at which the touch's own curvature estimate agrees best with the mesh
-    /// (measured on the public bench, see EXPERIMENTS.md).
-    pub fn method() -> TableParams {
-        TableParams {
-            sampling: TableSamplingParams::default(),
-            curvature: MeshCurvatureParams::default(),
-            all_vertices: false,
-            spacing_mm: 0.0,
-        }
-    }
-}
 
 /// What can go wrong loading a model.
 #[derive(Debug, thiserror::Error)]
@@ -404,4 +359,20 @@ pub fn load_models(paths: &[PathBuf], params: &TableParams, on_loaded: &(dyn Fn(
         }
     }
     Ok(models)
+}
+
+/// Simulates one touch on `model` (see [`crate::touch::simulate::simulate_on`]).
+pub fn simulate_on_model(
+    model: &Model,
+    contact: crate::touch::simulate::ContactSpec,
+    params: &crate::touch::simulate::SimulateParams,
+    seed: u64,
+    rng: &mut rand_chacha::ChaCha8Rng,
+) -> Result<(crate::touch::Touch, crate::touch::Truth), crate::touch::simulate::SimulateError> {
+    use crate::touch::simulate::{Target, simulate_on};
+    let target = match &model.geometry {
+        ModelGeometry::ClosedForm(spec) => Target::ClosedForm(spec),
+        ModelGeometry::Mesh(mesh) => Target::Mesh(mesh),
+    };
+    simulate_on(&model.name, target, contact, params, seed, rng)
 }

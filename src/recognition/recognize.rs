@@ -918,7 +918,8 @@ mod tests {
     use crate::geometry::mesh::test_shapes::torus;
     use crate::recognition::model::{TableParams, mesh_table};
     use crate::recognition::search::pose_error_subset;
-    use crate::touch::simulate::{ContactSpec, SimulateParams, simulate_on_model};
+    use crate::recognition::simulate_on_model;
+    use crate::touch::simulate::{ContactSpec, SimulateParams};
     use nalgebra::Point3;
     use rand::SeedableRng;
 

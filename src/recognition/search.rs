@@ -502,7 +502,8 @@ mod tests {
     use crate::geometry::mesh::test_shapes::torus;
     use crate::recognition::model::{TableParams, mesh_table};
     use crate::recognition::recognize::{RecognizeParams, recognize};
-    use crate::touch::simulate::{ContactSpec, SimulateParams, simulate_on_model};
+    use crate::recognition::simulate_on_model;
+    use crate::touch::simulate::{ContactSpec, SimulateParams};
     use crate::touch::{EstimateParams, estimate_contact};
     use rand::SeedableRng;
 

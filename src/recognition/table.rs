@@ -3,7 +3,53 @@
 use nalgebra::{Point3, Vector3};
 use serde::{Deserialize, Serialize};
 
+use crate::geometry::mesh_curvature::{MeshCurvatureParams, Neighbourhood, TableSamplingParams};
 use crate::trace::{Candidate, Site};
+
+/// How a model's lookup table is built.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TableParams {
+    /// Mesh: which vertices get a table entry (method §6).
+    pub sampling: TableSamplingParams,
+    /// Mesh: the neighbourhoods of the paraboloid fits (method §6: 30…70 nearest vertices;
+    /// ours: radii in mm matching the data curves' span, see EXPERIMENTS.md).
+    pub curvature: MeshCurvatureParams,
+    /// Mesh: put every vertex in the table instead of the sampled ones.
+    pub all_vertices: bool,
+    /// Mesh: when positive, sample table vertices at this minimum spacing (mm, greedy
+    /// Poisson-disk in `sampling.seed` order) instead of the method's ring sampling (ours;
+    /// `0` selects the method's `sampling`).
+    pub spacing_mm: f64,
+}
+
+impl Default for TableParams {
+    fn default() -> Self {
+        TableParams {
+            sampling: TableSamplingParams::default(),
+            curvature: MeshCurvatureParams {
+                neighbourhoods: vec![Neighbourhood::RadiusMm(6.0), Neighbourhood::RadiusMm(7.0), Neighbourhood::RadiusMm(8.0)],
+                ..MeshCurvatureParams::default()
+            },
+            all_vertices: false,
+            spacing_mm: 1.5,
+        }
+    }
+}
+
+impl TableParams {
+    /// The method's table (method §6): ring-sampled vertices, fits over the 30…70 nearest
+    /// vertices. The default instead samples vertices 1.5 mm apart and fits over 6, 7 and 8 mm
+    /// radii, the scale at which the touch's own curvature estimate agrees best with the mesh
+    /// (measured on the public bench, see EXPERIMENTS.md).
+    pub fn method() -> TableParams {
+        TableParams {
+            sampling: TableSamplingParams::default(),
+            curvature: MeshCurvatureParams::default(),
+            all_vertices: false,
+            spacing_mm: 0.0,
+        }
+    }
+}
 
 /// One sample of a model's curvature.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]

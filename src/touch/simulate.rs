@@ -249,23 +249,33 @@ pub enum ContactSpec {
     Near(Point3<f64>),
 }
 
-/// Simulates one touch on a model: clean sections, then noise and motion. Random contacts whose
-/// sections run off a boundary or close on themselves too soon are redrawn (up to 200 times).
-pub fn simulate_on_model(
-    model: &crate::recognition::Model,
+/// What a touch is simulated on: a closed form over its domain, or a mesh.
+#[derive(Clone, Copy, Debug)]
+pub enum Target<'a> {
+    /// A closed-form surface.
+    ClosedForm(&'a crate::geometry::surfaces::ClosedFormSpec),
+    /// A triangle mesh.
+    Mesh(&'a crate::geometry::mesh::Mesh),
+}
+
+/// Simulates one touch on the surface of the model named `name`: clean sections, then noise
+/// and motion. Random contacts whose sections run off a boundary or close on themselves too
+/// soon are redrawn (up to 200 times). (`recognition::simulate_on_model` does it for a model.)
+pub fn simulate_on(
+    name: &str,
+    target: Target<'_>,
     contact: ContactSpec,
     params: &SimulateParams,
     seed: u64,
     rng: &mut ChaCha8Rng,
 ) -> Result<(Touch, Truth), SimulateError> {
-    use crate::recognition::ModelGeometry;
     params.validate()?;
     let attempts = if contact == ContactSpec::Random { 200 } else { 1 };
     let mut last_err = SimulateError::Params("no attempt made".into());
     for _ in 0..attempts {
         let phi0: f64 = rng.random_range(0.0..std::f64::consts::TAU);
-        let attempt = match &model.geometry {
-            ModelGeometry::ClosedForm(spec) => {
+        let attempt = match target {
+            Target::ClosedForm(spec) => {
                 let d = spec.domain;
                 let (u, v) = match contact {
                     ContactSpec::Uv(u, v) => (u, v),
@@ -286,7 +296,7 @@ pub fn simulate_on_model(
                     }
                 }
             }
-            ModelGeometry::Mesh(mesh) => {
+            Target::Mesh(mesh) => {
                 let (p, face) = match contact {
                     ContactSpec::Near(q) => {
                         let proj = mesh.project_point(&q);
@@ -309,7 +319,7 @@ pub fn simulate_on_model(
             }
         };
         match attempt {
-            Ok((curves, p, n)) => return Ok(finish_touch(&model.name, &curves, &p, &n, params, seed, rng)),
+            Ok((curves, p, n)) => return Ok(finish_touch(name, &curves, &p, &n, params, seed, rng)),
             Err(e) => last_err = e,
         }
     }
