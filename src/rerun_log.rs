@@ -435,12 +435,13 @@ impl Logger {
         let status = status_text(m.status);
         let best = m.best_search.and_then(|i| m.searches.get(i));
         let doc = format!(
-            "# {name}\n\n| | |\n|---|---|\n| status | {status} |\n| candidates | {} |\n| searches | {} |\n| best search | {} |\n| distance queries | {} |\n| lookup | {:.4} s |\n| local searches | {:.4} s |\n",
+            "# {name}\n\n| | |\n|---|---|\n| status | {status} |\n| candidates | {} |\n| searches | {} |\n| best search | {} |\n| distance queries | {} |\n| lookup | {:.4} s |\n| screening | {:.4} s |\n| local searches | {:.4} s |\n",
             m.candidates.len(),
             m.searches.len(),
             best.map_or("–".into(), |s| format!("#{} ({} steps)", s.candidate_rank, s.steps.len())),
             m.evaluations(),
             m.lookup_secs,
+            m.screening_secs,
             m.search_secs,
         );
         self.check(rec.log(entity_path!("models", name, "timing"), &rerun::TextDocument::from_markdown(doc)));

@@ -201,3 +201,58 @@ fn estimate_json_reports_the_contact_geometry_in_the_data_frame() {
     assert!(dir1.dot(&(rt * exact.dir1)).abs() > 0.999, "dir1 {dir1:?} is not the k1 direction {:?}", rt * exact.dir1);
     assert!(dir1.dot(&normal).abs() < 1e-9 && dir2.dot(&normal).abs() < 1e-9 && dir1.dot(&dir2).abs() < 1e-9, "not an orthonormal frame");
 }
+
+#[test]
+fn bench_json_summarizes_counts_stages_memory_and_every_touch() {
+    let dir = scratch("bench-json");
+    let touches = simulate_on_the_ellipsoid(&dir, 3, STUDY_SAMPLING, "5");
+    let flat = write(&dir, "flat_sphere.toml", "family = \"sphere\"\nradius = 100.0\n");
+    let o = tactus(&[
+        "bench",
+        "--models",
+        &model_path("ellipsoid"),
+        flat.to_str().unwrap(),
+        "--touches",
+        dir.to_str().unwrap(),
+        "--json",
+        "--half-window",
+        "0",
+        "--degree",
+        "4",
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let out = stdout(&o);
+    assert_eq!(out.lines().count(), 1, "one JSON object: {out}");
+    let v: Value = serde_json::from_str(out.trim()).unwrap();
+    assert_eq!(v["touches"], 3);
+    assert_eq!(v["right"], 3, "{v}");
+    assert_eq!(v["top1"], 1.0);
+    assert_eq!((v["unknown"].as_u64(), v["wrong"].as_u64(), v["confidently_wrong"].as_u64()), (Some(0), Some(0), Some(0)));
+    // The localization figures are those of the touches (raw distances: the ellipsoid's
+    // mirror placements are not folded here, unlike in the experiments).
+    let mut locs: Vec<f64> = v["per_touch"].as_array().unwrap().iter().map(|t| num(t, "localization_mm")).collect();
+    locs.sort_by(f64::total_cmp);
+    assert_eq!(num(&v, "localization_median_mm"), locs[1], "{v}");
+    assert_eq!(num(&v, "localization_p90_mm"), locs[2], "{v}");
+    assert!(num(&v, "seconds_per_touch_median") > 0.0 && num(&v, "wall_seconds") > 0.0);
+    // Linux: the peak resident memory is read from /proc and is at least a few MB.
+    assert!(num(&v, "peak_resident_mb") > 5.0, "{v}");
+    let stages = &v["stages"];
+    // Closed forms are not screened: every distance query is the searches'.
+    assert_eq!(stages["screening_queries"], 0, "{stages}");
+    assert!(stages["search_queries"].as_u64().unwrap() > 100, "{stages}");
+    assert!(num(stages, "search_s") > 0.0 && num(stages, "lookup_s") >= 0.0);
+    let per = v["per_touch"].as_array().unwrap();
+    assert_eq!(per.len(), 3);
+    let names: Vec<&str> = per.iter().map(|t| t["touch"].as_str().unwrap()).collect();
+    assert_eq!(names, touches.iter().map(|t| t.file_name().unwrap().to_str().unwrap()).collect::<Vec<_>>());
+    for t in per {
+        assert_eq!(t["recognized"], "ellipsoid");
+        assert_eq!(t["truth"], "ellipsoid");
+        assert!(num(t, "confidence") > 0.5, "{t}");
+        let s = &t["stages"];
+        assert!(s["search_queries"].as_u64().unwrap() > 0);
+    }
+    let summed: u64 = per.iter().map(|t| t["stages"]["search_queries"].as_u64().unwrap()).sum();
+    assert_eq!(summed, stages["search_queries"].as_u64().unwrap(), "the summary is the sum of the touches");
+}

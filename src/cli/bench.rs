@@ -37,9 +37,62 @@ pub struct BenchArgs {
     /// `tactus experiment calibrate --check FILE` can score them under other parameters.
     #[arg(long)]
     pub records: Option<PathBuf>,
+    /// Print the summary as one JSON object (counts, rates, seconds, stage split, peak memory,
+    /// and one entry per touch) instead of the Markdown tables.
+    #[arg(long)]
+    pub json: bool,
     /// Recognition parameters.
     #[command(flatten)]
     pub params: ParamArgs,
+}
+
+/// Peak resident memory of this process so far, MB (`VmHWM` of `/proc/self/status`; `None`
+/// where there is no such file).
+pub fn peak_resident_mb() -> Option<f64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let kb: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb / 1024.0)
+}
+
+/// Where a recognition's time and distance queries went, summed over the models (the models
+/// run in parallel, so the seconds are thread-seconds and may add up to more than the wall
+/// time).
+#[derive(Clone, Copy, Debug, Default, serde::Serialize)]
+pub struct StageSplit {
+    /// Curvature lookups, s.
+    pub lookup_s: f64,
+    /// Screening of the candidates, s.
+    pub screening_s: f64,
+    /// Local searches, s.
+    pub search_s: f64,
+    /// Distance queries of the screening.
+    pub screening_queries: u64,
+    /// Distance queries of the local searches.
+    pub search_queries: u64,
+}
+
+impl StageSplit {
+    /// The split of one recognition.
+    pub fn of(r: &crate::recognition::Recognition) -> StageSplit {
+        let mut s = StageSplit::default();
+        for m in &r.models {
+            s.lookup_s += m.lookup_secs;
+            s.screening_s += m.screening_secs;
+            s.search_s += m.search_secs;
+            s.screening_queries += m.screening_evaluations;
+            s.search_queries += m.evaluations().saturating_sub(m.screening_evaluations);
+        }
+        s
+    }
+
+    fn add(&mut self, o: &StageSplit) {
+        self.lookup_s += o.lookup_s;
+        self.screening_s += o.screening_s;
+        self.search_s += o.search_s;
+        self.screening_queries += o.screening_queries;
+        self.search_queries += o.search_queries;
+    }
 }
 
 /// Wilson 95% interval of a proportion.
@@ -84,6 +137,8 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
     let (mut unknown, mut wrong, mut wrong_hedged) = (0, 0, 0);
     let mut named_answers: Vec<(f64, bool)> = Vec::new();
     let mut records = String::new();
+    let mut stages = StageSplit::default();
+    let mut per_touch: Vec<serde_json::Value> = Vec::new();
     for f in &files {
         let touch = Touch::read(f)?;
         let truth_path = Truth::path_for(f)
@@ -96,6 +151,8 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
         let r = recognize_with(&db, &touch, &params, &Progress::default()).with_context(|| f.display().to_string())?;
         logger.log_recognition(secs.len(), &touch, &models, &r);
         secs.push(r.seconds);
+        let split = StageSplit::of(&r);
+        stages.add(&split);
         let correct = if args.leave_one_out { r.recognized.is_none() } else { r.recognized.as_deref() == Some(truth.model.as_str()) };
         match &r.recognized {
             None => unknown += 1,
@@ -108,6 +165,21 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
             }
         }
         let loc = r.model(&truth.model).and_then(|m| m.best()).map(|b| (b.contact_model - truth.contact()).norm());
+        if args.json {
+            per_touch.push(serde_json::json!({
+                "touch": f.file_name().and_then(|s| s.to_str()),
+                "truth": truth.model,
+                "recognized": r.recognized,
+                "confidence": r.confidence,
+                "fit_ratio": r.fit_ratio(),
+                "tied_with": r.tied_with(),
+                "localization_mm": loc,
+                "seconds": r.seconds,
+                "scanned": r.scanned,
+                "widened": r.widened,
+                "stages": split,
+            }));
+        }
         let is_tied = !r.tied_with().is_empty();
         tied += usize::from(is_tied);
         tied_wrong += usize::from(is_tied && !correct);
@@ -193,7 +265,32 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
     let n = files.len();
     let (lo, hi) = wilson(ok, n);
     let (lm, lp) = median_p90(&locs).unwrap_or((f64::NAN, f64::NAN));
-    let (sm, _) = median_p90(&secs).unwrap_or((f64::NAN, f64::NAN));
+    let (sm, sp90) = median_p90(&secs).unwrap_or((f64::NAN, f64::NAN));
+    if args.json {
+        let num = |x: f64| if x.is_finite() { serde_json::json!(x) } else { serde_json::Value::Null };
+        let summary = serde_json::json!({
+            "touches": n,
+            "leave_one_out": args.leave_one_out,
+            "right": ok,
+            "top1": ok as f64 / n as f64,
+            "top1_wilson95": [lo, hi],
+            "unknown": unknown,
+            "wrong": wrong,
+            "wrong_naming_truth_among_ties": wrong_hedged,
+            "confidently_wrong": wrong - wrong_hedged,
+            "localization_median_mm": num(lm),
+            "localization_p90_mm": num(lp),
+            "seconds_per_touch_median": num(sm),
+            "seconds_per_touch_p90": num(sp90),
+            "wall_seconds": total_secs,
+            "load_seconds": load_secs,
+            "peak_resident_mb": peak_resident_mb(),
+            "stages": stages,
+            "per_touch": per_touch,
+        });
+        println!("{summary}");
+        return Ok(());
+    }
     println!(
         "| touches | top-1 (Wilson 95%) | localization median / p90, mm | right model and within 5 mm | s per touch, median | model load + tables, s |"
     );
@@ -208,6 +305,15 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
     println!(
         "\nwall time over all touches (reading, recognition{}): {total_secs:.2} s",
         if args.rrd.is_some() { ", Rerun logging" } else { "" }
+    );
+    println!(
+        "time by stage (thread-seconds summed over models): lookup {:.2} s, screening {:.2} s ({} distance queries), local searches {:.2} s ({} distance queries); peak resident memory {}",
+        stages.lookup_s,
+        stages.screening_s,
+        stages.screening_queries,
+        stages.search_s,
+        stages.search_queries,
+        peak_resident_mb().map_or("unknown".into(), |m| format!("{m:.0} MB"))
     );
     let (um, up) = median_p90(&unflagged_locs).unwrap_or((f64::NAN, f64::NAN));
     println!(

@@ -65,6 +65,7 @@ pub fn recognition_json(touch: &str, r: &Recognition) -> serde_json::Value {
                 "rotation": rot,
                 "translation": tr,
                 "lookup_secs": m.lookup_secs,
+                "screening_secs": m.screening_secs,
                 "search_secs": m.search_secs,
                 "evaluations": m.evaluations(),
                 "widened": m.widened,

@@ -281,6 +281,9 @@ pub struct ModelResult {
     pub best_search: Option<usize>,
     /// Seconds spent in the lookup.
     pub lookup_secs: f64,
+    /// Seconds spent screening the candidates (meshes; 0 when not screened).
+    #[serde(default)]
+    pub screening_secs: f64,
     /// Seconds spent in the local searches.
     pub search_secs: f64,
     /// Whether this result comes from the widened pass ([`WidenParams`]).
@@ -645,10 +648,12 @@ fn keep_better(results: &mut [ModelResult], later: Vec<ModelResult>) {
         if better || (r.status == ModelStatus::NoCandidates && s.status != ModelStatus::NoCandidates) {
             s.widened = true;
             s.lookup_secs += r.lookup_secs;
+            s.screening_secs += r.screening_secs;
             s.search_secs += r.search_secs;
             *r = s;
         } else {
             r.lookup_secs += s.lookup_secs;
+            r.screening_secs += s.screening_secs;
             r.search_secs += s.search_secs;
             if s.status == ModelStatus::Cancelled {
                 r.status = ModelStatus::Cancelled;
@@ -691,6 +696,8 @@ fn search_pass<M: Borrow<Model> + Sync>(
             let t = Instant::now();
             let Screening { scores: screening, chosen, poses, evaluations: screening_evaluations } =
                 screen(model, estimates, &candidates, params);
+            let screening_secs = t.elapsed().as_secs_f64();
+            let t = Instant::now();
             let mut searches = Vec::with_capacity(chosen.len());
             let mut cancelled = false;
             for &rank in &chosen {
@@ -734,6 +741,7 @@ fn search_pass<M: Borrow<Model> + Sync>(
                 screening_evaluations,
                 best_search,
                 lookup_secs,
+                screening_secs,
                 search_secs: t.elapsed().as_secs_f64(),
                 widened: false,
                 floor_mm: None,
