@@ -16,6 +16,17 @@ pub struct ExperimentArgs {
     pub study: Study,
 }
 
+/// Which axes of the noise study also run the open set.
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum OpenSetAxes {
+    /// The noise axis.
+    Noise,
+    /// Every axis.
+    All,
+    /// None.
+    None,
+}
+
 /// The studies.
 #[derive(Subcommand, Debug)]
 pub enum Study {
@@ -113,10 +124,10 @@ pub enum Study {
         /// Plane angles, degrees.
         #[arg(long, value_delimiter = ',', default_values_t = vec![20.0, 30.0, 45.0, 60.0])]
         angle: Vec<f64>,
-        /// Also recognize each touch with its model left out, on every axis (default: on the
-        /// noise axis only).
-        #[arg(long)]
-        open_set_all: bool,
+        /// Which axes also recognize each touch with its model left out: `noise` (default),
+        /// `all`, or `none`.
+        #[arg(long, value_enum, default_value_t = OpenSetAxes::Noise)]
+        open_set: OpenSetAxes,
         /// Markdown file to update.
         #[arg(long, default_value = "EXPERIMENTS.md")]
         out: PathBuf,
@@ -203,14 +214,18 @@ pub fn run(args: ExperimentArgs) -> anyhow::Result<()> {
         Study::Calibrate { models, touches, noise, data, from, check, out, seed, params } => {
             calibrate(models, touches, noise, data, from, check, out, seed, params)
         }
-        Study::Noise { models, touches, noise, points, spacing, angle, open_set_all, out, plots, data, seed, params } => {
+        Study::Noise { models, touches, noise, points, spacing, angle, open_set, out, plots, data, seed, params } => {
             use crate::experiment::noise::{Axis, Plan};
             let rparams = params.apply(RecognizeParams::default())?;
             let plan = Plan {
                 base: crate::experiment::mesh_sampling(),
                 axes: vec![(Axis::Noise, noise), (Axis::Points, points), (Axis::Spacing, spacing), (Axis::Angle, angle)],
                 per_model: touches,
-                open_set: if open_set_all { Axis::ALL.to_vec() } else { vec![Axis::Noise] },
+                open_set: match open_set {
+                    OpenSetAxes::Noise => vec![Axis::Noise],
+                    OpenSetAxes::All => Axis::ALL.to_vec(),
+                    OpenSetAxes::None => Vec::new(),
+                },
                 seed,
             };
             plan.validate()?;
@@ -256,7 +271,11 @@ pub fn run(args: ExperimentArgs) -> anyhow::Result<()> {
                 list(pv),
                 list(sv),
                 list(av),
-                if open_set_all { " --open-set-all" } else { "" }
+                match open_set {
+                    OpenSetAxes::Noise => "",
+                    OpenSetAxes::All => " --open-set all",
+                    OpenSetAxes::None => " --open-set none",
+                }
             );
             body += &noise_study_preamble(&plan);
             body += &crate::experiment::noise::markdown(&cells);
@@ -301,7 +320,9 @@ fn noise_study_preamble(plan: &crate::experiment::noise::Plan) -> String {
          and of those the ones that do not name the touched model among their ties (confidently wrong); *localized*: named right \
          with the contact within {} mm of the truth (up to the model's symmetries); *left out: unknown*: the same \
          touch recognized without its model, answered unknown (as it should be). A touch whose sections leave the \
-         surface is not simulated and is counted apart.\n\n",
+         surface is not simulated and is counted apart. On a surface of revolution or a cylinder (most of the \
+         bundled objects) one touch cannot fix where it was made: such answers flag their location as not \
+         determined, and the localized rate is low by nature there.\n\n",
         b.n_points,
         b.spacing_mm,
         b.plane_angle_deg,
@@ -345,6 +366,17 @@ fn calibrate(
     } else {
         anyhow::ensure!(touches >= 2, "--touches must be at least 2 (one to fit, one to check), got {touches}");
         let paths = if models.is_empty() { vec![super::assets_dir().join("meshes")] } else { models.clone() };
+        // Records also go, one line each as they come, to `DATA.partial`: a run stopped midway
+        // keeps what it measured (usable with `--from`); a finished run removes it.
+        let partial = data.as_ref().map(|p| {
+            let mut name = p.as_os_str().to_owned();
+            name.push(".partial");
+            PathBuf::from(name)
+        });
+        let mut partial_file = match &partial {
+            Some(p) => Some(std::fs::File::create(p).map_err(|e| anyhow::anyhow!("{}: cannot create: {e}", p.display()))?),
+            None => None,
+        };
         let mut all = Vec::new();
         for db_path in &paths {
             let db = load_models(std::slice::from_ref(db_path), &TableParams::default(), &|_| {})?;
@@ -354,6 +386,10 @@ fn calibrate(
             let mut done = 0usize;
             let recs =
                 crate::calibration::collect(&label, &db, &rparams, &crate::experiment::mesh_sampling(), &noise, touches, seed, &mut |r| {
+                    if let Some(f) = partial_file.as_mut() {
+                        use std::io::Write as _;
+                        let _ = writeln!(f, "{}", serde_json::to_string(r).unwrap_or_default());
+                    }
                     done += 1;
                     eprintln!(
                         "[{done}/{planned}] {label}: {} ±{} {}: best {} ({:.2})",
@@ -373,6 +409,10 @@ fn calibrate(
                 text.push('\n');
             }
             crate::io::write_atomic(path, text.as_bytes()).map_err(|e| anyhow::anyhow!("{}: cannot write: {e}", path.display()))?;
+        }
+        drop(partial_file);
+        if let Some(p) = &partial {
+            let _ = std::fs::remove_file(p);
         }
         all
     };
