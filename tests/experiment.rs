@@ -83,3 +83,42 @@ fn the_noise_study_refuses_a_condition_the_simulator_cannot_make_naming_the_axis
     let none = Plan { per_model: 0, ..plan };
     assert!(none.validate().unwrap_err().to_string().contains("--touches"));
 }
+
+#[test]
+fn calibrate_writes_every_record_and_leaves_no_partial_file_when_it_finishes() {
+    use crate::support::{scratch, stderr, tactus, write};
+    let dir = scratch("calibrate-data");
+    let db = dir.join("db");
+    std::fs::create_dir_all(&db).unwrap();
+    write(&db, "sphere.toml", "family = \"sphere\"\nradius = 33.0\n");
+    write(&db, "cylinder.toml", "family = \"cylinder\"\nradius = 25.2\nheight = 120.0\n");
+    let data = dir.join("records.jsonl");
+    let out = dir.join("E.md");
+    let o = tactus(&[
+        "experiment",
+        "calibrate",
+        "--models",
+        db.to_str().unwrap(),
+        "--touches",
+        "2",
+        "--noise",
+        "0.1",
+        "--data",
+        data.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let text = std::fs::read_to_string(&data).unwrap();
+    // 2 models × 1 noise level × 2 touches, each recognized with and without its model.
+    assert_eq!(text.lines().count(), 8, "{text}");
+    for line in text.lines() {
+        let v: serde_json::Value = serde_json::from_str(line).unwrap();
+        assert!(v["ratios"].as_array().is_some_and(|r| !r.is_empty()), "{line}");
+    }
+    let mut partial = data.clone().into_os_string();
+    partial.push(".partial");
+    assert!(!std::path::Path::new(&partial).exists(), "the partial file was left behind");
+    let md = std::fs::read_to_string(&out).unwrap();
+    assert!(md.contains("<!-- confidence:begin -->") && md.contains("| stated confidence |"), "{md}");
+}
