@@ -280,7 +280,13 @@ pub fn left_panel_ui(ui: &mut egui::Ui, wb: &mut Workbench, ps: &mut PanelState)
                         _ => "—".into(),
                     });
                     ui.label(m.candidates.len().to_string());
-                    ui.label(format!("{:.2}", m.search_secs));
+                    ui.label(format!("{:.2}", m.lookup_secs + m.screening_secs + m.search_secs)).on_hover_text(format!(
+                        "lookup {:.3} s, screening {:.3} s, local searches {:.3} s; {} distance queries",
+                        m.lookup_secs,
+                        m.screening_secs,
+                        m.search_secs,
+                        m.evaluations()
+                    ));
                     ui.end_row();
                 }
             });

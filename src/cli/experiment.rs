@@ -434,8 +434,18 @@ fn calibrate(
         models.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(" ")
     };
     let noise_list = noise.iter().map(|n| n.to_string()).collect::<Vec<_>>().join(",");
-    let body =
-        format!("Command: `tactus experiment calibrate --models {dbs} --touches {touches} --noise {noise_list} --seed {seed}`\n\n{md}");
+    let command = if from.is_empty() {
+        format!("Command: `tactus experiment calibrate --models {dbs} --touches {touches} --noise {noise_list} --seed {seed}`")
+    } else {
+        let mut dbs: Vec<&str> = records.iter().map(|r| r.database.as_str()).collect();
+        dbs.dedup();
+        format!(
+            "Command: `tactus experiment calibrate --from {}` (records of earlier `--data` runs on {})",
+            from.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(" "),
+            dbs.join(", ")
+        )
+    };
+    let body = format!("{command}\n\n{md}");
     crate::experiment::replace_section(&out, "confidence", "Confidence and unknown answers (calibration)", &body)
         .map_err(|e| anyhow::anyhow!("{}: {e}", out.display()))?;
     print!("{md}");
