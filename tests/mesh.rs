@@ -86,7 +86,6 @@ fn curvature_csv_has_one_row_per_vertex_with_all_and_the_spheres_curvature_in_ea
 
 #[test]
 fn a_touch_on_a_bundled_mesh_is_recognized_and_registered_at_least_as_well_as_the_truth() {
-    use tactus::recognition::superposition::{ClosedFormDistance, MeshDistance, Superposer};
     let dir = root().join("assets/meshes");
     let files: Vec<_> = ["hammer", "teddy_bear", "toy_turtle"].iter().map(|n| dir.join(format!("{n}.obj"))).collect();
     let db = load_models(&files, &TableParams::default(), &|_| {}).unwrap();
@@ -107,14 +106,7 @@ fn a_touch_on_a_bundled_mesh_is_recognized_and_registered_at_least_as_well_as_th
         // of revolution), any place that fits as well is an honest answer.
         let true_pose = truth.model_from_data();
         for est in &r.estimates {
-            let mut sp = Superposer {
-                model: m,
-                estimate: est,
-                closed_form_distance: ClosedFormDistance::Taylor,
-                mesh_distance: MeshDistance::Local,
-                evaluations: 0,
-                uv_hint: (0.0, 0.0),
-            };
+            let mut sp = tactus::recognition::SearchParams::default().superposer(m, est);
             let e_true = tactus::recognition::search::pose_error(&mut sp, &true_pose);
             assert!(best.error <= 1.05 * e_true + 0.005, "{}: registered error {} vs {} at the true pose", m.name, best.error, e_true);
         }

@@ -91,15 +91,13 @@ fn recognize_json_says_unknown_with_a_null_name_and_a_reason() {
     assert_eq!(sim.status.code(), Some(0), "{}", stderr(&sim));
     let touch = dir.join("teddy_bear_00.json");
     let models = [root().join("assets/meshes/hammer.obj"), root().join("assets/meshes/toy_turtle.obj")];
-    let out = tactus(&[
-        "recognize",
-        "--models",
-        models[0].to_str().unwrap(),
-        models[1].to_str().unwrap(),
-        "--touch",
-        touch.to_str().unwrap(),
-        "--json",
-    ]);
+    let (m0, m1, t) = (models[0].to_str().unwrap(), models[1].to_str().unwrap(), touch.to_str().unwrap());
+    let recognize = |extra: &[&str]| {
+        let mut args = vec!["recognize", "--models", m0, m1, "--touch", t];
+        args.extend_from_slice(extra);
+        tactus(&args)
+    };
+    let out = recognize(&["--json"]);
     assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert!(v["recognized"].is_null(), "{v}");
@@ -113,22 +111,11 @@ fn recognize_json_says_unknown_with_a_null_name_and_a_reason() {
         assert!(m["fit_ratio"].as_f64().unwrap() > 1.0);
         assert!(m["floor_mm"].as_f64().unwrap() > 0.0);
     }
-    let table =
-        tactus(&["recognize", "--models", models[0].to_str().unwrap(), models[1].to_str().unwrap(), "--touch", touch.to_str().unwrap()]);
+    let table = recognize(&[]);
     let text = String::from_utf8_lossy(&table.stdout);
     assert!(text.contains(": unknown in") && text.contains("answer: unknown, no model fits"), "{text}");
     // `--unknown-ratio 0` names the best fit whatever its error, the method's rule.
-    let forced = tactus(&[
-        "recognize",
-        "--models",
-        models[0].to_str().unwrap(),
-        models[1].to_str().unwrap(),
-        "--touch",
-        touch.to_str().unwrap(),
-        "--json",
-        "--unknown-ratio",
-        "0",
-    ]);
+    let forced = recognize(&["--json", "--unknown-ratio", "0"]);
     let v: serde_json::Value = serde_json::from_slice(&forced.stdout).unwrap();
     assert!(v["recognized"].is_string() && v["unknown"].is_null(), "{v}");
     assert!(v["confidence"].as_f64().unwrap() < 0.5, "a forced name on a bad fit is not confident: {v}");

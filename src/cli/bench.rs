@@ -222,14 +222,7 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
         if args.verbose {
             // Search failure or a real confusion? The true pose, refined, on the true model.
             let truth_fit = db.iter().find(|m| m.name == truth.model).zip(r.estimates.first()).map(|(m, est)| {
-                let mut sp = crate::recognition::superposition::Superposer {
-                    model: m,
-                    estimate: est,
-                    closed_form_distance: params.search.closed_form_distance,
-                    mesh_distance: params.search.mesh_distance,
-                    evaluations: 0,
-                    uv_hint: (0.0, 0.0),
-                };
+                let mut sp = params.search.superposer(m, est);
                 let pose = truth.model_from_data();
                 let (_, e) = crate::recognition::search::refine_pose(&mut sp, pose, params.search.refine_iterations);
                 e / r.model(&m.name).and_then(|x| x.floor_mm).unwrap_or(f64::NAN)

@@ -118,6 +118,22 @@ pub fn model_files(paths: &[PathBuf]) -> Result<Vec<PathBuf>, ModelError> {
 }
 
 impl Model {
+    /// A model of a mesh already in memory (generated or tested), its table built with
+    /// `params` and not cached; `name` is also its path.
+    pub fn from_mesh(name: &str, mesh: Mesh, params: &TableParams) -> Model {
+        let t = Instant::now();
+        let table = mesh_table(&mesh, params);
+        Model {
+            name: name.to_string(),
+            path: PathBuf::from(name),
+            geometry: ModelGeometry::Mesh(Box::new(mesh)),
+            table,
+            table_secs: t.elapsed().as_secs_f64(),
+            table_from_cache: false,
+            warnings: Vec::new(),
+        }
+    }
+
     /// Loads one model file and builds (or loads from cache) its table.
     pub fn load(path: &Path, params: &TableParams) -> Result<Model, ModelError> {
         let name = path.file_stem().and_then(|s| s.to_str()).unwrap_or("model").to_string();

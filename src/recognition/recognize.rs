@@ -14,7 +14,7 @@ use serde::{Deserialize, Serialize};
 use super::confidence::{ConfidenceParams, model_precision_mm};
 use super::model::{Model, ModelGeometry};
 use super::search::{LocalSearch, SearchParams, refine_pose_subset};
-use super::superposition::{Placement, Superposer, subset_error};
+use super::superposition::{Placement, subset_error};
 use super::table::LookupParams;
 use crate::touch::{ContactEstimate, EstimateError, EstimateParams, Touch, estimate_contact, noise_sigma};
 use crate::trace::{Candidate, Registration, SearchTrace, Site};
@@ -778,14 +778,7 @@ pub fn screen(model: &Model, estimates: &[ContactEstimate], candidates: &[Candid
     }
     let mut evaluations = 0u64;
     let sp_params = &params.search;
-    let superposer = |e| Superposer {
-        model,
-        estimate: e,
-        closed_form_distance: sp_params.closed_form_distance,
-        mesh_distance: sp_params.mesh_distance,
-        evaluations: 0,
-        uv_hint: (0.0, 0.0),
-    };
+    let superposer = |e| sp_params.superposer(model, e);
     // Stage 1: the placement at the seeded (or swept) rotations, no refinement.
     let placed: Vec<(f64, Option<Placement>)> = candidates
         .iter()
@@ -924,7 +917,7 @@ pub fn pose_rows(pose: &Isometry3<f64>) -> ([[f64; 3]; 3], [f64; 3]) {
 mod tests {
     use super::*;
     use crate::geometry::mesh::test_shapes::torus;
-    use crate::recognition::model::{TableParams, mesh_table};
+    use crate::recognition::model::TableParams;
     use crate::recognition::search::pose_error_subset;
     use crate::recognition::simulate_on_model;
     use crate::touch::simulate::{ContactSpec, SimulateParams};
@@ -935,17 +928,7 @@ mod tests {
     /// with `rescore` candidates refined again on every point; returns the screening, the
     /// candidates, the estimate and the model.
     fn scan_screening(rescore: usize) -> (Screening, Vec<Candidate>, ContactEstimate, Model) {
-        let mesh = torus(40.0, 15.0, 180, 70);
-        let table = mesh_table(&mesh, &TableParams::default());
-        let model = Model {
-            name: "torus".into(),
-            path: "torus.obj".into(),
-            geometry: ModelGeometry::Mesh(Box::new(mesh)),
-            table,
-            table_secs: 0.0,
-            table_from_cache: false,
-            warnings: Vec::new(),
-        };
+        let model = Model::from_mesh("torus", torus(40.0, 15.0, 180, 70), &TableParams::default());
         let sim = SimulateParams { noise_mm: 0.3, ..SimulateParams::default() };
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(21);
         let (touch, _) = simulate_on_model(&model, ContactSpec::Near(Point3::new(0.0, 55.0, 0.0)), &sim, 21, &mut rng).unwrap();
@@ -972,14 +955,7 @@ mod tests {
             assert_eq!(s.chosen.len(), 4);
             for &i in &s.chosen {
                 let pose = s.poses[i].expect("a chosen candidate has its screened pose");
-                let mut sp = Superposer {
-                    model: &model,
-                    estimate: &est,
-                    closed_form_distance: SearchParams::default().closed_form_distance,
-                    mesh_distance: SearchParams::default().mesh_distance,
-                    evaluations: 0,
-                    uv_hint: (0.0, 0.0),
-                };
+                let mut sp = SearchParams::default().superposer(&model, &est);
                 let at_pose = pose_error_subset(&mut sp, &pose, scored_with);
                 assert!(
                     (s.scores[i] - at_pose).abs() < 1e-9,
@@ -992,14 +968,7 @@ mod tests {
                 // is at least as high. The rescored ones are those whose score is the full
                 // error at their pose.
                 let worst_chosen = s.chosen.iter().map(|&i| s.scores[i]).fold(f64::NEG_INFINITY, f64::max);
-                let mut sp = Superposer {
-                    model: &model,
-                    estimate: &est,
-                    closed_form_distance: SearchParams::default().closed_form_distance,
-                    mesh_distance: SearchParams::default().mesh_distance,
-                    evaluations: 0,
-                    uv_hint: (0.0, 0.0),
-                };
+                let mut sp = SearchParams::default().superposer(&model, &est);
                 let mut rescored = 0;
                 for i in 0..candidates.len() {
                     let Some(pose) = s.poses[i] else { continue };

@@ -103,6 +103,19 @@ pub struct LocalSearch<'a> {
 }
 
 impl SearchParams {
+    /// The superposition error of `estimate`'s points on `model` with these distances, no
+    /// distance query spent yet.
+    pub fn superposer<'a>(&self, model: &'a Model, estimate: &'a ContactEstimate) -> Superposer<'a> {
+        Superposer {
+            model,
+            estimate,
+            closed_form_distance: self.closed_form_distance,
+            mesh_distance: self.mesh_distance,
+            evaluations: 0,
+            uv_hint: (0.0, 0.0),
+        }
+    }
+
     /// The method's search (method §V–§VI): full rotation sweep at every candidate, greedy
     /// descent, no rigid refinement.
     pub fn method() -> SearchParams {
@@ -393,17 +406,11 @@ impl<'a> LocalSearch<'a> {
 /// The superposition error of `estimate` on `model` with the search's distances, its
 /// closed-form parameter hint at `site`.
 fn superposer_at<'a>(model: &'a Model, estimate: &'a ContactEstimate, site: Site, params: &SearchParams) -> Superposer<'a> {
-    Superposer {
-        model,
-        estimate,
-        closed_form_distance: params.closed_form_distance,
-        mesh_distance: params.mesh_distance,
-        evaluations: 0,
-        uv_hint: match site {
-            Site::Uv { u, v } => (u, v),
-            Site::Vertex(_) => (0.0, 0.0),
-        },
+    let mut sp = params.superposer(model, estimate);
+    if let Site::Uv { u, v } = site {
+        sp.uv_hint = (u, v);
     }
+    sp
 }
 
 /// Mean distance of the data points under `pose` to the model.
@@ -500,7 +507,7 @@ pub fn refine_pose_subset(sp: &mut Superposer, mut pose: Isometry3<f64>, iterati
 mod tests {
     use super::*;
     use crate::geometry::mesh::test_shapes::torus;
-    use crate::recognition::model::{TableParams, mesh_table};
+    use crate::recognition::model::TableParams;
     use crate::recognition::recognize::{RecognizeParams, recognize};
     use crate::recognition::simulate_on_model;
     use crate::touch::simulate::{ContactSpec, SimulateParams};
@@ -509,17 +516,7 @@ mod tests {
 
     fn torus_model() -> Model {
         // R 40, r 15 mm: k1 = 1/15 everywhere, k2 from -1/25 to 1/55, never umbilic.
-        let mesh = torus(40.0, 15.0, 360, 140);
-        let table = mesh_table(&mesh, &TableParams::default());
-        Model {
-            name: "torus".into(),
-            path: "torus.obj".into(),
-            geometry: ModelGeometry::Mesh(Box::new(mesh)),
-            table,
-            table_secs: 0.0,
-            table_from_cache: false,
-            warnings: Vec::new(),
-        }
+        Model::from_mesh("torus", torus(40.0, 15.0, 360, 140), &TableParams::default())
     }
 
     #[test]
@@ -562,18 +559,8 @@ mod tests {
         let r = recognize(std::slice::from_ref(&model), &touch, &params).unwrap();
         let best = r.best().unwrap();
         let est = &r.estimates[0];
-        let rot = nalgebra::Matrix3::from_fn(|i, j| truth.rotation[i][j]).transpose();
-        let rot = UnitQuaternion::from_matrix(&rot);
-        let t = Vector3::from(truth.translation);
-        let true_pose = Isometry3::from_parts(Translation3::from(-(rot * t)), rot);
-        let mut sp = Superposer {
-            model: &model,
-            estimate: est,
-            closed_form_distance: params.search.closed_form_distance,
-            mesh_distance: params.search.mesh_distance,
-            evaluations: 0,
-            uv_hint: (0.0, 0.0),
-        };
+        let true_pose = truth.model_from_data();
+        let mut sp = params.search.superposer(&model, est);
         let true_error = pose_error(&mut sp, &true_pose);
         assert!(best.error <= 1.25 * true_error, "error {} vs the true pose's {true_error}", best.error);
         let p = best.contact_model;
