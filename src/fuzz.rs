@@ -265,6 +265,15 @@ fn seed_session() -> Result<String, String> {
         camera: Default::default(),
         layers: Default::default(),
         colour_by: Default::default(),
+        sequence: crate::app::session::SessionSequence {
+            touches: vec![SessionTouch::from_touch(&touch)],
+            truth: Some(crate::app::session::SequenceTruth {
+                model: "models".into(),
+                rotation: [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]],
+                translation: [1.0, 2.0, 3.0],
+                contacts_model: vec![[0.0, 0.0, 0.0]],
+            }),
+        },
     };
     session.validate(Path::new("seed.session.json")).map_err(|e| e.to_string())?;
     serde_json::to_string(&session).map_err(|e| e.to_string())

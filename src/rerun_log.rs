@@ -56,6 +56,8 @@ use rerun::sink::MemorySinkStorage;
 use rerun::{RecordingStream, RecordingStreamBuilder, entity_path};
 
 use crate::geometry::tessellate::tessellate;
+use crate::recognition::joint::JointRecognition;
+use crate::recognition::propose::Proposal;
 use crate::recognition::{Model, ModelGeometry, ModelResult, ModelStatus, Recognition};
 use crate::touch::{ContactEstimate, Touch};
 use crate::trace::SearchTrace;
@@ -103,6 +105,8 @@ pub struct Logger {
     next_step_base: i64,
     /// The first archetype that could not be logged, reported by `finish`.
     first_error: OnceCell<String>,
+    /// The models' names, in the order their tabs were laid out.
+    model_names: Vec<String>,
 }
 
 impl Logger {
@@ -116,6 +120,7 @@ impl Logger {
             target: String::new(),
             next_step_base: 0,
             first_error: OnceCell::new(),
+            model_names: Vec::new(),
         }
     }
 
@@ -160,7 +165,16 @@ impl Logger {
             }
         }
         let enabled = rec.is_enabled();
-        Ok(Logger { rec, enabled, rrd: pending, live: url.is_some(), target, next_step_base: 0, first_error: OnceCell::new() })
+        Ok(Logger {
+            rec,
+            enabled,
+            rrd: pending,
+            live: url.is_some(),
+            target,
+            next_step_base: 0,
+            first_error: OnceCell::new(),
+            model_names: Vec::new(),
+        })
     }
 
     /// A logger into memory, for tests: read the messages back from the storage.
@@ -177,6 +191,7 @@ impl Logger {
                         target: "memory".into(),
                         next_step_base: 0,
                         first_error: OnceCell::new(),
+                        model_names: Vec::new(),
                     },
                     storage,
                 )
@@ -214,7 +229,8 @@ impl Logger {
         for model in models {
             self.log_model(model);
         }
-        self.send_blueprint(models);
+        self.model_names = models.iter().map(|m| m.name.clone()).collect();
+        self.send_blueprint(None);
     }
 
     fn log_model(&self, model: &Model) {
@@ -256,13 +272,24 @@ impl Logger {
         self.check(rec.log_static(entity_path!("models", name, "info"), &rerun::TextDocument::from_markdown(info)));
     }
 
-    fn send_blueprint(&self, models: &[Model]) {
+    /// The layout: the touch and the answers on the left, one 3D view per model on the right,
+    /// the model `first` (the recognized one) in the first, open tab.
+    fn send_blueprint(&self, first: Option<&str>) {
+        let mut names: Vec<&str> = self.model_names.iter().map(String::as_str).collect();
+        if let Some(f) = first
+            && let Some(i) = names.iter().position(|n| *n == f)
+        {
+            let n = names.remove(i);
+            names.insert(0, n);
+        }
         let model_views: Vec<rerun::blueprint::ContainerLike> =
-            models.iter().map(|m| Spatial3DView::new(m.name.clone()).with_origin(entity_path!("models", m.name.as_str())).into()).collect();
+            names.iter().map(|m| Spatial3DView::new(m.to_string()).with_origin(entity_path!("models", *m)).into()).collect();
         let left = Vertical::new([
-            Spatial3DView::new("touch (data frame)").with_origin("touch").into(),
             TextDocumentView::new("ranking").with_origin("ranking").into(),
-        ]);
+            TextDocumentView::new("after each touch (joint)").with_origin("joint").into(),
+            Spatial3DView::new("touch (data frame)").with_origin("touch").into(),
+        ])
+        .with_row_shares([2.0, 1.0, 2.0]);
         let right = Vertical::new([Tabs::new(model_views).into(), TimeSeriesView::new("search error ε, mm").with_origin("models").into()])
             .with_row_shares([3.0, 1.0]);
         let root = Horizontal::new([left.into(), right.into()]).with_column_shares([1.0, 2.0]);
@@ -302,6 +329,8 @@ impl Logger {
             self.log_result(m, model, touch);
         }
         self.check(rec.log("ranking", &rerun::TextDocument::from_markdown(ranking_markdown(touch_index, r))));
+        // The recording opens on the answer: the recognized (or best-fitting) model's tab first.
+        self.send_blueprint(r.recognized.as_deref().or(r.models.first().map(|m| m.name.as_str())));
         let line = match (&r.recognized, r.best()) {
             (Some(name), Some(b)) => format!(
                 "touch {touch_index}: recognized {name} (confidence {:.3}), error {:.4} mm{}{}, {:.3} s",
@@ -319,6 +348,73 @@ impl Logger {
             ),
         };
         self.check(rec.log("log", &rerun::TextLog::new(line).with_level(rerun::TextLogLevel::INFO)));
+    }
+
+    /// Logs the joint recognition of the first `touches.len()` touches of a sequence on the
+    /// `touch` timeline: the ranking with the stop rule's verdict (`joint`), and on every model
+    /// the touches so far under its one joint pose (`models/NAME/joint`) with their contacts.
+    pub fn log_joint(&mut self, touch_index: usize, touches: &[Touch], _models: &[Model], j: &JointRecognition) {
+        if !self.enabled {
+            return;
+        }
+        let rec = &self.rec;
+        rec.set_time_sequence("touch", touch_index as i64);
+        for m in &j.models {
+            let path = entity_path!("models", m.name.as_str(), "joint");
+            match m.best() {
+                Some(b) => {
+                    let strips: Vec<Vec<[f32; 3]>> = touches
+                        .iter()
+                        .flat_map(|t| t.curves.iter().map(|c| c.iter().map(|q| p3(&(b.model_from_data * q))).collect::<Vec<_>>()))
+                        .collect();
+                    self.check(rec.log(
+                        path.clone(),
+                        &rerun::LineStrips3D::new(strips).with_colors([[255, 200, 40]]).with_radii([rerun::Radius::new_ui_points(1.5)]),
+                    ));
+                    self.check(
+                        rec.log(
+                            entity_path!("models", m.name.as_str(), "joint", "contacts"),
+                            &rerun::Points3D::new(b.contacts_model.iter().map(p3))
+                                .with_colors([[255, 255, 255]])
+                                .with_radii([rerun::Radius::new_ui_points(6.0)])
+                                .with_labels((1..=b.contacts_model.len()).map(|k| format!("touch {k}"))),
+                        ),
+                    );
+                }
+                None => self.check(rec.log(path, &rerun::Clear::recursive())),
+            }
+        }
+        self.check(rec.log("joint", &rerun::TextDocument::from_markdown(joint_markdown(j))));
+        self.send_blueprint(j.recognized.as_deref().or(j.models.first().map(|m| m.name.as_str())));
+        let line = format!("after {} touch{}: {}", j.touches, if j.touches == 1 { "" } else { "es" }, j.verdict().join("; "));
+        self.check(rec.log("log", &rerun::TextLog::new(line).with_level(rerun::TextLogLevel::INFO)));
+    }
+
+    /// Logs the proposed next touch on the `touch` timeline (`proposal`, sensor frame, and on
+    /// the leading model under its joint pose).
+    pub fn log_proposal(&mut self, touch_index: usize, p: &Proposal) {
+        if !self.enabled {
+            return;
+        }
+        let rec = &self.rec;
+        rec.set_time_sequence("touch", touch_index as i64);
+        match &p.next {
+            Some(n) => {
+                let len = 15.0;
+                let label = format!("next touch: separates {}, gain {:.2} bits", n.separates.join(", "), n.expected_gain_bits);
+                self.check(
+                    rec.log(
+                        entity_path!("models", p.leading.as_str(), "proposal"),
+                        &rerun::Arrows3D::from_vectors([v3(&(-n.normal_model * len))])
+                            .with_origins([p3(&(n.point_model + n.normal_model * len))])
+                            .with_colors([[255, 60, 200]])
+                            .with_labels([label]),
+                    ),
+                );
+            }
+            None => self.check(rec.log(entity_path!("models", p.leading.as_str(), "proposal"), &rerun::Clear::recursive())),
+        }
+        self.check(rec.log("proposal", &rerun::TextDocument::from_markdown(format!("# Next touch\n\n{}\n", p.summary()))));
     }
 
     fn log_touch(&self, touch: &Touch, estimate: Option<&ContactEstimate>) {
@@ -508,6 +604,28 @@ fn registered_curves(touch: &Touch, model_from_data: &Isometry3<f64>) -> rerun::
     rerun::LineStrips3D::new(touch.curves.iter().map(|c| c.iter().map(|q| p3(&(model_from_data * q))).collect::<Vec<_>>()))
         .with_colors(CURVE_COLORS)
         .with_radii([rerun::Radius::new_ui_points(1.5)])
+}
+
+/// The joint ranking of a touch sequence as a Markdown document.
+fn joint_markdown(j: &JointRecognition) -> String {
+    let mut out = format!("# After {} touch{}\n\n", j.touches, if j.touches == 1 { "" } else { "es" });
+    for line in j.verdict() {
+        out += &format!("- {line}\n");
+    }
+    out += "\n| rank | model | error mm | × floor | P(model) | placements | poses scored |\n|---:|---|---:|---:|---:|---:|---:|\n";
+    for (i, m) in j.models.iter().enumerate() {
+        out += &format!(
+            "| {} | {} | {} | {} | {:.3} | {} | {} |\n",
+            i + 1,
+            m.name,
+            m.error().map_or("–".to_string(), |e| format!("{e:.4}")),
+            m.fit_ratio().map_or("–".to_string(), |z| format!("{z:.2}")),
+            m.confidence,
+            m.placements.len(),
+            m.hypotheses
+        );
+    }
+    out
 }
 
 /// The ranking of a recognition as a Markdown document.

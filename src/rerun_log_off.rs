@@ -4,6 +4,8 @@
 
 use std::path::Path;
 
+use crate::recognition::joint::JointRecognition;
+use crate::recognition::propose::Proposal;
 use crate::recognition::{Model, Recognition};
 use crate::touch::Touch;
 
@@ -42,6 +44,12 @@ impl Logger {
 
     /// Does nothing.
     pub fn log_recognition(&mut self, _touch_index: usize, _touch: &Touch, _models: &[Model], _r: &Recognition) {}
+
+    /// Does nothing.
+    pub fn log_joint(&mut self, _touch_index: usize, _touches: &[Touch], _models: &[Model], _j: &JointRecognition) {}
+
+    /// Does nothing.
+    pub fn log_proposal(&mut self, _touch_index: usize, _p: &Proposal) {}
 
     /// Nothing to flush.
     pub fn finish(self) -> anyhow::Result<()> {

@@ -11,6 +11,7 @@ mod experiment;
 mod hostile;
 mod mesh;
 mod mesh_formats;
+mod multitouch;
 mod open_set;
 mod rerun_log;
 mod support;

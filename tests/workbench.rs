@@ -223,3 +223,52 @@ fn the_error_matrix_runs_off_the_ui_thread_and_has_its_minimum_on_the_diagonal()
         assert!(other.error().is_none_or(|e| e > own), "{}: {own} vs {:?} on {}", t.truth.model, other.error(), other.name);
     }
 }
+
+#[test]
+fn the_touch_sequence_panel_adds_touches_shows_the_joint_answer_and_the_session_keeps_it() {
+    let mut app = TactusApp::new(small_database(), None).unwrap();
+    app.wb.wait_idle();
+    let mut h = tactus::app::harness(app, [1280, 800]);
+    h.run_steps(3);
+    h.get_by_label("Add random touch").click();
+    run_until(&mut h, |app| app.wb.sequence.prefixes.len() == 1 && app.wb.sequence.job.is_none());
+    // Clicks on the model add to the sequence when asked to.
+    h.state_mut().wb.click_adds_to_sequence = true;
+    h.run_steps(2);
+    click(&mut h, egui::Pos2::new(640.0, 420.0));
+    run_until(&mut h, |app| app.wb.sequence.job.is_none() && app.wb.sequence.prefixes.len() == 2);
+    let wb = &h.state().wb;
+    assert_eq!(wb.sequence.touches.len(), 2, "{}", wb.status);
+    assert!(wb.touch.is_none(), "a click in sequence mode places no single touch");
+    let truth = wb.sequence.truth.clone().unwrap();
+    assert_eq!(truth.contacts_model.len(), 2);
+    let last = wb.sequence.latest().unwrap();
+    assert_eq!(last.touches, 2);
+    assert_eq!(last.models.first().unwrap().best().unwrap().contacts_model.len(), 2);
+    assert_eq!(last.recognized.as_deref(), Some(truth.model.as_str()), "{:?}", last.verdict());
+    let proposal = wb.sequence.proposal.clone().unwrap();
+    h.run_steps(2);
+    // The answer and the proposal are on screen.
+    assert!(h.query_all_by_label_contains("after 2 touches").next().is_some());
+    let summary = proposal.summary();
+    assert!(h.query_by_label(&summary).is_some(), "{summary}");
+    if proposal.next.is_some() {
+        h.get_by_label("Take proposed touch").click();
+        run_until(&mut h, |app| app.wb.sequence.job.is_none() && app.wb.sequence.prefixes.len() == 3);
+    }
+    let n = h.state().wb.sequence.touches.len();
+    // The session keeps the sequence; reopening recognizes it again.
+    let path = scratch("sequence-session").join("s.json");
+    h.state_mut().wb.save_session(&path).unwrap();
+    let mut wb2 = Workbench::new(Vec::new());
+    wb2.open_session_blocking(&path).unwrap();
+    assert_eq!(wb2.sequence.touches, h.state().wb.sequence.touches);
+    assert_eq!(wb2.sequence.truth, h.state().wb.sequence.truth);
+    assert_eq!(wb2.sequence.prefixes.len(), n);
+    assert_eq!(wb2.sequence.latest().unwrap().recognized, h.state().wb.sequence.latest().unwrap().recognized);
+    // A sequence is on one object: touching the other model is refused.
+    let other = wb2.models.iter().position(|m| m.name != truth.model).unwrap();
+    wb2.select_model(other);
+    let e = wb2.add_sequence_touch_at(None).unwrap_err();
+    assert!(e.contains("one object does not move"), "{e}");
+}

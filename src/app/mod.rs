@@ -13,6 +13,7 @@ pub mod camera;
 #[cfg(feature = "gui")]
 pub mod panels_ui;
 pub mod raster;
+pub mod sequence;
 pub mod session;
 pub mod state;
 pub mod view;
@@ -60,6 +61,7 @@ impl TactusApp {
                 session_path,
                 recording_path: "sessions/recording.rrd".into(),
                 export_path: "screenshots/view.png".into(),
+                sequence_path: String::new(),
             },
             last_play_step: 0.0,
         })

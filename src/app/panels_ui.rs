@@ -18,6 +18,8 @@ pub struct PanelState {
     pub recording_path: String,
     /// Where "export view" writes.
     pub export_path: String,
+    /// Path typed in the sequence's "add touch file" field.
+    pub sequence_path: String,
 }
 
 /// The top bar: session open/save, Rerun recording, view export.
@@ -94,6 +96,10 @@ pub fn export_png(frame: &super::raster::Frame, path: &std::path::Path) -> anyho
 /// The left panel: the database, the touch and the recognition.
 pub fn left_panel_ui(ui: &mut egui::Ui, wb: &mut Workbench, ps: &mut PanelState) {
     egui::ScrollArea::vertical().show(ui, |ui| {
+        // The answers first: what the touches say is the first thing one sees.
+        sequence_ui(ui, wb, ps);
+        answer_ui(ui, wb);
+        ui.separator();
         ui.heading("Database");
         if let Some(job) = &wb.loading {
             ui.horizontal(|ui| {
@@ -251,47 +257,142 @@ pub fn left_panel_ui(ui: &mut egui::Ui, wb: &mut Workbench, ps: &mut PanelState)
                 ui.label(format!("{ok}/{} touches recognized", trials.len()));
             });
         }
-        if let Some(r) = wb.recognition.clone() {
-            let e = &r.estimates[0];
-            ui.label(format!("k1 = {:.4}, k2 = {:.4} 1/mm (σ {:.4})", e.k1, e.k2, e.curvature_sigma));
-            let answer = match &r.recognized {
-                Some(name) => RichText::new(format!("recognized: {name} (confidence {:.2})", r.confidence)).strong(),
-                None => RichText::new(format!("unknown (confidence {:.2})", r.confidence)).strong().color(Color32::from_rgb(255, 170, 60)),
-            };
-            ui.label(answer);
-            for line in r.verdict() {
-                ui.label(line);
-            }
-            egui::Grid::new("ranking").striped(true).num_columns(4).show(ui, |ui| {
-                ui.label("model");
-                ui.label("error, mm");
-                ui.label("cand.");
-                ui.label("s");
-                ui.end_row();
-                for m in &r.models {
-                    let truth_here = wb.truth.as_ref().is_some_and(|t| t.model == m.name);
-                    let name = if truth_here { RichText::new(&m.name).color(Color32::LIGHT_GREEN) } else { RichText::new(&m.name) };
-                    if ui.selectable_label(wb.shown_model().is_some_and(|s| s.name == m.name), name).clicked() {
-                        wb.select_model_by_name(&m.name);
-                    }
-                    ui.label(match (m.status, m.error()) {
-                        (_, Some(e)) => format!("{e:.4}"),
-                        (ModelStatus::NoCandidates, None) => "NC".into(),
-                        _ => "—".into(),
-                    });
-                    ui.label(m.candidates.len().to_string());
-                    ui.label(format!("{:.2}", m.lookup_secs + m.screening_secs + m.search_secs)).on_hover_text(format!(
-                        "lookup {:.3} s, screening {:.3} s, local searches {:.3} s; {} distance queries",
-                        m.lookup_secs,
-                        m.screening_secs,
-                        m.search_secs,
-                        m.evaluations()
-                    ));
-                    ui.end_row();
+    });
+}
+
+/// The single touch's answer, its verdict and the ranking.
+fn answer_ui(ui: &mut egui::Ui, wb: &mut Workbench) {
+    if let Some(r) = wb.recognition.clone() {
+        let e = &r.estimates[0];
+        ui.label(format!("k1 = {:.4}, k2 = {:.4} 1/mm (σ {:.4})", e.k1, e.k2, e.curvature_sigma));
+        let answer = match &r.recognized {
+            Some(name) => RichText::new(format!("recognized: {name} (confidence {:.2})", r.confidence)).strong(),
+            None => RichText::new(format!("unknown (confidence {:.2})", r.confidence)).strong().color(Color32::from_rgb(255, 170, 60)),
+        };
+        ui.label(answer);
+        for line in r.verdict() {
+            ui.label(line);
+        }
+        egui::Grid::new("ranking").striped(true).num_columns(4).show(ui, |ui| {
+            ui.label("model");
+            ui.label("error, mm");
+            ui.label("cand.");
+            ui.label("s");
+            ui.end_row();
+            for m in &r.models {
+                let truth_here = wb.truth.as_ref().is_some_and(|t| t.model == m.name);
+                let name = if truth_here { RichText::new(&m.name).color(Color32::LIGHT_GREEN) } else { RichText::new(&m.name) };
+                if ui.selectable_label(wb.shown_model().is_some_and(|s| s.name == m.name), name).clicked() {
+                    wb.select_model_by_name(&m.name);
                 }
-            });
+                ui.label(match (m.status, m.error()) {
+                    (_, Some(e)) => format!("{e:.4}"),
+                    (ModelStatus::NoCandidates, None) => "NC".into(),
+                    _ => "—".into(),
+                });
+                ui.label(m.candidates.len().to_string());
+                ui.label(format!("{:.2}", m.lookup_secs + m.screening_secs + m.search_secs)).on_hover_text(format!(
+                    "lookup {:.3} s, screening {:.3} s, local searches {:.3} s; {} distance queries",
+                    m.lookup_secs,
+                    m.screening_secs,
+                    m.search_secs,
+                    m.evaluations()
+                ));
+                ui.end_row();
+            }
+        });
+    }
+}
+
+/// The touch sequence: touches on one still object, the joint answer after each, the
+/// hypotheses' scores, and the proposed next touch.
+fn sequence_ui(ui: &mut egui::Ui, wb: &mut Workbench, ps: &mut PanelState) {
+    ui.heading("Touch sequence");
+    ui.checkbox(&mut wb.click_adds_to_sequence, "clicks on the model add to the sequence (one still object)");
+    ui.horizontal(|ui| {
+        let idle = wb.sequence.job.is_none() && wb.loading.is_none();
+        if ui.add_enabled(idle, egui::Button::new("Add random touch")).clicked()
+            && let Err(e) = wb.add_sequence_touch_at(None)
+        {
+            wb.status = format!("error: {e}");
+        }
+        let can_take = idle && wb.sequence.proposal.as_ref().is_some_and(|p| p.next.is_some()) && wb.sequence.truth.is_some();
+        if ui
+            .add_enabled(can_take, egui::Button::new("Take proposed touch"))
+            .on_hover_text("simulate the next touch where the proposal points")
+            .clicked()
+            && let Err(e) = wb.take_proposal()
+        {
+            wb.status = format!("error: {e}");
+        }
+        if !wb.sequence.touches.is_empty() && ui.button("Clear").clicked() {
+            wb.clear_sequence();
         }
     });
+    ui.horizontal(|ui| {
+        ui.add(egui::TextEdit::singleline(&mut ps.sequence_path).hint_text("t1.json").desired_width(170.0));
+        if ui.button("Add touch file").clicked() {
+            let p = std::path::PathBuf::from(&ps.sequence_path);
+            if let Err(e) = wb.add_sequence_touch_file(&p) {
+                wb.status = format!("error: {e}");
+            }
+        }
+    });
+    if let Some(job) = &wb.sequence.job {
+        ui.horizontal(|ui| {
+            ui.spinner();
+            ui.label(&job.label);
+        });
+    }
+    if wb.sequence.touches.is_empty() {
+        return;
+    }
+    let prefixes = wb.sequence.prefixes.clone();
+    if let Some(j) = prefixes.last() {
+        let answer = match &j.recognized {
+            Some(name) => RichText::new(format!("after {} touches: {name} (confidence {:.3})", j.touches, j.confidence)).strong(),
+            None => RichText::new(format!("after {} touches: unknown (confidence {:.3})", j.touches, j.confidence))
+                .strong()
+                .color(Color32::from_rgb(255, 170, 60)),
+        };
+        ui.label(answer);
+        for line in j.verdict().iter().skip(1) {
+            ui.label(line);
+        }
+    }
+    // The hypotheses' scores after each touch: fit ratio and probability per model.
+    if !prefixes.is_empty() {
+        let names: Vec<String> = prefixes.last().map(|j| j.models.iter().map(|m| m.name.clone()).collect()).unwrap_or_default();
+        egui::Grid::new("sequence-scores").striped(true).show(ui, |ui| {
+            ui.label("model");
+            for j in &prefixes {
+                ui.label(format!("after {}", j.touches)).on_hover_text("fit ratio (× noise floor) and probability");
+            }
+            ui.end_row();
+            for name in &names {
+                let truth_here = wb.sequence.truth.as_ref().is_some_and(|t| &t.model == name);
+                let label = if truth_here { RichText::new(name).color(Color32::LIGHT_GREEN) } else { RichText::new(name) };
+                if ui.selectable_label(wb.shown_model().is_some_and(|s| &s.name == name), label).clicked() {
+                    wb.select_model_by_name(name);
+                }
+                for j in &prefixes {
+                    match j.model(name).and_then(|m| Some((m.fit_ratio()?, m.confidence))) {
+                        Some((z, p)) => ui.label(format!("{z:.2}× · {p:.2}")),
+                        None => ui.label("—"),
+                    };
+                }
+                ui.end_row();
+            }
+            ui.label("decided");
+            for j in &prefixes {
+                ui.label(if j.decided { "yes" } else { "no" });
+            }
+            ui.end_row();
+        });
+    }
+    if let Some(p) = &wb.sequence.proposal {
+        ui.label(RichText::new(p.summary()).color(Color32::from_rgb(255, 120, 220)));
+    }
 }
 
 /// The right panel: layers, step-through and plots.

@@ -44,6 +44,29 @@ impl SessionTouch {
     }
 }
 
+/// The object of a touch sequence simulated in the workbench: its model, its still pose
+/// (`sensor = R · model + t`) and each touch's true contact.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SequenceTruth {
+    /// The touched model.
+    pub model: String,
+    /// Rotation model → sensor, row-major.
+    pub rotation: [[f64; 3]; 3],
+    /// Translation model → sensor.
+    pub translation: [f64; 3],
+    /// Each touch's true contact, model frame.
+    pub contacts_model: Vec<[f64; 3]>,
+}
+
+/// The touch sequence of a session (touches on one still object).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct SessionSequence {
+    /// The touches, in order, sensor frame.
+    pub touches: Vec<SessionTouch>,
+    /// Their object, when simulated in the workbench.
+    pub truth: Option<SequenceTruth>,
+}
+
 /// A saved workbench session.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct Session {
@@ -77,6 +100,9 @@ pub struct Session {
     pub search: usize,
     /// The step shown.
     pub step: usize,
+    /// The touch sequence (absent in sessions without one).
+    #[serde(default)]
+    pub sequence: SessionSequence,
 }
 
 /// What can be wrong with a session file.
@@ -128,6 +154,14 @@ impl Session {
         if let Some(t) = &self.touch {
             t.to_touch(path)?;
         }
+        for (k, t) in self.sequence.touches.iter().enumerate() {
+            t.to_touch(path).map_err(|e| match e {
+                SessionError::Invalid { path, reason } => {
+                    SessionError::Invalid { path, reason: format!("sequence.touches[{k}]: {reason}") }
+                }
+                other => other,
+            })?;
+        }
         Ok(())
     }
 
@@ -147,6 +181,32 @@ impl Session {
             let numbers = t.contact_model.iter().chain(t.rotation.iter().flatten()).chain(&t.translation);
             if numbers.chain(t.normal_model.iter().flatten()).any(|x| !x.is_finite()) {
                 return Err("truth has a non-finite number".into());
+            }
+        }
+        let max = super::sequence::MAX_SEQUENCE_TOUCHES;
+        if self.sequence.touches.len() > max {
+            return Err(format!("sequence.touches has {} touches, at most {max} are allowed", self.sequence.touches.len()));
+        }
+        for (k, t) in self.sequence.touches.iter().enumerate() {
+            if t.curves.len() != 3 {
+                return Err(format!("sequence.touches[{k}].curves has {} curves, a touch has 3", t.curves.len()));
+            }
+        }
+        if let Some(t) = &self.sequence.truth {
+            if t.contacts_model.len() != self.sequence.touches.len() {
+                return Err(format!(
+                    "sequence.truth.contacts_model has {} contacts but the sequence has {} touches",
+                    t.contacts_model.len(),
+                    self.sequence.touches.len()
+                ));
+            }
+            let numbers = t.rotation.iter().flatten().chain(&t.translation).chain(t.contacts_model.iter().flatten());
+            if numbers.copied().any(|x: f64| !x.is_finite()) {
+                return Err("sequence.truth has a non-finite number".into());
+            }
+            let r = nalgebra::Matrix3::from_row_slice(&t.rotation.concat());
+            if ((r * r.transpose()) - nalgebra::Matrix3::identity()).norm() > 1e-6 || r.determinant() < 0.0 {
+                return Err("sequence.truth.rotation is not a rotation".into());
             }
         }
         self.simulate.validate().map_err(|e| format!("simulate: {e}"))?;
@@ -188,6 +248,11 @@ impl Session {
             && !models.iter().any(|x| &x.name == m)
         {
             return Err(invalid(format!("model `{m}` is not in the session's database ({})", names())));
+        }
+        if let Some(t) = &self.sequence.truth
+            && !models.iter().any(|x| x.name == t.model)
+        {
+            return Err(invalid(format!("sequence.truth.model `{}` is not in the session's database ({})", t.model, names())));
         }
         let Some(r) = &self.recognition else { return Ok(()) };
         for (mi, res) in r.models.iter().enumerate() {

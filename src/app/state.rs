@@ -107,6 +107,12 @@ pub struct Workbench {
     pub matrix: Option<Arc<Vec<crate::experiment::Trial>>>,
     /// An error matrix being computed.
     pub matrix_job: Option<Job<Result<Vec<crate::experiment::Trial>, String>>>,
+    /// Touches on one still object, recognized jointly ([`super::sequence`]).
+    pub sequence: super::sequence::TouchSequence,
+    /// A sequence waits for the models to load before it is recognized.
+    pub(super) pending_sequence: bool,
+    /// Clicks on the model add a touch to the sequence instead of placing a single touch.
+    pub click_adds_to_sequence: bool,
 }
 
 impl Workbench {
@@ -138,6 +144,9 @@ impl Workbench {
             pending_model: None,
             matrix: None,
             matrix_job: None,
+            sequence: Default::default(),
+            pending_sequence: false,
+            click_adds_to_sequence: false,
         };
         wb.load_database(model_paths);
         wb
@@ -180,6 +189,12 @@ impl Workbench {
             self.finish_recognition(r);
             changed = true;
         }
+        if let Some(job) = &mut self.sequence.job
+            && let Some(r) = job.poll()
+        {
+            self.finish_sequence(r);
+            changed = true;
+        }
         changed
     }
 
@@ -202,6 +217,11 @@ impl Workbench {
                 _ => self.status = "error: the error matrix failed unexpectedly".into(),
             }
         }
+        if let Some(mut job) = self.sequence.job.take()
+            && let Some(r) = job.wait()
+        {
+            self.finish_sequence(r);
+        }
     }
 
     fn finish_loading(&mut self, r: std::thread::Result<Result<Vec<Model>, String>>) {
@@ -223,6 +243,11 @@ impl Workbench {
                     self.model = 0;
                 }
                 self.fit_pending = !from_session;
+                if std::mem::take(&mut self.pending_sequence)
+                    && let Err(e) = self.start_sequence_update()
+                {
+                    self.status = format!("error: {e}");
+                }
             }
             Ok(Err(e)) => self.status = format!("error: {e}"),
             Err(_) => self.status = "error: loading the models failed unexpectedly".into(),
@@ -454,7 +479,7 @@ impl Workbench {
 
     /// Whether a background job is running.
     pub fn busy(&self) -> bool {
-        self.loading.is_some() || self.recognizing.is_some() || self.matrix_job.is_some()
+        self.loading.is_some() || self.recognizing.is_some() || self.matrix_job.is_some() || self.sequence.job.is_some()
     }
 
     /// The session describing this state.
@@ -477,6 +502,10 @@ impl Workbench {
             model: self.shown_model().map(|m| m.name.clone()),
             search: self.search,
             step: self.step,
+            sequence: super::session::SessionSequence {
+                touches: self.sequence.touches.iter().map(SessionTouch::from_touch).collect(),
+                truth: self.sequence.truth.clone(),
+            },
         }
     }
 
@@ -500,8 +529,12 @@ impl Workbench {
             Some(t) => Some(t.to_touch(path)?),
             None => None,
         };
+        let sequence: Vec<Touch> = s.sequence.touches.iter().map(|t| t.to_touch(path)).collect::<Result<_, _>>()?;
         let paths = s.resolved_models(path);
         let reload = paths != self.model_paths || self.models.is_empty();
+        self.clear_sequence();
+        self.sequence.touches = sequence;
+        self.sequence.truth = s.sequence.truth.clone();
         self.touch = touch;
         self.truth = s.truth;
         self.simulate = s.simulate;
@@ -522,6 +555,13 @@ impl Workbench {
         self.search = s.search;
         self.step = s.step;
         self.status = format!("opened {}", path.display());
+        if !self.sequence.touches.is_empty() {
+            if reload {
+                self.pending_sequence = true;
+            } else {
+                self.start_sequence_update().map_err(|reason| SessionError::Invalid { path: path.to_owned(), reason })?;
+            }
+        }
         Ok(())
     }
 

@@ -163,7 +163,8 @@ impl Viewport {
             match surface_point_at(frame, &wb.camera, px, py) {
                 Some(p) => {
                     let p = nalgebra::Point3::new(p[0] as f64, p[1] as f64, p[2] as f64);
-                    if let Err(e) = wb.place_touch_at(p) {
+                    let placed = if wb.click_adds_to_sequence { wb.add_sequence_touch_at(Some(p)) } else { wb.place_touch_at(p) };
+                    if let Err(e) = placed {
                         wb.status = format!("error: {e}");
                     }
                 }
@@ -236,6 +237,9 @@ impl Viewport {
         wb.recognition.as_ref().map(|r| std::sync::Arc::as_ptr(r) as usize).hash(&mut h);
         wb.touch.as_ref().map(|t| t.n_points()).hash(&mut h);
         wb.truth.as_ref().map(|t| format!("{:?}", t.contact_model)).hash(&mut h);
+        wb.sequence.touches.len().hash(&mut h);
+        wb.sequence.prefixes.last().map(|j| std::sync::Arc::as_ptr(j) as usize).hash(&mut h);
+        wb.sequence.proposal.as_ref().and_then(|p| p.next.as_ref()).map(|n| format!("{:?}", n.point_model)).hash(&mut h);
         h.finish()
     }
 }
@@ -307,6 +311,7 @@ fn draw_overlays(frame: &mut Frame, camera: &OrbitCamera, wb: &Workbench, model:
             draw_points(frame, camera, &[f32p(&st.point_model)], &[[255, 40, 40]], 6.0);
         }
     }
+    draw_sequence(frame, camera, wb, model);
     if wb.layers.contact {
         if let Some(b) = result.and_then(|r| r.best()) {
             draw_points(frame, camera, &[f32p(&b.contact_model)], &[[60, 255, 90]], 6.0);
@@ -322,3 +327,33 @@ fn draw_overlays(frame: &mut Frame, camera: &OrbitCamera, wb: &Workbench, model:
         }
     }
 }
+
+/// The touch sequence on the shown model: every touch under the model's one joint pose
+/// (yellow, contacts white), and the proposed next touch (magenta, an arrow along its approach)
+/// when this model leads.
+fn draw_sequence(frame: &mut Frame, camera: &OrbitCamera, wb: &Workbench, model: &Model) {
+    let Some(j) = wb.sequence.latest() else { return };
+    if let Some(b) = j.model(&model.name).and_then(|m| m.best()) {
+        for t in &wb.sequence.touches[..j.touches.min(wb.sequence.touches.len())] {
+            for c in curves_in_model(t, &b.model_from_data) {
+                draw_polyline(frame, camera, &c, SEQUENCE_COLOR, 2.0);
+            }
+        }
+        let contacts: Vec<[f32; 3]> = b.contacts_model.iter().map(f32p).collect();
+        draw_points(frame, camera, &contacts, &vec![[255, 255, 255]; contacts.len()], 6.0);
+    }
+    if let Some(p) = &wb.sequence.proposal
+        && p.leading == model.name
+        && let Some(n) = &p.next
+    {
+        let len = 0.12 * model.size_mm();
+        let from = n.point_model + n.normal_model * len;
+        draw_polyline(frame, camera, &[f32p(&from), f32p(&n.point_model)], PROPOSAL_COLOR, 3.0);
+        draw_points(frame, camera, &[f32p(&n.point_model)], &[PROPOSAL_COLOR], 9.0);
+    }
+}
+
+/// Colour of the sequence's touches under the joint pose.
+const SEQUENCE_COLOR: [u8; 3] = [255, 200, 40];
+/// Colour of the proposed next touch.
+const PROPOSAL_COLOR: [u8; 3] = [255, 60, 200];

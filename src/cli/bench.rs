@@ -18,8 +18,12 @@ pub struct BenchArgs {
     #[arg(long, num_args = 1.., required = true)]
     pub models: Vec<PathBuf>,
     /// Folder of touch files; each needs a truth file (`NAME.truth.json` beside it or in `../truth/`).
+    #[arg(long, required_unless_present = "sets", conflicts_with = "sets")]
+    pub touches: Option<PathBuf>,
+    /// Folder of touch sets instead (`NAME/t0.json, t1.json, …, truth.json`: touches on one
+    /// still object): each set is recognized jointly after 1, 2, … touches (`--same-object`).
     #[arg(long)]
-    pub touches: PathBuf,
+    pub sets: Option<PathBuf>,
     /// At most this many touches (sorted by name), 0 = all.
     #[arg(long, default_value_t = 0)]
     pub limit: usize,
@@ -114,7 +118,11 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
     let t_load = std::time::Instant::now();
     let models = super::recognize::load_database(&args.models, &args.params.table_params(), true)?;
     let load_secs = t_load.elapsed().as_secs_f64();
-    let rd = std::fs::read_dir(&args.touches).with_context(|| format!("{}: cannot list the folder", args.touches.display()))?;
+    if let Some(sets) = &args.sets {
+        return run_sets(&args, sets, &models, &params);
+    }
+    let touches_dir = args.touches.clone().unwrap_or_default();
+    let rd = std::fs::read_dir(&touches_dir).with_context(|| format!("{}: cannot list the folder", touches_dir.display()))?;
     let mut files: Vec<PathBuf> = rd
         .filter_map(|e| e.ok().map(|e| e.path()))
         .filter(|p| p.extension().is_some_and(|e| e == "json") && !p.to_string_lossy().ends_with(".truth.json"))
@@ -123,7 +131,7 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
     if args.limit > 0 {
         files.truncate(args.limit);
     }
-    anyhow::ensure!(!files.is_empty(), "{}: no touch files", args.touches.display());
+    anyhow::ensure!(!files.is_empty(), "{}: no touch files", touches_dir.display());
     let mut logger = crate::rerun_log::Logger::from_args(args.rrd.as_deref(), None, "tactus bench")?;
     logger.log_models(&models);
     let t_all = std::time::Instant::now();
@@ -328,6 +336,63 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
     }
     if !misses.is_empty() {
         println!("\nmisses: {}", misses.join(", "));
+    }
+    Ok(())
+}
+
+/// `tactus bench --sets`: every set recognized jointly after each of its touches.
+fn run_sets(args: &BenchArgs, dir: &std::path::Path, models: &[Model], params: &RecognizeParams) -> anyhow::Result<()> {
+    use crate::experiment::multitouch::{read_set, run_sequence, sequences_markdown};
+    let rd = std::fs::read_dir(dir).with_context(|| format!("{}: cannot list the folder", dir.display()))?;
+    let mut sets: Vec<PathBuf> = rd.filter_map(|e| e.ok().map(|e| e.path())).filter(|p| p.join("truth.json").exists()).collect();
+    sets.sort();
+    if args.limit > 0 {
+        sets.truncate(args.limit);
+    }
+    anyhow::ensure!(!sets.is_empty(), "{}: no set folders (each with t0.json, … and truth.json)", dir.display());
+    let joint = crate::recognition::JointParams::default();
+    let mut outcomes = Vec::new();
+    for s in &sets {
+        let (touches, truth) = read_set(s)?;
+        let db: Vec<&Model> = models.iter().filter(|m| !(args.leave_one_out && m.name == truth.model)).collect();
+        anyhow::ensure!(!db.is_empty(), "{}: leaving {} out leaves no model", s.display(), truth.model);
+        let contacts: Vec<nalgebra::Point3<f64>> = truth.contacts_model.iter().map(|c| nalgebra::Point3::from(*c)).collect();
+        let name = s.file_name().and_then(|n| n.to_str()).unwrap_or("set").to_string();
+        let o = run_sequence(&name, &db, &touches, &truth.model, &contacts, params, &joint)?;
+        if args.verbose {
+            let line: Vec<String> = o
+                .prefixes
+                .iter()
+                .enumerate()
+                .map(|(k, p)| {
+                    format!(
+                        "{}: {} {:.3}{}{} {}",
+                        k + 1,
+                        p.recognized.as_deref().unwrap_or("unknown"),
+                        p.confidence,
+                        if p.right { "" } else { " WRONG" },
+                        if p.decided { " decided" } else { "" },
+                        p.contact_error_mm.map_or("-".to_string(), |e| format!("{e:.2} mm"))
+                    )
+                })
+                .collect();
+            eprintln!("{name} ({}): {}", truth.model, line.join(" | "));
+        }
+        outcomes.push(o);
+    }
+    if args.json {
+        println!("{}", serde_json::json!({ "sets": outcomes, "peak_resident_mb": peak_resident_mb() }));
+    } else {
+        println!(
+            "{} sets of {}{}\n",
+            outcomes.len(),
+            dir.display(),
+            if args.leave_one_out { ", each against the database without its model" } else { "" }
+        );
+        print!("{}", sequences_markdown(&outcomes));
+        if let Some(mb) = peak_resident_mb() {
+            println!("Peak resident memory: {mb:.0} MB.");
+        }
     }
     Ok(())
 }

@@ -6,7 +6,7 @@ use clap::{Args, Subcommand};
 
 use super::params::ParamArgs;
 use crate::recognition::model::load_models;
-use crate::recognition::{RecognizeParams, TableParams};
+use crate::recognition::{ConfidenceParams, RecognizeParams, TableParams};
 
 /// Arguments of `tactus experiment`.
 #[derive(Args, Debug)]
@@ -102,6 +102,9 @@ pub enum Study {
         #[command(flatten)]
         params: ParamArgs,
     },
+    /// Several touches on one still object: joint recognition after 1, 2, 3 random or proposed
+    /// touches, the stop rule, and the joint answers' calibration.
+    Multitouch(MultitouchArgs),
     /// How top-1, localization and unknown answers degrade with noise, points per curve,
     /// spacing and plane angle (one axis at a time, the others at the mesh sampling).
     Noise {
@@ -146,6 +149,142 @@ pub enum Study {
     },
 }
 
+/// Arguments of `tactus experiment multitouch`.
+#[derive(Args, Debug)]
+pub struct MultitouchArgs {
+    /// Databases: each path (a folder, or a model file) is a database of its own (default: the
+    /// bundled meshes).
+    #[arg(long, num_args = 1..)]
+    pub models: Vec<PathBuf>,
+    /// Touches per sequence.
+    #[arg(long, default_value_t = 3)]
+    pub touches: usize,
+    /// Sequences per model, noise level and strategy (random and proposed touches).
+    #[arg(long, default_value_t = 2)]
+    pub sequences: usize,
+    /// Random sequences per model and noise level also recognized without their model.
+    #[arg(long, default_value_t = 1)]
+    pub open_set: usize,
+    /// Noise half-widths, mm.
+    #[arg(long, value_delimiter = ',', default_values_t = vec![0.1, 0.3])]
+    pub noise: Vec<f64>,
+    /// Keep every sequence (JSON lines) here; `DATA.partial` holds them as they come.
+    #[arg(long)]
+    pub data: Option<PathBuf>,
+    /// Refit and rewrite from sequences kept by earlier `--data` runs instead of simulating.
+    #[arg(long, num_args = 1..)]
+    pub from: Vec<PathBuf>,
+    /// Markdown file to update.
+    #[arg(long, default_value = "EXPERIMENTS.md")]
+    pub out: PathBuf,
+    /// Seed.
+    #[arg(long, default_value_t = 2012)]
+    pub seed: u64,
+    /// Recognition parameters.
+    #[command(flatten)]
+    pub params: ParamArgs,
+}
+
+/// Runs `tactus experiment multitouch`.
+fn run_multitouch(a: MultitouchArgs) -> anyhow::Result<()> {
+    use crate::experiment::multitouch::{StudyPlan, StudyRecord, joint_records, joint_reliability, run_study, study_markdown};
+    let params = a.params.apply(RecognizeParams::default())?;
+    anyhow::ensure!((1..=10).contains(&a.touches), "--touches must be from 1 to 10, got {}", a.touches);
+    anyhow::ensure!(a.sequences <= 1000 && a.open_set <= 1000, "--sequences and --open-set must be at most 1000");
+    anyhow::ensure!(a.noise.iter().all(|n| n.is_finite() && (0.0..=5.0).contains(n)), "--noise must be in [0, 5] mm, got {:?}", a.noise);
+    let joint = crate::recognition::JointParams::default();
+    let mut records: Vec<StudyRecord> = Vec::new();
+    let mut lines: Vec<serde_json::Value> = Vec::new();
+    if a.from.is_empty() {
+        let plan = StudyPlan { touches: a.touches, sequences: a.sequences, open_set: a.open_set, noise: a.noise.clone(), seed: a.seed };
+        let paths = if a.models.is_empty() { vec![super::assets_dir().join("meshes")] } else { a.models.clone() };
+        let partial = a.data.as_ref().map(|p| p.with_extension("partial"));
+        for db_path in &paths {
+            let db = load_models(std::slice::from_ref(db_path), &TableParams::default(), &|_| {})?;
+            anyhow::ensure!(db.len() >= 2, "{}: a database for this study needs at least two models", db_path.display());
+            let label = database_label(db_path, a.models.is_empty());
+            let mine = run_study(&label, &db, &params, &joint, &plan, &mut |line| eprintln!("{line}"))?;
+            if let Some(p) = &partial {
+                use std::io::Write as _;
+                let mut f =
+                    std::fs::OpenOptions::new().create(true).append(true).open(p).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?;
+                for r in &mine {
+                    writeln!(f, "{}", serde_json::to_string(r)?).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?;
+                }
+            }
+            records.extend(mine);
+        }
+        if let (Some(path), Some(p)) = (&a.data, &partial) {
+            let text: String = records.iter().map(|r| serde_json::to_string(r).unwrap_or_default() + "\n").collect();
+            crate::io::write_atomic(path, text.as_bytes()).map_err(|e| anyhow::anyhow!("{}: cannot write: {e}", path.display()))?;
+            let _ = std::fs::remove_file(p);
+        }
+    } else {
+        for path in &a.from {
+            let text = std::fs::read_to_string(path).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+            for (i, line) in text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty()) {
+                let v: serde_json::Value = serde_json::from_str(line).map_err(|e| anyhow::anyhow!("{}:{}: {e}", path.display(), i + 1))?;
+                lines.push(v);
+            }
+        }
+        for (i, v) in lines.iter().enumerate() {
+            records.push(StudyRecord::from_json(v).map_err(|e| anyhow::anyhow!("record {}: {e}", i + 1))?);
+        }
+    }
+    // The joint error model, fitted on the fit half of the random and left-out sequences.
+    let cal = joint_records(&records);
+    let fit_half: Vec<&crate::calibration::Record> = cal.iter().filter(|r| r.fit).collect();
+    let check_half: Vec<&crate::calibration::Record> = cal.iter().filter(|r| !r.fit).collect();
+    anyhow::ensure!(!fit_half.is_empty(), "no joint answers to fit (sequences of at least two touches are needed)");
+    let start = ConfidenceParams::default();
+    let mut fitted = crate::calibration::fit(&fit_half, &start);
+    let (threshold, _) = crate::calibration::choose_unknown_ratio(&fit_half, &fitted);
+    fitted.unknown_ratio = threshold;
+    let single = ConfidenceParams::default();
+    let rel_check = joint_reliability(&check_half, &fitted);
+    let rel_named: Vec<&crate::calibration::Record> = check_half.iter().copied().filter(|r| r.decide(&fitted).0.is_some()).collect();
+    let rel_named = joint_reliability(&rel_named, &fitted);
+    let dbs = if a.models.is_empty() {
+        String::new()
+    } else {
+        format!(" --models {}", a.models.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(" "))
+    };
+    let mut body = format!(
+        "Command: `tactus experiment multitouch{dbs} --touches {} --sequences {} --open-set {} --noise {} --seed {}`\n\n",
+        a.touches,
+        a.sequences,
+        a.open_set,
+        a.noise.iter().map(|x| x.to_string()).collect::<Vec<_>>().join(","),
+        a.seed
+    );
+    body += "Our own sequences (tactus's simulator, 21 points at 1.2 mm, one random pose per sequence): random touches, touches where `tactus propose` says (the first one random), and random touches recognized without their model (`left_out`: the right answer is unknown). A contact error is the largest over the touches so far, on the true model's best joint placement. Every answer is re-decided under the fitted joint parameters below (they are `JointParams::default().confidence`); the first touch keeps the single-touch ones.\n\n";
+    body += "Joint error model (two touches or more), fitted on one half of the sequences (alternating over models, noise levels and sequences), checked on the other:\n\n| parameter | single touch | joint |\n|---|---:|---:|\n";
+    for (name, x, y) in [
+        ("unknown_ratio", single.unknown_ratio, fitted.unknown_ratio),
+        ("right_log_mean", single.right_log_mean, fitted.right_log_mean),
+        ("right_log_sd", single.right_log_sd, fitted.right_log_sd),
+        ("search_miss", single.search_miss, fitted.search_miss),
+        ("wrong_log_mean", single.wrong_log_mean, fitted.wrong_log_mean),
+        ("wrong_log_sd", single.wrong_log_sd, fitted.wrong_log_sd),
+    ] {
+        body += &format!("| {name} | {x:.4} | {y:.4} |\n");
+    }
+    body += &format!(
+        "\nReliability of the check half's joint answers ({} answers, in-database and left-out; an unknown answer is right when the model was left out):\n\n{}\nExpected calibration error: **{:.3}**; of the named answers alone ({}): **{:.3}**.\n\n",
+        rel_check.count,
+        rel_check.markdown(),
+        rel_check.ece,
+        rel_named.count,
+        rel_named.ece
+    );
+    body += &study_markdown(&records, &single, &fitted, joint.decide);
+    crate::experiment::replace_section(&a.out, "multitouch", "Several touches: joint recognition, the stop rule, proposed touches", &body)
+        .map_err(|e| anyhow::anyhow!("{}: {e}", a.out.display()))?;
+    print!("{body}");
+    println!("\nwritten to {}", a.out.display());
+    Ok(())
+}
+
 /// The recognition parameters of the closed-form study: the library defaults, with the curve
 /// fit over all 61 samples as a quartic (measured in EXPERIMENTS.md: the method's 13-sample
 /// parabola is too noisy at ±0.001 on these unit-size surfaces).
@@ -159,6 +298,7 @@ pub fn closed_form_params() -> RecognizeParams {
 /// Runs `tactus experiment ...`.
 pub fn run(args: ExperimentArgs) -> anyhow::Result<()> {
     match args.study {
+        Study::Multitouch(a) => run_multitouch(a),
         Study::ClosedForm { out, seed, rrd, params } => {
             let params = params.apply(closed_form_params())?;
             let dir = super::assets_dir().join("models");

@@ -11,6 +11,7 @@ pub mod experiment;
 pub mod fuzz;
 pub mod gui;
 pub mod params;
+pub mod propose;
 pub mod recognize;
 pub mod screenshot;
 pub mod simulate;
@@ -41,6 +42,8 @@ pub enum Command {
     Estimate(estimate::EstimateArgs),
     /// Recognize touches against a database of models.
     Recognize(recognize::RecognizeArgs),
+    /// Propose where to touch next to tell the remaining hypotheses apart.
+    Propose(propose::ProposeArgs),
     /// Reproduce the method's studies and write EXPERIMENTS.md.
     Experiment(experiment::ExperimentArgs),
     /// Build touch files from other formats.
@@ -97,6 +100,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Simulate(a) => simulate::run(a),
         Command::Estimate(a) => estimate::run(a),
         Command::Recognize(a) => recognize::run(a),
+        Command::Propose(a) => propose::run(a),
         Command::Experiment(a) => experiment::run(a),
         Command::Touch(a) => touch_import::run(a),
         Command::Curvature(a) => curvature::run(a),

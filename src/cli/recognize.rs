@@ -7,8 +7,9 @@ use clap::Args;
 use serde_json::json;
 
 use super::params::ParamArgs;
+use crate::recognition::joint::JointRecognition;
 use crate::recognition::recognize::pose_rows;
-use crate::recognition::{Model, ModelStatus, Progress, Recognition, RecognizeParams, TableParams, recognize_with};
+use crate::recognition::{JointParams, Model, ModelStatus, Progress, Recognition, RecognizeParams, TableParams, recognize_with};
 use crate::touch::Touch;
 
 /// Arguments of `tactus recognize`.
@@ -20,9 +21,15 @@ pub struct RecognizeArgs {
     /// Touch files (`tactus.touch.v1`).
     #[arg(long, num_args = 1.., required = true)]
     pub touch: Vec<PathBuf>,
-    /// Print one JSON object per touch, one per line.
+    /// Print one JSON object per touch, one per line (with `--same-object`: one per prefix of
+    /// the sequence).
     #[arg(long)]
     pub json: bool,
+    /// The touches were taken in this order on one object that did not move, in one sensor
+    /// frame: each model must explain all of them under one pose. Reports the answer after
+    /// touch 1, after touches 1–2, and so on, with the stop rule's verdict.
+    #[arg(long)]
+    pub same_object: bool,
     /// Write a Rerun recording of every stage to this file.
     #[arg(long)]
     pub rrd: Option<PathBuf>,
@@ -133,6 +140,87 @@ pub fn recognition_table(touch: &str, r: &Recognition) -> String {
     out
 }
 
+/// The JSON line of a joint recognition of the touches `files` (a prefix of the sequence).
+pub fn joint_json(files: &[String], j: &JointRecognition) -> serde_json::Value {
+    let status = |s: ModelStatus| match s {
+        ModelStatus::Ok => "ok",
+        ModelStatus::NoCandidates => "no_placement",
+        ModelStatus::Cancelled => "cancelled",
+    };
+    let models: Vec<serde_json::Value> = j
+        .models
+        .iter()
+        .map(|m| {
+            let best = m.best();
+            let (rot, tr) = best.map(|b| pose_rows(&b.model_from_data)).unzip();
+            json!({
+                "name": m.name,
+                "status": status(m.status),
+                "error": best.map(|b| b.error),
+                "floor_mm": m.floor_mm,
+                "fit_ratio": m.fit_ratio(),
+                "confidence": m.confidence,
+                "rotation": rot,
+                "translation": tr,
+                "contacts": best.map(|b| b.contacts_model.iter().map(|c| [c.x, c.y, c.z]).collect::<Vec<_>>()),
+                "touch_errors": best.map(|b| b.touch_errors.clone()),
+                "placements": m.placements.len(),
+                "hypotheses": m.hypotheses,
+                "consistent_pairs": m.consistent_pairs,
+                "evaluations": m.evaluations,
+                "seconds": m.seconds,
+            })
+        })
+        .collect();
+    json!({
+        "touches": files,
+        "recognized": j.recognized,
+        "unknown": j.unknown,
+        "confidence": j.confidence,
+        "p_unknown": j.p_unknown,
+        "decided": j.decided,
+        "tied_with": j.tied_with(),
+        "location_determined": j.location_determined(),
+        "location_spread_mm": j.location_spread_mm(),
+        "fit_ratio": j.fit_ratio(),
+        "floor_mm": j.floor_mm(),
+        "single_answers": j.single_answers,
+        "seconds": j.seconds,
+        "models": models,
+    })
+}
+
+/// The readable table of a joint recognition.
+pub fn joint_table(files: &[String], j: &JointRecognition) -> String {
+    let mut out = format!(
+        "after {} ({}):\n",
+        if files.len() == 1 { "1 touch".to_string() } else { format!("{} touches", files.len()) },
+        files.join(", ")
+    );
+    out += "  rank  model                     error mm  × floor  P(model)  contacts (model frame, mm)\n";
+    for (i, m) in j.models.iter().enumerate() {
+        let (err, contacts) = match m.best() {
+            Some(b) => (
+                format!("{:9.4}", b.error),
+                b.contacts_model.iter().map(|c| format!("[{:.1}, {:.1}, {:.1}]", c.x, c.y, c.z)).collect::<Vec<_>>().join(" "),
+            ),
+            None => (format!("{:>9}", "-"), "-".to_string()),
+        };
+        let ratio = m.fit_ratio().map_or_else(|| format!("{:>7}", "-"), |z| format!("{z:7.2}"));
+        out += &format!("  {:>4}  {:<24} {err}  {ratio}  {:8.3}  {contacts}\n", i + 1, m.name, m.confidence);
+    }
+    for line in j.verdict() {
+        out += &format!("  {line}\n");
+    }
+    out
+}
+
+/// Writes one line to standard output; `false` once the pipe is closed (`| head`).
+fn print_line(line: &str) -> bool {
+    use std::io::Write as _;
+    writeln!(std::io::stdout(), "{line}").is_ok()
+}
+
 /// Runs `tactus recognize`.
 pub fn run(args: RecognizeArgs) -> anyhow::Result<()> {
     let params = args.params.apply(RecognizeParams::default())?;
@@ -140,6 +228,31 @@ pub fn run(args: RecognizeArgs) -> anyhow::Result<()> {
     let models = load_database(&args.models, &args.params.table_params(), args.json)?;
     let mut logger = crate::rerun_log::Logger::from_args(args.rrd.as_deref(), args.connect.as_deref(), "tactus recognize")?;
     logger.log_models(&models);
+    if args.same_object {
+        let joint = JointParams::default();
+        let progress = Progress::default();
+        let mut singles: Vec<Recognition> = Vec::new();
+        let mut files: Vec<String> = Vec::new();
+        let only: Vec<Touch> = touches.iter().map(|(_, t)| t.clone()).collect();
+        for (i, (path, touch)) in touches.iter().enumerate() {
+            let r = recognize_with(&models, touch, &params, &progress).with_context(|| format!("{}", path.display()))?;
+            logger.log_recognition(i, touch, &models, &r);
+            singles.push(r);
+            files.push(path.display().to_string());
+            let j = crate::recognition::combine(&models, &only[..=i], &singles, &params, &joint, &progress);
+            logger.log_joint(i, &only[..=i], &models, &j);
+            if logger.is_enabled() {
+                let p = crate::recognition::propose::propose(&models, &j, &params.confidence, &joint, &Default::default());
+                logger.log_proposal(i, &p);
+            }
+            let open = if args.json { print_line(&joint_json(&files, &j).to_string()) } else { print_line(&joint_table(&files, &j)) };
+            if !open {
+                break;
+            }
+        }
+        logger.finish()?;
+        return Ok(());
+    }
     for (i, (path, touch)) in touches.iter().enumerate() {
         let r = recognize_with(&models, touch, &params, &Progress::default()).with_context(|| format!("{}", path.display()))?;
         logger.log_recognition(i, touch, &models, &r);

@@ -1,6 +1,7 @@
 //! The method's studies, reproduced: the closed-form simulation study (method §V) and the mesh
 //! study (method §VI). Each returns Markdown for EXPERIMENTS.md; everything is seeded.
 
+pub mod multitouch;
 pub mod noise;
 pub mod plot;
 

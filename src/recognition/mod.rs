@@ -3,13 +3,16 @@
 
 pub mod cache;
 pub mod confidence;
+pub mod joint;
 pub mod model;
+pub mod propose;
 pub mod recognize;
 pub mod search;
 pub mod superposition;
 pub mod table;
 
 pub use confidence::ConfidenceParams;
+pub use joint::{JointParams, JointRecognition, combine, recognize_sequence};
 pub use model::{Model, ModelError, ModelGeometry, TableParams, simulate_on_model};
 pub use recognize::{
     ModelResult, ModelStatus, Progress, Recognition, RecognizeParams, Recognizer, ScreenParams, Sides, WidenParams, noise_floor_mm,

@@ -297,6 +297,11 @@ pub struct ModelResult {
     /// Probability that this model is the touched object ([`ConfidenceParams`]).
     #[serde(default)]
     pub confidence: f64,
+    /// Each candidate's best screened pose (data → model), in candidate order; empty when the
+    /// screening was off. Not kept in sessions: joint recognition of several touches
+    /// ([`crate::recognition::joint`]) draws its hypotheses from them.
+    #[serde(skip)]
+    pub screened_poses: Vec<Option<Isometry3<f64>>>,
 }
 
 impl ModelResult {
@@ -694,7 +699,7 @@ fn search_pass<M: Borrow<Model> + Sync>(
         .map(|(model, (candidates, lookup_secs))| {
             let model: &Model = model.borrow();
             let t = Instant::now();
-            let Screening { scores: screening, chosen, poses, evaluations: screening_evaluations } =
+            let Screening { scores: screening, chosen, poses: screened_poses, evaluations: screening_evaluations } =
                 screen(model, estimates, &candidates, params);
             let screening_secs = t.elapsed().as_secs_f64();
             let t = Instant::now();
@@ -707,7 +712,7 @@ fn search_pass<M: Borrow<Model> + Sync>(
                     break;
                 }
                 let e = &estimates[c.side as usize];
-                let start = if params.screen.start_from_screened { poses.get(rank).copied().flatten() } else { None };
+                let start = if params.screen.start_from_screened { screened_poses.get(rank).copied().flatten() } else { None };
                 let search = match start {
                     Some(pose) => LocalSearch::from_pose(model, e, *c, rank, pose, &params.search),
                     None => LocalSearch::new(model, e, *c, rank, &params.search),
@@ -746,6 +751,7 @@ fn search_pass<M: Borrow<Model> + Sync>(
                 widened: false,
                 floor_mm: None,
                 confidence: 0.0,
+                screened_poses,
             }
         })
         .collect()

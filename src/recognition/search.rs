@@ -438,25 +438,35 @@ const REFINE_DAMPING: f64 = 1e-9;
 
 /// Mean distance of every `stride`-th data point under `pose` to the model.
 pub fn pose_error_subset(sp: &mut Superposer, pose: &Isometry3<f64>, stride: usize) -> f64 {
-    let est = sp.estimate;
+    let data = data_points(sp.estimate, stride);
+    pose_error_points(sp, pose, &data)
+}
+
+/// The estimate's data points (data frame), every `stride`-th.
+fn data_points(est: &ContactEstimate, stride: usize) -> Vec<Point3<f64>> {
     let r = est.data_from_local();
+    est.local_points.iter().step_by(stride.max(1)).map(|q| est.contact + r * Vector3::new(q[0], q[1], q[2])).collect()
+}
+
+/// Mean distance of `data` (data frame) under `pose` to the superposer's model: the error of
+/// any set of data points, such as several touches under one pose.
+pub fn pose_error_points(sp: &mut Superposer, pose: &Isometry3<f64>, data: &[Point3<f64>]) -> f64 {
     let mut sum = 0.0;
-    let mut n = 0usize;
-    for q in est.local_points.iter().step_by(stride.max(1)) {
-        let p_data = est.contact + r * Vector3::new(q[0], q[1], q[2]);
-        sum += sp.point_distance(&(pose * p_data));
-        n += 1;
+    for p in data {
+        sum += sp.point_distance(&(pose * p));
     }
-    sum / n.max(1) as f64
+    sum / data.len().max(1) as f64
 }
 
 /// [`refine_pose`] over every `stride`-th data point only (a cheap screening refinement).
-pub fn refine_pose_subset(sp: &mut Superposer, mut pose: Isometry3<f64>, iterations: usize, stride: usize) -> (Isometry3<f64>, f64) {
-    let est = sp.estimate;
-    let r = est.data_from_local();
-    let data: Vec<Point3<f64>> =
-        est.local_points.iter().step_by(stride.max(1)).map(|q| est.contact + r * Vector3::new(q[0], q[1], q[2])).collect();
-    let mut error = pose_error_subset(sp, &pose, stride);
+pub fn refine_pose_subset(sp: &mut Superposer, pose: Isometry3<f64>, iterations: usize, stride: usize) -> (Isometry3<f64>, f64) {
+    let data = data_points(sp.estimate, stride);
+    refine_pose_points(sp, pose, &data, iterations)
+}
+
+/// [`refine_pose`] of any set of data points (data frame) onto the superposer's model.
+pub fn refine_pose_points(sp: &mut Superposer, mut pose: Isometry3<f64>, data: &[Point3<f64>], iterations: usize) -> (Isometry3<f64>, f64) {
+    let mut error = pose_error_points(sp, &pose, data);
     for _ in 0..iterations {
         // Rotation about the placed points' centroid, so that both parameter blocks are in mm
         // and a direction the data do not constrain (sliding along a cylinder or sphere) gets
@@ -484,7 +494,7 @@ pub fn refine_pose_subset(sp: &mut Superposer, mut pose: Isometry3<f64>, iterati
             let rot = UnitQuaternion::from_scaled_axis(w);
             let step = Isometry3::from_parts(Translation3::from(centre.coords - rot * centre.coords + t), rot);
             let candidate = step * pose;
-            let e = pose_error_subset(sp, &candidate, stride);
+            let e = pose_error_points(sp, &candidate, data);
             if e < error {
                 // Converged once the pose or the error stops changing (relative: closed forms
                 // are unit-sized, meshes hundreds of millimetres).
