@@ -231,3 +231,33 @@ fn recognize_same_object_prints_one_json_line_per_prefix_and_propose_answers_in_
     assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("bad.json"), "{}", stderr(&o));
 }
+
+#[test]
+fn a_session_sequence_is_validated_before_use() {
+    use tactus::app::session::Session;
+    let text = std::fs::read_to_string(root().join("sessions/three_touches.json")).unwrap();
+    let good: Value = serde_json::from_str(&text).unwrap();
+    assert_eq!(good["sequence"]["touches"].as_array().unwrap().len(), 3);
+    Session::parse(std::path::Path::new("s.json"), &text).unwrap();
+    let broken = |edit: &dyn Fn(&mut Value)| {
+        let mut v = good.clone();
+        edit(&mut v);
+        Session::parse(std::path::Path::new("s.json"), &v.to_string()).unwrap_err().to_string()
+    };
+    let e = broken(&|v| {
+        v["sequence"]["truth"]["contacts_model"].as_array_mut().unwrap().pop();
+    });
+    assert!(e.contains("sequence.truth.contacts_model has 2 contacts but the sequence has 3 touches"), "{e}");
+    let e = broken(&|v| v["sequence"]["truth"]["rotation"] = serde_json::json!([[2, 0, 0], [0, 1, 0], [0, 0, 1]]));
+    assert!(e.contains("sequence.truth.rotation is not a rotation"), "{e}");
+    let e = broken(&|v| {
+        v["sequence"]["touches"][1]["curves"].as_array_mut().unwrap().pop();
+    });
+    assert!(e.contains("sequence.touches[1].curves has 2 curves"), "{e}");
+    let e = broken(&|v| {
+        let t = v["sequence"]["touches"][0].clone();
+        v["sequence"]["touches"] = Value::Array(vec![t; 21]);
+        v["sequence"]["truth"] = Value::Null;
+    });
+    assert!(e.contains("sequence.touches has 21 touches, at most 20"), "{e}");
+}
