@@ -238,3 +238,33 @@ fn rerun_latest_at_shows_only_the_current_touch() {
     );
     assert_eq!(curves.component_batch::<rerun::components::LineStrip3D>(strips).map(|b| b.len()), Some(1));
 }
+
+#[test]
+fn rerun_joint_answers_and_the_proposal_are_logged_on_the_touch_timeline() {
+    use tactus::recognition::propose::{ProposeParams, propose};
+    use tactus::recognition::{JointParams, Progress, combine};
+    let models = two_models();
+    let touch = sphere_touch(&models);
+    let params = RecognizeParams::default();
+    let r = recognize(&models, &touch, &params).unwrap();
+    let touches = vec![touch.clone(), touch.clone()];
+    let singles = vec![r.clone(), r];
+    let joint = JointParams::default();
+    let j = combine(&models, &touches, &singles, &params, &joint, &Progress::default());
+    let p = propose(&models, &j, &params.confidence, &joint, &ProposeParams::default());
+    let (mut logger, storage) = Logger::memory("tactus-test");
+    logger.log_models(&models);
+    logger.log_joint(1, &touches, &models, &j);
+    logger.log_proposal(1, &p);
+    let chunks = chunks_by_entity(&storage);
+    assert!(chunks.contains_key("joint"), "{:?}", chunks.keys().collect::<Vec<_>>());
+    assert!(chunks.contains_key("proposal"));
+    let best = j.models.first().unwrap();
+    assert!(best.best().is_some(), "{:?}", j.verdict());
+    let path = format!("models/{}/joint", best.name);
+    assert!(rows(&chunks[&path]) >= 1, "the touches under the joint pose are logged on {path}");
+    assert!(chunks.contains_key(&format!("{path}/contacts")));
+    // On the touch timeline, at the sequence's index.
+    let on_touch = chunks["joint"].iter().any(|c| c.timelines().keys().any(|t| t.as_str() == "touch"));
+    assert!(on_touch, "the joint document is on the `touch` timeline");
+}

@@ -249,14 +249,22 @@ fn run_multitouch(a: MultitouchArgs) -> anyhow::Result<()> {
     } else {
         format!(" --models {}", a.models.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(" "))
     };
-    let mut body = format!(
-        "Command: `tactus experiment multitouch{dbs} --touches {} --sequences {} --open-set {} --noise {} --seed {}`\n\n",
-        a.touches,
-        a.sequences,
-        a.open_set,
-        a.noise.iter().map(|x| x.to_string()).collect::<Vec<_>>().join(","),
-        a.seed
-    );
+    let mut body = if a.from.is_empty() {
+        format!(
+            "Command: `tactus experiment multitouch{dbs} --touches {} --sequences {} --open-set {} --noise {} --seed {}`\n\n",
+            a.touches,
+            a.sequences,
+            a.open_set,
+            a.noise.iter().map(|x| x.to_string()).collect::<Vec<_>>().join(","),
+            a.seed
+        )
+    } else {
+        format!(
+            "Command: `tactus experiment multitouch --from {}` (sequences kept by earlier `--data` runs; {} sequences)\n\n",
+            a.from.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(" "),
+            records.len()
+        )
+    };
     body += "Our own sequences (tactus's simulator, 21 points at 1.2 mm, one random pose per sequence): random touches, touches where `tactus propose` says (the first one random), and random touches recognized without their model (`left_out`: the right answer is unknown). A contact error is the largest over the touches so far, on the true model's best joint placement. Every answer is re-decided under the fitted joint parameters below (they are `JointParams::default().confidence`); the first touch keeps the single-touch ones.\n\n";
     body += "Joint error model (two touches or more), fitted on one half of the sequences (alternating over models, noise levels and sequences), checked on the other:\n\n| parameter | single touch | joint |\n|---|---:|---:|\n";
     for (name, x, y) in [

@@ -126,14 +126,14 @@ impl Proposal {
     pub fn summary(&self) -> String {
         match (&self.next, &self.reason) {
             (Some(n), _) => format!(
-                "touch next at [{:.1}, {:.1}, {:.1}] mm (sensor frame), approaching against the normal [{:.3}, {:.3}, {:.3}]: it separates {} from the leading {} (expected gain {:.2} of {:.2} bits over {} hypotheses)",
+                "touch next at [{:.1}, {:.1}, {:.1}] mm (sensor frame), approaching against the normal [{:.3}, {:.3}, {:.3}]: it separates {} from the leading placement of {} (expected gain {:.2} of {:.2} bits over {} hypotheses)",
                 n.point.x,
                 n.point.y,
                 n.point.z,
                 n.normal.x,
                 n.normal.y,
                 n.normal.z,
-                if n.separates.is_empty() { "nothing".to_string() } else { n.separates.join(", ") },
+                separated(&n.separates, &self.leading),
                 self.leading,
                 n.expected_gain_bits,
                 self.entropy_bits,
@@ -143,6 +143,15 @@ impl Proposal {
             (None, None) => "no touch proposed".to_string(),
         }
     }
+}
+
+/// The hypotheses a touch tells apart from the leading one, in words.
+fn separated(separates: &[String], leading: &str) -> String {
+    let mut parts: Vec<String> = separates.iter().filter(|s| *s != leading).cloned().collect();
+    if separates.iter().any(|s| s == leading) {
+        parts.push(format!("the other placements of {leading}"));
+    }
+    if parts.is_empty() { "nothing".to_string() } else { parts.join(", ") }
 }
 
 /// Proposes the next touch after the joint recognition `j` (see the module docs).
