@@ -261,3 +261,36 @@ fn a_session_sequence_is_validated_before_use() {
     });
     assert!(e.contains("sequence.touches has 21 touches, at most 20"), "{e}");
 }
+
+#[test]
+fn the_joint_error_model_is_the_fit_of_the_kept_sequences() {
+    use tactus::experiment::multitouch::{StudyRecord, joint_records};
+    let mut records = Vec::new();
+    for f in ["multitouch_shared_meshes.jsonl", "multitouch_bundled_meshes.jsonl"] {
+        let text = std::fs::read_to_string(root().join("docs/calibration").join(f)).unwrap();
+        for line in text.lines().filter(|l| !l.trim().is_empty()) {
+            records.push(StudyRecord::from_json(&serde_json::from_str(line).unwrap()).unwrap());
+        }
+    }
+    assert_eq!(records.len(), 84);
+    let cal = joint_records(&records);
+    let fit_half: Vec<_> = cal.iter().filter(|r| r.fit).collect();
+    let mut fitted = tactus::calibration::fit(&fit_half, &tactus::recognition::ConfidenceParams::default());
+    fitted.unknown_ratio = tactus::calibration::choose_unknown_ratio(&fit_half, &fitted).0;
+    let shipped = JointParams::default().confidence;
+    for (name, a, b) in [
+        ("unknown_ratio", fitted.unknown_ratio, shipped.unknown_ratio),
+        ("right_log_mean", fitted.right_log_mean, shipped.right_log_mean),
+        ("right_log_sd", fitted.right_log_sd, shipped.right_log_sd),
+        ("search_miss", fitted.search_miss, shipped.search_miss),
+        ("wrong_log_mean", fitted.wrong_log_mean, shipped.wrong_log_mean),
+        ("wrong_log_sd", fitted.wrong_log_sd, shipped.wrong_log_sd),
+    ] {
+        assert!((a - b).abs() < 1e-3, "{name}: fitted {a}, shipped {b}");
+    }
+    // Under it, no answer of the check half that the stop rule decides is wrong.
+    for r in cal.iter().filter(|r| !r.fit) {
+        let (_, confidence, right) = r.decide(&shipped);
+        assert!(right || confidence < JointParams::default().decide, "{} ({}): decided and wrong", r.truth, r.database);
+    }
+}

@@ -82,10 +82,28 @@ impl Default for JointParams {
             refine_keep: 8,
             refine_iterations: 30,
             decide: 0.99,
-            confidence: ConfidenceParams::default(),
+            confidence: JOINT_CONFIDENCE,
         }
     }
 }
+
+/// The joint answers' error model, fitted by `tactus experiment multitouch --from
+/// docs/calibration/multitouch_shared_meshes.jsonl docs/calibration/multitouch_bundled_meshes.jsonl`
+/// on our own simulated sequences (EXPERIMENTS.md, "Several touches"), never on the public sets.
+/// Against the single-touch model: wrong models fit several touches under one pose far worse
+/// (`wrong_log_mean` 1.91 against 1.40), and the joint search misses more often (`search_miss`
+/// 0.04: a noisy bowl and teddy bear of the simulated sequences), so an "unknown" is never
+/// 99% sure.
+pub const JOINT_CONFIDENCE: ConfidenceParams = ConfidenceParams {
+    unknown_ratio: 1.7,
+    prior_unknown: 0.1,
+    right_log_mean: -0.5,
+    right_log_sd: 0.2735,
+    search_miss: 0.0385,
+    wrong_log_mean: 1.9052,
+    wrong_log_sd: 0.3486,
+    relative_precision: 2e-5,
+};
 
 /// One pose of a model explaining every touch so far.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
