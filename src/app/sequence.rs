@@ -13,7 +13,7 @@ use super::state::{Job, Workbench};
 use crate::experiment::multitouch::{Pose, touch_at};
 use crate::recognition::joint::JointRecognition;
 use crate::recognition::propose::{Proposal, ProposeParams, propose};
-use crate::recognition::{JointParams, Model, Progress, Recognition, RecognizeParams, combine, recognize_with};
+use crate::recognition::{JointParams, Model, Progress, Recognition, RecognizeParams, combine, extend};
 use crate::touch::Touch;
 
 /// Most touches a sequence holds.
@@ -72,11 +72,14 @@ fn update(
     progress: &Progress,
 ) -> Result<SequenceUpdate, String> {
     let joint = JointParams::default();
-    for (k, t) in touches.iter().enumerate().skip(singles.len()) {
-        singles.push(recognize_with(models, t, params, progress).map_err(|e| format!("touch {}: {e}", k + 1))?);
+    let mut prefixes: Vec<JointRecognition> = Vec::new();
+    for k in 1..=touches.len() {
+        if k <= singles.len() {
+            prefixes.push(combine(models, &touches[..k], &singles[..k], params, &joint, progress));
+        } else {
+            prefixes.push(extend(models, &touches[..k], &mut singles, params, &joint, progress).map_err(|e| format!("touch {k}: {e}"))?);
+        }
     }
-    let prefixes: Vec<JointRecognition> =
-        (1..=touches.len()).map(|k| combine(models, &touches[..k], &singles[..k], params, &joint, progress)).collect();
     let last = prefixes.last().ok_or("the sequence is empty")?;
     let proposal = propose(models, last, &params.confidence, &joint, &ProposeParams::default());
     Ok(SequenceUpdate { singles, prefixes, proposal })

@@ -9,7 +9,7 @@ use serde_json::json;
 use super::params::ParamArgs;
 use super::recognize::load_database;
 use crate::recognition::propose::{Proposal, ProposeParams, propose};
-use crate::recognition::{JointParams, Progress, RecognizeParams, combine, recognize_with};
+use crate::recognition::{JointParams, Progress, RecognizeParams, extend};
 use crate::touch::Touch;
 
 /// Arguments of `tactus propose`.
@@ -54,12 +54,13 @@ pub fn run(args: ProposeArgs) -> anyhow::Result<()> {
     let touches: Vec<Touch> = args.touch.iter().map(|p| Touch::read(p)).collect::<Result<_, _>>()?;
     let models = load_database(&args.models, &args.params.table_params(), args.json)?;
     let progress = Progress::default();
-    let mut singles = Vec::new();
-    for (path, t) in args.touch.iter().zip(&touches) {
-        singles.push(recognize_with(&models, t, &params, &progress).with_context(|| format!("{}", path.display()))?);
-    }
     let joint = JointParams::default();
-    let j = combine(&models, &touches, &singles, &params, &joint, &progress);
+    let mut singles = Vec::new();
+    let mut j = None;
+    for (k, path) in args.touch.iter().enumerate() {
+        j = Some(extend(&models, &touches[..=k], &mut singles, &params, &joint, &progress).with_context(|| format!("{}", path.display()))?);
+    }
+    let j = j.context("no touch given")?;
     let p = propose(&models, &j, &params.confidence, &joint, &ProposeParams::default());
     let files: Vec<String> = args.touch.iter().map(|p| p.display().to_string()).collect();
     if args.json {

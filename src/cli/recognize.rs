@@ -235,11 +235,12 @@ pub fn run(args: RecognizeArgs) -> anyhow::Result<()> {
         let mut files: Vec<String> = Vec::new();
         let only: Vec<Touch> = touches.iter().map(|(_, t)| t.clone()).collect();
         for (i, (path, touch)) in touches.iter().enumerate() {
-            let r = recognize_with(&models, touch, &params, &progress).with_context(|| format!("{}", path.display()))?;
-            logger.log_recognition(i, touch, &models, &r);
-            singles.push(r);
+            let j = crate::recognition::extend(&models, &only[..=i], &mut singles, &params, &joint, &progress)
+                .with_context(|| format!("{}", path.display()))?;
+            if let Some(r) = singles.last() {
+                logger.log_recognition(i, touch, &models, r);
+            }
             files.push(path.display().to_string());
-            let j = crate::recognition::combine(&models, &only[..=i], &singles, &params, &joint, &progress);
             logger.log_joint(i, &only[..=i], &models, &j);
             if logger.is_enabled() {
                 let p = crate::recognition::propose::propose(&models, &j, &params.confidence, &joint, &Default::default());

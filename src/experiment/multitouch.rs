@@ -17,7 +17,7 @@ use crate::calibration::{Record, Reliability};
 use crate::recognition::ConfidenceParams;
 use crate::recognition::joint::JointRecognition;
 use crate::recognition::propose::{ProposeParams, propose};
-use crate::recognition::{JointParams, Model, Progress, Recognition, RecognizeParams, combine, recognize_with, simulate_on_model};
+use crate::recognition::{JointParams, Model, Progress, Recognition, RecognizeParams, extend, simulate_on_model};
 use crate::touch::Touch;
 use crate::touch::simulate::{ContactSpec, SimulateParams, random_rotation};
 
@@ -157,13 +157,11 @@ pub fn run_sequence(
     let mut singles: Vec<Recognition> = Vec::new();
     let mut prefixes = Vec::new();
     let mut first_touch_seconds = 0.0;
-    for (k, t) in touches.iter().enumerate() {
-        let r = recognize_with(db, t, params, &progress).with_context(|| format!("{name}: touch {}", k + 1))?;
+    for k in 0..touches.len() {
+        let j = extend(db, &touches[..=k], &mut singles, params, joint, &progress).with_context(|| format!("{name}: touch {}", k + 1))?;
         if k == 0 {
-            first_touch_seconds = r.seconds;
+            first_touch_seconds = singles[0].seconds;
         }
-        singles.push(r);
-        let j = combine(db, &touches[..=k], &singles, params, joint, &progress);
         prefixes.push(score_prefix(&j, truth_model, left_out, &truth_contacts[..=k], start.elapsed().as_secs_f64()));
     }
     Ok(SequenceOutcome { name: name.to_string(), model: truth_model.to_string(), prefixes, first_touch_seconds })
@@ -249,12 +247,10 @@ pub fn simulate_sequence(
         };
         touches.push(touch);
         contacts.push(contact);
-        let r = recognize_with(db, &touches[k], params, &progress)?;
+        let j = extend(db, &touches, &mut singles, params, joint, &progress)?;
         if k == 0 {
-            first_touch_seconds = r.seconds;
+            first_touch_seconds = singles[0].seconds;
         }
-        singles.push(r);
-        let j = combine(db, &touches, &singles, params, joint, &progress);
         let left_out = !db.iter().any(|m| m.name == model.name);
         prefixes.push(score_prefix(&j, &model.name, left_out, &contacts, start.elapsed().as_secs_f64()));
         next = None;

@@ -405,7 +405,8 @@ impl JointRecognition {
 
 /// Recognizes every touch on its own and then every prefix of the sequence jointly: element
 /// `k` of the result combines touches `0..=k` (element 0 is the first touch's single
-/// recognition). The single recognitions come back beside them.
+/// recognition). The single recognitions come back beside them. Touches after the first are
+/// recognized as [`extend`] does.
 pub fn recognize_sequence<M: Borrow<Model> + Sync>(
     models: &[M],
     touches: &[Touch],
@@ -413,13 +414,46 @@ pub fn recognize_sequence<M: Borrow<Model> + Sync>(
     joint: &JointParams,
     progress: &Progress,
 ) -> Result<(Vec<Recognition>, Vec<JointRecognition>), (usize, EstimateError)> {
-    let singles: Vec<Recognition> = touches
-        .iter()
-        .enumerate()
-        .map(|(i, t)| recognize_with(models, t, params, progress).map_err(|e| (i, e)))
-        .collect::<Result<_, _>>()?;
-    let prefixes = (1..=touches.len()).map(|k| combine(models, &touches[..k], &singles[..k], params, joint, progress)).collect();
+    let mut singles = Vec::new();
+    let mut prefixes = Vec::new();
+    for k in 0..touches.len() {
+        prefixes.push(extend(models, &touches[..=k], &mut singles, params, joint, progress).map_err(|e| (k, e))?);
+    }
     Ok((singles, prefixes))
+}
+
+/// Adds the last of `touches` to a sequence whose earlier touches are recognized in `singles`:
+/// recognizes it (pushing its recognition onto `singles`) and returns the joint answer of all
+/// of them. The first touch gets the full single recognition. A later touch is first
+/// recognized without the last-resort scan of every table (seconds per touch); only when the
+/// joint answer then names no model within its noise is the touch recognized again with the
+/// scan and the touches combined again: the other touches' placements already constrain the
+/// pose, which the scan would otherwise search for at the cost of ten single touches.
+pub fn extend<M: Borrow<Model> + Sync>(
+    models: &[M],
+    touches: &[Touch],
+    singles: &mut Vec<Recognition>,
+    params: &RecognizeParams,
+    joint: &JointParams,
+    progress: &Progress,
+) -> Result<JointRecognition, EstimateError> {
+    let k = touches.len().saturating_sub(1);
+    singles.truncate(k);
+    let Some(last) = touches.last() else {
+        return Ok(combine(models, touches, singles, params, joint, progress));
+    };
+    if k > 0 && params.widen.scan_ratio > 0.0 {
+        let mut quick = *params;
+        quick.widen.scan_ratio = 0.0;
+        singles.push(recognize_with(models, last, &quick, progress)?);
+        let j = combine(models, touches, singles, params, joint, progress);
+        if j.recognized.is_some() || progress.cancel.load(Ordering::Relaxed) {
+            return Ok(j);
+        }
+        singles.pop();
+    }
+    singles.push(recognize_with(models, last, params, progress)?);
+    Ok(combine(models, touches, singles, params, joint, progress))
 }
 
 /// The joint recognition of `touches`, each already recognized alone (`singles`, same order).

@@ -12,7 +12,7 @@ pub mod superposition;
 pub mod table;
 
 pub use confidence::ConfidenceParams;
-pub use joint::{JointParams, JointRecognition, combine, recognize_sequence};
+pub use joint::{JointParams, JointRecognition, combine, extend, recognize_sequence};
 pub use model::{Model, ModelError, ModelGeometry, TableParams, simulate_on_model};
 pub use recognize::{
     ModelResult, ModelStatus, Progress, Recognition, RecognizeParams, Recognizer, ScreenParams, Sides, WidenParams, noise_floor_mm,
