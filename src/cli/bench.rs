@@ -45,6 +45,11 @@ pub struct BenchArgs {
     /// and one entry per touch) instead of the Markdown tables.
     #[arg(long)]
     pub json: bool,
+    /// With `--sets`: also run each set from its first touch on with touches where
+    /// `tactus propose` says, simulated on the truth's object and pose with this noise (mm),
+    /// beside the set's own random touches.
+    #[arg(long)]
+    pub proposed_noise: Option<f64>,
     /// Recognition parameters.
     #[command(flatten)]
     pub params: ParamArgs,
@@ -352,6 +357,7 @@ fn run_sets(args: &BenchArgs, dir: &std::path::Path, models: &[Model], params: &
     anyhow::ensure!(!sets.is_empty(), "{}: no set folders (each with t0.json, … and truth.json)", dir.display());
     let joint = crate::recognition::JointParams::default();
     let mut outcomes = Vec::new();
+    let mut proposed = Vec::new();
     for s in &sets {
         let (touches, truth) = read_set(s)?;
         let db: Vec<&Model> = models.iter().filter(|m| !(args.leave_one_out && m.name == truth.model)).collect();
@@ -379,9 +385,55 @@ fn run_sets(args: &BenchArgs, dir: &std::path::Path, models: &[Model], params: &
             eprintln!("{name} ({}): {}", truth.model, line.join(" | "));
         }
         outcomes.push(o);
+        if let Some(noise) = args.proposed_noise {
+            anyhow::ensure!(noise.is_finite() && (0.0..=5.0).contains(&noise), "--proposed-noise must be in [0, 5] mm, got {noise}");
+            let model = models
+                .iter()
+                .find(|m| m.name == truth.model)
+                .with_context(|| format!("{}: model {} is not in the database", s.display(), truth.model))?;
+            let r = &truth.rotation;
+            let pose = crate::experiment::multitouch::Pose {
+                rotation: nalgebra::Matrix3::new(r[0][0], r[0][1], r[0][2], r[1][0], r[1][1], r[1][2], r[2][0], r[2][1], r[2][2]),
+                translation: nalgebra::Vector3::from(truth.translation),
+            };
+            let sim = crate::touch::simulate::SimulateParams { noise_mm: noise, ..crate::touch::simulate::SimulateParams::default() };
+            let seed = proposed.len() as u64 + 1;
+            let p = crate::experiment::multitouch::proposed_from(
+                &name,
+                model,
+                &db,
+                &touches[0],
+                contacts[0],
+                &pose,
+                touches.len(),
+                &sim,
+                params,
+                &joint,
+                seed,
+            )?;
+            if args.verbose {
+                let line: Vec<String> = p
+                    .prefixes
+                    .iter()
+                    .enumerate()
+                    .map(|(k, q)| {
+                        format!(
+                            "{}: {} {:.3}{} {}",
+                            k + 1,
+                            q.recognized.as_deref().unwrap_or("unknown"),
+                            q.confidence,
+                            if q.decided { " decided" } else { "" },
+                            q.contact_error_mm.map_or("-".to_string(), |e| format!("{e:.2} mm"))
+                        )
+                    })
+                    .collect();
+                eprintln!("{name} proposed: {}", line.join(" | "));
+            }
+            proposed.push(p);
+        }
     }
     if args.json {
-        println!("{}", serde_json::json!({ "sets": outcomes, "peak_resident_mb": peak_resident_mb() }));
+        println!("{}", serde_json::json!({ "sets": outcomes, "proposed": proposed, "peak_resident_mb": peak_resident_mb() }));
     } else {
         println!(
             "{} sets of {}{}\n",
@@ -390,6 +442,13 @@ fn run_sets(args: &BenchArgs, dir: &std::path::Path, models: &[Model], params: &
             if args.leave_one_out { ", each against the database without its model" } else { "" }
         );
         print!("{}", sequences_markdown(&outcomes));
+        if !proposed.is_empty() {
+            println!(
+                "\nThe same sets from their first touch on, each next touch where `tactus propose` says (simulated on the truth's object and pose, ±{} mm):\n",
+                args.proposed_noise.unwrap_or(0.0)
+            );
+            print!("{}", sequences_markdown(&proposed));
+        }
         if let Some(mb) = peak_resident_mb() {
             println!("Peak resident memory: {mb:.0} MB.");
         }

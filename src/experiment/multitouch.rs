@@ -263,6 +263,53 @@ pub fn simulate_sequence(
     Ok(SequenceOutcome { name: format!("{}#{seed}", model.name), model: model.name.clone(), prefixes, first_touch_seconds })
 }
 
+/// A sequence that starts with a given touch (`first`, true contact `first_contact`) on
+/// `model` at `pose` and goes on, `n` touches in all, where `tactus propose` says, each
+/// proposed touch simulated on the object as it really lies (the public sets' first touch and
+/// their truth, say). A proposal that cannot be simulated falls back to a random touch.
+#[allow(clippy::too_many_arguments)]
+pub fn proposed_from(
+    name: &str,
+    model: &Model,
+    db: &[&Model],
+    first: &Touch,
+    first_contact: Point3<f64>,
+    pose: &Pose,
+    n: usize,
+    sim: &SimulateParams,
+    params: &RecognizeParams,
+    joint: &JointParams,
+    seed: u64,
+) -> anyhow::Result<SequenceOutcome> {
+    let start = Instant::now();
+    let progress = Progress::default();
+    let (mut touches, mut contacts, mut singles, mut prefixes) = (vec![first.clone()], vec![first_contact], Vec::new(), Vec::new());
+    let left_out = !db.iter().any(|m| m.name == model.name);
+    let mut first_touch_seconds = 0.0;
+    let mut last_joint: Option<JointRecognition> = None;
+    for k in 0..n {
+        if k > 0 {
+            let Some(j) = last_joint.as_ref() else { break };
+            let p = propose(db, j, &params.confidence, joint, &ProposeParams::default());
+            let near = p.next.map(|t| pose.to_model(&t.point));
+            let s = seed.wrapping_mul(31).wrapping_add(k as u64);
+            let (touch, contact) = match touch_at(model, near, pose, sim, s) {
+                Ok(x) => x,
+                Err(_) => touch_at(model, None, pose, sim, s)?,
+            };
+            touches.push(touch);
+            contacts.push(contact);
+        }
+        let j = extend(db, &touches, &mut singles, params, joint, &progress).with_context(|| format!("{name}: touch {}", k + 1))?;
+        if k == 0 {
+            first_touch_seconds = singles[0].seconds;
+        }
+        prefixes.push(score_prefix(&j, &model.name, left_out, &contacts, start.elapsed().as_secs_f64()));
+        last_joint = Some(j);
+    }
+    Ok(SequenceOutcome { name: name.to_string(), model: model.name.clone(), prefixes, first_touch_seconds })
+}
+
 /// The summary table of scored sequences, one row per number of touches.
 pub fn sequences_markdown(outcomes: &[SequenceOutcome]) -> String {
     let n = outcomes.iter().map(|o| o.prefixes.len()).max().unwrap_or(0);
