@@ -353,7 +353,7 @@ impl Logger {
     /// Logs the joint recognition of the first `touches.len()` touches of a sequence on the
     /// `touch` timeline: the ranking with the stop rule's verdict (`joint`), and on every model
     /// the touches so far under its one joint pose (`models/NAME/joint`) with their contacts.
-    pub fn log_joint(&mut self, touch_index: usize, touches: &[Touch], _models: &[Model], j: &JointRecognition) {
+    pub fn log_joint(&mut self, touch_index: usize, touches: &[Touch], j: &JointRecognition) {
         if !self.enabled {
             return;
         }

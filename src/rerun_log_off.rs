@@ -46,7 +46,7 @@ impl Logger {
     pub fn log_recognition(&mut self, _touch_index: usize, _touch: &Touch, _models: &[Model], _r: &Recognition) {}
 
     /// Does nothing.
-    pub fn log_joint(&mut self, _touch_index: usize, _touches: &[Touch], _models: &[Model], _j: &JointRecognition) {}
+    pub fn log_joint(&mut self, _touch_index: usize, _touches: &[Touch], _j: &JointRecognition) {}
 
     /// Does nothing.
     pub fn log_proposal(&mut self, _touch_index: usize, _p: &Proposal) {}

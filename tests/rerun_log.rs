@@ -254,7 +254,7 @@ fn rerun_joint_answers_and_the_proposal_are_logged_on_the_touch_timeline() {
     let p = propose(&models, &j, &params.confidence, &joint, &ProposeParams::default());
     let (mut logger, storage) = Logger::memory("tactus-test");
     logger.log_models(&models);
-    logger.log_joint(1, &touches, &models, &j);
+    logger.log_joint(1, &touches, &j);
     logger.log_proposal(1, &p);
     let chunks = chunks_by_entity(&storage);
     assert!(chunks.contains_key("joint"), "{:?}", chunks.keys().collect::<Vec<_>>());

@@ -13,7 +13,7 @@ use super::state::{Job, Workbench};
 use crate::experiment::multitouch::{Pose, touch_at};
 use crate::recognition::joint::JointRecognition;
 use crate::recognition::propose::{Proposal, ProposeParams, propose};
-use crate::recognition::{JointParams, Model, Progress, Recognition, RecognizeParams, combine, extend};
+use crate::recognition::{JointParams, Model, Progress, Recognition, RecognizeParams, extend};
 use crate::touch::Touch;
 
 /// Most touches a sequence holds.
@@ -41,7 +41,7 @@ pub struct SequenceUpdate {
     /// Every touch's own recognition.
     pub singles: Vec<Recognition>,
     /// Every prefix's joint answer.
-    pub prefixes: Vec<JointRecognition>,
+    pub prefixes: Vec<Arc<JointRecognition>>,
     /// The proposal after the last touch.
     pub proposal: Proposal,
 }
@@ -63,22 +63,23 @@ impl SequenceTruth {
     }
 }
 
-/// Recognizes the touches that have no recognition yet, then every prefix jointly, and proposes.
+/// Brings the sequence's answers up to date: the prefixes already answered (`prefixes`, with
+/// their touches' recognitions in `singles`) are kept, the touches after them are added one by
+/// one ([`extend`]), then the next touch is proposed.
 fn update(
     models: &[Model],
     touches: &[Touch],
     mut singles: Vec<Recognition>,
+    mut prefixes: Vec<Arc<JointRecognition>>,
     params: &RecognizeParams,
     progress: &Progress,
 ) -> Result<SequenceUpdate, String> {
     let joint = JointParams::default();
-    let mut prefixes: Vec<JointRecognition> = Vec::new();
-    for k in 1..=touches.len() {
-        if k <= singles.len() {
-            prefixes.push(combine(models, &touches[..k], &singles[..k], params, &joint, progress));
-        } else {
-            prefixes.push(extend(models, &touches[..k], &mut singles, params, &joint, progress).map_err(|e| format!("touch {k}: {e}"))?);
-        }
+    prefixes.truncate(singles.len().min(touches.len()));
+    singles.truncate(prefixes.len());
+    for k in prefixes.len() + 1..=touches.len() {
+        prefixes
+            .push(Arc::new(extend(models, &touches[..k], &mut singles, params, &joint, progress).map_err(|e| format!("touch {k}: {e}"))?));
     }
     let last = prefixes.last().ok_or("the sequence is empty")?;
     let proposal = propose(models, last, &params.confidence, &joint, &ProposeParams::default());
@@ -182,10 +183,11 @@ impl Workbench {
         }
         let models = self.models.clone();
         let touches = self.sequence.touches.clone();
-        let singles: Vec<Recognition> = self.sequence.singles.iter().take(touches.len()).cloned().collect();
+        let singles: Vec<Recognition> = self.sequence.singles.clone();
+        let prefixes = self.sequence.prefixes.clone();
         let params = self.params;
         self.sequence.job =
-            Some(Job::spawn("recognizing the sequence", move |progress| update(&models, &touches, singles, &params, &progress)));
+            Some(Job::spawn("recognizing the sequence", move |progress| update(&models, &touches, singles, prefixes, &params, &progress)));
         Ok(())
     }
 
@@ -197,12 +199,12 @@ impl Workbench {
                 let n = u.prefixes.len();
                 if let Some(logger) = &mut self.recorder {
                     for (k, j) in u.prefixes.iter().enumerate().skip(self.sequence.prefixes.len()) {
-                        logger.log_joint(k, &self.sequence.touches[..=k], &self.models, j);
+                        logger.log_joint(k, &self.sequence.touches[..=k], j);
                     }
                     logger.log_proposal(n.saturating_sub(1), &u.proposal);
                 }
                 self.sequence.singles = u.singles;
-                self.sequence.prefixes = u.prefixes.into_iter().map(Arc::new).collect();
+                self.sequence.prefixes = u.prefixes;
                 self.sequence.proposal = Some(u.proposal);
                 if let Some(j) = self.sequence.latest() {
                     self.status = format!(

@@ -241,7 +241,7 @@ pub fn run(args: RecognizeArgs) -> anyhow::Result<()> {
                 logger.log_recognition(i, touch, &models, r);
             }
             files.push(path.display().to_string());
-            logger.log_joint(i, &only[..=i], &models, &j);
+            logger.log_joint(i, &only[..=i], &j);
             if logger.is_enabled() {
                 let p = crate::recognition::propose::propose(&models, &j, &params.confidence, &joint, &Default::default());
                 logger.log_proposal(i, &p);

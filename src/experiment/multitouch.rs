@@ -231,36 +231,10 @@ pub fn simulate_sequence(
     joint: &JointParams,
     seed: u64,
 ) -> anyhow::Result<SequenceOutcome> {
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let pose = Pose::random(&mut rng);
-    let start = Instant::now();
-    let progress = Progress::default();
-    let (mut touches, mut contacts, mut singles, mut prefixes) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
-    let mut first_touch_seconds = 0.0;
-    let mut next: Option<Point3<f64>> = None;
-    for k in 0..n {
-        let s = seed.wrapping_mul(31).wrapping_add(k as u64 + 1);
-        let (touch, contact) = match touch_at(model, next, &pose, sim, s) {
-            Ok(x) => x,
-            Err(_) if next.is_some() => touch_at(model, None, &pose, sim, s)?,
-            Err(e) => return Err(e),
-        };
-        touches.push(touch);
-        contacts.push(contact);
-        let j = extend(db, &touches, &mut singles, params, joint, &progress)?;
-        if k == 0 {
-            first_touch_seconds = singles[0].seconds;
-        }
-        let left_out = !db.iter().any(|m| m.name == model.name);
-        prefixes.push(score_prefix(&j, &model.name, left_out, &contacts, start.elapsed().as_secs_f64()));
-        next = None;
-        if strategy == Strategy::Proposed && k + 1 < n {
-            let p = propose(db, &j, &params.confidence, joint, &ProposeParams::default());
-            // Where the proposal's sensor-frame point is on the object really touched.
-            next = p.next.map(|t| pose.to_model(&t.point));
-        }
-    }
-    Ok(SequenceOutcome { name: format!("{}#{seed}", model.name), model: model.name.clone(), prefixes, first_touch_seconds })
+    let pose = Pose::random(&mut ChaCha8Rng::seed_from_u64(seed));
+    let touch_seed = |k: usize| seed.wrapping_mul(31).wrapping_add(k as u64 + 1);
+    let name = format!("{}#{seed}", model.name);
+    continue_sequence(&name, model, db, &pose, None, n, strategy, sim, params, joint, &touch_seed)
 }
 
 /// A sequence that starts with a given touch (`first`, true contact `first_contact`) on
@@ -281,32 +255,54 @@ pub fn proposed_from(
     joint: &JointParams,
     seed: u64,
 ) -> anyhow::Result<SequenceOutcome> {
+    let touch_seed = |k: usize| seed.wrapping_mul(31).wrapping_add(k as u64);
+    continue_sequence(name, model, db, pose, Some((first.clone(), first_contact)), n, Strategy::Proposed, sim, params, joint, &touch_seed)
+}
+
+/// The sequence of `n` touches on `model` at `pose`, from `first` (when given) on: each touch
+/// simulated (touch `k` with seed `touch_seed(k)`) at random or where the proposal after the
+/// touches so far says, recognized by [`extend`], every prefix scored.
+#[allow(clippy::too_many_arguments)]
+fn continue_sequence(
+    name: &str,
+    model: &Model,
+    db: &[&Model],
+    pose: &Pose,
+    first: Option<(Touch, Point3<f64>)>,
+    n: usize,
+    strategy: Strategy,
+    sim: &SimulateParams,
+    params: &RecognizeParams,
+    joint: &JointParams,
+    touch_seed: &dyn Fn(usize) -> u64,
+) -> anyhow::Result<SequenceOutcome> {
     let start = Instant::now();
     let progress = Progress::default();
-    let (mut touches, mut contacts, mut singles, mut prefixes) = (vec![first.clone()], vec![first_contact], Vec::new(), Vec::new());
     let left_out = !db.iter().any(|m| m.name == model.name);
-    let mut first_touch_seconds = 0.0;
-    let mut last_joint: Option<JointRecognition> = None;
+    let (mut touches, mut contacts, mut singles, mut prefixes) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    let mut first = first;
+    let mut next: Option<Point3<f64>> = None;
     for k in 0..n {
-        if k > 0 {
-            let Some(j) = last_joint.as_ref() else { break };
-            let p = propose(db, j, &params.confidence, joint, &ProposeParams::default());
-            let near = p.next.map(|t| pose.to_model(&t.point));
-            let s = seed.wrapping_mul(31).wrapping_add(k as u64);
-            let (touch, contact) = match touch_at(model, near, pose, sim, s) {
+        let (touch, contact) = match first.take() {
+            Some(given) => given,
+            None => match touch_at(model, next, pose, sim, touch_seed(k)) {
                 Ok(x) => x,
-                Err(_) => touch_at(model, None, pose, sim, s)?,
-            };
-            touches.push(touch);
-            contacts.push(contact);
-        }
+                Err(_) if next.is_some() => touch_at(model, None, pose, sim, touch_seed(k))?,
+                Err(e) => return Err(e),
+            },
+        };
+        touches.push(touch);
+        contacts.push(contact);
         let j = extend(db, &touches, &mut singles, params, joint, &progress).with_context(|| format!("{name}: touch {}", k + 1))?;
-        if k == 0 {
-            first_touch_seconds = singles[0].seconds;
-        }
         prefixes.push(score_prefix(&j, &model.name, left_out, &contacts, start.elapsed().as_secs_f64()));
-        last_joint = Some(j);
+        next = None;
+        if strategy == Strategy::Proposed && k + 1 < n {
+            let p = propose(db, &j, &params.confidence, joint, &ProposeParams::default());
+            // Where the proposal's sensor-frame point is on the object really touched.
+            next = p.next.map(|t| pose.to_model(&t.point));
+        }
     }
+    let first_touch_seconds = singles.first().map_or(0.0, |r| r.seconds);
     Ok(SequenceOutcome { name: name.to_string(), model: model.name.clone(), prefixes, first_touch_seconds })
 }
 

@@ -34,7 +34,8 @@ use serde::{Deserialize, Serialize};
 use super::confidence::ConfidenceParams;
 use super::model::Model;
 use super::recognize::{
-    INDISTINGUISHABLE_FRACTION, LOCATION_DETERMINED_MM, ModelStatus, Progress, Recognition, RecognizeParams, recognize_with,
+    INDISTINGUISHABLE_FRACTION, LOCATION_DETERMINED_MM, ModelStatus, Progress, Recognition, RecognizeParams, best_first, recognize_with,
+    tied_with_first,
 };
 use super::search::{pose_error_points, refine_pose_points};
 use crate::touch::{EstimateError, Touch};
@@ -231,10 +232,7 @@ impl JointRecognition {
 
     /// The other models that fit every touch as well as the winner.
     pub fn tied_with(&self) -> Vec<&str> {
-        let (Some(best), Some(tol)) = (self.models.first().and_then(JointModelResult::error), self.indistinguishable_mm()) else {
-            return Vec::new();
-        };
-        self.models.iter().skip(1).filter(|m| m.error().is_some_and(|e| e <= best + tol)).map(|m| m.name.as_str()).collect()
+        tied_with_first(self.models.iter().map(|m| (m.name.as_str(), m.error())), self.indistinguishable_mm())
     }
 
     /// How far apart equally good placements of the winner put the contacts, mm.
@@ -342,12 +340,7 @@ impl JointRecognition {
 
     /// Ranks, states the probabilities and decides (see the module docs).
     fn assess(&mut self, confidence: &ConfidenceParams, params: &JointParams) {
-        self.models.sort_by(|a, b| match (a.error(), b.error()) {
-            (Some(x), Some(y)) => x.total_cmp(&y),
-            (Some(_), None) => std::cmp::Ordering::Less,
-            (None, Some(_)) => std::cmp::Ordering::Greater,
-            (None, None) => a.name.cmp(&b.name),
-        });
+        self.models.sort_by(|a, b| best_first((a.error(), &a.name), (b.error(), &b.name)));
         let cancelled = self.models.iter().any(|m| m.status == ModelStatus::Cancelled);
         let ratios: Vec<Option<f64>> = self.models.iter().map(|m| if cancelled { None } else { m.fit_ratio() }).collect();
         let (posterior, p_unknown) = confidence.posterior(&ratios);
@@ -763,6 +756,9 @@ pub fn slack_mm(
         let v = eig.eigenvectors.column(k);
         let (w, t) = (Vector3::new(v[0], v[1], v[2]) / radius, Vector3::new(v[3], v[4], v[5]));
         let reach = contacts_model.iter().map(|c| (w.cross(&(c - centre)) + t).norm()).fold(0.0, f64::max);
+        if reach <= 0.0 {
+            continue;
+        }
         let lambda = eig.eigenvalues[k].max(0.0);
         let s = if lambda <= 1e-12 { f64::INFINITY } else { floor * (2.0 * margin_mm / floor.max(1e-300) * n / lambda).sqrt() };
         worst = worst.max(s * reach);

@@ -412,10 +412,7 @@ impl Recognition {
     /// The other models whose error is within [`Recognition::indistinguishable_mm`] of the
     /// winner's: the touch fits them as well, so the decision between them is a coin toss.
     pub fn tied_with(&self) -> Vec<&str> {
-        let (Some(best), Some(tol)) = (self.models.first().and_then(ModelResult::error), self.indistinguishable_mm()) else {
-            return Vec::new();
-        };
-        self.models.iter().skip(1).filter(|m| m.error().is_some_and(|e| e <= best + tol)).map(|m| m.name.as_str()).collect()
+        tied_with_first(self.models.iter().map(|m| (m.name.as_str(), m.error())), self.indistinguishable_mm())
     }
 
     /// The winner's [`ModelResult::location_spread_mm`] at [`Recognition::indistinguishable_mm`].
@@ -471,6 +468,23 @@ impl Recognition {
         let b = self.models.get(1)?.error()?;
         Some(b / a.max(1e-300))
     }
+}
+
+/// The order of a ranking: registered models by error, best first, then the others by name.
+pub(crate) fn best_first(a: (Option<f64>, &str), b: (Option<f64>, &str)) -> std::cmp::Ordering {
+    match (a.0, b.0) {
+        (Some(x), Some(y)) => x.total_cmp(&y),
+        (Some(_), None) => std::cmp::Ordering::Less,
+        (None, Some(_)) => std::cmp::Ordering::Greater,
+        (None, None) => a.1.cmp(b.1),
+    }
+}
+
+/// The names after the first of a ranking (name, error) whose error is within `tolerance_mm`
+/// of the first's: the ties of the winner.
+pub(crate) fn tied_with_first<'a>(mut ranked: impl Iterator<Item = (&'a str, Option<f64>)>, tolerance_mm: Option<f64>) -> Vec<&'a str> {
+    let (Some((_, Some(best))), Some(tol)) = (ranked.next(), tolerance_mm) else { return Vec::new() };
+    ranked.filter(|(_, e)| e.is_some_and(|e| e <= best + tol)).map(|(n, _)| n).collect()
 }
 
 /// Share of the noise floor within which two registration errors are called equal: the
@@ -586,12 +600,7 @@ pub fn recognize_with<M: Borrow<Model> + Sync>(
     for (r, f) in results.iter_mut().zip(&floors) {
         r.floor_mm = Some(*f);
     }
-    results.sort_by(|a, b| match (a.error(), b.error()) {
-        (Some(x), Some(y)) => x.total_cmp(&y),
-        (Some(_), None) => std::cmp::Ordering::Less,
-        (None, Some(_)) => std::cmp::Ordering::Greater,
-        (None, None) => a.name.cmp(&b.name),
-    });
+    results.sort_by(|a, b| best_first((a.error(), &a.name), (b.error(), &b.name)));
     let mut r = Recognition {
         estimates,
         models: results,
