@@ -15,8 +15,11 @@ pub enum MeshDistanceArg {
     Projection,
     /// The method's plane-walk correspondence.
     PlaneWalk,
-    /// Exact distance to the triangles around the nearest vertex (default).
+    /// Exact distance to the triangles around the nearest vertex (default; the nearest vertex
+    /// from the nearest-vertex grid, the k-d tree outside it).
     Local,
+    /// The same with the nearest vertex from the k-d tree alone (slower; to measure the grid).
+    LocalKdTree,
 }
 
 /// Distance on closed forms.
@@ -141,6 +144,7 @@ impl ParamArgs {
                 MeshDistanceArg::Projection => MeshDistance::Projection,
                 MeshDistanceArg::PlaneWalk => MeshDistance::PlaneWalk,
                 MeshDistanceArg::Local => MeshDistance::Local,
+                MeshDistanceArg::LocalKdTree => MeshDistance::LocalKdTree,
             };
         }
         if let Some(d) = self.closed_distance {

@@ -15,6 +15,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use crate::geometry::mesh_io::{self, FormatError, MeshFormat};
+use crate::geometry::near_grid::{NearGrid, NearGridParams};
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
 use nalgebra::{Point3, Vector3};
 use parry3d::query::{PointQuery, Ray, RayCast};
@@ -175,6 +176,8 @@ pub struct Mesh {
     aabb: (Point3<f64>, Point3<f64>),
     kdtree: Arc<ImmutableKdTree<f64, 3>>,
     collision: Arc<TriMesh>,
+    /// The nearest-vertex grid, built on request ([`Mesh::prepare_near_grid`]); shared by clones.
+    near: Arc<std::sync::OnceLock<NearGrid>>,
 }
 
 impl fmt::Debug for Mesh {
@@ -450,6 +453,7 @@ impl Mesh {
             aabb: (lo, hi),
             kdtree: Arc::new(kdtree),
             collision: Arc::new(collision),
+            near: Arc::new(std::sync::OnceLock::new()),
         })
     }
 
@@ -704,18 +708,61 @@ impl Mesh {
         self.kdtree.query(&[p.x, p.y, p.z]).nearest_n::<SquaredEuclidean<f64>>(k).execute().into_iter().map(|r| r.item).collect()
     }
 
-    /// The vertex nearest to `p` and its distance, mm.
+    /// The vertex nearest to `p` and its distance, mm: from the nearest-vertex grid where it
+    /// covers `p` (once [`Mesh::prepare_near_grid`] built it), else from the k-d tree (the
+    /// same answer).
     pub fn nearest_vertex(&self, p: &Point3<f64>) -> (u32, f64) {
+        if let Some((v, d2)) = self.near.get().and_then(|g| g.nearest(&self.vertices, p)) {
+            return (v, d2.sqrt());
+        }
+        self.nearest_vertex_kd(p)
+    }
+
+    /// [`Mesh::nearest_vertex`] from the k-d tree alone.
+    pub fn nearest_vertex_kd(&self, p: &Point3<f64>) -> (u32, f64) {
         let nn = self.kdtree.query(&[p.x, p.y, p.z]).nearest_one::<SquaredEuclidean<f64>>().execute();
         (nn.item, nn.distance.max(0.0).sqrt())
+    }
+
+    /// Builds the nearest-vertex grid ([`NearGrid`], cells of 1.5 mean edge lengths in a band
+    /// of four cells) if it is not built yet, and returns it. Until then every nearest-vertex
+    /// query goes to the k-d tree; the answers are the same either way.
+    pub fn prepare_near_grid(&self) -> &NearGrid {
+        self.near.get_or_init(|| NearGrid::build(&self.vertices, &self.kdtree, NearGridParams::for_edge_length(self.mean_edge_length)))
+    }
+
+    /// The nearest-vertex grid, if built.
+    pub fn near_grid(&self) -> Option<&NearGrid> {
+        self.near.get()
     }
 
     /// Distance from `p` to the triangles around its nearest vertex, and the closest point and
     /// face found there. Exact whenever the closest surface point lies on one of those
     /// triangles, as it does for points near the surface (the registration's case); an upper
     /// bound otherwise. Much cheaper than [`Mesh::project_point`].
+    ///
+    /// Once the nearest-vertex grid is built ([`Mesh::prepare_near_grid`]), a point outside
+    /// its band (more than four cells from every vertex, a placement far from fitting) gets
+    /// the exact projection ([`Mesh::project_point`], never more than the local value): a k-d
+    /// tree query from far away visits many leaves, the BVH few.
     pub fn local_projection(&self, p: &Point3<f64>) -> MeshProjection {
-        let (v, _) = self.nearest_vertex(p);
+        match self.near.get() {
+            Some(grid) => match grid.nearest(&self.vertices, p) {
+                Some((v, _)) => self.projection_around(p, v),
+                None => self.project_point(p),
+            },
+            None => self.projection_around(p, self.nearest_vertex_kd(p).0),
+        }
+    }
+
+    /// [`Mesh::local_projection`] without the grid: the nearest vertex from the k-d tree for
+    /// every point (to measure what the grid saves).
+    pub fn local_projection_kd(&self, p: &Point3<f64>) -> MeshProjection {
+        self.projection_around(p, self.nearest_vertex_kd(p).0)
+    }
+
+    /// The closest point to `p` on the triangles around vertex `v`.
+    fn projection_around(&self, p: &Point3<f64>, v: u32) -> MeshProjection {
         let mut best = MeshProjection {
             point: self.vertices[v as usize],
             face: self.vertex_faces(v).first().copied().unwrap_or(0),
@@ -1174,6 +1221,38 @@ mod tests {
             let [a, b, c] = mesh.triangle_points(proj.face);
             assert!((closest_point_on_triangle(&proj.point, &a, &b, &c) - proj.point).norm() < 1e-12);
         }
+    }
+
+    #[test]
+    fn the_near_grid_gives_the_k_d_trees_local_projection_and_the_exact_one_far_away() {
+        let mesh = icosphere(25.0, 24);
+        let before = mesh.local_projection(&Point3::new(0.0, 0.0, 26.0));
+        let grid = mesh.prepare_near_grid();
+        let band = NearGridParams::for_edge_length(mesh.mean_edge_length()).band_mm;
+        assert!(grid.counts().0 > 1000);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        use rand::{Rng, SeedableRng};
+        let (mut near, mut far) = (0, 0);
+        for _ in 0..5000 {
+            let dir = Vector3::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0f64)).normalize();
+            let q = Point3::from(dir * rng.random_range(15.0..40.0));
+            let got = mesh.local_projection(&q);
+            if grid.nearest(mesh.vertices(), &q).is_some() {
+                near += 1;
+                assert_eq!(got, mesh.local_projection_kd(&q), "query {q:?}");
+            } else {
+                far += 1;
+                assert!(mesh.nearest_vertex_kd(&q).1 > band - 1e-9);
+                assert_eq!(got, mesh.project_point(&q));
+                // The BVH searches in f32: its triangle can be off by rounding.
+                assert!(got.distance <= mesh.local_projection_kd(&q).distance + 1e-4);
+            }
+            assert_eq!(mesh.nearest_vertex(&q), mesh.nearest_vertex_kd(&q));
+        }
+        assert!(near > 1000 && far > 300, "{near} near, {far} far");
+        assert_eq!(mesh.local_projection(&Point3::new(0.0, 0.0, 26.0)), before);
+        // Clones share the grid.
+        assert!(mesh.clone().near_grid().is_some());
     }
 
     #[test]

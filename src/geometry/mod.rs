@@ -8,6 +8,7 @@
 pub mod mesh;
 pub mod mesh_curvature;
 pub mod mesh_io;
+pub mod near_grid;
 pub mod section;
 pub mod surface;
 pub mod surfaces;

@@ -67,7 +67,8 @@ pub struct Model {
     pub geometry: ModelGeometry,
     /// Its curvature table.
     pub table: LookupTable,
-    /// Seconds spent building (or loading) the table.
+    /// Seconds spent building (or loading) the table, and building a mesh's nearest-vertex
+    /// grid ([`crate::geometry::near_grid`]).
     pub table_secs: f64,
     /// Whether the table came from the on-disk cache.
     pub table_from_cache: bool,
@@ -123,6 +124,7 @@ impl Model {
     pub fn from_mesh(name: &str, mesh: Mesh, params: &TableParams) -> Model {
         let t = Instant::now();
         let table = mesh_table(&mesh, params);
+        mesh.prepare_near_grid();
         Model {
             name: name.to_string(),
             path: PathBuf::from(name),
@@ -165,6 +167,7 @@ impl Model {
                 let (mesh, mut warnings) = Mesh::load(path)?;
                 let start = Instant::now();
                 let (table, from_cache, cache_warnings) = cache::load_or_build(path, &mesh, params, || mesh_table(&mesh, params));
+                mesh.prepare_near_grid();
                 warnings.extend(cache_warnings);
                 if table.entries.is_empty() {
                     return Err(ModelError::EmptyTable {

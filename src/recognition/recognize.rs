@@ -14,7 +14,7 @@ use serde::{Deserialize, Serialize};
 use super::confidence::{ConfidenceParams, model_precision_mm};
 use super::model::{Model, ModelGeometry};
 use super::search::{LocalSearch, SearchParams, refine_pose_subset};
-use super::superposition::{Placement, subset_error};
+use super::superposition::{Placement, subset_error_below};
 use super::table::LookupParams;
 use crate::touch::{ContactEstimate, EstimateError, EstimateParams, Touch, estimate_contact, noise_sigma};
 use crate::trace::{Candidate, Registration, SearchTrace, Site};
@@ -831,7 +831,8 @@ pub fn screen(model: &Model, estimates: &[ContactEstimate], candidates: &[Candid
             }
             let (mut best, mut best_theta) = (f64::INFINITY, 0.0);
             for &t in &thetas {
-                let e = subset_error(&mut sp, &base.rotated(t), sc.stride);
+                // Only the best rotation counts: the others stop once they cannot be it.
+                let e = subset_error_below(&mut sp, &base.rotated(t), sc.stride, best);
                 if e < best {
                     (best, best_theta) = (e, t);
                 }

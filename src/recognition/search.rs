@@ -451,11 +451,22 @@ fn data_points(est: &ContactEstimate, stride: usize) -> Vec<Point3<f64>> {
 /// Mean distance of `data` (data frame) under `pose` to the superposer's model: the error of
 /// any set of data points, such as several touches under one pose.
 pub fn pose_error_points(sp: &mut Superposer, pose: &Isometry3<f64>, data: &[Point3<f64>]) -> f64 {
+    pose_error_points_below(sp, pose, data, f64::INFINITY)
+}
+
+/// [`pose_error_points`], or `∞` as soon as the partial sum shows that the error is at least
+/// `bound` (exact: a pose whose error is below `bound` is always evaluated in full).
+pub fn pose_error_points_below(sp: &mut Superposer, pose: &Isometry3<f64>, data: &[Point3<f64>], bound: f64) -> f64 {
+    let n = data.len().max(1) as f64;
+    let limit = bound * n;
     let mut sum = 0.0;
     for p in data {
         sum += sp.point_distance(&(pose * p));
+        if sum >= limit {
+            return f64::INFINITY;
+        }
     }
-    sum / data.len().max(1) as f64
+    sum / n
 }
 
 /// [`refine_pose`] over every `stride`-th data point only (a cheap screening refinement).
@@ -477,7 +488,7 @@ pub fn refine_pose_points(sp: &mut Superposer, mut pose: Isometry3<f64>, data: &
         let mut jtr = Vector6::zeros();
         for y in &placed {
             sp.evaluations += 1;
-            let Some((c, n)) = sp.model.closest_point(y) else { continue };
+            let Some((c, n)) = sp.closest_point(y) else { continue };
             let res = n.dot(&(y - c));
             let yc = (y - centre).cross(&n);
             let j = Vector6::new(yc.x, yc.y, yc.z, n.x, n.y, n.z);
@@ -494,7 +505,8 @@ pub fn refine_pose_points(sp: &mut Superposer, mut pose: Isometry3<f64>, data: &
             let rot = UnitQuaternion::from_scaled_axis(w);
             let step = Isometry3::from_parts(Translation3::from(centre.coords - rot * centre.coords + t), rot);
             let candidate = step * pose;
-            let e = pose_error_points(sp, &candidate, data);
+            // A step is taken only if it lowers the error: its evaluation stops once it cannot.
+            let e = pose_error_points_below(sp, &candidate, data, error);
             if e < error {
                 // Converged once the pose or the error stops changing (relative: closed forms
                 // are unit-sized, meshes hundreds of millimetres).

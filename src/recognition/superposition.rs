@@ -30,6 +30,10 @@ pub enum MeshDistance {
     /// The method's correspondence: walk the rotated data planes along the mesh from the site
     /// and compare points at equal arc length (method §VI).
     PlaneWalk,
+    /// [`MeshDistance::Local`] with the nearest vertex from the k-d tree alone, not the
+    /// nearest-vertex grid ([`crate::geometry::near_grid`]): the same values, slower (to measure
+    /// what the grid saves).
+    LocalKdTree,
 }
 
 /// A placement of the data on the model: the site's frame with its first tangent turned.
@@ -119,7 +123,20 @@ impl<'a> Superposer<'a> {
             ModelGeometry::Mesh(mesh) => match self.mesh_distance {
                 MeshDistance::Projection => mesh.project_point(p).distance,
                 MeshDistance::Local | MeshDistance::PlaneWalk => mesh.local_projection(p).distance,
+                MeshDistance::LocalKdTree => mesh.local_projection_kd(p).distance,
             },
+        }
+    }
+
+    /// The closest model point to `p` and the outward normal there ([`Model::closest_point`]),
+    /// by this superposer's mesh distance.
+    pub fn closest_point(&self, p: &Point3<f64>) -> Option<(Point3<f64>, Vector3<f64>)> {
+        match (&self.model.geometry, self.mesh_distance) {
+            (ModelGeometry::Mesh(mesh), MeshDistance::LocalKdTree) => {
+                let proj = mesh.local_projection_kd(p);
+                Some((proj.point, mesh.surface_point_frame(proj.face, &proj.point).unwrap_or_else(Vector3::z)))
+            }
+            _ => self.model.closest_point(p),
         }
     }
 
@@ -294,14 +311,24 @@ pub fn theta_search_seeded(
 
 /// Superposition error `ε` over every `stride`-th data point only (a cheap screening score, ours).
 pub fn subset_error(sp: &mut Superposer, pl: &Placement, stride: usize) -> f64 {
+    subset_error_below(sp, pl, stride, f64::INFINITY)
+}
+
+/// [`subset_error`], or `∞` as soon as the partial sum shows that it is at least `bound`: the
+/// remaining distances are not asked for (ours, issue 11). Exact: distances are never
+/// negative, so a placement whose error is below `bound` is always evaluated in full.
+pub fn subset_error_below(sp: &mut Superposer, pl: &Placement, stride: usize, bound: f64) -> f64 {
     let m = pl.model_from_local();
     let stride = stride.max(1);
+    let n = sp.estimate.local_points.len().div_ceil(stride).max(1);
+    let limit = bound * n as f64;
     let mut sum = 0.0;
-    let mut n = 0usize;
     for q in sp.estimate.local_points.iter().step_by(stride) {
         let p = pl.point + m * Vector3::new(q[0], q[1], q[2]);
         sum += sp.point_distance(&p);
-        n += 1;
+        if sum >= limit {
+            return f64::INFINITY;
+        }
     }
-    sum / n.max(1) as f64
+    sum / n as f64
 }
