@@ -50,6 +50,12 @@ pub struct BenchArgs {
     /// beside the set's own random touches.
     #[arg(long)]
     pub proposed_noise: Option<f64>,
+    /// Instead of scoring: recognize every touch once per speed-up switched off on its own
+    /// (the nearest-vertex grid, the bounded distance sums, the k1-ordered lookup), once with
+    /// all three off and once with all on, in one run, and print each variant's time per touch,
+    /// distance queries, the ratio to all-on and whether the answers stayed the same.
+    #[arg(long, conflicts_with_all = ["sets", "json", "rrd", "records", "leave_one_out"])]
+    pub ablate: bool,
     /// Recognition parameters.
     #[command(flatten)]
     pub params: ParamArgs,
@@ -137,6 +143,9 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
         files.truncate(args.limit);
     }
     anyhow::ensure!(!files.is_empty(), "{}: no touch files", touches_dir.display());
+    if args.ablate {
+        return run_ablation(&files, &models, &params, load_secs);
+    }
     let mut logger = crate::rerun_log::Logger::from_args(args.rrd.as_deref(), None, "tactus bench")?;
     logger.log_models(&models);
     let t_all = std::time::Instant::now();
@@ -341,6 +350,83 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
     }
     if !misses.is_empty() {
         println!("\nmisses: {}", misses.join(", "));
+    }
+    Ok(())
+}
+
+/// One variant of `tactus bench --ablate`: its name and what it switches off.
+struct Variant {
+    name: &'static str,
+    params: RecognizeParams,
+}
+
+/// `tactus bench --ablate`: every touch recognized under each variant in turn (the order
+/// rotates from touch to touch, so that drift in the machine's speed spreads over all).
+fn run_ablation(files: &[PathBuf], models: &[Model], base: &RecognizeParams, load_secs: f64) -> anyhow::Result<()> {
+    use crate::recognition::superposition::MeshDistance;
+    let no_grid = |mut p: RecognizeParams| {
+        if p.search.mesh_distance == MeshDistance::Local {
+            p.search.mesh_distance = MeshDistance::LocalKdTree;
+        }
+        p
+    };
+    let unbounded = |mut p: RecognizeParams| {
+        p.search.bounded_sums = false;
+        p
+    };
+    let every_entry = |mut p: RecognizeParams| {
+        p.lookup_every_entry = true;
+        p
+    };
+    let variants = [
+        Variant { name: "all on", params: *base },
+        Variant { name: "without the nearest-vertex grid", params: no_grid(*base) },
+        Variant { name: "without the bounded sums", params: unbounded(*base) },
+        Variant { name: "without the k1-ordered lookup", params: every_entry(*base) },
+        Variant { name: "all three off", params: no_grid(unbounded(every_entry(*base))) },
+    ];
+    let k = variants.len();
+    let mut secs = vec![Vec::new(); k];
+    let mut ratios = vec![Vec::new(); k];
+    let mut queries = vec![0u64; k];
+    let mut same = vec![0usize; k];
+    for (t, f) in files.iter().enumerate() {
+        let touch = Touch::read(f)?;
+        let mut results: Vec<Option<crate::recognition::Recognition>> = (0..k).map(|_| None).collect();
+        for j in 0..k {
+            let v = (j + t) % k;
+            let r = recognize_with(models, &touch, &variants[v].params, &Progress::default()).with_context(|| f.display().to_string())?;
+            results[v] = Some(r);
+        }
+        let results: Vec<crate::recognition::Recognition> = results.into_iter().flatten().collect();
+        let answer = |r: &crate::recognition::Recognition| (r.recognized.clone(), r.best().map(|b| b.error));
+        for (v, r) in results.iter().enumerate() {
+            secs[v].push(r.seconds);
+            ratios[v].push(r.seconds / results[0].seconds.max(1e-9));
+            queries[v] += r.models.iter().map(|m| m.evaluations()).sum::<u64>();
+            // The same answer: the same model named, with an error equal to 1e-9 mm.
+            let (a, b) = (answer(r), answer(&results[0]));
+            same[v] += usize::from(a.0 == b.0 && a.1.zip(b.1).is_none_or(|(x, y)| (x - y).abs() <= 1e-9));
+        }
+        eprintln!(
+            "{}: {}",
+            f.file_name().and_then(|s| s.to_str()).unwrap_or("?"),
+            results.iter().map(|r| format!("{:.3} s", r.seconds)).collect::<Vec<_>>().join(", ")
+        );
+    }
+    let n = files.len();
+    println!("{n} touches, {} models (loaded in {load_secs:.1} s), each variant in one run:
+", models.len());
+    println!("| variant | s per touch, median | distance queries per touch | time against all on, median of the per-touch ratios | same answer as all on |");
+    println!("|---|---:|---:|---:|---:|");
+    for (v, var) in variants.iter().enumerate() {
+        let (m, _) = median_p90(&secs[v]).unwrap_or((f64::NAN, f64::NAN));
+        let (r, _) = median_p90(&ratios[v]).unwrap_or((f64::NAN, f64::NAN));
+        println!("| {} | {m:.3} | {:.0} | {r:.2} | {}/{n} |", var.name, queries[v] as f64 / n as f64, same[v]);
+    }
+    if let Some(mb) = peak_resident_mb() {
+        println!("
+Peak resident memory: {mb:.0} MB.");
     }
     Ok(())
 }

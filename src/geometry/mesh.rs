@@ -736,6 +736,15 @@ impl Mesh {
         self.near.get()
     }
 
+    /// Takes a nearest-vertex grid built earlier for this mesh (read from the table cache),
+    /// after checking that it indexes this mesh ([`NearGrid::check`]). A grid already in place
+    /// stays.
+    pub fn install_near_grid(&self, grid: NearGrid) -> Result<(), String> {
+        grid.check(self.vertices.len())?;
+        let _ = self.near.set(grid);
+        Ok(())
+    }
+
     /// Distance from `p` to the triangles around its nearest vertex, and the closest point and
     /// face found there. Exact whenever the closest surface point lies on one of those
     /// triangles, as it does for points near the surface (the registration's case); an upper

@@ -24,7 +24,7 @@ const B3: usize = B * B * B;
 /// Marks a block with no occupied cell.
 const EMPTY: u32 = u32::MAX;
 /// The nearest vertices of a cell's centre that every candidate is tested against.
-const WITNESSES: usize = 4;
+const WITNESSES: usize = 16;
 
 /// How a [`NearGrid`] is laid out.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -44,8 +44,10 @@ impl NearGridParams {
     }
 }
 
-/// The sparse nearest-vertex grid of one mesh (see the module documentation).
-#[derive(Clone, Debug)]
+/// The sparse nearest-vertex grid of one mesh (see the module documentation). Stored in the
+/// model's table cache ([`crate::recognition::cache`]), and checked against its mesh when read
+/// back ([`NearGrid::check`]).
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct NearGrid {
     origin: [f64; 3],
     inv_cell: f64,
@@ -207,6 +209,45 @@ impl NearGrid {
         best
     }
 
+    /// Whether this grid can serve a mesh of `n_vertices` vertices without reading out of
+    /// bounds (a grid read from a file): every index in range, the cell ranges in order.
+    pub fn check(&self, n_vertices: usize) -> Result<(), String> {
+        let bad = |what: &str| Err(format!("nearest-vertex grid: {what}"));
+        if !self.origin.iter().all(|c| c.is_finite()) || !(self.inv_cell.is_finite() && self.inv_cell > 0.0) {
+            return bad("non-finite origin or cell size");
+        }
+        for k in 0..3 {
+            if self.block_dims[k] != self.dims[k].div_ceil(B) {
+                return bad("block counts do not match the cell counts");
+            }
+        }
+        let n_blocks = self.block_dims.iter().try_fold(1usize, |a, &d| a.checked_mul(d));
+        if n_blocks != Some(self.block_index.len()) {
+            return bad("block index of the wrong length");
+        }
+        let occupied = self.block_index.iter().filter(|&&b| b != EMPTY).count();
+        let mut seen = vec![false; occupied];
+        for &b in self.block_index.iter().filter(|&&b| b != EMPTY) {
+            match seen.get_mut(b as usize) {
+                Some(s) if !*s => *s = true,
+                _ => return bad("block numbers out of range or repeated"),
+            }
+        }
+        if self.cell_start.len() != occupied * B3 + 1 {
+            return bad("cell table of the wrong length");
+        }
+        if self.cell_start.first() != Some(&0)
+            || self.cell_start.windows(2).any(|w| w[1] < w[0])
+            || self.cell_start.last().map(|&e| e as usize) != Some(self.candidates.len())
+        {
+            return bad("cell ranges out of order");
+        }
+        if self.candidates.iter().any(|&v| v as usize >= n_vertices) {
+            return bad(&format!("a candidate vertex beyond the mesh's {n_vertices}"));
+        }
+        Ok(())
+    }
+
     /// Bytes held.
     pub fn heap_bytes(&self) -> usize {
         self.block_index.len() * 4 + self.cell_start.len() * 4 + self.candidates.len() * 4
@@ -309,6 +350,27 @@ mod tests {
         assert!(inside > 10_000 && outside > 300, "{inside} inside, {outside} outside");
         assert!(grid.nearest(&points, &Point3::new(f64::NAN, 0.0, 0.0)).is_none());
         assert!(grid.nearest(&points, &Point3::new(1e9, 0.0, 0.0)).is_none());
+    }
+
+    #[test]
+    fn a_damaged_grid_is_refused() {
+        let points: Vec<Point3<f64>> = (0..200).map(|i| Point3::new((i % 20) as f64, (i / 20) as f64, 0.0)).collect();
+        let grid = NearGrid::build(&points, &kd(&points), NearGridParams { cell_mm: 1.0, band_mm: 2.0 });
+        assert_eq!(grid.check(points.len()), Ok(()));
+        assert!(grid.check(10).unwrap_err().contains("beyond the mesh's 10"));
+        let mut g = grid.clone();
+        g.cell_start[3] = u32::MAX;
+        assert!(g.check(points.len()).unwrap_err().contains("out of order"));
+        let mut g = grid.clone();
+        g.block_index.pop();
+        assert!(g.check(points.len()).unwrap_err().contains("wrong length"));
+        let mut g = grid.clone();
+        let i = g.block_index.iter().position(|&b| b != EMPTY).unwrap();
+        g.block_index[i] = 1 << 30;
+        assert!(g.check(points.len()).unwrap_err().contains("out of range"));
+        let mut g = grid;
+        g.inv_cell = f64::NAN;
+        assert!(g.check(points.len()).is_err());
     }
 
     #[test]

@@ -167,7 +167,6 @@ impl Model {
                 let (mesh, mut warnings) = Mesh::load(path)?;
                 let start = Instant::now();
                 let (table, from_cache, cache_warnings) = cache::load_or_build(path, &mesh, params, || mesh_table(&mesh, params));
-                mesh.prepare_near_grid();
                 warnings.extend(cache_warnings);
                 if table.entries.is_empty() {
                     return Err(ModelError::EmptyTable {
@@ -329,7 +328,7 @@ pub fn closed_form_table(spec: &ClosedFormSpec) -> LookupTable {
             }
         }
     }
-    LookupTable { entries }
+    LookupTable::new(entries)
 }
 
 /// The mesh table: curvature at the sampled vertices (or at all) by paraboloid fits (method §6).
@@ -356,7 +355,7 @@ pub fn mesh_table(mesh: &Mesh, params: &TableParams) -> LookupTable {
             })
         })
         .collect();
-    LookupTable { entries }
+    LookupTable::new(entries)
 }
 
 /// Loads every model named by `paths` (files or folders), building their tables in parallel.

@@ -38,6 +38,11 @@ pub struct RecognizeParams {
     /// The open-set rule and the confidence's error model (ours).
     #[serde(default)]
     pub confidence: ConfidenceParams,
+    /// Read every table entry in the lookups instead of only those whose `k1` is inside the
+    /// box ([`crate::recognition::table::LookupTable::lookup_with`]: the same candidates; to
+    /// measure the saving).
+    #[serde(default)]
+    pub lookup_every_entry: bool,
 }
 
 /// The wider second pass (ours). The first pass looks up candidates near the touch's estimated
@@ -693,7 +698,7 @@ fn search_pass<M: Borrow<Model> + Sync>(
             let t = Instant::now();
             let mut c: Vec<Candidate> = Vec::new();
             for (side, e) in estimates.iter().enumerate() {
-                c.extend(m.table.lookup(e.k1, e.k2, e.curvature_sigma, &lookup_for(m, e), side as u8));
+                c.extend(m.table.lookup_with(e.k1, e.k2, e.curvature_sigma, &lookup_for(m, e), side as u8, !params.lookup_every_entry));
             }
             c.sort_by(|a, b| a.curvature_distance.total_cmp(&b.curvature_distance));
             (c, t.elapsed().as_secs_f64())

@@ -61,6 +61,15 @@ pub struct SearchParams {
     pub umbilic_sigmas: f64,
     /// Smallest `k1 − k2`, mm⁻¹, for which the seed is trusted.
     pub theta_seed_min_gap: f64,
+    /// Stop a sum of distances once it shows that the error cannot beat the one it is compared
+    /// with (the screening's rotations, the refinement's line search; ours, exact: the same
+    /// answers with fewer distance queries). `false` measures the saving.
+    #[serde(default = "bounded_sums_default")]
+    pub bounded_sums: bool,
+}
+
+fn bounded_sums_default() -> bool {
+    true
 }
 
 impl Default for SearchParams {
@@ -81,6 +90,7 @@ impl Default for SearchParams {
             theta_seed_half_width_deg: 5.0,
             umbilic_sigmas: 2.0,
             theta_seed_min_gap: 0.01,
+            bounded_sums: true,
         }
     }
 }
@@ -113,6 +123,7 @@ impl SearchParams {
             mesh_distance: self.mesh_distance,
             evaluations: 0,
             uv_hint: (0.0, 0.0),
+            bounded_sums: self.bounded_sums,
         }
     }
 
@@ -458,7 +469,7 @@ pub fn pose_error_points(sp: &mut Superposer, pose: &Isometry3<f64>, data: &[Poi
 /// `bound` (exact: a pose whose error is below `bound` is always evaluated in full).
 pub fn pose_error_points_below(sp: &mut Superposer, pose: &Isometry3<f64>, data: &[Point3<f64>], bound: f64) -> f64 {
     let n = data.len().max(1) as f64;
-    let limit = bound * n;
+    let limit = if sp.bounded_sums { bound * n } else { f64::INFINITY };
     let mut sum = 0.0;
     for p in data {
         sum += sp.point_distance(&(pose * p));

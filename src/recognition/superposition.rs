@@ -100,6 +100,8 @@ pub struct Superposer<'a> {
     pub evaluations: u64,
     /// Parameters of the current site for the closed-point search's start.
     pub uv_hint: (f64, f64),
+    /// Whether the bounded sums stop early ([`crate::recognition::SearchParams::bounded_sums`]).
+    pub bounded_sums: bool,
 }
 
 impl<'a> Superposer<'a> {
@@ -321,7 +323,7 @@ pub fn subset_error_below(sp: &mut Superposer, pl: &Placement, stride: usize, bo
     let m = pl.model_from_local();
     let stride = stride.max(1);
     let n = sp.estimate.local_points.len().div_ceil(stride).max(1);
-    let limit = bound * n as f64;
+    let limit = if sp.bounded_sums { bound * n as f64 } else { f64::INFINITY };
     let mut sum = 0.0;
     for q in sp.estimate.local_points.iter().step_by(stride) {
         let p = pl.point + m * Vector3::new(q[0], q[1], q[2]);
