@@ -1,12 +1,17 @@
 //! The hot paths of a recognition, one at a time, on a bundled mesh (`assets/meshes/mug.obj`)
 //! and a touch simulated on it (±0.1 mm, seed 2012):
 //!
-//! - `distance_query`: one point-to-mesh closest point (the unit every error sum is made of);
-//! - `lookup`: one curvature lookup of the touch's estimate in the model's table;
-//! - `screen_candidates`: the screening of that lookup's candidates (their count is printed);
+//! - `distance_query`: one point-to-mesh closest point (the unit every error sum is made of),
+//!   and `distance_query_kd_tree`: the same without the nearest-vertex grid;
+//! - `lookup`: one curvature lookup of the touch's estimate in the model's table, and
+//!   `lookup_every_entry`: the same reading every entry;
+//! - `screen_candidates`: the screening of that lookup's candidates (their count is printed),
+//!   `screen_candidates_kd_tree` without the grid, `screen_candidates_unbounded` without the
+//!   bounded distance sums;
+//! - `near_grid_build`: building the mug's nearest-vertex grid;
 //! - `full_search`: one local search from the best screened candidate;
 //! - `recognize_one_model`: a whole recognition against this one model;
-//! - `cached_table_load`: decoding the model's table-cache file.
+//! - `cached_table_load`: decoding the model's table-cache file (with its grid).
 //!
 //! Run: `cargo bench --bench hot_paths` (the `bench` profile: thin LTO, one codegen unit), or
 //! `cargo bench --no-default-features --bench hot_paths` to skip egui and rerun in the build.
@@ -79,6 +84,55 @@ fn distance_query(b: divan::Bencher) {
 }
 
 #[divan::bench]
+fn distance_query_kd_tree(b: divan::Bencher) {
+    let f = fixture();
+    let tactus::recognition::ModelGeometry::Mesh(mesh) = &f.model.geometry else { unreachable!("mug.obj is a mesh") };
+    let mut i = 0usize;
+    b.bench_local(|| {
+        i = (i + 1) % f.queries.len();
+        let p = mesh.local_projection_kd(divan::black_box(&f.queries[i]));
+        (p.point, mesh.surface_point_frame(p.face, &p.point))
+    });
+}
+
+#[divan::bench(sample_count = 10)]
+fn near_grid_build(b: divan::Bencher) {
+    let f = fixture();
+    let tactus::recognition::ModelGeometry::Mesh(mesh) = &f.model.geometry else { unreachable!("mug.obj is a mesh") };
+    b.bench_local(|| {
+        let (fresh, _) =
+            tactus::geometry::mesh::Mesh::from_triangles(mesh.vertices().to_vec(), mesh.triangles().to_vec()).expect("the mug again");
+        fresh.prepare_near_grid().counts()
+    });
+}
+
+#[divan::bench]
+fn lookup_every_entry(b: divan::Bencher) {
+    let f = fixture();
+    let e = &f.estimate;
+    let p = LookupParams { max_candidates: f.params.screen.candidates, ..f.params.lookup };
+    b.bench_local(|| f.model.table.lookup_with(e.k1, e.k2, e.curvature_sigma, &p, 0, false));
+}
+
+#[divan::bench(sample_count = 20)]
+fn screen_candidates_kd_tree(b: divan::Bencher) {
+    let f = fixture();
+    let estimates = std::slice::from_ref(&f.estimate);
+    let mut params = f.params;
+    params.search.mesh_distance = tactus::recognition::superposition::MeshDistance::LocalKdTree;
+    b.bench_local(|| screen(&f.model, estimates, &f.candidates, &params));
+}
+
+#[divan::bench(sample_count = 20)]
+fn screen_candidates_unbounded(b: divan::Bencher) {
+    let f = fixture();
+    let estimates = std::slice::from_ref(&f.estimate);
+    let mut params = f.params;
+    params.search.bounded_sums = false;
+    b.bench_local(|| screen(&f.model, estimates, &f.candidates, &params));
+}
+
+#[divan::bench]
 fn lookup(b: divan::Bencher) {
     let f = fixture();
     let e = &f.estimate;
@@ -115,5 +169,5 @@ fn recognize_one_model(b: divan::Bencher) {
 fn cached_table_load(b: divan::Bencher) {
     let f = fixture();
     let bytes = std::fs::read(&f.cache_file).expect("the fixture's load wrote the cache file");
-    b.bench_local(|| cache::decode(divan::black_box(&bytes), &f.cache_hash).map(|t| t.entries.len()));
+    b.bench_local(|| cache::decode(divan::black_box(&bytes), &f.cache_hash).map(|(t, g)| (t.entries.len(), g.is_some())));
 }

@@ -129,7 +129,10 @@ impl Target {
                 let model = sphere_model().map_err(err)?;
                 let mut table = model.table.clone();
                 table.entries.truncate(24);
-                vec![cache::encode(&CACHE_HASH, &table, None).map_err(err)?, cache::encode(&CACHE_HASH, &table, Some(&seed_grid())).map_err(err)?]
+                vec![
+                    cache::encode(&CACHE_HASH, &table, None).map_err(err)?,
+                    cache::encode(&CACHE_HASH, &table, Some(&seed_grid())).map_err(err)?,
+                ]
             }
         })
     }
@@ -537,7 +540,8 @@ const SEED_GRID_VERTICES: usize = 12;
 /// A small nearest-vertex grid for the cache seeds: twelve vertices on a bent line.
 fn seed_grid() -> crate::geometry::near_grid::NearGrid {
     use crate::geometry::near_grid::{NearGrid, NearGridParams};
-    let points: Vec<nalgebra::Point3<f64>> = (0..SEED_GRID_VERTICES).map(|i| nalgebra::Point3::new(i as f64, (i % 3) as f64, 0.0)).collect();
+    let points: Vec<nalgebra::Point3<f64>> =
+        (0..SEED_GRID_VERTICES).map(|i| nalgebra::Point3::new(i as f64, (i % 3) as f64, 0.0)).collect();
     let coords: Vec<[f64; 3]> = points.iter().map(|p| [p.x, p.y, p.z]).collect();
     let tree = kiddo::ImmutableKdTree::<f64, 3>::new_from_slice(&coords).expect("twelve points make a tree");
     NearGrid::build(&points, &tree, NearGridParams { cell_mm: 1.5, band_mm: 1.5 })

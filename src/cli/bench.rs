@@ -285,6 +285,7 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
         let num = |x: f64| if x.is_finite() { serde_json::json!(x) } else { serde_json::Value::Null };
         let summary = serde_json::json!({
             "touches": n,
+            "models": models.len(),
             "leave_one_out": args.leave_one_out,
             "right": ok,
             "top1": ok as f64 / n as f64,
@@ -415,9 +416,14 @@ fn run_ablation(files: &[PathBuf], models: &[Model], base: &RecognizeParams, loa
         );
     }
     let n = files.len();
-    println!("{n} touches, {} models (loaded in {load_secs:.1} s), each variant in one run:
-", models.len());
-    println!("| variant | s per touch, median | distance queries per touch | time against all on, median of the per-touch ratios | same answer as all on |");
+    println!(
+        "{n} touches, {} models (loaded in {load_secs:.1} s), each variant in one run:
+",
+        models.len()
+    );
+    println!(
+        "| variant | s per touch, median | distance queries per touch | time against all on, median of the per-touch ratios | same answer as all on |"
+    );
     println!("|---|---:|---:|---:|---:|");
     for (v, var) in variants.iter().enumerate() {
         let (m, _) = median_p90(&secs[v]).unwrap_or((f64::NAN, f64::NAN));
@@ -425,8 +431,10 @@ fn run_ablation(files: &[PathBuf], models: &[Model], base: &RecognizeParams, loa
         println!("| {} | {m:.3} | {:.0} | {r:.2} | {}/{n} |", var.name, queries[v] as f64 / n as f64, same[v]);
     }
     if let Some(mb) = peak_resident_mb() {
-        println!("
-Peak resident memory: {mb:.0} MB.");
+        println!(
+            "
+Peak resident memory: {mb:.0} MB."
+        );
     }
     Ok(())
 }

@@ -30,6 +30,17 @@ pub enum OpenSetAxes {
 /// The studies.
 #[derive(Subcommand, Debug)]
 pub enum Study {
+    /// Time, load time and memory against the database's size, from the summaries of
+    /// `tactus bench --json` runs on databases of several sizes (such as those of `tactus
+    /// assets vary`): a Markdown table on standard output and a figure.
+    Scaling {
+        /// Summaries written by `tactus bench --json`, one per database.
+        #[arg(long, num_args = 1.., required = true)]
+        from: Vec<PathBuf>,
+        /// The figure (PNG).
+        #[arg(long, default_value = "screenshots/scaling.png")]
+        out: PathBuf,
+    },
     /// The closed-form simulation study (method §V) and the real algebraic objects.
     ClosedForm {
         /// Markdown file to update.
@@ -303,10 +314,55 @@ pub fn closed_form_params() -> RecognizeParams {
     p
 }
 
+/// `tactus experiment scaling`.
+fn run_scaling(from: &[PathBuf], out: &std::path::Path) -> anyhow::Result<()> {
+    use crate::experiment::plot::ScalingPoint;
+    let mut points = Vec::new();
+    for f in from {
+        let text = crate::io::read_capped(f, crate::io::MAX_SESSION_FILE_BYTES, "bench summary")
+            .map_err(|e| anyhow::anyhow!("{}: cannot read: {e}", f.display()))?;
+        let v: serde_json::Value = serde_json::from_slice(&text).map_err(|e| anyhow::anyhow!("{}: not JSON: {e}", f.display()))?;
+        let num = |key: &str| {
+            v.get(key)
+                .and_then(serde_json::Value::as_f64)
+                .ok_or_else(|| anyhow::anyhow!("{}: no number `{key}` (a `tactus bench --json` summary?)", f.display()))
+        };
+        points.push(ScalingPoint {
+            models: num("models")?,
+            median_s: num("seconds_per_touch_median")?,
+            p90_s: num("seconds_per_touch_p90")?,
+            load_s: num("load_seconds")?,
+            peak_mb: num("peak_resident_mb")?,
+            top1: num("top1")?,
+            touches: num("touches")?,
+        });
+    }
+    points.sort_by(|a, b| a.models.total_cmp(&b.models));
+    println!("| models | touches | top-1 | s per touch, median / p90 | load, s | peak resident memory, MB |");
+    println!("|---:|---:|---:|---:|---:|---:|");
+    for p in &points {
+        println!(
+            "| {:.0} | {:.0} | {:.1}% | {:.3} / {:.3} | {:.1} | {:.0} |",
+            p.models,
+            p.touches,
+            100.0 * p.top1,
+            p.median_s,
+            p.p90_s,
+            p.load_s,
+            p.peak_mb
+        );
+    }
+    let png = crate::experiment::plot::scaling_png("Time and memory against the database's size", &points)?;
+    crate::io::write_atomic(out, &png).map_err(|e| anyhow::anyhow!("{}: cannot write: {e}", out.display()))?;
+    println!("\nfigure: {}", out.display());
+    Ok(())
+}
+
 /// Runs `tactus experiment ...`.
 pub fn run(args: ExperimentArgs) -> anyhow::Result<()> {
     match args.study {
         Study::Multitouch(a) => run_multitouch(a),
+        Study::Scaling { from, out } => run_scaling(&from, &out),
         Study::ClosedForm { out, seed, rrd, params } => {
             let params = params.apply(closed_form_params())?;
             let dir = super::assets_dir().join("models");

@@ -106,3 +106,99 @@ pub fn rates_png(title: &str, panels: &[Panel]) -> anyhow::Result<Vec<u8>> {
     img.write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)?;
     Ok(png)
 }
+
+/// One database of the scaling figure ([`scaling_png`]).
+#[derive(Clone, Copy, Debug)]
+pub struct ScalingPoint {
+    /// Models in the database.
+    pub models: f64,
+    /// Seconds per touch, median.
+    pub median_s: f64,
+    /// Seconds per touch, 90th percentile.
+    pub p90_s: f64,
+    /// Seconds to load the database.
+    pub load_s: f64,
+    /// Peak resident memory, MB.
+    pub peak_mb: f64,
+    /// Share of the touches named right.
+    pub top1: f64,
+    /// Touches recognized.
+    pub touches: f64,
+}
+
+/// Two panels against the number of models (log scales): seconds per touch (median, 90th
+/// percentile) and load seconds; peak resident memory. Returns the PNG bytes.
+pub fn scaling_png(title: &str, points: &[ScalingPoint]) -> anyhow::Result<Vec<u8>> {
+    register_font();
+    let (w, h) = (1200u32, 600u32);
+    let mut rgb = vec![255u8; (w * h * 3) as usize];
+    let draw_err = |e: &dyn std::fmt::Display| anyhow::anyhow!("drawing: {e}");
+    {
+        let root = BitMapBackend::with_buffer(&mut rgb, (w, h)).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| draw_err(&e))?;
+        let root = root.titled(title, ("sans-serif", 28)).map_err(|e| draw_err(&e))?;
+        let areas = root.split_evenly((1, 2));
+        let xs = points.iter().map(|p| p.models).filter(|x| *x > 0.0);
+        let (xlo, xhi) = xs.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), x| (a.min(x), b.max(x)));
+        anyhow::ensure!(xlo.is_finite(), "no database to plot");
+        let xr = (xlo / 1.3)..(xhi * 1.3);
+        let panels: [(&str, Vec<(&str, Vec<(f64, f64)>)>); 2] = [
+            (
+                "seconds",
+                vec![
+                    ("per touch, median", points.iter().map(|p| (p.models, p.median_s)).collect()),
+                    ("per touch, 90th percentile", points.iter().map(|p| (p.models, p.p90_s)).collect()),
+                    ("loading the database", points.iter().map(|p| (p.models, p.load_s)).collect()),
+                ],
+            ),
+            ("peak resident memory, MB", vec![("peak resident memory", points.iter().map(|p| (p.models, p.peak_mb)).collect())]),
+        ];
+        for (area, (y_label, series)) in areas.iter().zip(panels) {
+            let ys = series.iter().flat_map(|s| s.1.iter().map(|p| p.1)).filter(|y| *y > 0.0);
+            let (ylo, yhi) = ys.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), y| (a.min(y), b.max(y)));
+            if !ylo.is_finite() {
+                continue;
+            }
+            let mut chart = ChartBuilder::on(area)
+                .margin(18)
+                .x_label_area_size(45)
+                .y_label_area_size(65)
+                .build_cartesian_2d(xr.clone().log_scale(), ((ylo / 2.0)..(yhi * 2.0)).log_scale())
+                .map_err(|e| draw_err(&e))?;
+            chart
+                .configure_mesh()
+                .x_desc("models in the database")
+                .y_desc(y_label)
+                .x_label_formatter(&|v| format!("{v:.0}"))
+                .y_label_formatter(&|v| if *v >= 10.0 { format!("{v:.0}") } else { format!("{v:.2}") })
+                .label_style(("sans-serif", 16))
+                .axis_desc_style(("sans-serif", 18))
+                .light_line_style(RGBColor(235, 235, 235))
+                .draw()
+                .map_err(|e| draw_err(&e))?;
+            for ((name, pts), colour) in series.iter().zip(COLOURS.iter().cycle()) {
+                let pts: Vec<(f64, f64)> = pts.iter().copied().filter(|p| p.0 > 0.0 && p.1 > 0.0).collect();
+                let style = ShapeStyle::from(colour).stroke_width(3);
+                chart
+                    .draw_series(LineSeries::new(pts.iter().copied(), style))
+                    .map_err(|e| draw_err(&e))?
+                    .label(*name)
+                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], style));
+                chart.draw_series(pts.iter().map(|&p| Circle::new(p, 4, colour.filled()))).map_err(|e| draw_err(&e))?;
+            }
+            chart
+                .configure_series_labels()
+                .position(SeriesLabelPosition::UpperLeft)
+                .background_style(WHITE.mix(0.85))
+                .border_style(BLACK)
+                .label_font(("sans-serif", 15))
+                .draw()
+                .map_err(|e| draw_err(&e))?;
+        }
+        root.present().map_err(|e| draw_err(&e))?;
+    }
+    let img = image::RgbImage::from_raw(w, h, rgb).ok_or_else(|| anyhow::anyhow!("drawing: buffer size"))?;
+    let mut png = Vec::new();
+    img.write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)?;
+    Ok(png)
+}

@@ -127,7 +127,8 @@ pub fn encode(hash: &[u8; 32], table: &LookupTable, grid: Option<&NearGrid>) -> 
 
 /// [`encode`] with another format version written in the header (to test old files).
 pub fn encode_version(version: u32, hash: &[u8; 32], table: &LookupTable, grid: Option<&NearGrid>) -> Result<Vec<u8>, String> {
-    let payload = postcard::to_stdvec(&CachePayload { hash: *hash, table: table.clone(), grid: grid.cloned() }).map_err(|e| e.to_string())?;
+    let payload =
+        postcard::to_stdvec(&CachePayload { hash: *hash, table: table.clone(), grid: grid.cloned() }).map_err(|e| e.to_string())?;
     let mut bytes = postcard::to_stdvec(&CacheHeader { magic: MAGIC.into(), version }).map_err(|e| e.to_string())?;
     bytes.extend_from_slice(&Sha256::digest(&payload));
     bytes.extend_from_slice(&payload);

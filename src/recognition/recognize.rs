@@ -967,6 +967,46 @@ mod tests {
         (s, candidates, est, model)
     }
 
+    /// The speed-ups (the nearest-vertex grid, the bounded distance sums, the k1-ordered
+    /// lookup) change what a recognition costs, not what it answers: on touches of three
+    /// shapes, the same model with the same error and contact as with all three off, for fewer
+    /// distance queries.
+    #[test]
+    fn the_speed_ups_name_the_same_model_with_the_same_error_as_the_exhaustive_search() {
+        use crate::geometry::mesh::test_shapes::{ellipsoid, icosphere};
+        use crate::recognition::superposition::MeshDistance;
+        let table = TableParams::default();
+        let models = vec![
+            Model::from_mesh("torus", torus(40.0, 15.0, 180, 70), &table),
+            Model::from_mesh("ellipsoid", ellipsoid(45.0, 30.0, 20.0, 5), &table),
+            Model::from_mesh("sphere", icosphere(30.0, 40), &table),
+        ];
+        let fast = RecognizeParams::default();
+        let mut slow = fast;
+        slow.search.mesh_distance = MeshDistance::LocalKdTree;
+        slow.search.bounded_sums = false;
+        slow.lookup_every_entry = true;
+        let sim = SimulateParams::default();
+        let mut compared = 0;
+        for (k, model) in models.iter().take(2).enumerate() {
+            for seed in [3u64, 4] {
+                let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+                let contact = if k == 0 { ContactSpec::Near(Point3::new(0.0, 55.0, 0.0)) } else { ContactSpec::Random };
+                let (touch, _) = simulate_on_model(model, contact, &sim, seed, &mut rng).unwrap();
+                let a = recognize(&models, &touch, &fast).unwrap();
+                let b = recognize(&models, &touch, &slow).unwrap();
+                assert_eq!(a.recognized, b.recognized, "{} seed {seed}", model.name);
+                let (x, y) = (a.best().unwrap(), b.best().unwrap());
+                assert!((x.error - y.error).abs() <= 1e-9, "{} seed {seed}: error {} against {}", model.name, x.error, y.error);
+                assert!((x.contact_model - y.contact_model).norm() <= 1e-6, "{} seed {seed}: contacts apart", model.name);
+                let queries = |r: &Recognition| r.models.iter().map(ModelResult::evaluations).sum::<u64>();
+                assert!(queries(&a) < queries(&b), "{} seed {seed}: {} queries against {}", model.name, queries(&a), queries(&b));
+                compared += 1;
+            }
+        }
+        assert_eq!(compared, 4);
+    }
+
     #[test]
     fn rescoring_chooses_the_scan_candidates_by_their_error_over_every_data_point() {
         let stride = ScreenParams::default().stride;
