@@ -6,6 +6,7 @@ use std::path::{Path, PathBuf};
 use std::process::Output;
 
 use serde::{Deserialize, Serialize};
+use tactus::geometry::near_grid::NearGrid;
 use tactus::recognition::cache::TABLE_FORMAT_VERSION;
 use tactus::recognition::table::LookupTable;
 
@@ -13,12 +14,13 @@ use crate::support::{ball_obj, scratch, stderr, stdout, tactus_with_cache};
 
 /// The cache file's layout (`src/recognition/cache.rs`), to read and craft cache files: a
 /// postcard header (magic, version), the SHA-256 of the payload, the postcard payload (content
-/// hash, table).
+/// hash, table, the mesh's nearest-vertex grid).
 struct CacheFile {
     magic: String,
     version: u32,
     hash: [u8; 32],
     table: LookupTable,
+    grid: Option<NearGrid>,
 }
 
 #[derive(Serialize, Deserialize)]
@@ -31,6 +33,7 @@ struct Header {
 struct Payload {
     hash: [u8; 32],
     table: LookupTable,
+    grid: Option<NearGrid>,
 }
 
 /// `tactus tables --models obj` with the cache in `cache`.
@@ -64,13 +67,13 @@ fn read_cache(path: &Path) -> CacheFile {
     let (checksum, payload) = rest.split_at(32);
     assert_eq!(checksum, sha2::Sha256::digest(payload).as_slice(), "the stored checksum is the payload's SHA-256");
     let p: Payload = postcard::from_bytes(payload).expect("the payload decodes with the documented layout");
-    CacheFile { magic: header.magic, version: header.version, hash: p.hash, table: p.table }
+    CacheFile { magic: header.magic, version: header.version, hash: p.hash, table: p.table, grid: p.grid }
 }
 
 /// Writes a crafted cache file with a valid checksum, so that only the field changed is wrong.
 fn write_cache(path: &Path, file: &CacheFile) {
     use sha2::Digest;
-    let payload = postcard::to_stdvec(&Payload { hash: file.hash, table: file.table.clone() }).unwrap();
+    let payload = postcard::to_stdvec(&Payload { hash: file.hash, table: file.table.clone(), grid: file.grid.clone() }).unwrap();
     let mut bytes = postcard::to_stdvec(&Header { magic: file.magic.clone(), version: file.version }).unwrap();
     bytes.extend_from_slice(&sha2::Sha256::digest(&payload));
     bytes.extend_from_slice(&payload);
@@ -103,6 +106,32 @@ fn a_cached_table_is_read_back_as_stored_not_rebuilt() {
     let o = tables(&obj, &cache);
     assert_eq!(row(&o, "ball"), (7, "cache".to_string()), "{}", stdout(&o));
     assert!(!stderr(&o).contains("warning"), "a valid cache file gave a warning: {}", stderr(&o));
+}
+
+#[test]
+fn the_cache_keeps_the_meshs_nearest_vertex_grid_and_a_grid_that_does_not_fit_is_rebuilt() {
+    let (obj, cache, file) = cached_ball("grid");
+    let stored = read_cache(&file);
+    let grid = stored.grid.clone().expect("a mesh's cache file holds its nearest-vertex grid");
+    let (cells, candidates) = grid.counts();
+    assert!(cells > 1000 && candidates >= cells, "{cells} cells, {candidates} candidates");
+    // A grid naming a vertex the mesh does not have is refused, and the file rebuilt.
+    let mut bad = stored;
+    let mut g = grid;
+    g.corrupt_first_candidate_for_tests(u32::MAX - 1);
+    bad.grid = Some(g);
+    write_cache(&file, &bad);
+    let o = tables(&obj, &cache);
+    let err = stderr(&o);
+    assert!(err.contains("rebuilt") && err.contains("nearest-vertex grid: a candidate vertex beyond the mesh's"), "{err}");
+    assert_eq!(row(&o, "ball").1, "built");
+    assert_eq!(read_cache(&file).grid.map(|g| g.counts()), Some((cells, candidates)), "the rebuilt file holds the grid again");
+    // A cache file of this version without a grid is rebuilt too.
+    let mut none = read_cache(&file);
+    none.grid = None;
+    write_cache(&file, &none);
+    let err = stderr(&tables(&obj, &cache));
+    assert!(err.contains("no nearest-vertex grid stored with the table"), "{err}");
 }
 
 #[test]

@@ -248,6 +248,14 @@ impl NearGrid {
         Ok(())
     }
 
+    /// Replaces the first stored candidate by `vertex` (for the tests of damaged cache files).
+    #[doc(hidden)]
+    pub fn corrupt_first_candidate_for_tests(&mut self, vertex: u32) {
+        if let Some(c) = self.candidates.first_mut() {
+            *c = vertex;
+        }
+    }
+
     /// Bytes held.
     pub fn heap_bytes(&self) -> usize {
         self.block_index.len() * 4 + self.cell_start.len() * 4 + self.candidates.len() * 4
