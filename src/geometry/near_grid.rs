@@ -61,7 +61,45 @@ pub struct NearGrid {
     /// `candidates`; one more entry at the end. An empty range: the cell is outside the band.
     cell_start: Vec<u32>,
     /// The candidate vertices, cell after cell.
-    candidates: Vec<u32>,
+    candidates: Indices,
+}
+
+/// Vertex indices, two bytes each when the mesh has at most 65,536 vertices (the grid's bulk).
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+enum Indices {
+    Narrow(Vec<u16>),
+    Wide(Vec<u32>),
+}
+
+impl Indices {
+    fn len(&self) -> usize {
+        match self {
+            Indices::Narrow(v) => v.len(),
+            Indices::Wide(v) => v.len(),
+        }
+    }
+
+    fn max(&self) -> Option<u32> {
+        match self {
+            Indices::Narrow(v) => v.iter().max().map(|&x| u32::from(x)),
+            Indices::Wide(v) => v.iter().max().copied(),
+        }
+    }
+}
+
+/// The nearest of the vertices `ids` to `p` (lower index on a tie) and its squared distance.
+#[inline]
+fn nearest_of<I: Copy + Into<u32>>(ids: &[I], vertices: &[Point3<f64>], p: &Point3<f64>) -> Option<(u32, f64)> {
+    let mut best: Option<(u32, f64)> = None;
+    for &v in ids {
+        let v: u32 = v.into();
+        let d2 = (vertices[v as usize] - p).norm_squared();
+        match best {
+            Some((bv, bd)) if d2 > bd || (d2 == bd && v > bv) => {}
+            _ => best = Some((v, d2)),
+        }
+    }
+    best
 }
 
 impl NearGrid {
@@ -150,14 +188,19 @@ impl NearGrid {
             })
             .collect();
         let mut cell_start = Vec::with_capacity(blocks.len() * B3 + 1);
-        let mut candidates = Vec::new();
+        let mut all = Vec::new();
         for cells in &per_block {
             for c in cells {
-                cell_start.push(candidates.len() as u32);
-                candidates.extend_from_slice(c);
+                cell_start.push(all.len() as u32);
+                all.extend_from_slice(c);
             }
         }
-        cell_start.push(candidates.len() as u32);
+        cell_start.push(all.len() as u32);
+        let candidates = if vertices.len() <= 1 << 16 {
+            Indices::Narrow(all.iter().map(|&v| v as u16).collect())
+        } else {
+            Indices::Wide(all)
+        };
         NearGrid { origin, inv_cell: 1.0 / h, dims, block_dims, block_index, cell_start, candidates }
     }
 
@@ -170,43 +213,48 @@ impl NearGrid {
             block_dims: [0; 3],
             block_index: Vec::new(),
             cell_start: vec![0],
-            candidates: Vec::new(),
+            candidates: Indices::Wide(Vec::new()),
         }
     }
 
-    /// The candidates of the cell holding `p`; empty outside the band.
+    /// Where the candidates of the cell holding `p` lie in `candidates`; `None` outside the band.
     #[inline]
-    pub fn candidates_at(&self, p: &Point3<f64>) -> &[u32] {
+    fn cell_range(&self, p: &Point3<f64>) -> Option<std::ops::Range<usize>> {
         let mut c = [0usize; 3];
         for k in 0..3 {
             let x = (p[k] - self.origin[k]) * self.inv_cell;
             // Also rejects NaN.
             if !(x >= 0.0 && x < self.dims[k] as f64) {
-                return &[];
+                return None;
             }
             c[k] = x as usize;
         }
         let b = (c[2] / B * self.block_dims[1] + c[1] / B) * self.block_dims[0] + c[0] / B;
         let block = self.block_index[b];
         if block == EMPTY {
-            return &[];
+            return None;
         }
         let i = block as usize * B3 + ((c[2] % B) * B + c[1] % B) * B + c[0] % B;
-        &self.candidates[self.cell_start[i] as usize..self.cell_start[i + 1] as usize]
+        Some(self.cell_start[i] as usize..self.cell_start[i + 1] as usize)
+    }
+
+    /// The candidates of the cell holding `p`; empty outside the band.
+    pub fn candidates_at(&self, p: &Point3<f64>) -> Vec<u32> {
+        match (self.cell_range(p), &self.candidates) {
+            (None, _) => Vec::new(),
+            (Some(r), Indices::Narrow(v)) => v[r].iter().map(|&x| u32::from(x)).collect(),
+            (Some(r), Indices::Wide(v)) => v[r].to_vec(),
+        }
     }
 
     /// The nearest of `vertices` to `p` and its squared distance, if `p` lies in the band.
     #[inline]
     pub fn nearest(&self, vertices: &[Point3<f64>], p: &Point3<f64>) -> Option<(u32, f64)> {
-        let mut best: Option<(u32, f64)> = None;
-        for &v in self.candidates_at(p) {
-            let d2 = (vertices[v as usize] - p).norm_squared();
-            match best {
-                Some((bv, bd)) if d2 > bd || (d2 == bd && v > bv) => {}
-                _ => best = Some((v, d2)),
-            }
+        let r = self.cell_range(p)?;
+        match &self.candidates {
+            Indices::Narrow(v) => nearest_of(&v[r], vertices, p),
+            Indices::Wide(v) => nearest_of(&v[r], vertices, p),
         }
-        best
     }
 
     /// Whether this grid can serve a mesh of `n_vertices` vertices without reading out of
@@ -242,7 +290,7 @@ impl NearGrid {
         {
             return bad("cell ranges out of order");
         }
-        if self.candidates.iter().any(|&v| v as usize >= n_vertices) {
+        if self.candidates.max().is_some_and(|v| v as usize >= n_vertices) {
             return bad(&format!("a candidate vertex beyond the mesh's {n_vertices}"));
         }
         Ok(())
@@ -251,14 +299,24 @@ impl NearGrid {
     /// Replaces the first stored candidate by `vertex` (for the tests of damaged cache files).
     #[doc(hidden)]
     pub fn corrupt_first_candidate_for_tests(&mut self, vertex: u32) {
-        if let Some(c) = self.candidates.first_mut() {
-            *c = vertex;
+        match &mut self.candidates {
+            Indices::Narrow(v) => {
+                if let Some(c) = v.first_mut() {
+                    *c = vertex.min(u32::from(u16::MAX)) as u16;
+                }
+            }
+            Indices::Wide(v) => {
+                if let Some(c) = v.first_mut() {
+                    *c = vertex;
+                }
+            }
         }
     }
 
     /// Bytes held.
     pub fn heap_bytes(&self) -> usize {
-        self.block_index.len() * 4 + self.cell_start.len() * 4 + self.candidates.len() * 4
+        let width = if matches!(self.candidates, Indices::Narrow(_)) { 2 } else { 4 };
+        self.block_index.len() * 4 + self.cell_start.len() * 4 + self.candidates.len() * width
     }
 
     /// Cells that hold candidates, and the candidates stored in all.
@@ -356,6 +414,15 @@ mod tests {
             }
         }
         assert!(inside > 10_000 && outside > 300, "{inside} inside, {outside} outside");
+        // Two-byte indices here; four-byte ones (a mesh of more than 65,536 vertices) answer alike.
+        let Indices::Narrow(narrow) = &grid.candidates else { panic!("3000 vertices take two-byte indices") };
+        let wide = NearGrid { candidates: Indices::Wide(narrow.iter().map(|&v| u32::from(v)).collect()), ..grid.clone() };
+        assert_eq!(wide.check(points.len()), Ok(()));
+        for i in 0..2000 {
+            let q = Point3::new((i % 40) as f64 - 20.0, ((i / 40) % 50) as f64 - 25.0, 20.0 - (i % 7) as f64);
+            assert_eq!(wide.nearest(&points, &q), grid.nearest(&points, &q));
+        }
+        assert!(wide.heap_bytes() > grid.heap_bytes());
         assert!(grid.nearest(&points, &Point3::new(f64::NAN, 0.0, 0.0)).is_none());
         assert!(grid.nearest(&points, &Point3::new(1e9, 0.0, 0.0)).is_none());
     }
