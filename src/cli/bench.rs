@@ -365,26 +365,21 @@ struct Variant {
 /// rotates from touch to touch, so that drift in the machine's speed spreads over all).
 fn run_ablation(files: &[PathBuf], models: &[Model], base: &RecognizeParams, load_secs: f64) -> anyhow::Result<()> {
     use crate::recognition::superposition::MeshDistance;
-    let no_grid = |mut p: RecognizeParams| {
-        if p.search.mesh_distance == MeshDistance::Local {
-            p.search.mesh_distance = MeshDistance::LocalKdTree;
-        }
-        p
-    };
-    let unbounded = |mut p: RecognizeParams| {
-        p.search.bounded_sums = false;
-        p
-    };
-    let every_entry = |mut p: RecognizeParams| {
-        p.lookup_every_entry = true;
-        p
-    };
+    let (mut no_grid, mut unbounded, mut every_entry) = (*base, *base, *base);
+    if no_grid.search.mesh_distance == MeshDistance::Local {
+        no_grid.search.mesh_distance = MeshDistance::LocalKdTree;
+    }
+    unbounded.search.bounded_sums = false;
+    every_entry.lookup_every_entry = true;
+    let mut none = no_grid;
+    none.search.bounded_sums = false;
+    none.lookup_every_entry = true;
     let variants = [
         Variant { name: "all on", params: *base },
-        Variant { name: "without the nearest-vertex grid", params: no_grid(*base) },
-        Variant { name: "without the bounded sums", params: unbounded(*base) },
-        Variant { name: "without the k1-ordered lookup", params: every_entry(*base) },
-        Variant { name: "all three off", params: no_grid(unbounded(every_entry(*base))) },
+        Variant { name: "without the nearest-vertex grid", params: no_grid },
+        Variant { name: "without the bounded sums", params: unbounded },
+        Variant { name: "without the k1-ordered lookup", params: every_entry },
+        Variant { name: "all three off", params: none },
     ];
     let k = variants.len();
     let mut secs = vec![Vec::new(); k];

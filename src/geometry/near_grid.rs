@@ -196,11 +196,8 @@ impl NearGrid {
             }
         }
         cell_start.push(all.len() as u32);
-        let candidates = if vertices.len() <= 1 << 16 {
-            Indices::Narrow(all.iter().map(|&v| v as u16).collect())
-        } else {
-            Indices::Wide(all)
-        };
+        let candidates =
+            if vertices.len() <= 1 << 16 { Indices::Narrow(all.iter().map(|&v| v as u16).collect()) } else { Indices::Wide(all) };
         NearGrid { origin, inv_cell: 1.0 / h, dims, block_dims, block_index, cell_start, candidates }
     }
 
