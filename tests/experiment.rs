@@ -122,3 +122,40 @@ fn calibrate_writes_every_record_and_leaves_no_partial_file_when_it_finishes() {
     let md = std::fs::read_to_string(&out).unwrap();
     assert!(md.contains("<!-- confidence:begin -->") && md.contains("| stated confidence |"), "{md}");
 }
+
+#[test]
+fn the_scaling_summary_separates_the_touches_answered_with_and_without_the_scan_and_refuses_a_summary_without_them() {
+    use crate::support::{scratch, stderr, stdout, tactus, write};
+    let dir = scratch("scaling");
+    let summary = |models: u32, secs: &[(f64, bool)]| {
+        let per_touch: Vec<String> = secs.iter().map(|(s, scan)| format!(r#"{{"seconds": {s}, "scanned": {scan}}}"#)).collect();
+        format!(
+            r#"{{"models": {models}, "touches": {}, "top1": 1.0, "seconds_per_touch_median": 2.0, "seconds_per_touch_p90": 9.0,
+                "load_seconds": 0.5, "peak_resident_mb": {}, "per_touch": [{}]}}"#,
+            secs.len(),
+            100 * models,
+            per_touch.join(",")
+        )
+    };
+    let small = write(&dir, "small.json", &summary(6, &[(0.1, false), (0.3, false), (9.0, true)]));
+    let large = write(&dir, "large.json", &summary(50, &[(0.5, false), (1.5, false), (20.0, true), (40.0, true)]));
+    let png = dir.join("scaling.png");
+    let o = tactus(&["experiment", "scaling", "--from", large.to_str().unwrap(), small.to_str().unwrap(), "--out", png.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let table = stdout(&o);
+    // Sorted by size; mean 9.4/3 and 62/4; medians of each kind (an even count averages the two middle ones).
+    let rows: Vec<&str> = table.lines().filter(|l| l.starts_with("| 6 ") || l.starts_with("| 50 ")).collect();
+    assert_eq!(rows.len(), 2, "{table}");
+    assert!(rows[0].starts_with("| 6 | 3 | 100.0% | 3.133 / 2.000 / 9.000 | 2, 0.200 | 1, 9.000 | 0.5 | 600 |"), "{table}");
+    assert!(rows[1].starts_with("| 50 | 4 | 100.0% | 15.500 / 2.000 / 9.000 | 2, 1.000 | 2, 30.000 | 0.5 | 5000 |"), "{table}");
+    let bytes = std::fs::read(&png).unwrap();
+    assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n");
+
+    // A summary whose touches do not say whether they ran the scan is refused with exit 2.
+    let bare = write(&dir, "bare.json", &summary(6, &[(0.1, false)]).replace(r#""scanned": false"#, r#""scanned": 1"#));
+    let o = tactus(&["experiment", "scaling", "--from", bare.to_str().unwrap(), "--out", dir.join("x.png").to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2));
+    let err = stderr(&o);
+    assert!(err.contains("bare.json") && err.contains("per_touch[0]") && err.contains("scanned"), "{err}");
+    assert!(!dir.join("x.png").exists());
+}

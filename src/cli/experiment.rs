@@ -314,40 +314,78 @@ pub fn closed_form_params() -> RecognizeParams {
     p
 }
 
+/// One database's point of `tactus experiment scaling`, from its `tactus bench --json` summary
+/// (`file` names it in errors): the summary's figures, and from its entry per touch the mean and
+/// the medians of the touches answered without and with the last-resort scan.
+pub fn scaling_point(v: &serde_json::Value, file: &std::path::Path) -> anyhow::Result<crate::experiment::plot::ScalingPoint> {
+    let num = |key: &str| {
+        v.get(key)
+            .and_then(serde_json::Value::as_f64)
+            .ok_or_else(|| anyhow::anyhow!("{}: no number `{key}` (a `tactus bench --json` summary?)", file.display()))
+    };
+    let touches = v
+        .get("per_touch")
+        .and_then(serde_json::Value::as_array)
+        .ok_or_else(|| anyhow::anyhow!("{}: no `per_touch` list (a `tactus bench --json` summary?)", file.display()))?;
+    let (mut first, mut scanned) = (Vec::new(), Vec::new());
+    for (i, t) in touches.iter().enumerate() {
+        let secs = t.get("seconds").and_then(serde_json::Value::as_f64).filter(|s| s.is_finite() && *s >= 0.0);
+        let scan = t.get("scanned").and_then(serde_json::Value::as_bool);
+        let (Some(secs), Some(scan)) = (secs, scan) else {
+            anyhow::bail!("{}: per_touch[{i}]: needs `seconds` (a number, not negative) and `scanned` (true or false)", file.display());
+        };
+        if scan { scanned.push(secs) } else { first.push(secs) }
+    }
+    anyhow::ensure!(!touches.is_empty(), "{}: `per_touch` is empty: no touch to time", file.display());
+    let n = (first.len() + scanned.len()) as f64;
+    let mean_s = (first.iter().sum::<f64>() + scanned.iter().sum::<f64>()) / n;
+    let median = |mut xs: Vec<f64>| -> (usize, Option<f64>) {
+        xs.sort_by(f64::total_cmp);
+        let k = xs.len();
+        (k, (k > 0).then(|| if k % 2 == 1 { xs[k / 2] } else { 0.5 * (xs[k / 2 - 1] + xs[k / 2]) }))
+    };
+    Ok(crate::experiment::plot::ScalingPoint {
+        models: num("models")?,
+        median_s: num("seconds_per_touch_median")?,
+        p90_s: num("seconds_per_touch_p90")?,
+        mean_s,
+        first_pass: median(first),
+        scanned: median(scanned),
+        load_s: num("load_seconds")?,
+        peak_mb: num("peak_resident_mb")?,
+        top1: num("top1")?,
+        touches: num("touches")?,
+    })
+}
+
 /// `tactus experiment scaling`.
 fn run_scaling(from: &[PathBuf], out: &std::path::Path) -> anyhow::Result<()> {
-    use crate::experiment::plot::ScalingPoint;
     let mut points = Vec::new();
     for f in from {
         let text = crate::io::read_capped(f, crate::io::MAX_SESSION_FILE_BYTES, "bench summary")
             .map_err(|e| anyhow::anyhow!("{}: cannot read: {e}", f.display()))?;
         let v: serde_json::Value = serde_json::from_slice(&text).map_err(|e| anyhow::anyhow!("{}: not JSON: {e}", f.display()))?;
-        let num = |key: &str| {
-            v.get(key)
-                .and_then(serde_json::Value::as_f64)
-                .ok_or_else(|| anyhow::anyhow!("{}: no number `{key}` (a `tactus bench --json` summary?)", f.display()))
-        };
-        points.push(ScalingPoint {
-            models: num("models")?,
-            median_s: num("seconds_per_touch_median")?,
-            p90_s: num("seconds_per_touch_p90")?,
-            load_s: num("load_seconds")?,
-            peak_mb: num("peak_resident_mb")?,
-            top1: num("top1")?,
-            touches: num("touches")?,
-        });
+        points.push(scaling_point(&v, f)?);
     }
     points.sort_by(|a, b| a.models.total_cmp(&b.models));
-    println!("| models | touches | top-1 | s per touch, median / p90 | load, s | peak resident memory, MB |");
-    println!("|---:|---:|---:|---:|---:|---:|");
+    let opt = |x: Option<f64>| x.map_or("–".to_string(), |x| format!("{x:.3}"));
+    println!(
+        "| models | touches | top-1 | s per touch, mean / median / p90 | without the scan: touches, median s | with the last-resort scan: touches, median s | load, s | peak resident memory, MB |"
+    );
+    println!("|---:|---:|---:|---:|---:|---:|---:|---:|");
     for p in &points {
         println!(
-            "| {:.0} | {:.0} | {:.1}% | {:.3} / {:.3} | {:.1} | {:.0} |",
+            "| {:.0} | {:.0} | {:.1}% | {:.3} / {:.3} / {:.3} | {}, {} | {}, {} | {:.1} | {:.0} |",
             p.models,
             p.touches,
             100.0 * p.top1,
+            p.mean_s,
             p.median_s,
             p.p90_s,
+            p.first_pass.0,
+            opt(p.first_pass.1),
+            p.scanned.0,
+            opt(p.scanned.1),
             p.load_s,
             p.peak_mb
         );

@@ -116,6 +116,13 @@ pub struct ScalingPoint {
     pub median_s: f64,
     /// Seconds per touch, 90th percentile.
     pub p90_s: f64,
+    /// Seconds per touch, mean (with the median, since the times are bimodal: touches answered
+    /// in the first passes and those that run the last-resort scan).
+    pub mean_s: f64,
+    /// The touches answered without the last-resort scan: how many, their median seconds.
+    pub first_pass: (usize, Option<f64>),
+    /// The touches that ran the last-resort scan: how many, their median seconds.
+    pub scanned: (usize, Option<f64>),
     /// Seconds to load the database.
     pub load_s: f64,
     /// Peak resident memory, MB.
@@ -126,8 +133,12 @@ pub struct ScalingPoint {
     pub touches: f64,
 }
 
-/// Two panels against the number of models (log scales): seconds per touch (median, 90th
-/// percentile) and load seconds; peak resident memory. Returns the PNG bytes.
+/// One panel of the scaling figure: its y label and its named series of (models, value).
+type ScalingPanel<'a> = (&'a str, Vec<(&'a str, Vec<(f64, f64)>)>);
+
+/// Two panels against the number of models (log scales): seconds per touch (the mean, the
+/// medians of the touches answered without and with the last-resort scan) and load seconds;
+/// peak resident memory. Returns the PNG bytes.
 pub fn scaling_png(title: &str, points: &[ScalingPoint]) -> anyhow::Result<Vec<u8>> {
     register_font();
     let (w, h) = (1200u32, 600u32);
@@ -142,12 +153,13 @@ pub fn scaling_png(title: &str, points: &[ScalingPoint]) -> anyhow::Result<Vec<u
         let (xlo, xhi) = xs.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), x| (a.min(x), b.max(x)));
         anyhow::ensure!(xlo.is_finite(), "no database to plot");
         let xr = (xlo / 1.3)..(xhi * 1.3);
-        let panels: [(&str, Vec<(&str, Vec<(f64, f64)>)>); 2] = [
+        let panels: [ScalingPanel; 2] = [
             (
                 "seconds",
                 vec![
-                    ("per touch, median", points.iter().map(|p| (p.models, p.median_s)).collect()),
-                    ("per touch, 90th percentile", points.iter().map(|p| (p.models, p.p90_s)).collect()),
+                    ("per touch, mean", points.iter().map(|p| (p.models, p.mean_s)).collect()),
+                    ("answered without the scan, median", points.iter().filter_map(|p| Some((p.models, p.first_pass.1?))).collect()),
+                    ("with the last-resort scan, median", points.iter().filter_map(|p| Some((p.models, p.scanned.1?))).collect()),
                     ("loading the database", points.iter().map(|p| (p.models, p.load_s)).collect()),
                 ],
             ),

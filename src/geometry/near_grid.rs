@@ -172,7 +172,7 @@ impl NearGrid {
                     .within::<SquaredEuclidean<f64>>(reach * reach)
                     .execute()
                     .into_iter()
-                    .map(|n| (n.item as u32, vertices[n.item as usize]))
+                    .map(|n| (n.item, vertices[n.item as usize]))
                     .collect();
                 (0..B3)
                     .map(|i| {
@@ -258,7 +258,7 @@ impl NearGrid {
     /// bounds (a grid read from a file): every index in range, the cell ranges in order.
     pub fn check(&self, n_vertices: usize) -> Result<(), String> {
         let bad = |what: &str| Err(format!("nearest-vertex grid: {what}"));
-        if !self.origin.iter().all(|c| c.is_finite()) || !(self.inv_cell.is_finite() && self.inv_cell > 0.0) {
+        if !(self.origin.iter().all(|c| c.is_finite()) && self.inv_cell.is_finite() && self.inv_cell > 0.0) {
             return bad("non-finite origin or cell size");
         }
         for k in 0..3 {
