@@ -143,11 +143,12 @@ fn the_scaling_summary_separates_the_touches_answered_with_and_without_the_scan_
     let o = tactus(&["experiment", "scaling", "--from", large.to_str().unwrap(), small.to_str().unwrap(), "--out", png.to_str().unwrap()]);
     assert!(o.status.success(), "{}", stderr(&o));
     let table = stdout(&o);
-    // Sorted by size; mean 9.4/3 and 62/4; medians of each kind (an even count averages the two middle ones).
+    // Sorted by size; mean 9.4/3 and 62/4; the median of each kind as `tactus bench` takes it (the
+    // upper middle of an even count).
     let rows: Vec<&str> = table.lines().filter(|l| l.starts_with("| 6 ") || l.starts_with("| 50 ")).collect();
     assert_eq!(rows.len(), 2, "{table}");
-    assert!(rows[0].starts_with("| 6 | 3 | 100.0% | 3.133 / 2.000 / 9.000 | 2, 0.200 | 1, 9.000 | 0.5 | 600 |"), "{table}");
-    assert!(rows[1].starts_with("| 50 | 4 | 100.0% | 15.500 / 2.000 / 9.000 | 2, 1.000 | 2, 30.000 | 0.5 | 5000 |"), "{table}");
+    assert!(rows[0].starts_with("| 6 | 3 | 100.0% | 3.133 / 2.000 / 9.000 | 2, 0.300 | 1, 9.000 | 0.5 | 600 |"), "{table}");
+    assert!(rows[1].starts_with("| 50 | 4 | 100.0% | 15.500 / 2.000 / 9.000 | 2, 1.500 | 2, 40.000 | 0.5 | 5000 |"), "{table}");
     let bytes = std::fs::read(&png).unwrap();
     assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n");
 

@@ -339,11 +339,8 @@ pub fn scaling_point(v: &serde_json::Value, file: &std::path::Path) -> anyhow::R
     anyhow::ensure!(!touches.is_empty(), "{}: `per_touch` is empty: no touch to time", file.display());
     let n = (first.len() + scanned.len()) as f64;
     let mean_s = (first.iter().sum::<f64>() + scanned.iter().sum::<f64>()) / n;
-    let median = |mut xs: Vec<f64>| -> (usize, Option<f64>) {
-        xs.sort_by(f64::total_cmp);
-        let k = xs.len();
-        (k, (k > 0).then(|| if k % 2 == 1 { xs[k / 2] } else { 0.5 * (xs[k / 2 - 1] + xs[k / 2]) }))
-    };
+    // The same median as `tactus bench`'s own (the upper middle of an even count).
+    let median = |xs: Vec<f64>| (xs.len(), crate::experiment::median_p90(&xs).map(|q| q.0));
     Ok(crate::experiment::plot::ScalingPoint {
         models: num("models")?,
         median_s: num("seconds_per_touch_median")?,
