@@ -400,9 +400,15 @@ fn run_ablation(files: &[PathBuf], models: &[Model], base: &RecognizeParams, loa
             secs[v].push(r.seconds);
             ratios[v].push(r.seconds / results[0].seconds.max(1e-9));
             queries[v] += r.models.iter().map(|m| m.evaluations()).sum::<u64>();
-            // The same answer: the same model named, with an error equal to 1e-9 mm.
+            // The same answer: the same model named, with errors equal to 1e-9 mm (or neither
+            // with a registration).
             let (a, b) = (answer(r), answer(&results[0]));
-            same[v] += usize::from(a.0 == b.0 && a.1.zip(b.1).is_none_or(|(x, y)| (x - y).abs() <= 1e-9));
+            let same_error = match (a.1, b.1) {
+                (Some(x), Some(y)) => (x - y).abs() <= 1e-9,
+                (None, None) => true,
+                _ => false,
+            };
+            same[v] += usize::from(a.0 == b.0 && same_error);
         }
         eprintln!(
             "{}: {}",
@@ -411,11 +417,7 @@ fn run_ablation(files: &[PathBuf], models: &[Model], base: &RecognizeParams, loa
         );
     }
     let n = files.len();
-    println!(
-        "{n} touches, {} models (loaded in {load_secs:.1} s), each variant in one run:
-",
-        models.len()
-    );
+    println!("{n} touches, {} models (loaded in {load_secs:.1} s), each variant in one run:\n", models.len());
     println!(
         "| variant | s per touch, median | distance queries per touch | time against all on, median of the per-touch ratios | same answer as all on |"
     );
@@ -426,10 +428,7 @@ fn run_ablation(files: &[PathBuf], models: &[Model], base: &RecognizeParams, loa
         println!("| {} | {m:.3} | {:.0} | {r:.2} | {}/{n} |", var.name, queries[v] as f64 / n as f64, same[v]);
     }
     if let Some(mb) = peak_resident_mb() {
-        println!(
-            "
-Peak resident memory: {mb:.0} MB."
-        );
+        println!("\nPeak resident memory: {mb:.0} MB.");
     }
     Ok(())
 }

@@ -31,6 +31,53 @@ fn register_font() {
     });
 }
 
+/// Draws one line of a chart: the line, its legend entry and a dot at each point.
+fn draw_line<'a, DB, X, Y>(
+    chart: &mut ChartContext<'a, DB, Cartesian2d<X, Y>>,
+    name: &str,
+    points: &[(f64, f64)],
+    colour: &'a RGBColor,
+) -> anyhow::Result<()>
+where
+    DB: DrawingBackend + 'a,
+    X: Ranged<ValueType = f64>,
+    Y: Ranged<ValueType = f64>,
+{
+    let style = ShapeStyle::from(colour).stroke_width(3);
+    chart
+        .draw_series(LineSeries::new(points.iter().copied(), style))
+        .map_err(|e| anyhow::anyhow!("drawing: {e}"))?
+        .label(name)
+        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], style));
+    chart.draw_series(points.iter().map(|&p| Circle::new(p, 4, colour.filled()))).map_err(|e| anyhow::anyhow!("drawing: {e}"))?;
+    Ok(())
+}
+
+/// Draws a chart's legend box at `position`.
+fn draw_legend<'a, DB, X, Y>(chart: &mut ChartContext<'a, DB, Cartesian2d<X, Y>>, position: SeriesLabelPosition) -> anyhow::Result<()>
+where
+    DB: DrawingBackend + 'a,
+    X: Ranged<ValueType = f64>,
+    Y: Ranged<ValueType = f64>,
+{
+    chart
+        .configure_series_labels()
+        .position(position)
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 15))
+        .draw()
+        .map_err(|e| anyhow::anyhow!("drawing: {e}"))
+}
+
+/// The PNG bytes of a `w × h` RGB buffer.
+fn encode_png(w: u32, h: u32, rgb: Vec<u8>) -> anyhow::Result<Vec<u8>> {
+    let img = image::RgbImage::from_raw(w, h, rgb).ok_or_else(|| anyhow::anyhow!("drawing: buffer size"))?;
+    let mut png = Vec::new();
+    img.write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)?;
+    Ok(png)
+}
+
 /// Width and height of a figure, pixels.
 pub const SIZE: (u32, u32) = (1200, 900);
 
@@ -77,34 +124,15 @@ pub fn rates_png(title: &str, panels: &[Panel]) -> anyhow::Result<Vec<u8>> {
                 .draw()
                 .map_err(|e| anyhow::anyhow!("drawing: {e}"))?;
             for (s, colour) in panel.series.iter().zip(COLOURS.iter().cycle()) {
-                if s.points.is_empty() {
-                    continue;
+                if !s.points.is_empty() {
+                    draw_line(&mut chart, s.name, &s.points, colour)?;
                 }
-                let style = ShapeStyle::from(colour).stroke_width(3);
-                chart
-                    .draw_series(LineSeries::new(s.points.iter().copied(), style))
-                    .map_err(|e| anyhow::anyhow!("drawing: {e}"))?
-                    .label(s.name)
-                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], style));
-                chart
-                    .draw_series(s.points.iter().map(|&p| Circle::new(p, 4, colour.filled())))
-                    .map_err(|e| anyhow::anyhow!("drawing: {e}"))?;
             }
-            chart
-                .configure_series_labels()
-                .position(SeriesLabelPosition::LowerLeft)
-                .background_style(WHITE.mix(0.85))
-                .border_style(BLACK)
-                .label_font(("sans-serif", 15))
-                .draw()
-                .map_err(|e| anyhow::anyhow!("drawing: {e}"))?;
+            draw_legend(&mut chart, SeriesLabelPosition::LowerLeft)?;
         }
         root.present().map_err(|e| anyhow::anyhow!("drawing: {e}"))?;
     }
-    let img = image::RgbImage::from_raw(w, h, rgb).ok_or_else(|| anyhow::anyhow!("drawing: buffer size"))?;
-    let mut png = Vec::new();
-    img.write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)?;
-    Ok(png)
+    encode_png(w, h, rgb)
 }
 
 /// One database of the scaling figure ([`scaling_png`]).
@@ -189,28 +217,13 @@ pub fn scaling_png(title: &str, points: &[ScalingPoint]) -> anyhow::Result<Vec<u
                 .draw()
                 .map_err(|e| draw_err(&e))?;
             for ((name, pts), colour) in series.iter().zip(COLOURS.iter().cycle()) {
+                // Log axes: only positive values can be drawn.
                 let pts: Vec<(f64, f64)> = pts.iter().copied().filter(|p| p.0 > 0.0 && p.1 > 0.0).collect();
-                let style = ShapeStyle::from(colour).stroke_width(3);
-                chart
-                    .draw_series(LineSeries::new(pts.iter().copied(), style))
-                    .map_err(|e| draw_err(&e))?
-                    .label(*name)
-                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], style));
-                chart.draw_series(pts.iter().map(|&p| Circle::new(p, 4, colour.filled()))).map_err(|e| draw_err(&e))?;
+                draw_line(&mut chart, name, &pts, colour)?;
             }
-            chart
-                .configure_series_labels()
-                .position(SeriesLabelPosition::UpperLeft)
-                .background_style(WHITE.mix(0.85))
-                .border_style(BLACK)
-                .label_font(("sans-serif", 15))
-                .draw()
-                .map_err(|e| draw_err(&e))?;
+            draw_legend(&mut chart, SeriesLabelPosition::UpperLeft)?;
         }
         root.present().map_err(|e| draw_err(&e))?;
     }
-    let img = image::RgbImage::from_raw(w, h, rgb).ok_or_else(|| anyhow::anyhow!("drawing: buffer size"))?;
-    let mut png = Vec::new();
-    img.write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)?;
-    Ok(png)
+    encode_png(w, h, rgb)
 }

@@ -87,6 +87,13 @@ impl Indices {
     }
 }
 
+/// The block of cell `c` (by its place in the dense block index) and the cell's place within
+/// the block.
+#[inline]
+fn block_and_cell(block_dims: &[usize; 3], c: [usize; 3]) -> (usize, usize) {
+    ((c[2] / B * block_dims[1] + c[1] / B) * block_dims[0] + c[0] / B, ((c[2] % B) * B + c[1] % B) * B + c[0] % B)
+}
+
 /// The nearest of the vertices `ids` to `p` (lower index on a tie) and its squared distance.
 #[inline]
 fn nearest_of<I: Copy + Into<u32>>(ids: &[I], vertices: &[Point3<f64>], p: &Point3<f64>) -> Option<(u32, f64)> {
@@ -132,8 +139,8 @@ impl NearGrid {
         let reach = (band / h).ceil() as i64;
         let mut occupied = vec![false; n_blocks * B3];
         let slot = |c: [usize; 3]| -> usize {
-            let b = (c[2] / B * block_dims[1] + c[1] / B) * block_dims[0] + c[0] / B;
-            b * B3 + ((c[2] % B) * B + c[1] % B) * B + c[0] % B
+            let (b, i) = block_and_cell(&block_dims, c);
+            b * B3 + i
         };
         for p in vertices {
             let c: Vec<i64> = (0..3).map(|k| ((p[k] - origin[k]) / h).floor() as i64).collect();
@@ -196,6 +203,10 @@ impl NearGrid {
             }
         }
         cell_start.push(all.len() as u32);
+        // Cell ranges are four-byte offsets: a grid that would need more is not built.
+        if u32::try_from(all.len()).is_err() {
+            return NearGrid::empty();
+        }
         let candidates =
             if vertices.len() <= 1 << 16 { Indices::Narrow(all.iter().map(|&v| v as u16).collect()) } else { Indices::Wide(all) };
         NearGrid { origin, inv_cell: 1.0 / h, dims, block_dims, block_index, cell_start, candidates }
@@ -226,12 +237,12 @@ impl NearGrid {
             }
             c[k] = x as usize;
         }
-        let b = (c[2] / B * self.block_dims[1] + c[1] / B) * self.block_dims[0] + c[0] / B;
+        let (b, in_block) = block_and_cell(&self.block_dims, c);
         let block = self.block_index[b];
         if block == EMPTY {
             return None;
         }
-        let i = block as usize * B3 + ((c[2] % B) * B + c[1] % B) * B + c[0] % B;
+        let i = block as usize * B3 + in_block;
         Some(self.cell_start[i] as usize..self.cell_start[i + 1] as usize)
     }
 

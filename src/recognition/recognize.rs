@@ -968,7 +968,7 @@ mod tests {
     }
 
     /// The speed-ups (the nearest-vertex grid, the bounded distance sums, the k1-ordered
-    /// lookup) change what a recognition costs, not what it answers: on touches of three
+    /// lookup) change what a recognition costs, not what it answers: on touches of two of three
     /// shapes, the same model with the same error and contact as with all three off, for fewer
     /// distance queries.
     #[test]
@@ -1005,6 +1005,34 @@ mod tests {
             }
         }
         assert_eq!(compared, 4);
+    }
+
+    /// A bounded sum gives the full sum's value whenever that value is below the bound, even
+    /// when the bound is the value itself (rounding never stops it early), and stops early,
+    /// with fewer distance queries, when the bound is lower.
+    #[test]
+    fn a_bounded_sum_stops_only_once_its_mean_cannot_be_below_the_bound() {
+        use crate::recognition::superposition::{Placement, subset_error};
+        let (_, candidates, est, model) = scan_screening(0);
+        let params = RecognizeParams::default().search;
+        let mut checked = 0;
+        for c in candidates.iter().take(40) {
+            let Some(frame) = model.frame_at(c.site) else { continue };
+            let pl = Placement::at(&frame, 0.7);
+            let mut sp = params.superposer(&model, &est);
+            let full = subset_error(&mut sp, &pl, 1);
+            let full_queries = std::mem::take(&mut sp.evaluations);
+            assert!(full.is_finite() && full > 0.0);
+            assert_eq!(subset_error_below(&mut sp, &pl, 1, full), full);
+            assert_eq!(subset_error_below(&mut sp, &pl, 1, full * (1.0 + 1e-9)), full);
+            sp.evaluations = 0;
+            assert_eq!(subset_error_below(&mut sp, &pl, 1, 0.5 * full), f64::INFINITY);
+            assert!(sp.evaluations < full_queries, "{} queries against {full_queries}", sp.evaluations);
+            sp.bounded_sums = false;
+            assert_eq!(subset_error_below(&mut sp, &pl, 1, 0.5 * full), full);
+            checked += 1;
+        }
+        assert!(checked >= 20, "{checked} candidates checked");
     }
 
     #[test]

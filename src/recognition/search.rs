@@ -468,8 +468,8 @@ pub fn pose_error_points(sp: &mut Superposer, pose: &Isometry3<f64>, data: &[Poi
 /// [`pose_error_points`], or `∞` as soon as the partial sum shows that the error is at least
 /// `bound` (exact: a pose whose error is below `bound` is always evaluated in full).
 pub fn pose_error_points_below(sp: &mut Superposer, pose: &Isometry3<f64>, data: &[Point3<f64>], bound: f64) -> f64 {
-    let n = data.len().max(1) as f64;
-    let limit = if sp.bounded_sums { bound * n } else { f64::INFINITY };
+    let n = data.len().max(1);
+    let limit = sp.sum_limit(bound, n);
     let mut sum = 0.0;
     for p in data {
         sum += sp.point_distance(&(pose * p));
@@ -477,7 +477,7 @@ pub fn pose_error_points_below(sp: &mut Superposer, pose: &Isometry3<f64>, data:
             return f64::INFINITY;
         }
     }
-    sum / n
+    sum / n as f64
 }
 
 /// [`refine_pose`] over every `stride`-th data point only (a cheap screening refinement).

@@ -142,6 +142,13 @@ impl<'a> Superposer<'a> {
         }
     }
 
+    /// The sum of `n` distances at which a bounded sum may stop: their mean then cannot be
+    /// below `bound` (∞ when the bounded sums are off). The relative slack keeps the test
+    /// exact under rounding: a sum stopped here would have ended at a mean of at least `bound`.
+    pub fn sum_limit(&self, bound: f64, n: usize) -> f64 {
+        if self.bounded_sums { bound * n as f64 * (1.0 + 1e-12) } else { f64::INFINITY }
+    }
+
     /// Superposition error `ε` of a placement: mean distance of the placed points, mm.
     pub fn error(&mut self, pl: &Placement) -> f64 {
         if let (ModelGeometry::Mesh(mesh), MeshDistance::PlaneWalk) = (&self.model.geometry, self.mesh_distance) {
@@ -323,7 +330,7 @@ pub fn subset_error_below(sp: &mut Superposer, pl: &Placement, stride: usize, bo
     let m = pl.model_from_local();
     let stride = stride.max(1);
     let n = sp.estimate.local_points.len().div_ceil(stride).max(1);
-    let limit = if sp.bounded_sums { bound * n as f64 } else { f64::INFINITY };
+    let limit = sp.sum_limit(bound, n);
     let mut sum = 0.0;
     for q in sp.estimate.local_points.iter().step_by(stride) {
         let p = pl.point + m * Vector3::new(q[0], q[1], q[2]);
