@@ -301,6 +301,7 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
             "wall_seconds": total_secs,
             "load_seconds": load_secs,
             "peak_resident_mb": peak_resident_mb(),
+            "model_memory_mb": memory_mb(&models),
             "stages": stages,
             "per_touch": per_touch,
         });
@@ -330,6 +331,11 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
         stages.search_s,
         stages.search_queries,
         peak_resident_mb().map_or("unknown".into(), |m| format!("{m:.0} MB"))
+    );
+    let mem = memory_mb(&models);
+    println!(
+        "memory of the models, by part (MB): {}",
+        mem.as_object().map_or(String::new(), |o| o.iter().map(|(k, v)| format!("{k} {:.1}", v.as_f64().unwrap_or(0.0))).collect::<Vec<_>>().join(", "))
     );
     let (um, up) = median_p90(&unflagged_locs).unwrap_or((f64::NAN, f64::NAN));
     println!(
@@ -365,21 +371,37 @@ struct Variant {
 /// rotates from touch to touch, so that drift in the machine's speed spreads over all).
 fn run_ablation(files: &[PathBuf], models: &[Model], base: &RecognizeParams, load_secs: f64) -> anyhow::Result<()> {
     use crate::recognition::superposition::MeshDistance;
-    let (mut no_grid, mut unbounded, mut every_entry) = (*base, *base, *base);
-    if no_grid.search.mesh_distance == MeshDistance::Local {
-        no_grid.search.mesh_distance = MeshDistance::LocalKdTree;
-    }
-    unbounded.search.bounded_sums = false;
-    every_entry.lookup_every_entry = true;
-    let mut none = no_grid;
-    none.search.bounded_sums = false;
-    none.lookup_every_entry = true;
+    let off = |f: &dyn Fn(&mut RecognizeParams)| {
+        let mut p = *base;
+        f(&mut p);
+        p
+    };
+    let no_grid = |p: &mut RecognizeParams| {
+        if p.search.mesh_distance == MeshDistance::Local {
+            p.search.mesh_distance = MeshDistance::LocalKdTree;
+        }
+    };
+    let unbounded = |p: &mut RecognizeParams| p.search.bounded_sums = false;
+    let every_entry = |p: &mut RecognizeParams| p.lookup_every_entry = true;
+    let pairwise = |p: &mut RecognizeParams| p.pairwise_thinning = true;
+    let no_reuse = |p: &mut RecognizeParams| p.search.reuse_projections = false;
+    let unshared = |p: &mut RecognizeParams| p.unshared_scan_bound = true;
+    let models_only = |p: &mut RecognizeParams| p.models_in_parallel_only = true;
+    let all_off = |p: &mut RecognizeParams| {
+        for f in [&no_grid as &dyn Fn(&mut RecognizeParams), &unbounded, &every_entry, &pairwise, &no_reuse, &unshared, &models_only] {
+            f(p);
+        }
+    };
     let variants = [
         Variant { name: "all on", params: *base },
-        Variant { name: "without the nearest-vertex grid", params: no_grid },
-        Variant { name: "without the bounded sums", params: unbounded },
-        Variant { name: "without the k1-ordered lookup", params: every_entry },
-        Variant { name: "all three off", params: none },
+        Variant { name: "without the nearest-vertex grid", params: off(&no_grid) },
+        Variant { name: "without the bounded sums", params: off(&unbounded) },
+        Variant { name: "without the k1-ordered lookup", params: off(&every_entry) },
+        Variant { name: "without the grid thinning of the lookup", params: off(&pairwise) },
+        Variant { name: "without the refinement's reused projections", params: off(&no_reuse) },
+        Variant { name: "without the scan's shared bound", params: off(&unshared) },
+        Variant { name: "models in parallel, not their candidates", params: off(&models_only) },
+        Variant { name: "all off", params: off(&all_off) },
     ];
     let k = variants.len();
     let mut secs = vec![Vec::new(); k];
@@ -431,6 +453,27 @@ fn run_ablation(files: &[PathBuf], models: &[Model], base: &RecognizeParams, loa
         println!("\nPeak resident memory: {mb:.0} MB.");
     }
     Ok(())
+}
+
+/// The database's memory by part ([`Model::memory`], summed over the models), MB, with the
+/// total and the mean per model.
+fn memory_mb(models: &[Model]) -> serde_json::Value {
+    let mut sum = crate::recognition::model::ModelMemory::default();
+    for m in models {
+        sum += m.memory();
+    }
+    let mb = |b: usize| b as f64 / (1024.0 * 1024.0);
+    let m = &sum.mesh;
+    serde_json::json!({
+        "geometry": mb(m.geometry),
+        "adjacency": mb(m.adjacency),
+        "kd_tree": mb(m.kd_tree),
+        "bvh": mb(m.bvh),
+        "near_grid": mb(m.near_grid),
+        "table": mb(sum.table),
+        "total": mb(sum.total()),
+        "per_model": mb(sum.total()) / models.len().max(1) as f64,
+    })
 }
 
 /// `tactus bench --sets`: every set recognized jointly after each of its touches.

@@ -122,6 +122,38 @@ pub struct MeshProjection {
     pub distance: f64,
 }
 
+/// A mesh's memory by part, bytes ([`Mesh::memory`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
+pub struct MeshMemory {
+    /// Positions, triangles, face and vertex normals.
+    pub geometry: usize,
+    /// Vertex → faces, face → neighbours, vertex → 1-ring.
+    pub adjacency: usize,
+    /// The k-d tree of the vertices.
+    pub kd_tree: usize,
+    /// parry3d's triangle mesh and its BVH.
+    pub bvh: usize,
+    /// The nearest-vertex grid.
+    pub near_grid: usize,
+}
+
+impl MeshMemory {
+    /// All parts.
+    pub fn total(&self) -> usize {
+        self.geometry + self.adjacency + self.kd_tree + self.bvh + self.near_grid
+    }
+}
+
+impl std::ops::AddAssign for MeshMemory {
+    fn add_assign(&mut self, o: MeshMemory) {
+        self.geometry += o.geometry;
+        self.adjacency += o.adjacency;
+        self.kd_tree += o.kd_tree;
+        self.bvh += o.bvh;
+        self.near_grid += o.near_grid;
+    }
+}
+
 /// First intersection of a ray with the mesh surface.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct RayHit {
@@ -743,6 +775,26 @@ impl Mesh {
         grid.check(self.vertices.len())?;
         let _ = self.near.set(grid);
         Ok(())
+    }
+
+    /// What this mesh holds in memory, bytes, by part: the geometry (positions, triangles and
+    /// normals, f64), the adjacency, the k-d tree (estimated from its points: coordinates and
+    /// item per point), parry3d's copy and BVH (f32), and the nearest-vertex grid once built.
+    pub fn memory(&self) -> MeshMemory {
+        fn bytes<T>(v: &[T]) -> usize {
+            std::mem::size_of_val(v)
+        }
+        MeshMemory {
+            geometry: bytes(&self.vertices) + bytes(&self.triangles) + bytes(&self.face_normals) + bytes(&self.vertex_normals),
+            adjacency: bytes(&self.vertex_face_offsets)
+                + bytes(&self.vertex_faces)
+                + bytes(&self.face_neighbours)
+                + bytes(&self.vertex_ring_offsets)
+                + bytes(&self.vertex_ring),
+            kd_tree: self.kdtree.size() * (3 * std::mem::size_of::<f64>() + std::mem::size_of::<u64>()),
+            bvh: self.collision.bvh().total_memory_size() + bytes(self.collision.vertices()) + bytes(self.collision.indices()),
+            near_grid: self.near.get().map_or(0, NearGrid::heap_bytes),
+        }
     }
 
     /// Distance from `p` to the triangles around its nearest vertex, and the closest point and

@@ -9,7 +9,7 @@ use nalgebra::{Point3, Vector3};
 use super::cache;
 pub use super::table::TableParams;
 use super::table::{LookupTable, TableEntry};
-use crate::geometry::mesh::Mesh;
+use crate::geometry::mesh::{Mesh, MeshMemory};
 use crate::geometry::mesh_curvature;
 use crate::geometry::surface::{self, Domain};
 use crate::geometry::surfaces::{self, ClosedFormSpec};
@@ -116,6 +116,30 @@ pub fn model_files(paths: &[PathBuf]) -> Result<Vec<PathBuf>, ModelError> {
         }
     }
     Ok(out)
+}
+
+/// A model's memory by part, bytes ([`Model::memory`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
+pub struct ModelMemory {
+    /// Its mesh's parts (zero for a closed form).
+    #[serde(flatten)]
+    pub mesh: MeshMemory,
+    /// Its curvature table.
+    pub table: usize,
+}
+
+impl ModelMemory {
+    /// All parts.
+    pub fn total(&self) -> usize {
+        self.mesh.total() + self.table
+    }
+}
+
+impl std::ops::AddAssign for ModelMemory {
+    fn add_assign(&mut self, o: ModelMemory) {
+        self.mesh += o.mesh;
+        self.table += o.table;
+    }
 }
 
 impl Model {
@@ -280,6 +304,15 @@ impl Model {
             ModelGeometry::ClosedForm(spec) => Some(&spec.domain),
             ModelGeometry::Mesh(_) => None,
         }
+    }
+
+    /// What this model holds in memory, bytes, by part (the mesh's structures and the table).
+    pub fn memory(&self) -> ModelMemory {
+        let mesh = match &self.geometry {
+            ModelGeometry::Mesh(m) => m.memory(),
+            ModelGeometry::ClosedForm(_) => MeshMemory::default(),
+        };
+        ModelMemory { mesh, table: self.table.memory() }
     }
 
     /// The closest surface point to `p` and the outward normal there (for the rigid refinement

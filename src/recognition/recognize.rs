@@ -15,7 +15,7 @@ use super::confidence::{ConfidenceParams, model_precision_mm};
 use super::model::{Model, ModelGeometry};
 use super::search::{LocalSearch, SearchParams, refine_pose_subset};
 use super::superposition::{Placement, subset_error_below};
-use super::table::LookupParams;
+use super::table::{LookupParams, LookupSpeed};
 use crate::touch::{ContactEstimate, EstimateError, EstimateParams, Touch, estimate_contact, noise_sigma};
 use crate::trace::{Candidate, Registration, SearchTrace, Site};
 
@@ -43,6 +43,18 @@ pub struct RecognizeParams {
     /// measure the saving).
     #[serde(default)]
     pub lookup_every_entry: bool,
+    /// Thin the lookups by comparing each candidate with every one kept before it instead of
+    /// through a hash grid (the same candidates; to measure the saving).
+    #[serde(default)]
+    pub pairwise_thinning: bool,
+    /// Screen the candidates of one model one after the other instead of spreading them over
+    /// the cores with the models (the same answers; to measure the saving).
+    #[serde(default)]
+    pub models_in_parallel_only: bool,
+    /// Do not share the scan's stage-1 bound across a model's candidates ([`screen`]: the
+    /// same answers; to measure the saving).
+    #[serde(default)]
+    pub unshared_scan_bound: bool,
 }
 
 /// The wider second pass (ours). The first pass looks up candidates near the touch's estimated
@@ -692,13 +704,14 @@ fn search_pass<M: Borrow<Model> + Sync>(
 ) -> Vec<ModelResult> {
     use rayon::prelude::*;
     let lookups: Vec<(Vec<Candidate>, f64)> = models
-        .iter()
+        .par_iter()
         .map(|m| {
             let m: &Model = m.borrow();
             let t = Instant::now();
             let mut c: Vec<Candidate> = Vec::new();
             for (side, e) in estimates.iter().enumerate() {
-                c.extend(m.table.lookup_with(e.k1, e.k2, e.curvature_sigma, &lookup_for(m, e), side as u8, !params.lookup_every_entry));
+                let speed = LookupSpeed { ordered: !params.lookup_every_entry, grid_thinning: !params.pairwise_thinning };
+                c.extend(m.table.lookup_with(e.k1, e.k2, e.curvature_sigma, &lookup_for(m, e), side as u8, speed));
             }
             c.sort_by(|a, b| a.curvature_distance.total_cmp(&b.curvature_distance));
             (c, t.elapsed().as_secs_f64())
@@ -783,6 +796,31 @@ pub struct Screening {
     pub evaluations: u64,
 }
 
+/// `f` of every item, in order: spread over the cores by rayon when `par`, else one after the
+/// other.
+fn map_cores<T: Sync, R: Send>(items: &[T], par: bool, f: impl Fn(&T) -> R + Sync + Send) -> Vec<R> {
+    use rayon::prelude::*;
+    if par { items.par_iter().map(f).collect() } else { items.iter().map(f).collect() }
+}
+
+/// An `f64` ordered by `total_cmp` (for a heap of scores).
+#[derive(Clone, Copy, PartialEq)]
+struct TotalF64(f64);
+
+impl Eq for TotalF64 {}
+
+impl PartialOrd for TotalF64 {
+    fn partial_cmp(&self, other: &Self) -> Option<std::cmp::Ordering> {
+        Some(self.cmp(other))
+    }
+}
+
+impl Ord for TotalF64 {
+    fn cmp(&self, other: &Self) -> std::cmp::Ordering {
+        self.0.total_cmp(&other.0)
+    }
+}
+
 /// Whether `model`'s candidates are screened (meshes, with `screen.keep > 0`).
 fn screened(model: &Model, params: &RecognizeParams) -> bool {
     params.screen.keep > 0 && matches!(model.geometry, ModelGeometry::Mesh(_))
@@ -793,59 +831,113 @@ fn screened(model: &Model, params: &RecognizeParams) -> bool {
 /// queries spent.
 pub fn screen(model: &Model, estimates: &[ContactEstimate], candidates: &[Candidate], params: &RecognizeParams) -> Screening {
     let sc = &params.screen;
+    // Only the best `prefilter` stage-1 scores go on (the scan's case): a candidate that cannot
+    // be among them may stop early, against the `prefilter`-th best score so far.
+    let shared = sc.refine_iterations > 0
+        && sc.prefilter > 0
+        && sc.rescore <= sc.prefilter
+        && candidates.len() > sc.prefilter
+        && params.search.bounded_sums
+        && !params.unshared_scan_bound;
+    screen_with(model, estimates, candidates, params, shared)
+}
+
+/// Candidates screened at a time when stage 1 shares a bound across them: the bound for a
+/// chunk comes from the chunks before it, so the result does not depend on the schedule.
+const SHARED_BOUND_CHUNK: usize = 128;
+
+/// [`screen`], with or without stage 1's bound shared across the candidates. With it, a
+/// candidate whose stage-1 score cannot be among the best `prefilter` gets an infinite score
+/// instead of its own; the prefiltered candidates, their scores and poses, and the first
+/// `prefilter` of the final order are those of the screening without it. When the choice
+/// reaches past them (many candidates too close to better ones), the screening runs again
+/// without the shared bound.
+fn screen_with(
+    model: &Model,
+    estimates: &[ContactEstimate],
+    candidates: &[Candidate],
+    params: &RecognizeParams,
+    shared: bool,
+) -> Screening {
+    let sc = &params.screen;
     if !screened(model, params) || candidates.len() <= sc.keep {
         return Screening { scores: Vec::new(), chosen: (0..candidates.len()).collect(), poses: Vec::new(), evaluations: 0 };
     }
+    let par = !params.models_in_parallel_only;
     let mut evaluations = 0u64;
     let sp_params = &params.search;
     let superposer = |e| sp_params.superposer(model, e);
-    // Stage 1: the placement at the seeded (or swept) rotations, no refinement.
-    let placed: Vec<(f64, Option<Placement>)> = candidates
-        .iter()
-        .map(|c| {
-            let e = &estimates[c.side as usize];
-            let frame = if c.side >= 2 { model.patch_frame_at(c.site, sc.patch_radius_mm) } else { model.frame_at(c.site) };
-            let Some(frame) = frame else { return (f64::INFINITY, None) };
-            let mut sp = superposer(e);
-            if let Site::Uv { u, v } = c.site {
-                sp.uv_hint = (u, v);
+    // Stage 1: the placement at the seeded (or swept) rotations, no refinement, each rotation
+    // stopped once it cannot beat the candidate's best so far or `bound`. Candidates are
+    // independent: rayon spreads them (and the models) over the cores; the results come back
+    // in candidate order, the same whatever the schedule.
+    let place = |c: &Candidate, bound: f64| -> (f64, Option<Placement>, u64) {
+        let e = &estimates[c.side as usize];
+        let frame = if c.side >= 2 { model.patch_frame_at(c.site, sc.patch_radius_mm) } else { model.frame_at(c.site) };
+        let Some(frame) = frame else { return (f64::INFINITY, None, 0) };
+        let mut sp = superposer(e);
+        if let Site::Uv { u, v } = c.site {
+            sp.uv_hint = (u, v);
+        }
+        let base = Placement::at(&frame, 0.0);
+        let dir1 = model.table.entries.get(c.entry).map(|t| t.dir1);
+        let mut thetas: Vec<f64> = Vec::new();
+        let seeded = dir1.and_then(|d| (d - base.normal * base.normal.dot(&d)).try_normalize(1e-9));
+        if sc.always_sweep {
+            let k = ((std::f64::consts::TAU / sc.sweep_step_deg.max(1.0).to_radians()).round() as usize).max(3);
+            thetas.extend((0..k).map(|i| i as f64 * std::f64::consts::TAU / k as f64));
+        }
+        match seeded {
+            Some(d) if sp_params.seed_trusted(c.k1, c.k2, e.k1, e.k2, e.curvature_sigma) => {
+                let t2 = base.normal.cross(&base.t1);
+                let theta0 = d.dot(&t2).atan2(d.dot(&base.t1));
+                let step = sc.seed_step_deg.max(0.1).to_radians();
+                let n = (sc.seed_half_width_deg.max(0.0).to_radians() / step).floor() as i32;
+                for seed in [theta0, theta0 + std::f64::consts::PI] {
+                    thetas.extend((-n..=n).map(|k| seed + k as f64 * step));
+                }
             }
-            let base = Placement::at(&frame, 0.0);
-            let dir1 = model.table.entries.get(c.entry).map(|t| t.dir1);
-            let mut thetas: Vec<f64> = Vec::new();
-            let seeded = dir1.and_then(|d| (d - base.normal * base.normal.dot(&d)).try_normalize(1e-9));
-            if sc.always_sweep {
+            _ if sc.always_sweep => {}
+            _ => {
                 let k = ((std::f64::consts::TAU / sc.sweep_step_deg.max(1.0).to_radians()).round() as usize).max(3);
                 thetas.extend((0..k).map(|i| i as f64 * std::f64::consts::TAU / k as f64));
             }
-            match seeded {
-                Some(d) if sp_params.seed_trusted(c.k1, c.k2, e.k1, e.k2, e.curvature_sigma) => {
-                    let t2 = base.normal.cross(&base.t1);
-                    let theta0 = d.dot(&t2).atan2(d.dot(&base.t1));
-                    let step = sc.seed_step_deg.max(0.1).to_radians();
-                    let n = (sc.seed_half_width_deg.max(0.0).to_radians() / step).floor() as i32;
-                    for seed in [theta0, theta0 + std::f64::consts::PI] {
-                        thetas.extend((-n..=n).map(|k| seed + k as f64 * step));
+        }
+        let (mut best, mut best_theta) = (f64::INFINITY, 0.0);
+        for &t in &thetas {
+            // Only the best rotation counts: the others stop once they cannot be it.
+            let e = subset_error_below(&mut sp, &base.rotated(t), sc.stride, best.min(bound));
+            if e < best {
+                (best, best_theta) = (e, t);
+            }
+        }
+        (best, Some(base.rotated(best_theta)), sp.evaluations)
+    };
+    let mut cut = false;
+    let placed: Vec<(f64, Option<Placement>, u64)> = if shared {
+        // The `prefilter` best finite scores so far (a max-heap): its top is the bound.
+        let mut best_scores: std::collections::BinaryHeap<TotalF64> = std::collections::BinaryHeap::with_capacity(sc.prefilter + 1);
+        let mut placed = Vec::with_capacity(candidates.len());
+        for chunk in candidates.chunks(SHARED_BOUND_CHUNK) {
+            let bound = if best_scores.len() == sc.prefilter { best_scores.peek().map_or(f64::INFINITY, |b| b.0) } else { f64::INFINITY };
+            let done: Vec<(f64, Option<Placement>, u64)> = map_cores(chunk, par, |c| place(c, bound));
+            for d in &done {
+                if d.0.is_finite() {
+                    best_scores.push(TotalF64(d.0));
+                    if best_scores.len() > sc.prefilter {
+                        best_scores.pop();
                     }
-                }
-                _ if sc.always_sweep => {}
-                _ => {
-                    let k = ((std::f64::consts::TAU / sc.sweep_step_deg.max(1.0).to_radians()).round() as usize).max(3);
-                    thetas.extend((0..k).map(|i| i as f64 * std::f64::consts::TAU / k as f64));
+                } else if bound.is_finite() {
+                    cut = true;
                 }
             }
-            let (mut best, mut best_theta) = (f64::INFINITY, 0.0);
-            for &t in &thetas {
-                // Only the best rotation counts: the others stop once they cannot be it.
-                let e = subset_error_below(&mut sp, &base.rotated(t), sc.stride, best);
-                if e < best {
-                    (best, best_theta) = (e, t);
-                }
-            }
-            evaluations += sp.evaluations;
-            (best, Some(base.rotated(best_theta)))
-        })
-        .collect();
+            placed.extend(done);
+        }
+        placed
+    } else {
+        map_cores(candidates, par, |c| place(c, f64::INFINITY))
+    };
+    evaluations += placed.iter().map(|p| p.2).sum::<u64>();
     // Stage 2: a short rigid refinement of the best `prefilter` placements (all when 0).
     let mut scores: Vec<f64> = placed.iter().map(|p| p.0).collect();
     let mut poses: Vec<Option<Isometry3<f64>>> =
@@ -856,19 +948,25 @@ pub fn screen(model: &Model, estimates: &[ContactEstimate], candidates: &[Candid
         if sc.prefilter > 0 {
             order.truncate(sc.prefilter);
         }
-        for i in order {
-            let (score, Some(pl)) = placed[i] else { continue };
-            if !score.is_finite() {
-                continue;
-            }
-            let e = &estimates[candidates[i].side as usize];
-            let mut sp = superposer(e);
-            let (refined, e_refined) = refine_pose_subset(&mut sp, pl.model_from_data(e), sc.refine_iterations, sc.stride);
-            if e_refined < score {
+        let refined: Vec<(usize, Isometry3<f64>, f64, u64)> = map_cores(&order, par, |&i| {
+                let (score, Some(pl), _) = placed[i] else { return None };
+                if !score.is_finite() {
+                    return None;
+                }
+                let e = &estimates[candidates[i].side as usize];
+                let mut sp = superposer(e);
+                let (refined, e_refined) = refine_pose_subset(&mut sp, pl.model_from_data(e), sc.refine_iterations, sc.stride);
+                Some((i, refined, e_refined, sp.evaluations))
+            })
+            .into_iter()
+            .flatten()
+            .collect();
+        for (i, refined, e_refined, spent) in refined {
+            if e_refined < scores[i] {
                 scores[i] = e_refined;
                 poses[i] = Some(refined);
             }
-            evaluations += sp.evaluations;
+            evaluations += spent;
         }
     }
     let mut order: Vec<usize> = (0..candidates.len()).collect();
@@ -877,15 +975,21 @@ pub fn screen(model: &Model, estimates: &[ContactEstimate], candidates: &[Candid
     // that score (subset and full scores are not compared with each other).
     if sc.rescore > 0 {
         let n = sc.rescore.min(order.len());
+        let rescored: Vec<(usize, Isometry3<f64>, f64, u64)> = map_cores(&order[..n], par, |&i| {
+                let pose = poses[i]?;
+                if !scores[i].is_finite() {
+                    return None;
+                }
+                let mut sp = superposer(&estimates[candidates[i].side as usize]);
+                let (refined, e_full) = refine_pose_subset(&mut sp, pose, sc.refine_iterations.max(1), 1);
+                Some((i, refined, e_full, sp.evaluations))
+            })
+            .into_iter()
+            .flatten()
+            .collect();
         let mut full: Vec<(f64, usize)> = Vec::with_capacity(n);
-        for &i in &order[..n] {
-            let Some(pose) = poses[i] else { continue };
-            if !scores[i].is_finite() {
-                continue;
-            }
-            let mut sp = superposer(&estimates[candidates[i].side as usize]);
-            let (refined, e_full) = refine_pose_subset(&mut sp, pose, sc.refine_iterations.max(1), 1);
-            evaluations += sp.evaluations;
+        for (i, refined, e_full, spent) in rescored {
+            evaluations += spent;
             scores[i] = e_full;
             poses[i] = Some(refined);
             full.push((e_full, i));
@@ -896,9 +1000,13 @@ pub fn screen(model: &Model, estimates: &[ContactEstimate], candidates: &[Candid
         order = rescored.iter().copied().chain(rest).collect();
     }
     let mut chosen: Vec<usize> = Vec::new();
-    for i in order {
+    for (position, i) in order.into_iter().enumerate() {
         if chosen.len() >= sc.keep {
             break;
+        }
+        if cut && position >= sc.prefilter {
+            // Past the candidates whose scores the shared bound kept exact.
+            return screen_with(model, estimates, candidates, params, false);
         }
         let c = &candidates[i];
         let close = sc.min_separation_mm > 0.0
@@ -963,12 +1071,13 @@ mod tests {
         params.screen.keep = 4;
         params.screen.min_separation_mm = 0.0;
         params.screen.rescore = rescore;
-        let s = screen(&model, std::slice::from_ref(&est), &candidates, &params);
+        let s = screen_with(&model, std::slice::from_ref(&est), &candidates, &params, false);
         (s, candidates, est, model)
     }
 
     /// The speed-ups (the nearest-vertex grid, the bounded distance sums, the k1-ordered
-    /// lookup) change what a recognition costs, not what it answers: on touches of two of three
+    /// lookup and its grid thinning, the refinement's reused projections, the scan's shared
+    /// bound, the candidates spread over the cores) change what a recognition costs, not what it answers: on touches of two of three
     /// shapes, the same model with the same error and contact as with all three off, for fewer
     /// distance queries.
     #[test]
@@ -986,6 +1095,10 @@ mod tests {
         slow.search.mesh_distance = MeshDistance::LocalKdTree;
         slow.search.bounded_sums = false;
         slow.lookup_every_entry = true;
+        slow.pairwise_thinning = true;
+        slow.search.reuse_projections = false;
+        slow.unshared_scan_bound = true;
+        slow.models_in_parallel_only = true;
         let sim = SimulateParams::default();
         let mut compared = 0;
         for (k, model) in models.iter().take(2).enumerate() {
@@ -1033,6 +1146,46 @@ mod tests {
             checked += 1;
         }
         assert!(checked >= 20, "{checked} candidates checked");
+    }
+
+    /// The scan's stage 1 with its bound shared across the candidates (a candidate stops once
+    /// it cannot be among the best `prefilter`) chooses the same candidates with the same
+    /// scores and poses as without, and its first `prefilter` candidates in score order are
+    /// the same, for fewer distance queries; the candidates it cut carry an infinite score.
+    #[test]
+    fn the_shared_bound_keeps_the_prefiltered_candidates_and_the_choice_exact() {
+        let (exact, candidates, est, model) = scan_screening(16);
+        let mut params = RecognizeParams::default();
+        params.screen.always_sweep = true;
+        params.screen.sweep_step_deg = 30.0;
+        params.screen.prefilter = 60;
+        params.screen.keep = 4;
+        params.screen.min_separation_mm = 0.0;
+        params.screen.rescore = 16;
+        let fast = screen_with(&model, std::slice::from_ref(&est), &candidates, &params, true);
+        assert!(candidates.len() > 4 * params.screen.prefilter, "{} candidates", candidates.len());
+        assert_eq!(fast.chosen, exact.chosen);
+        let ranked = |s: &Screening| {
+            let mut order: Vec<usize> = (0..s.scores.len()).collect();
+            order.sort_by(|&a, &b| s.scores[a].total_cmp(&s.scores[b]).then(a.cmp(&b)));
+            order.truncate(params.screen.prefilter);
+            order
+        };
+        assert_eq!(ranked(&fast), ranked(&exact));
+        for i in ranked(&exact) {
+            assert_eq!(fast.scores[i], exact.scores[i], "candidate {i}");
+            assert_eq!(fast.poses[i], exact.poses[i], "candidate {i}");
+        }
+        let cut = fast.scores.iter().zip(&exact.scores).filter(|(f, e)| f.is_infinite() && e.is_finite()).count();
+        assert!(cut > candidates.len() / 2, "{cut} of {} candidates cut", candidates.len());
+        assert!(fast.evaluations < exact.evaluations, "{} queries against {}", fast.evaluations, exact.evaluations);
+        // Every cut candidate's own score is above the prefilter's last.
+        let last = exact.scores[*ranked(&exact).last().unwrap()];
+        for (f, e) in fast.scores.iter().zip(&exact.scores) {
+            if f.is_infinite() && e.is_finite() {
+                assert!(*e >= last, "a cut candidate scored {e}, below the prefilter's last {last}");
+            }
+        }
     }
 
     #[test]

@@ -18,6 +18,7 @@ use super::model::{Model, ModelGeometry, SiteFrame};
 use super::superposition::{
     ClosedFormDistance, MeshDistance, Placement, Superposer, ThetaFit, theta_search_full, theta_search_local, theta_search_seeded,
 };
+use crate::geometry::mesh::MeshProjection;
 use crate::touch::ContactEstimate;
 use crate::trace::{Candidate, Registration, SearchStep, SearchTrace, Site, StepKind};
 
@@ -64,11 +65,16 @@ pub struct SearchParams {
     /// Stop a sum of distances once it shows that the error cannot beat the one it is compared
     /// with (the screening's rotations, the refinement's line search; ours, exact: the same
     /// answers with fewer distance queries). `false` measures the saving.
-    #[serde(default = "bounded_sums_default")]
+    #[serde(default = "default_on")]
     pub bounded_sums: bool,
+    /// A refinement step takes its correspondences from the projections of the evaluation
+    /// that accepted the pose instead of querying the same points again (ours, exact: bit for
+    /// bit the same; `false` measures the saving).
+    #[serde(default = "default_on")]
+    pub reuse_projections: bool,
 }
 
-fn bounded_sums_default() -> bool {
+fn default_on() -> bool {
     true
 }
 
@@ -91,6 +97,7 @@ impl Default for SearchParams {
             umbilic_sigmas: 2.0,
             theta_seed_min_gap: 0.01,
             bounded_sums: true,
+            reuse_projections: true,
         }
     }
 }
@@ -124,6 +131,7 @@ impl SearchParams {
             evaluations: 0,
             uv_hint: (0.0, 0.0),
             bounded_sums: self.bounded_sums,
+            reuse_projections: self.reuse_projections,
         }
     }
 
@@ -468,11 +476,27 @@ pub fn pose_error_points(sp: &mut Superposer, pose: &Isometry3<f64>, data: &[Poi
 /// [`pose_error_points`], or `∞` as soon as the partial sum shows that the error is at least
 /// `bound` (exact: a pose whose error is below `bound` is always evaluated in full).
 pub fn pose_error_points_below(sp: &mut Superposer, pose: &Isometry3<f64>, data: &[Point3<f64>], bound: f64) -> f64 {
+    pose_error_points_kept(sp, pose, data, bound, &mut |_| {})
+}
+
+/// [`pose_error_points_below`], handing each point's projection to `keep` where the superposer
+/// can reuse it ([`Superposer::point_distance_kept`]).
+fn pose_error_points_kept(
+    sp: &mut Superposer,
+    pose: &Isometry3<f64>,
+    data: &[Point3<f64>],
+    bound: f64,
+    keep: &mut dyn FnMut(MeshProjection),
+) -> f64 {
     let n = data.len().max(1);
     let limit = sp.sum_limit(bound, n);
     let mut sum = 0.0;
     for p in data {
-        sum += sp.point_distance(&(pose * p));
+        let (d, proj) = sp.point_distance_kept(&(pose * p));
+        if let Some(proj) = proj {
+            keep(proj);
+        }
+        sum += d;
         if sum >= limit {
             return f64::INFINITY;
         }
@@ -488,7 +512,12 @@ pub fn refine_pose_subset(sp: &mut Superposer, pose: Isometry3<f64>, iterations:
 
 /// [`refine_pose`] of any set of data points (data frame) onto the superposer's model.
 pub fn refine_pose_points(sp: &mut Superposer, mut pose: Isometry3<f64>, data: &[Point3<f64>], iterations: usize) -> (Isometry3<f64>, f64) {
-    let mut error = pose_error_points(sp, &pose, data);
+    // The projections of the data under the current pose, from the evaluation that accepted
+    // it: the next step's correspondences are those same points (bit for bit: `pose * p`
+    // both times), so they are not queried twice. Empty where the superposer cannot reuse them.
+    let mut kept: Vec<MeshProjection> = Vec::with_capacity(data.len());
+    let mut trial: Vec<MeshProjection> = Vec::with_capacity(data.len());
+    let mut error = pose_error_points_kept(sp, &pose, data, f64::INFINITY, &mut |p| kept.push(p));
     for _ in 0..iterations {
         // Rotation about the placed points' centroid, so that both parameter blocks are in mm
         // and a direction the data do not constrain (sliding along a cylinder or sphere) gets
@@ -497,9 +526,15 @@ pub fn refine_pose_points(sp: &mut Superposer, mut pose: Isometry3<f64>, data: &
         let centre = Point3::from(placed.iter().fold(Vector3::zeros(), |a, p| a + p.coords) / placed.len().max(1) as f64);
         let mut jtj = Matrix6::zeros();
         let mut jtr = Vector6::zeros();
-        for y in &placed {
-            sp.evaluations += 1;
-            let Some((c, n)) = sp.closest_point(y) else { continue };
+        let reuse = kept.len() == data.len();
+        for (i, y) in placed.iter().enumerate() {
+            let found = if reuse {
+                sp.closest_of(&kept[i])
+            } else {
+                sp.evaluations += 1;
+                sp.closest_point(y)
+            };
+            let Some((c, n)) = found else { continue };
             let res = n.dot(&(y - c));
             let yc = (y - centre).cross(&n);
             let j = Vector6::new(yc.x, yc.y, yc.z, n.x, n.y, n.z);
@@ -517,8 +552,10 @@ pub fn refine_pose_points(sp: &mut Superposer, mut pose: Isometry3<f64>, data: &
             let step = Isometry3::from_parts(Translation3::from(centre.coords - rot * centre.coords + t), rot);
             let candidate = step * pose;
             // A step is taken only if it lowers the error: its evaluation stops once it cannot.
-            let e = pose_error_points_below(sp, &candidate, data, error);
+            trial.clear();
+            let e = pose_error_points_kept(sp, &candidate, data, error, &mut |p| trial.push(p));
             if e < error {
+                std::mem::swap(&mut kept, &mut trial);
                 // Converged once the pose or the error stops changing (relative: closed forms
                 // are unit-sized, meshes hundreds of millimetres).
                 let small = (w.norm() < 1e-7 && t.norm() < 1e-6) || error - e < 1e-5 * error;
@@ -550,6 +587,31 @@ mod tests {
     fn torus_model() -> Model {
         // R 40, r 15 mm: k1 = 1/15 everywhere, k2 from -1/25 to 1/55, never umbilic.
         Model::from_mesh("torus", torus(40.0, 15.0, 360, 140), &TableParams::default())
+    }
+
+    /// The refinement's reused projections change what it costs, not what it returns: from
+    /// poses off the truth by up to a few mm and degrees, the same pose and error bit for bit,
+    /// for fewer distance queries.
+    #[test]
+    fn the_refinement_reusing_its_projections_returns_the_same_pose_bit_for_bit() {
+        let model = torus_model();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
+        let sim = SimulateParams { noise_mm: 0.1, ..SimulateParams::default() };
+        let (touch, truth) = simulate_on_model(&model, ContactSpec::Near(Point3::new(0.0, 55.0, 0.0)), &sim, 9, &mut rng).unwrap();
+        let est = estimate_contact(&touch, &EstimateParams::default()).unwrap();
+        let truth_pose = truth.model_from_data();
+        let (on, off) = (SearchParams::default(), SearchParams { reuse_projections: false, ..SearchParams::default() });
+        for k in 0..6 {
+            let f = k as f64;
+            let nudge = Isometry3::new(Vector3::new(0.4 * f, -0.3 * f, 0.2), Vector3::new(0.0, 0.01 * f, 0.02));
+            let start = nudge * truth_pose;
+            let (mut a, mut b) = (on.superposer(&model, &est), off.superposer(&model, &est));
+            let (pa, ea) = refine_pose(&mut a, start, 15);
+            let (pb, eb) = refine_pose(&mut b, start, 15);
+            assert_eq!(ea, eb, "start {k}");
+            assert_eq!(pa, pb, "start {k}");
+            assert!(a.evaluations < b.evaluations, "start {k}: {} queries against {}", a.evaluations, b.evaluations);
+        }
     }
 
     #[test]

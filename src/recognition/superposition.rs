@@ -8,6 +8,7 @@ use nalgebra::{Isometry3, Matrix3, Point3, Translation3, UnitQuaternion, Vector3
 use serde::{Deserialize, Serialize};
 
 use super::model::{Model, ModelGeometry, SiteFrame};
+use crate::geometry::mesh::MeshProjection;
 use crate::touch::ContactEstimate;
 
 /// The point-to-model distance `d_i` on a closed form.
@@ -102,6 +103,9 @@ pub struct Superposer<'a> {
     pub uv_hint: (f64, f64),
     /// Whether the bounded sums stop early ([`crate::recognition::SearchParams::bounded_sums`]).
     pub bounded_sums: bool,
+    /// Whether [`Superposer::point_distance_kept`] hands out its projections
+    /// ([`crate::recognition::SearchParams::reuse_projections`]).
+    pub reuse_projections: bool,
 }
 
 impl<'a> Superposer<'a> {
@@ -127,6 +131,33 @@ impl<'a> Superposer<'a> {
                 MeshDistance::Local | MeshDistance::PlaneWalk => mesh.local_projection(p).distance,
                 MeshDistance::LocalKdTree => mesh.local_projection_kd(p).distance,
             },
+        }
+    }
+
+    /// [`Superposer::point_distance`], and the projection it came from where the closest point
+    /// and normal of that point ([`Superposer::closest_point`]) derive from it (meshes, the
+    /// local distances): a refinement that evaluated a pose then takes its correspondences
+    /// from these ([`Superposer::closest_of`]) instead of querying the same points again.
+    pub fn point_distance_kept(&mut self, p: &Point3<f64>) -> (f64, Option<MeshProjection>) {
+        if let (ModelGeometry::Mesh(mesh), true) = (&self.model.geometry, self.reuse_projections) {
+            let proj = match self.mesh_distance {
+                MeshDistance::Local | MeshDistance::PlaneWalk => mesh.local_projection(p),
+                MeshDistance::LocalKdTree => mesh.local_projection_kd(p),
+                MeshDistance::Projection => return (self.point_distance(p), None),
+            };
+            self.evaluations += 1;
+            return (proj.distance, Some(proj));
+        }
+        (self.point_distance(p), None)
+    }
+
+    /// The closest point and outward normal of a projection kept by
+    /// [`Superposer::point_distance_kept`]: what [`Superposer::closest_point`] gives for the
+    /// point that was projected, without a second query.
+    pub fn closest_of(&self, proj: &MeshProjection) -> Option<(Point3<f64>, Vector3<f64>)> {
+        match &self.model.geometry {
+            ModelGeometry::Mesh(mesh) => Some((proj.point, mesh.surface_point_frame(proj.face, &proj.point).unwrap_or_else(Vector3::z))),
+            ModelGeometry::ClosedForm(_) => None,
         }
     }
 

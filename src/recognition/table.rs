@@ -128,6 +128,12 @@ impl LookupTable {
         LookupTable { entries, by_k1: std::sync::OnceLock::new() }
     }
 
+    /// Bytes this table holds: its entries, and the order by `k1` once built.
+    pub fn memory(&self) -> usize {
+        std::mem::size_of_val(self.entries.as_slice())
+            + self.by_k1.get().map_or(0, |o| std::mem::size_of_val(o.sorted.as_slice()) + std::mem::size_of_val(o.other.as_slice()))
+    }
+
     fn k1_order(&self) -> &K1Order {
         self.by_k1.get_or_init(|| {
             let mut order = K1Order::default();
@@ -146,12 +152,13 @@ impl LookupTable {
     /// Candidates for the estimate `(k1, k2)`: entries inside the box, ranked by
     /// `max(|Δk1|, |Δk2|)`, thinned and capped per `params`.
     pub fn lookup(&self, k1: f64, k2: f64, sigma: f64, params: &LookupParams, side: u8) -> Vec<Candidate> {
-        self.lookup_with(k1, k2, sigma, params, side, true)
+        self.lookup_with(k1, k2, sigma, params, side, LookupSpeed::ALL)
     }
 
-    /// [`LookupTable::lookup`], reading only the entries whose `k1` is inside the box when
-    /// `ordered` (the same candidates; `false` reads every entry, to measure the saving).
-    pub fn lookup_with(&self, k1: f64, k2: f64, sigma: f64, params: &LookupParams, side: u8, ordered: bool) -> Vec<Candidate> {
+    /// [`LookupTable::lookup`] with its speed-ups chosen (the same candidates either way; off,
+    /// to measure the saving).
+    pub fn lookup_with(&self, k1: f64, k2: f64, sigma: f64, params: &LookupParams, side: u8, speed: LookupSpeed) -> Vec<Candidate> {
+        let ordered = speed.ordered;
         let tol = params.effective_tolerance(sigma);
         let hit = |entry: usize| {
             let e = &self.entries[entry];
@@ -176,16 +183,11 @@ impl LookupTable {
         };
         hits.sort_by(|a, b| a.curvature_distance.total_cmp(&b.curvature_distance).then(a.entry.cmp(&b.entry)));
         if params.min_separation_mm > 0.0 {
-            let mut kept: Vec<Candidate> = Vec::new();
-            for c in hits {
-                if kept.iter().all(|k| (k.point_model - c.point_model).norm() >= params.min_separation_mm) {
-                    kept.push(c);
-                    if params.max_candidates > 0 && kept.len() >= params.max_candidates {
-                        break;
-                    }
-                }
-            }
-            hits = kept;
+            hits = if speed.grid_thinning {
+                thin(hits, params.min_separation_mm, params.max_candidates)
+            } else {
+                thin_by_pairs(hits, params.min_separation_mm, params.max_candidates)
+            };
         }
         if params.max_candidates > 0 {
             hits.truncate(params.max_candidates);
@@ -208,6 +210,73 @@ impl LookupTable {
                 .collect(),
         )
     }
+}
+
+/// The lookup's speed-ups, each of which leaves the candidates as they are.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct LookupSpeed {
+    /// Read only the entries whose `k1` is inside the box (in an order by `k1` built on the
+    /// first lookup), not every entry.
+    pub ordered: bool,
+    /// Thin with a hash grid of the kept candidates ([`thin`]), not against every kept one.
+    pub grid_thinning: bool,
+}
+
+impl LookupSpeed {
+    /// Both on.
+    pub const ALL: LookupSpeed = LookupSpeed { ordered: true, grid_thinning: true };
+    /// Both off.
+    pub const NONE: LookupSpeed = LookupSpeed { ordered: false, grid_thinning: false };
+}
+
+/// Greedy thinning in order: a candidate is kept when it is at least `separation` (mm) from
+/// every candidate kept before it; at most `max` kept (`0` = no limit). The kept candidates sit
+/// in a hash grid of cells `separation` wide, so each test reads the 27 cells around its point
+/// (points in any other cell are farther than `separation`): the same choice as comparing with
+/// every kept candidate, which [`thin_by_pairs`] does where a point is not finite.
+fn thin(hits: Vec<Candidate>, separation: f64, max: usize) -> Vec<Candidate> {
+    let inv = 1.0 / separation;
+    // Cell numbers far inside i64 (and no NaN or infinity), or the pairwise test.
+    let in_range = inv.is_finite() && hits.iter().all(|c| c.point_model.iter().all(|x| (x * inv).abs() < 1e15));
+    if !in_range {
+        return thin_by_pairs(hits, separation, max);
+    }
+    let cell = |p: &Point3<f64>| [(p.x * inv).floor() as i64, (p.y * inv).floor() as i64, (p.z * inv).floor() as i64];
+    let mut grid: std::collections::HashMap<[i64; 3], Vec<u32>> = std::collections::HashMap::new();
+    let mut kept: Vec<Candidate> = Vec::new();
+    for c in hits {
+        let [x, y, z] = cell(&c.point_model);
+        let clear = (-1..=1).all(|dx| {
+            (-1..=1).all(|dy| {
+                (-1..=1).all(|dz| {
+                    grid.get(&[x + dx, y + dy, z + dz])
+                        .is_none_or(|ks| ks.iter().all(|&k| (kept[k as usize].point_model - c.point_model).norm() >= separation))
+                })
+            })
+        });
+        if clear {
+            grid.entry([x, y, z]).or_default().push(kept.len() as u32);
+            kept.push(c);
+            if max > 0 && kept.len() >= max {
+                break;
+            }
+        }
+    }
+    kept
+}
+
+/// [`thin`] by comparing each candidate with every one kept before it.
+fn thin_by_pairs(hits: Vec<Candidate>, separation: f64, max: usize) -> Vec<Candidate> {
+    let mut kept: Vec<Candidate> = Vec::new();
+    for c in hits {
+        if kept.iter().all(|k| (k.point_model - c.point_model).norm() >= separation) {
+            kept.push(c);
+            if max > 0 && kept.len() >= max {
+                break;
+            }
+        }
+    }
+    kept
 }
 
 #[cfg(test)]
@@ -241,12 +310,34 @@ mod tests {
                 // (entry, distance bits): a candidate with a NaN curvature is not equal to itself.
                 let key = |c: Vec<Candidate>| c.iter().map(|c| (c.entry, c.curvature_distance.to_bits(), c.side)).collect::<Vec<_>>();
                 let fast = key(table.lookup(k1, k2, sigma, &params, 1));
-                let all = key(table.lookup_with(k1, k2, sigma, &params, 1, false));
+                let all = key(table.lookup_with(k1, k2, sigma, &params, 1, LookupSpeed { ordered: false, ..LookupSpeed::ALL }));
                 assert!(fast == all, "query {k1} {k2} {sigma} {params:?}: {} against {} candidates", fast.len(), all.len());
                 compared += fast.len();
             }
         }
         assert!(compared > 10_000, "{compared} candidates compared");
+    }
+
+    #[test]
+    fn the_grid_thinning_keeps_what_the_pairwise_thinning_keeps() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(12);
+        for (n, spread, separation, max) in [(4000, 60.0, 3.0, 0), (4000, 60.0, 2.5, 250), (500, 5.0, 1.0, 0), (300, 1e6, 7.0, 0), (50, 10.0, 1e-30, 0)] {
+            let hits: Vec<Candidate> = (0..n)
+                .map(|i| {
+                    // Some points repeated and some on cell boundaries.
+                    let p = if i % 9 == 0 {
+                        Point3::new(separation * (i % 5) as f64, 0.0, -separation)
+                    } else {
+                        Point3::new(rng.random_range(-spread..spread), rng.random_range(-spread..spread), rng.random_range(-spread..spread))
+                    };
+                    Candidate { entry: i, site: Site::Vertex(i as u32), point_model: p, k1: 0.0, k2: 0.0, curvature_distance: 0.0, side: 0 }
+                })
+                .collect();
+            let a: Vec<usize> = thin(hits.clone(), separation, max).iter().map(|c| c.entry).collect();
+            let b: Vec<usize> = thin_by_pairs(hits, separation, max).iter().map(|c| c.entry).collect();
+            assert!(a.len() > 1, "{n} points: {} kept", a.len());
+            assert_eq!(a, b, "{n} points, separation {separation}, at most {max}");
+        }
     }
 
     #[test]
