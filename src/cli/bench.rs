@@ -51,9 +51,12 @@ pub struct BenchArgs {
     #[arg(long)]
     pub proposed_noise: Option<f64>,
     /// Instead of scoring: recognize every touch once per speed-up switched off on its own
-    /// (the nearest-vertex grid, the bounded distance sums, the k1-ordered lookup), once with
-    /// all three off and once with all on, in one run, and print each variant's time per touch,
-    /// distance queries, the ratio to all-on and whether the answers stayed the same.
+    /// (the nearest-vertex grid, the bounded distance sums, the k1-ordered lookup, its grid
+    /// thinning, the refinement's reused projections, the farthest-first bounded sums, the
+    /// scan's shared bound, the candidates
+    /// spread over the cores), once with all off and once with all on, in one run, and print
+    /// each variant's time per touch, distance queries, the ratio to all-on and whether the
+    /// answers stayed the same.
     #[arg(long, conflicts_with_all = ["sets", "json", "rrd", "records", "leave_one_out"])]
     pub ablate: bool,
     /// Recognition parameters.
@@ -385,10 +388,11 @@ fn run_ablation(files: &[PathBuf], models: &[Model], base: &RecognizeParams, loa
     let every_entry = |p: &mut RecognizeParams| p.lookup_every_entry = true;
     let pairwise = |p: &mut RecognizeParams| p.pairwise_thinning = true;
     let no_reuse = |p: &mut RecognizeParams| p.search.reuse_projections = false;
+    let index_order = |p: &mut RecognizeParams| p.search.far_first = false;
     let unshared = |p: &mut RecognizeParams| p.unshared_scan_bound = true;
     let models_only = |p: &mut RecognizeParams| p.models_in_parallel_only = true;
     let all_off = |p: &mut RecognizeParams| {
-        for f in [&no_grid as &dyn Fn(&mut RecognizeParams), &unbounded, &every_entry, &pairwise, &no_reuse, &unshared, &models_only] {
+        for f in [&no_grid as &dyn Fn(&mut RecognizeParams), &unbounded, &every_entry, &pairwise, &no_reuse, &index_order, &unshared, &models_only] {
             f(p);
         }
     };
@@ -399,6 +403,7 @@ fn run_ablation(files: &[PathBuf], models: &[Model], base: &RecognizeParams, loa
         Variant { name: "without the k1-ordered lookup", params: off(&every_entry) },
         Variant { name: "without the grid thinning of the lookup", params: off(&pairwise) },
         Variant { name: "without the refinement's reused projections", params: off(&no_reuse) },
+        Variant { name: "bounded sums in index order, not farthest point first", params: off(&index_order) },
         Variant { name: "without the scan's shared bound", params: off(&unshared) },
         Variant { name: "models in parallel, not their candidates", params: off(&models_only) },
         Variant { name: "all off", params: off(&all_off) },

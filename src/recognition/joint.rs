@@ -45,6 +45,9 @@ use crate::touch::{EstimateError, Touch};
 pub struct JointParams {
     /// Most screened placements per touch and model taken as hypotheses (besides the full
     /// searches), best screened first, among those within `hypothesis_ratio` of the best.
+    /// After a last-resort scan only the best `WidenParams::scan_prefilter` (800) screened
+    /// scores are exact (the others may be ∞: [`crate::recognition::recognize::screen`]), so a
+    /// value up to that sees what an exhaustive screening would give.
     pub per_touch: usize,
     /// A screened placement is a hypothesis when its score is at most this multiple of the
     /// touch's best on that model (or within two floors of it).

@@ -290,7 +290,10 @@ pub struct ModelResult {
     /// in candidate order; `candidate_rank` indexes `candidates`.
     pub searches: Vec<SearchTrace>,
     /// The screening score of each candidate (mean distance of the screened points, mm), in
-    /// candidate order; empty when screening is off.
+    /// candidate order; empty when screening is off. ∞ where a candidate was not scored to the
+    /// end (no frame at its site, or cut by the scan's shared bound); a session stores it as
+    /// `null`, since JSON has no infinity.
+    #[serde(with = "infinite_as_null")]
     pub screening: Vec<f64>,
     /// Distance queries spent on the screening.
     pub screening_evaluations: u64,
@@ -786,7 +789,9 @@ fn search_pass<M: Borrow<Model> + Sync>(
 
 /// What the screening of one model's candidates found.
 pub struct Screening {
-    /// Each candidate's score (mean distance of the screened points, mm); empty when off.
+    /// Each candidate's score (mean distance of the screened points, mm); empty when off. In
+    /// the scan, ∞ for a candidate whose stage-1 score could not be among the best
+    /// `prefilter` ([`screen`]'s shared bound): it was not evaluated to the end.
     pub scores: Vec<f64>,
     /// The ranks chosen for the full search, in candidate order.
     pub chosen: Vec<usize>,
@@ -801,6 +806,21 @@ pub struct Screening {
 fn map_cores<T: Sync, R: Send>(items: &[T], par: bool, f: impl Fn(&T) -> R + Sync + Send) -> Vec<R> {
     use rayon::prelude::*;
     if par { items.par_iter().map(f).collect() } else { items.iter().map(f).collect() }
+}
+
+/// Scores where ∞ means "not scored to the end", in JSON (which has no infinity): a non-finite
+/// score is written as `null` and `null` read back as ∞.
+mod infinite_as_null {
+    use serde::{Deserialize, Deserializer, Serializer};
+
+    pub fn serialize<S: Serializer>(v: &[f64], s: S) -> Result<S::Ok, S::Error> {
+        s.collect_seq(v.iter().map(|x| x.is_finite().then_some(*x)))
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<f64>, D::Error> {
+        let v: Vec<Option<f64>> = Deserialize::deserialize(d)?;
+        Ok(v.into_iter().map(|x| x.unwrap_or(f64::INFINITY)).collect())
+    }
 }
 
 /// An `f64` ordered by `total_cmp` (for a heap of scores).
@@ -1076,9 +1096,10 @@ mod tests {
     }
 
     /// The speed-ups (the nearest-vertex grid, the bounded distance sums, the k1-ordered
-    /// lookup and its grid thinning, the refinement's reused projections, the scan's shared
+    /// lookup and its grid thinning, the refinement's reused projections, the farthest-first
+    /// bounded sums, the scan's shared
     /// bound, the candidates spread over the cores) change what a recognition costs, not what it answers: on touches of two of three
-    /// shapes, the same model with the same error and contact as with all three off, for fewer
+    /// shapes, the same model with the same error and contact as with all of them off, for fewer
     /// distance queries.
     #[test]
     fn the_speed_ups_name_the_same_model_with_the_same_error_as_the_exhaustive_search() {
@@ -1097,6 +1118,7 @@ mod tests {
         slow.lookup_every_entry = true;
         slow.pairwise_thinning = true;
         slow.search.reuse_projections = false;
+        slow.search.far_first = false;
         slow.unshared_scan_bound = true;
         slow.models_in_parallel_only = true;
         let sim = SimulateParams::default();
@@ -1186,6 +1208,55 @@ mod tests {
                 assert!(*e >= last, "a cut candidate scored {e}, below the prefilter's last {last}");
             }
         }
+    }
+
+    /// A bounded sum that asks for its terms in another order (farthest point first) returns
+    /// bit for bit what the index-order sum with its early stop returns, for limits below,
+    /// at and just around the sum, and stops early when the limit is low.
+    #[test]
+    fn a_reordered_bounded_sum_is_the_index_order_sum_bit_for_bit() {
+        use crate::recognition::superposition::bounded_sum;
+        use rand::Rng;
+        use rand::seq::SliceRandom;
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(31);
+        let (mut asked_low, mut offered_low) = (0usize, 0usize);
+        for n in [1usize, 7, 16, 63, 64, 65, 200] {
+            for trial in 0..40 {
+                let terms: Vec<f64> =
+                    (0..n).map(|_| rng.random_range(0.0..3.0) * if rng.random_bool(0.2) { 1e-8 } else { 1.0 }).collect();
+                let exact = terms.iter().fold(0.0, |a, &t| a + t);
+                let mut order: Vec<usize> = (0..n).collect();
+                order.shuffle(&mut rng);
+                for limit in [0.3 * exact, exact * (1.0 - 1e-15), exact, exact * (1.0 + 1e-15), 2.0 * exact, f64::INFINITY] {
+                    let canonical = bounded_sum(n, &[], limit, |i| terms[i]);
+                    let mut asked = 0;
+                    let reordered = bounded_sum(n, &order, limit, |i| {
+                        asked += 1;
+                        terms[i]
+                    });
+                    assert_eq!(reordered.to_bits(), canonical.to_bits(), "{n} terms, trial {trial}, limit {limit} of {exact}");
+                    if limit < 0.5 * exact {
+                        (asked_low, offered_low) = (asked_low + asked, offered_low + n);
+                    }
+                }
+            }
+        }
+        assert!(asked_low * 10 < offered_low * 8, "{asked_low} of {offered_low} terms asked for under low limits");
+    }
+
+    /// A session saved after a scan holds scores cut by the shared bound (∞): they are written
+    /// as `null` and read back as ∞, where plain JSON numbers would make the file unreadable.
+    #[test]
+    fn screening_scores_not_scored_to_the_end_survive_a_json_round_trip() {
+        #[derive(Serialize, Deserialize)]
+        struct Scores {
+            #[serde(with = "super::infinite_as_null")]
+            v: Vec<f64>,
+        }
+        let text = serde_json::to_string(&Scores { v: vec![0.5, f64::INFINITY, 2.25] }).unwrap();
+        assert_eq!(text, r#"{"v":[0.5,null,2.25]}"#);
+        let back: Scores = serde_json::from_str(&text).unwrap();
+        assert_eq!(back.v, vec![0.5, f64::INFINITY, 2.25]);
     }
 
     #[test]

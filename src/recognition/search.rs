@@ -16,7 +16,8 @@ use serde::{Deserialize, Serialize};
 
 use super::model::{Model, ModelGeometry, SiteFrame};
 use super::superposition::{
-    ClosedFormDistance, MeshDistance, Placement, Superposer, ThetaFit, theta_search_full, theta_search_local, theta_search_seeded,
+    ClosedFormDistance, MeshDistance, Placement, Superposer, ThetaFit, bounded_sum, farthest_first_from, theta_search_full, theta_search_local,
+    theta_search_seeded,
 };
 use crate::geometry::mesh::MeshProjection;
 use crate::touch::ContactEstimate;
@@ -72,6 +73,11 @@ pub struct SearchParams {
     /// bit the same; `false` measures the saving).
     #[serde(default = "default_on")]
     pub reuse_projections: bool,
+    /// A bounded sum asks for the distances of the points farthest from the contact first, so
+    /// that a placement that cannot win stops sooner; the terms are added in their own order
+    /// all the same (ours, exact: bit for bit the same values; `false` measures the saving).
+    #[serde(default = "default_on")]
+    pub far_first: bool,
 }
 
 fn default_on() -> bool {
@@ -98,6 +104,7 @@ impl Default for SearchParams {
             theta_seed_min_gap: 0.01,
             bounded_sums: true,
             reuse_projections: true,
+            far_first: true,
         }
     }
 }
@@ -132,6 +139,8 @@ impl SearchParams {
             uv_hint: (0.0, 0.0),
             bounded_sums: self.bounded_sums,
             reuse_projections: self.reuse_projections,
+            far_first: self.far_first,
+            far_order: None,
         }
     }
 
@@ -476,31 +485,29 @@ pub fn pose_error_points(sp: &mut Superposer, pose: &Isometry3<f64>, data: &[Poi
 /// [`pose_error_points`], or `∞` as soon as the partial sum shows that the error is at least
 /// `bound` (exact: a pose whose error is below `bound` is always evaluated in full).
 pub fn pose_error_points_below(sp: &mut Superposer, pose: &Isometry3<f64>, data: &[Point3<f64>], bound: f64) -> f64 {
-    pose_error_points_kept(sp, pose, data, bound, &mut |_| {})
+    pose_error_points_kept(sp, pose, data, bound, &[], &mut Vec::new())
 }
 
-/// [`pose_error_points_below`], handing each point's projection to `keep` where the superposer
-/// can reuse it ([`Superposer::point_distance_kept`]).
+/// [`pose_error_points_below`], asking for the distances in `order` ([`bounded_sum`]; empty:
+/// in index order) and keeping in `kept[i]` the projection of point `i` where the superposer
+/// can reuse it ([`Superposer::point_distance_kept`]); `kept` is complete when the sum was.
 fn pose_error_points_kept(
     sp: &mut Superposer,
     pose: &Isometry3<f64>,
     data: &[Point3<f64>],
     bound: f64,
-    keep: &mut dyn FnMut(MeshProjection),
+    order: &[usize],
+    kept: &mut Vec<Option<MeshProjection>>,
 ) -> f64 {
     let n = data.len().max(1);
     let limit = sp.sum_limit(bound, n);
-    let mut sum = 0.0;
-    for p in data {
-        let (d, proj) = sp.point_distance_kept(&(pose * p));
-        if let Some(proj) = proj {
-            keep(proj);
-        }
-        sum += d;
-        if sum >= limit {
-            return f64::INFINITY;
-        }
-    }
+    kept.clear();
+    kept.resize(data.len(), None);
+    let sum = bounded_sum(data.len(), order, limit, |i| {
+        let (d, proj) = sp.point_distance_kept(&(pose * data[i]));
+        kept[i] = proj;
+        d
+    });
     sum / n as f64
 }
 
@@ -515,9 +522,17 @@ pub fn refine_pose_points(sp: &mut Superposer, mut pose: Isometry3<f64>, data: &
     // The projections of the data under the current pose, from the evaluation that accepted
     // it: the next step's correspondences are those same points (bit for bit: `pose * p`
     // both times), so they are not queried twice. Empty where the superposer cannot reuse them.
-    let mut kept: Vec<MeshProjection> = Vec::with_capacity(data.len());
-    let mut trial: Vec<MeshProjection> = Vec::with_capacity(data.len());
-    let mut error = pose_error_points_kept(sp, &pose, data, f64::INFINITY, &mut |p| kept.push(p));
+    let mut kept: Vec<Option<MeshProjection>> = Vec::with_capacity(data.len());
+    let mut trial: Vec<Option<MeshProjection>> = Vec::with_capacity(data.len());
+    // A step's error is asked for farthest point first (from the data's centroid): a step that
+    // cannot lower the error stops soonest.
+    let order = if sp.far_first && sp.bounded_sums {
+        let centre = Point3::from(data.iter().fold(Vector3::zeros(), |a, p| a + p.coords) / data.len().max(1) as f64);
+        farthest_first_from(data.iter().copied(), &centre)
+    } else {
+        Vec::new()
+    };
+    let mut error = pose_error_points_kept(sp, &pose, data, f64::INFINITY, &order, &mut kept);
     for _ in 0..iterations {
         // Rotation about the placed points' centroid, so that both parameter blocks are in mm
         // and a direction the data do not constrain (sliding along a cylinder or sphere) gets
@@ -526,10 +541,10 @@ pub fn refine_pose_points(sp: &mut Superposer, mut pose: Isometry3<f64>, data: &
         let centre = Point3::from(placed.iter().fold(Vector3::zeros(), |a, p| a + p.coords) / placed.len().max(1) as f64);
         let mut jtj = Matrix6::zeros();
         let mut jtr = Vector6::zeros();
-        let reuse = kept.len() == data.len();
+        let reuse = kept.len() == data.len() && kept.iter().all(Option::is_some);
         for (i, y) in placed.iter().enumerate() {
-            let found = if reuse {
-                sp.closest_of(&kept[i])
+            let found = if let (true, Some(proj)) = (reuse, &kept[i]) {
+                sp.closest_of(proj)
             } else {
                 sp.evaluations += 1;
                 sp.closest_point(y)
@@ -552,8 +567,7 @@ pub fn refine_pose_points(sp: &mut Superposer, mut pose: Isometry3<f64>, data: &
             let step = Isometry3::from_parts(Translation3::from(centre.coords - rot * centre.coords + t), rot);
             let candidate = step * pose;
             // A step is taken only if it lowers the error: its evaluation stops once it cannot.
-            trial.clear();
-            let e = pose_error_points_kept(sp, &candidate, data, error, &mut |p| trial.push(p));
+            let e = pose_error_points_kept(sp, &candidate, data, error, &order, &mut trial);
             if e < error {
                 std::mem::swap(&mut kept, &mut trial);
                 // Converged once the pose or the error stops changing (relative: closed forms

@@ -106,6 +106,11 @@ pub struct Superposer<'a> {
     /// Whether [`Superposer::point_distance_kept`] hands out its projections
     /// ([`crate::recognition::SearchParams::reuse_projections`]).
     pub reuse_projections: bool,
+    /// Whether bounded sums ask for the distances of the points farthest from the contact first
+    /// ([`crate::recognition::SearchParams::far_first`]).
+    pub far_first: bool,
+    /// The order of [`Superposer::farthest_first`] for the stride it was last asked for.
+    pub far_order: Option<(usize, Vec<usize>)>,
 }
 
 impl<'a> Superposer<'a> {
@@ -170,6 +175,20 @@ impl<'a> Superposer<'a> {
                 Some((proj.point, mesh.surface_point_frame(proj.face, &proj.point).unwrap_or_else(Vector3::z)))
             }
             _ => self.model.closest_point(p),
+        }
+    }
+
+    /// The every-`stride`-th local points (the screening's subset) by decreasing distance from
+    /// the contact, by their place in the subset: far from the contact, a wrong placement is
+    /// farthest off, so a bounded sum asked for these first stops soonest. Computed once per
+    /// stride; taken out of the superposer, to be put back in `far_order` after use.
+    pub fn farthest_first(&mut self, stride: usize) -> Vec<usize> {
+        match self.far_order.take() {
+            Some((s, order)) if s == stride => order,
+            _ => {
+                let pts = self.estimate.local_points.iter().step_by(stride.max(1)).map(|q| Point3::new(q[0], q[1], q[2]));
+                farthest_first_from(pts, &Point3::origin())
+            }
         }
     }
 
@@ -360,15 +379,66 @@ pub fn subset_error(sp: &mut Superposer, pl: &Placement, stride: usize) -> f64 {
 pub fn subset_error_below(sp: &mut Superposer, pl: &Placement, stride: usize, bound: f64) -> f64 {
     let m = pl.model_from_local();
     let stride = stride.max(1);
-    let n = sp.estimate.local_points.len().div_ceil(stride).max(1);
+    let count = sp.estimate.local_points.len().div_ceil(stride);
+    let n = count.max(1);
     let limit = sp.sum_limit(bound, n);
-    let mut sum = 0.0;
-    for q in sp.estimate.local_points.iter().step_by(stride) {
-        let p = pl.point + m * Vector3::new(q[0], q[1], q[2]);
-        sum += sp.point_distance(&p);
-        if sum >= limit {
+    let order = if limit.is_finite() && sp.far_first { sp.farthest_first(stride) } else { Vec::new() };
+    let est = sp.estimate;
+    let sum = bounded_sum(count, &order, limit, |k| {
+        let q = est.local_points[k * stride];
+        sp.point_distance(&(pl.point + m * Vector3::new(q[0], q[1], q[2])))
+    });
+    if !order.is_empty() {
+        sp.far_order = Some((stride, order));
+    }
+    sum / n as f64
+}
+
+/// The sum of `n` non-negative terms `term(0) + term(1) + …` in index order, or `∞` as soon as
+/// it is certain to reach `limit`. With `order` (a permutation of `0..n`) the terms are asked
+/// for in that order, the most telling first, so that a sum bound to reach the limit stops
+/// early; the terms are then added in index order all the same, so the value is bit for bit
+/// that of the index-order sum, and `∞` comes back exactly when that sum reaches `limit` (the
+/// stop test on the reordered partial sum keeps a relative slack above rounding). Without an
+/// order (or of the wrong length) the terms are summed and tested in index order.
+pub fn bounded_sum(n: usize, order: &[usize], limit: f64, mut term: impl FnMut(usize) -> f64) -> f64 {
+    if order.len() != n || !limit.is_finite() {
+        let mut sum = 0.0;
+        for i in 0..n {
+            sum += term(i);
+            if sum >= limit {
+                return f64::INFINITY;
+            }
+        }
+        return sum;
+    }
+    let mut stack = [0.0f64; 64];
+    let mut heap = Vec::new();
+    let terms: &mut [f64] = if n <= stack.len() {
+        &mut stack[..n]
+    } else {
+        heap.resize(n, 0.0);
+        &mut heap
+    };
+    let stop = limit * (1.0 + 1e-12);
+    let mut partial = 0.0;
+    for &i in order {
+        let t = term(i);
+        terms[i] = t;
+        partial += t;
+        if partial >= stop {
             return f64::INFINITY;
         }
     }
-    sum / n as f64
+    let sum = terms.iter().fold(0.0, |a, &t| a + t);
+    if sum >= limit { f64::INFINITY } else { sum }
+}
+
+/// The indices `0..n` of `points` by decreasing distance from `centre` (ties by index): the
+/// order in which a bounded sum asks for their distances ([`bounded_sum`]).
+pub fn farthest_first_from(points: impl Iterator<Item = Point3<f64>>, centre: &Point3<f64>) -> Vec<usize> {
+    let d: Vec<f64> = points.map(|p| (p - centre).norm_squared()).collect();
+    let mut order: Vec<usize> = (0..d.len()).collect();
+    order.sort_by(|&a, &b| d[b].total_cmp(&d[a]).then(a.cmp(&b)));
+    order
 }
