@@ -111,7 +111,16 @@ fn lookup_every_entry(b: divan::Bencher) {
     let f = fixture();
     let e = &f.estimate;
     let p = LookupParams { max_candidates: f.params.screen.candidates, ..f.params.lookup };
-    b.bench_local(|| f.model.table.lookup_with(e.k1, e.k2, e.curvature_sigma, &p, 0, tactus::recognition::table::LookupSpeed { ordered: false, ..tactus::recognition::table::LookupSpeed::ALL }));
+    b.bench_local(|| {
+        f.model.table.lookup_with(
+            e.k1,
+            e.k2,
+            e.curvature_sigma,
+            &p,
+            0,
+            tactus::recognition::table::LookupSpeed { ordered: false, ..tactus::recognition::table::LookupSpeed::ALL },
+        )
+    });
 }
 
 #[divan::bench(sample_count = 20)]

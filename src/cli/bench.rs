@@ -338,7 +338,11 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
     let mem = memory_mb(&models);
     println!(
         "memory of the models, by part (MB): {}",
-        mem.as_object().map_or(String::new(), |o| o.iter().map(|(k, v)| format!("{k} {:.1}", v.as_f64().unwrap_or(0.0))).collect::<Vec<_>>().join(", "))
+        mem.as_object().map_or(String::new(), |o| o
+            .iter()
+            .map(|(k, v)| format!("{k} {:.1}", v.as_f64().unwrap_or(0.0)))
+            .collect::<Vec<_>>()
+            .join(", "))
     );
     let (um, up) = median_p90(&unflagged_locs).unwrap_or((f64::NAN, f64::NAN));
     println!(
@@ -392,7 +396,16 @@ fn run_ablation(files: &[PathBuf], models: &[Model], base: &RecognizeParams, loa
     let unshared = |p: &mut RecognizeParams| p.unshared_scan_bound = true;
     let models_only = |p: &mut RecognizeParams| p.models_in_parallel_only = true;
     let all_off = |p: &mut RecognizeParams| {
-        for f in [&no_grid as &dyn Fn(&mut RecognizeParams), &unbounded, &every_entry, &pairwise, &no_reuse, &index_order, &unshared, &models_only] {
+        for f in [
+            &no_grid as &dyn Fn(&mut RecognizeParams),
+            &unbounded,
+            &every_entry,
+            &pairwise,
+            &no_reuse,
+            &index_order,
+            &unshared,
+            &models_only,
+        ] {
             f(p);
         }
     };

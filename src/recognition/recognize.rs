@@ -969,18 +969,18 @@ fn screen_with(
             order.truncate(sc.prefilter);
         }
         let refined: Vec<(usize, Isometry3<f64>, f64, u64)> = map_cores(&order, par, |&i| {
-                let (score, Some(pl), _) = placed[i] else { return None };
-                if !score.is_finite() {
-                    return None;
-                }
-                let e = &estimates[candidates[i].side as usize];
-                let mut sp = superposer(e);
-                let (refined, e_refined) = refine_pose_subset(&mut sp, pl.model_from_data(e), sc.refine_iterations, sc.stride);
-                Some((i, refined, e_refined, sp.evaluations))
-            })
-            .into_iter()
-            .flatten()
-            .collect();
+            let (score, Some(pl), _) = placed[i] else { return None };
+            if !score.is_finite() {
+                return None;
+            }
+            let e = &estimates[candidates[i].side as usize];
+            let mut sp = superposer(e);
+            let (refined, e_refined) = refine_pose_subset(&mut sp, pl.model_from_data(e), sc.refine_iterations, sc.stride);
+            Some((i, refined, e_refined, sp.evaluations))
+        })
+        .into_iter()
+        .flatten()
+        .collect();
         for (i, refined, e_refined, spent) in refined {
             if e_refined < scores[i] {
                 scores[i] = e_refined;
@@ -996,17 +996,17 @@ fn screen_with(
     if sc.rescore > 0 {
         let n = sc.rescore.min(order.len());
         let rescored: Vec<(usize, Isometry3<f64>, f64, u64)> = map_cores(&order[..n], par, |&i| {
-                let pose = poses[i]?;
-                if !scores[i].is_finite() {
-                    return None;
-                }
-                let mut sp = superposer(&estimates[candidates[i].side as usize]);
-                let (refined, e_full) = refine_pose_subset(&mut sp, pose, sc.refine_iterations.max(1), 1);
-                Some((i, refined, e_full, sp.evaluations))
-            })
-            .into_iter()
-            .flatten()
-            .collect();
+            let pose = poses[i]?;
+            if !scores[i].is_finite() {
+                return None;
+            }
+            let mut sp = superposer(&estimates[candidates[i].side as usize]);
+            let (refined, e_full) = refine_pose_subset(&mut sp, pose, sc.refine_iterations.max(1), 1);
+            Some((i, refined, e_full, sp.evaluations))
+        })
+        .into_iter()
+        .flatten()
+        .collect();
         let mut full: Vec<(f64, usize)> = Vec::with_capacity(n);
         for (i, refined, e_full, spent) in rescored {
             evaluations += spent;
@@ -1222,8 +1222,7 @@ mod tests {
         let (mut asked_low, mut offered_low) = (0usize, 0usize);
         for n in [1usize, 7, 16, 63, 64, 65, 200] {
             for trial in 0..40 {
-                let terms: Vec<f64> =
-                    (0..n).map(|_| rng.random_range(0.0..3.0) * if rng.random_bool(0.2) { 1e-8 } else { 1.0 }).collect();
+                let terms: Vec<f64> = (0..n).map(|_| rng.random_range(0.0..3.0) * if rng.random_bool(0.2) { 1e-8 } else { 1.0 }).collect();
                 let exact = terms.iter().fold(0.0, |a, &t| a + t);
                 let mut order: Vec<usize> = (0..n).collect();
                 order.shuffle(&mut rng);

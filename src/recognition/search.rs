@@ -16,8 +16,8 @@ use serde::{Deserialize, Serialize};
 
 use super::model::{Model, ModelGeometry, SiteFrame};
 use super::superposition::{
-    ClosedFormDistance, MeshDistance, Placement, Superposer, ThetaFit, bounded_sum, farthest_first_from, theta_search_full, theta_search_local,
-    theta_search_seeded,
+    ClosedFormDistance, MeshDistance, Placement, Superposer, ThetaFit, bounded_sum, farthest_first_from, theta_search_full,
+    theta_search_local, theta_search_seeded,
 };
 use crate::geometry::mesh::MeshProjection;
 use crate::touch::ContactEstimate;

@@ -321,7 +321,9 @@ mod tests {
     #[test]
     fn the_grid_thinning_keeps_what_the_pairwise_thinning_keeps() {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(12);
-        for (n, spread, separation, max) in [(4000, 60.0, 3.0, 0), (4000, 60.0, 2.5, 250), (500, 5.0, 1.0, 0), (300, 1e6, 7.0, 0), (50, 10.0, 1e-30, 0)] {
+        for (n, spread, separation, max) in
+            [(4000, 60.0, 3.0, 0), (4000, 60.0, 2.5, 250), (500, 5.0, 1.0, 0), (300, 1e6, 7.0, 0), (50, 10.0, 1e-30, 0)]
+        {
             let hits: Vec<Candidate> = (0..n)
                 .map(|i| {
                     // Some points repeated and some on cell boundaries.
