@@ -126,6 +126,31 @@ fn every_stored_index_of_a_session_is_checked() {
     }
 }
 
+/// A recognition that ran the last-resort scan has four estimates (each side again with the
+/// touch's patch normal) and screening scores the scan's shared bound cut (`null`): its session
+/// reads back; a fifth estimate is refused.
+#[test]
+fn a_session_saved_after_the_last_resort_scan_reads_back() {
+    let mut v = seed_session();
+    let e = v["recognition"]["estimates"][0].clone();
+    let estimates = v["recognition"]["estimates"].as_array_mut().unwrap();
+    while estimates.len() < 4 {
+        estimates.push(e.clone());
+    }
+    let n = v["recognition"]["models"][0]["candidates"].as_array().unwrap().len();
+    assert!(n >= 2, "{n} candidates");
+    let scores: Vec<serde_json::Value> = (0..n).map(|i| if i == 1 { serde_json::Value::Null } else { 0.5.into() }).collect();
+    v["recognition"]["models"][0]["screening"] = scores.into();
+    let dir = scratch("hostile-scanned-session");
+    let s = Session::read(&write_session(&dir, "scanned.json", &v)).expect("a scanned session reads");
+    let r = s.recognition.unwrap();
+    assert_eq!(r.estimates.len(), 4);
+    assert_eq!(r.models[0].screening[1], f64::INFINITY);
+    v["recognition"]["estimates"].as_array_mut().unwrap().push(e);
+    let err = read_error(&v, "five.json");
+    assert!(err.contains("recognition.estimates has 5 entries, at most 4"), "{err}");
+}
+
 #[test]
 fn a_session_naming_models_missing_from_its_database_is_refused() {
     let s: Session = serde_json::from_value(seed_session()).unwrap();

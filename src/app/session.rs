@@ -370,8 +370,9 @@ fn check_params(p: &RecognizeParams) -> Result<(), String> {
 /// Every index of a stored recognition against the length it indexes.
 fn check_recognition(r: &Recognition) -> Result<(), String> {
     let n_sides = r.estimates.len();
-    if n_sides > 2 {
-        return Err(format!("recognition.estimates has {n_sides} entries, at most 2 (one per side)"));
+    // Two sides, and after the last-resort scan each side again with the touch's patch normal.
+    if n_sides > 4 {
+        return Err(format!("recognition.estimates has {n_sides} entries, at most 4 (two sides, each also with its patch normal)"));
     }
     for (ei, e) in r.estimates.iter().enumerate() {
         let at = |what: &str| format!("recognition.estimates[{ei}].{what} is not finite");
