@@ -1084,6 +1084,12 @@ mod tests {
         let est = estimate_contact(&touch, &EstimateParams::default()).unwrap();
         let scan = LookupParams { tolerance: f64::INFINITY, sigma_scale: 0.0, max_candidates: 0, min_separation_mm: 6.0 };
         let candidates = model.table.lookup(est.k1, est.k2, est.curvature_sigma, &scan, 0);
+        let s = screen_with(&model, std::slice::from_ref(&est), &candidates, &scan_params(rescore), false);
+        (s, candidates, est, model)
+    }
+
+    /// The scan's screening, small: swept rotations, 60 prefiltered, 4 kept, `rescore` rescored.
+    fn scan_params(rescore: usize) -> RecognizeParams {
         let mut params = RecognizeParams::default();
         params.screen.always_sweep = true;
         params.screen.sweep_step_deg = 30.0;
@@ -1091,8 +1097,7 @@ mod tests {
         params.screen.keep = 4;
         params.screen.min_separation_mm = 0.0;
         params.screen.rescore = rescore;
-        let s = screen_with(&model, std::slice::from_ref(&est), &candidates, &params, false);
-        (s, candidates, est, model)
+        params
     }
 
     /// The speed-ups (the nearest-vertex grid, the bounded distance sums, the k1-ordered
@@ -1177,13 +1182,7 @@ mod tests {
     #[test]
     fn the_shared_bound_keeps_the_prefiltered_candidates_and_the_choice_exact() {
         let (exact, candidates, est, model) = scan_screening(16);
-        let mut params = RecognizeParams::default();
-        params.screen.always_sweep = true;
-        params.screen.sweep_step_deg = 30.0;
-        params.screen.prefilter = 60;
-        params.screen.keep = 4;
-        params.screen.min_separation_mm = 0.0;
-        params.screen.rescore = 16;
+        let params = scan_params(16);
         let fast = screen_with(&model, std::slice::from_ref(&est), &candidates, &params, true);
         assert!(candidates.len() > 4 * params.screen.prefilter, "{} candidates", candidates.len());
         assert_eq!(fast.chosen, exact.chosen);
