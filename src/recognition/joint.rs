@@ -45,9 +45,11 @@ use crate::touch::{EstimateError, Touch};
 pub struct JointParams {
     /// Most screened placements per touch and model taken as hypotheses (besides the full
     /// searches), best screened first, among those within `hypothesis_ratio` of the best.
-    /// After a last-resort scan only the best `WidenParams::scan_prefilter` (800) screened
-    /// scores are exact (the others may be ∞: [`crate::recognition::recognize::screen`]), so a
-    /// value up to that sees what an exhaustive screening would give.
+    /// After a last-resort scan only the first `WidenParams::scan_prefilter` (800) screened
+    /// scores in order are exact (the others may be ∞: [`crate::recognition::recognize::screen`]);
+    /// the rescored ones among them are scores over every point, which can rank after uncut
+    /// subset scores, so a value up to `scan_prefilter − scan_rescore` (736) sees what an
+    /// exhaustive screening would give.
     pub per_touch: usize,
     /// A screened placement is a hypothesis when its score is at most this multiple of the
     /// touch's best on that model (or within two floors of it).

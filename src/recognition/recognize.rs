@@ -856,6 +856,7 @@ pub fn screen(model: &Model, estimates: &[ContactEstimate], candidates: &[Candid
     let shared = sc.refine_iterations > 0
         && sc.prefilter > 0
         && sc.rescore <= sc.prefilter
+        && sc.keep <= sc.prefilter
         && candidates.len() > sc.prefilter
         && params.search.bounded_sums
         && !params.unshared_scan_bound;
@@ -933,7 +934,7 @@ fn screen_with(
         }
         (best, Some(base.rotated(best_theta)), sp.evaluations)
     };
-    let mut cut = false;
+    let mut cut_at: Vec<usize> = Vec::new();
     let placed: Vec<(f64, Option<Placement>, u64)> = if shared {
         // The `prefilter` best finite scores so far (a max-heap): its top is the bound.
         let mut best_scores: std::collections::BinaryHeap<TotalF64> = std::collections::BinaryHeap::with_capacity(sc.prefilter + 1);
@@ -941,14 +942,15 @@ fn screen_with(
         for chunk in candidates.chunks(SHARED_BOUND_CHUNK) {
             let bound = if best_scores.len() == sc.prefilter { best_scores.peek().map_or(f64::INFINITY, |b| b.0) } else { f64::INFINITY };
             let done: Vec<(f64, Option<Placement>, u64)> = map_cores(chunk, par, |c| place(c, bound));
-            for d in &done {
+            for (k, d) in done.iter().enumerate() {
                 if d.0.is_finite() {
                     best_scores.push(TotalF64(d.0));
                     if best_scores.len() > sc.prefilter {
                         best_scores.pop();
                     }
-                } else if bound.is_finite() {
-                    cut = true;
+                } else if bound.is_finite() && d.1.is_some() {
+                    // A candidate with a frame whose every rotation stopped: cut by the bound.
+                    cut_at.push(placed.len() + k);
                 }
             }
             placed.extend(done);
@@ -962,6 +964,11 @@ fn screen_with(
     let mut scores: Vec<f64> = placed.iter().map(|p| p.0).collect();
     let mut poses: Vec<Option<Isometry3<f64>>> =
         placed.iter().zip(candidates).map(|(p, c)| p.1.map(|pl| pl.model_from_data(&estimates[c.side as usize]))).collect();
+    // A cut candidate has no best rotation, so no screened pose.
+    for &i in &cut_at {
+        poses[i] = None;
+    }
+    let cut = !cut_at.is_empty();
     if sc.refine_iterations > 0 {
         let mut order: Vec<usize> = (0..candidates.len()).collect();
         order.sort_by(|&a, &b| scores[a].total_cmp(&scores[b]).then(a.cmp(&b)));
@@ -1025,8 +1032,11 @@ fn screen_with(
             break;
         }
         if cut && position >= sc.prefilter {
-            // Past the candidates whose scores the shared bound kept exact.
-            return screen_with(model, estimates, candidates, params, false);
+            // Past the candidates whose scores the shared bound kept exact: again without it
+            // (the queries of both runs counted).
+            let mut again = screen_with(model, estimates, candidates, params, false);
+            again.evaluations += evaluations;
+            return again;
         }
         let c = &candidates[i];
         let close = sc.min_separation_mm > 0.0
@@ -1202,9 +1212,10 @@ mod tests {
         assert!(fast.evaluations < exact.evaluations, "{} queries against {}", fast.evaluations, exact.evaluations);
         // Every cut candidate's own score is above the prefilter's last.
         let last = exact.scores[*ranked(&exact).last().unwrap()];
-        for (f, e) in fast.scores.iter().zip(&exact.scores) {
+        for (i, (f, e)) in fast.scores.iter().zip(&exact.scores).enumerate() {
             if f.is_infinite() && e.is_finite() {
                 assert!(*e >= last, "a cut candidate scored {e}, below the prefilter's last {last}");
+                assert_eq!(fast.poses[i], None, "cut candidate {i} has no screened pose");
             }
         }
     }

@@ -401,8 +401,11 @@ pub fn subset_error_below(sp: &mut Superposer, pl: &Placement, stride: usize, bo
 /// that of the index-order sum, and `∞` comes back exactly when that sum reaches `limit` (the
 /// stop test on the reordered partial sum keeps a relative slack above rounding). Without an
 /// order (or of the wrong length) the terms are summed and tested in index order.
+///
+/// For finite terms (distances of finite points). A NaN term gives NaN or `∞` depending on
+/// where it falls, in either order; callers treat both alike (neither is below any bound).
 pub fn bounded_sum(n: usize, order: &[usize], limit: f64, mut term: impl FnMut(usize) -> f64) -> f64 {
-    if order.len() != n || !limit.is_finite() {
+    if order.len() != n || n == 0 || !limit.is_finite() {
         let mut sum = 0.0;
         for i in 0..n {
             sum += term(i);
@@ -420,7 +423,9 @@ pub fn bounded_sum(n: usize, order: &[usize], limit: f64, mut term: impl FnMut(u
         heap.resize(n, 0.0);
         &mut heap
     };
-    let stop = limit * (1.0 + 1e-12);
+    // Two sums of the same `n` non-negative terms in different orders differ by at most about
+    // `n ε` of their value: the slack stays above that for any `n`.
+    let stop = limit * (1.0 + 1e-12f64.max(4.0 * n as f64 * f64::EPSILON));
     let mut partial = 0.0;
     for &i in order {
         let t = term(i);

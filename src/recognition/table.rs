@@ -231,11 +231,13 @@ impl LookupSpeed {
 
 /// Greedy thinning in order: a candidate is kept when it is at least `separation` (mm) from
 /// every candidate kept before it; at most `max` kept (`0` = no limit). The kept candidates sit
-/// in a hash grid of cells `separation` wide, so each test reads the 27 cells around its point
-/// (points in any other cell are farther than `separation`): the same choice as comparing with
+/// in a hash grid of cells a little wider than `separation`, so each test reads the 27 cells
+/// around its point (points in any other cell are farther than `separation`): the same choice as comparing with
 /// every kept candidate, which [`thin_by_pairs`] does where a point is not finite.
 fn thin(hits: Vec<Candidate>, separation: f64, max: usize) -> Vec<Candidate> {
-    let inv = 1.0 / separation;
+    // Cells a little wider than `separation`: two points closer than it are then in neighbouring
+    // cells whatever the rounding of `1 / separation` and of the products below.
+    let inv = (1.0 / separation) * (1.0 - 1e-9);
     // Cell numbers far inside i64 (and no NaN or infinity), or the pairwise test.
     let in_range = inv.is_finite() && hits.iter().all(|c| c.point_model.iter().all(|x| (x * inv).abs() < 1e15));
     if !in_range {
@@ -340,6 +342,21 @@ mod tests {
             assert!(a.len() > 1, "{n} points: {} kept", a.len());
             assert_eq!(a, b, "{n} points, separation {separation}, at most {max}");
         }
+        // Two points a hair closer than the separation, on either side of a cell boundary (an
+        // earlier grid of cells exactly `separation` wide put them two cells apart).
+        let at = |x: f64, entry: usize| Candidate {
+            entry,
+            site: Site::Vertex(entry as u32),
+            point_model: Point3::new(x, 0.0, 0.0),
+            k1: 0.0,
+            k2: 0.0,
+            curvature_distance: 0.0,
+            side: 0,
+        };
+        let pair = vec![at(0.7999999999999999, 0), at(0.8999999999999999, 1)];
+        assert!((pair[1].point_model - pair[0].point_model).norm() < 0.1);
+        assert_eq!(thin(pair.clone(), 0.1, 0).len(), 1);
+        assert_eq!(thin_by_pairs(pair, 0.1, 0).len(), 1);
     }
 
     #[test]
