@@ -106,6 +106,10 @@ fn default_true() -> bool {
     true
 }
 
+fn default_first_patch_side() -> u8 {
+    2
+}
+
 fn default_scan_sweep_deg() -> f64 {
     15.0
 }
@@ -196,11 +200,15 @@ pub struct ScreenParams {
     /// directions (the last-resort scan sets it).
     #[serde(default)]
     pub always_sweep: bool,
-    /// Candidates of the patch-normal estimates (sides 2 and 3, the scan's) are placed with the
-    /// model's patch normal over this radius, mm, instead of the site's own normal
-    /// ([`Model::patch_frame_at`]; the scan sets it).
+    /// Candidates of the patch-normal estimates (sides from `first_patch_side` on, the scan's)
+    /// are placed with the model's patch normal over this radius, mm, instead of the site's own
+    /// normal ([`Model::patch_frame_at`]; the scan sets it).
     #[serde(default)]
     pub patch_radius_mm: f64,
+    /// The first side whose estimate has the touch's patch normal: the scan appends one such
+    /// estimate per side, so 2 with both sides and 1 with the convex side alone.
+    #[serde(default = "default_first_patch_side")]
+    pub first_patch_side: u8,
     /// Start each full search from its candidate's best screened pose instead of a new rotation
     /// search at the site (the scan sets it: its placements are swept, not seeded).
     #[serde(default)]
@@ -228,6 +236,7 @@ impl Default for ScreenParams {
             prefilter: 0,
             always_sweep: false,
             patch_radius_mm: 0.0,
+            first_patch_side: default_first_patch_side(),
             start_from_screened: false,
             rescore: 0,
         }
@@ -597,8 +606,9 @@ pub fn recognize_with<M: Borrow<Model> + Sync>(
         };
         // The touch's normal at the contact is not trusted either: each side is also tried
         // with the normal of the touch's whole patch against each site's patch normal over the
-        // touch's span (sides 2 and 3 of the candidates).
+        // touch's span (the sides from `first_patch_side` on).
         let radius = estimates.first().map_or(0.0, ContactEstimate::span_radius_mm);
+        let first_patch_side = estimates.len() as u8;
         if w.scan_patch_normals {
             let patched: Vec<ContactEstimate> = estimates.iter().filter_map(|e| e.patch_normal().and_then(|n| e.with_normal(n))).collect();
             if patched.len() == estimates.len() {
@@ -609,6 +619,7 @@ pub fn recognize_with<M: Borrow<Model> + Sync>(
         scan_params.screen.always_sweep = true;
         scan_params.screen.prefilter = w.scan_prefilter;
         scan_params.screen.patch_radius_mm = radius;
+        scan_params.screen.first_patch_side = first_patch_side;
         scan_params.screen.sweep_step_deg = w.scan_sweep_deg;
         scan_params.screen.keep = w.scan_keep.max(1);
         scan_params.screen.start_from_screened = true;
@@ -894,7 +905,7 @@ fn screen_with(
     // in candidate order, the same whatever the schedule.
     let place = |c: &Candidate, bound: f64| -> (f64, Option<Placement>, u64) {
         let e = &estimates[c.side as usize];
-        let frame = if c.side >= 2 { model.patch_frame_at(c.site, sc.patch_radius_mm) } else { model.frame_at(c.site) };
+        let frame = if c.side >= sc.first_patch_side { model.patch_frame_at(c.site, sc.patch_radius_mm) } else { model.frame_at(c.site) };
         let Some(frame) = frame else { return (f64::INFINITY, None, 0) };
         let mut sp = superposer(e);
         if let Site::Uv { u, v } = c.site {
@@ -1251,6 +1262,30 @@ mod tests {
             }
         }
         assert!(asked_low * 10 < offered_low * 8, "{asked_low} of {offered_low} terms asked for under low limits");
+    }
+
+    /// With the convex side alone the scan's patch-normal estimate is side 1: its candidates
+    /// are placed on the model's patch frame (the touch's patch normal onto the site's patch
+    /// normal), not on the site's own normal.
+    #[test]
+    fn with_the_convex_side_alone_the_patch_normal_estimate_is_placed_on_the_patch_frame() {
+        let (_, candidates, est, model) = scan_screening(0);
+        let patched = est.patch_normal().and_then(|n| est.with_normal(n)).expect("the torus touch has a patch normal");
+        let cands: Vec<Candidate> = candidates.iter().take(40).map(|c| Candidate { side: 1, ..*c }).collect();
+        let mut params = scan_params(0);
+        params.screen.refine_iterations = 0;
+        params.screen.patch_radius_mm = est.span_radius_mm();
+        params.screen.first_patch_side = 1;
+        let s = screen_with(&model, &[est.clone(), patched.clone()], &cands, &params, false);
+        let mut apart = 0;
+        for (i, c) in cands.iter().enumerate() {
+            let pose = s.poses[i].expect("a screened pose");
+            let frame = model.patch_frame_at(c.site, params.screen.patch_radius_mm).unwrap();
+            let placed = pose.rotation * patched.normal;
+            assert!((placed - frame.normal).norm() < 1e-9, "candidate {i}: the patch normal lands off the patch frame");
+            apart += usize::from((placed - model.frame_at(c.site).unwrap().normal).norm() > 1e-6);
+        }
+        assert!(apart > 0, "every site's patch normal is its own normal: the test shows nothing");
     }
 
     /// A session saved after a scan holds scores cut by the shared bound (∞): they are written
