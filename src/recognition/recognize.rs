@@ -903,6 +903,11 @@ fn screen_with(
     // stopped once it cannot beat the candidate's best so far or `bound`. Candidates are
     // independent: rayon spreads them (and the models) over the cores; the results come back
     // in candidate order, the same whatever the schedule.
+    // The swept rotations: a full turn in steps of about `sweep_step_deg`.
+    let sweep = || {
+        let k = ((std::f64::consts::TAU / sc.sweep_step_deg.max(1.0).to_radians()).round() as usize).max(3);
+        (0..k).map(move |i| i as f64 * std::f64::consts::TAU / k as f64)
+    };
     let place = |c: &Candidate, bound: f64| -> (f64, Option<Placement>, u64) {
         let e = &estimates[c.side as usize];
         let frame = if c.side >= sc.first_patch_side { model.patch_frame_at(c.site, sc.patch_radius_mm) } else { model.frame_at(c.site) };
@@ -916,8 +921,7 @@ fn screen_with(
         let mut thetas: Vec<f64> = Vec::new();
         let seeded = dir1.and_then(|d| (d - base.normal * base.normal.dot(&d)).try_normalize(1e-9));
         if sc.always_sweep {
-            let k = ((std::f64::consts::TAU / sc.sweep_step_deg.max(1.0).to_radians()).round() as usize).max(3);
-            thetas.extend((0..k).map(|i| i as f64 * std::f64::consts::TAU / k as f64));
+            thetas.extend(sweep());
         }
         match seeded {
             Some(d) if sp_params.seed_trusted(c.k1, c.k2, e.k1, e.k2, e.curvature_sigma) => {
@@ -930,10 +934,7 @@ fn screen_with(
                 }
             }
             _ if sc.always_sweep => {}
-            _ => {
-                let k = ((std::f64::consts::TAU / sc.sweep_step_deg.max(1.0).to_radians()).round() as usize).max(3);
-                thetas.extend((0..k).map(|i| i as f64 * std::f64::consts::TAU / k as f64));
-            }
+            _ => thetas.extend(sweep()),
         }
         let (mut best, mut best_theta) = (f64::INFINITY, 0.0);
         for &t in &thetas {

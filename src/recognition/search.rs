@@ -485,28 +485,34 @@ pub fn pose_error_points(sp: &mut Superposer, pose: &Isometry3<f64>, data: &[Poi
 /// [`pose_error_points`], or `∞` as soon as the partial sum shows that the error is at least
 /// `bound` (exact: a pose whose error is below `bound` is always evaluated in full).
 pub fn pose_error_points_below(sp: &mut Superposer, pose: &Isometry3<f64>, data: &[Point3<f64>], bound: f64) -> f64 {
-    pose_error_points_kept(sp, pose, data, bound, &[], &mut Vec::new())
+    pose_error_points_kept(sp, pose, data, bound, &[], None)
 }
 
 /// [`pose_error_points_below`], asking for the distances in `order` ([`bounded_sum`]; empty:
-/// in index order) and keeping in `kept[i]` the projection of point `i` where the superposer
-/// can reuse it ([`Superposer::point_distance_kept`]); `kept` is complete when the sum was.
+/// in index order) and, given `kept`, keeping in `kept[i]` the projection of point `i` where the
+/// superposer can reuse it ([`Superposer::point_distance_kept`]); `kept` is complete when the
+/// sum was.
 fn pose_error_points_kept(
     sp: &mut Superposer,
     pose: &Isometry3<f64>,
     data: &[Point3<f64>],
     bound: f64,
     order: &[usize],
-    kept: &mut Vec<Option<MeshProjection>>,
+    mut kept: Option<&mut Vec<Option<MeshProjection>>>,
 ) -> f64 {
     let n = data.len().max(1);
     let limit = sp.sum_limit(bound, n);
-    kept.clear();
-    kept.resize(data.len(), None);
-    let sum = bounded_sum(data.len(), order, limit, |i| {
-        let (d, proj) = sp.point_distance_kept(&(pose * data[i]));
-        kept[i] = proj;
-        d
+    if let Some(k) = kept.as_deref_mut() {
+        k.clear();
+        k.resize(data.len(), None);
+    }
+    let sum = bounded_sum(data.len(), order, limit, |i| match kept.as_deref_mut() {
+        Some(k) => {
+            let (d, proj) = sp.point_distance_kept(&(pose * data[i]));
+            k[i] = proj;
+            d
+        }
+        None => sp.point_distance(&(pose * data[i])),
     });
     sum / n as f64
 }
@@ -532,7 +538,7 @@ pub fn refine_pose_points(sp: &mut Superposer, mut pose: Isometry3<f64>, data: &
     } else {
         Vec::new()
     };
-    let mut error = pose_error_points_kept(sp, &pose, data, f64::INFINITY, &order, &mut kept);
+    let mut error = pose_error_points_kept(sp, &pose, data, f64::INFINITY, &order, Some(&mut kept));
     for _ in 0..iterations {
         // Rotation about the placed points' centroid, so that both parameter blocks are in mm
         // and a direction the data do not constrain (sliding along a cylinder or sphere) gets
@@ -567,7 +573,7 @@ pub fn refine_pose_points(sp: &mut Superposer, mut pose: Isometry3<f64>, data: &
             let step = Isometry3::from_parts(Translation3::from(centre.coords - rot * centre.coords + t), rot);
             let candidate = step * pose;
             // A step is taken only if it lowers the error: its evaluation stops once it cannot.
-            let e = pose_error_points_kept(sp, &candidate, data, error, &order, &mut trial);
+            let e = pose_error_points_kept(sp, &candidate, data, error, &order, Some(&mut trial));
             if e < error {
                 std::mem::swap(&mut kept, &mut trial);
                 // Converged once the pose or the error stops changing (relative: closed forms

@@ -131,11 +131,17 @@ impl<'a> Superposer<'a> {
                     crate::geometry::surface::closest_point(spec.surface.as_ref(), &spec.domain, p, self.uv_hint.0, self.uv_hint.1).2
                 }
             },
-            ModelGeometry::Mesh(mesh) => match self.mesh_distance {
-                MeshDistance::Projection => mesh.project_point(p).distance,
-                MeshDistance::Local | MeshDistance::PlaneWalk => mesh.local_projection(p).distance,
-                MeshDistance::LocalKdTree => mesh.local_projection_kd(p).distance,
-            },
+            ModelGeometry::Mesh(mesh) => self.mesh_projection(mesh, p).distance,
+        }
+    }
+
+    /// The projection of `p` onto `mesh` by this superposer's mesh distance (the plane walk's
+    /// per-point distance is the local one).
+    fn mesh_projection(&self, mesh: &crate::geometry::mesh::Mesh, p: &Point3<f64>) -> MeshProjection {
+        match self.mesh_distance {
+            MeshDistance::Projection => mesh.project_point(p),
+            MeshDistance::Local | MeshDistance::PlaneWalk => mesh.local_projection(p),
+            MeshDistance::LocalKdTree => mesh.local_projection_kd(p),
         }
     }
 
@@ -144,13 +150,12 @@ impl<'a> Superposer<'a> {
     /// local distances): a refinement that evaluated a pose then takes its correspondences
     /// from these ([`Superposer::closest_of`]) instead of querying the same points again.
     pub fn point_distance_kept(&mut self, p: &Point3<f64>) -> (f64, Option<MeshProjection>) {
-        if let (ModelGeometry::Mesh(mesh), true) = (&self.model.geometry, self.reuse_projections) {
-            let proj = match self.mesh_distance {
-                MeshDistance::Local | MeshDistance::PlaneWalk => mesh.local_projection(p),
-                MeshDistance::LocalKdTree => mesh.local_projection_kd(p),
-                MeshDistance::Projection => return (self.point_distance(p), None),
-            };
+        // The exact projection is not what `closest_point` uses: nothing to reuse there.
+        if let (ModelGeometry::Mesh(mesh), true) = (&self.model.geometry, self.reuse_projections)
+            && self.mesh_distance != MeshDistance::Projection
+        {
             self.evaluations += 1;
+            let proj = self.mesh_projection(mesh, p);
             return (proj.distance, Some(proj));
         }
         (self.point_distance(p), None)
@@ -170,10 +175,7 @@ impl<'a> Superposer<'a> {
     /// by this superposer's mesh distance.
     pub fn closest_point(&self, p: &Point3<f64>) -> Option<(Point3<f64>, Vector3<f64>)> {
         match (&self.model.geometry, self.mesh_distance) {
-            (ModelGeometry::Mesh(mesh), MeshDistance::LocalKdTree) => {
-                let proj = mesh.local_projection_kd(p);
-                Some((proj.point, mesh.surface_point_frame(proj.face, &proj.point).unwrap_or_else(Vector3::z)))
-            }
+            (ModelGeometry::Mesh(mesh), MeshDistance::LocalKdTree) => self.closest_of(&mesh.local_projection_kd(p)),
             _ => self.model.closest_point(p),
         }
     }

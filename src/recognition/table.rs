@@ -225,15 +225,14 @@ pub struct LookupSpeed {
 impl LookupSpeed {
     /// Both on.
     pub const ALL: LookupSpeed = LookupSpeed { ordered: true, grid_thinning: true };
-    /// Both off.
-    pub const NONE: LookupSpeed = LookupSpeed { ordered: false, grid_thinning: false };
 }
 
 /// Greedy thinning in order: a candidate is kept when it is at least `separation` (mm) from
 /// every candidate kept before it; at most `max` kept (`0` = no limit). The kept candidates sit
 /// in a hash grid of cells a little wider than `separation`, so each test reads the 27 cells
-/// around its point (points in any other cell are farther than `separation`): the same choice as comparing with
-/// every kept candidate, which [`thin_by_pairs`] does where a point is not finite.
+/// around its point (points in any other cell are farther than `separation`): the same choice
+/// as comparing with every kept candidate, which [`thin_by_pairs`] does where a point is not
+/// finite or too far out for the cell numbers.
 fn thin(hits: Vec<Candidate>, separation: f64, max: usize) -> Vec<Candidate> {
     // Cells a little wider than `separation`: two points closer than it are then in neighbouring
     // cells whatever the rounding of `1 / separation` and of the products below.
