@@ -14,5 +14,6 @@ mod mesh_formats;
 mod multitouch;
 mod open_set;
 mod rerun_log;
+mod scale;
 mod support;
 mod workbench;

@@ -201,6 +201,7 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
                 "localization_mm": loc,
                 "seconds": r.seconds,
                 "scanned": r.scanned,
+                "budget_lifted": r.budget_lifted,
                 "widened": r.widened,
                 "stages": split,
             }));
@@ -409,7 +410,9 @@ fn run_ablation(files: &[PathBuf], models: &[Model], base: &RecognizeParams, loa
             f(p);
         }
     };
-    let variants = [
+    let unbudgeted = |p: &mut RecognizeParams| p.screen.budget = 0;
+    let scan_all = |p: &mut RecognizeParams| p.widen.scan_within = 0.0;
+    let mut variants = vec![
         Variant { name: "all on", params: *base },
         Variant { name: "without the nearest-vertex grid", params: off(&no_grid) },
         Variant { name: "without the bounded sums", params: off(&unbounded) },
@@ -421,6 +424,14 @@ fn run_ablation(files: &[PathBuf], models: &[Model], base: &RecognizeParams, loa
         Variant { name: "models in parallel, not their candidates", params: off(&models_only) },
         Variant { name: "all off", params: off(&all_off) },
     ];
+    // The two that change what is computed, when they are on: each against all on, with
+    // how many answers stay the same.
+    if base.screen.budget > 0 {
+        variants.push(Variant { name: "without the screening budget (changes answers)", params: off(&unbudgeted) });
+    }
+    if base.widen.scan_within > 0.0 {
+        variants.push(Variant { name: "the scan over every model (changes answers)", params: off(&scan_all) });
+    }
     let k = variants.len();
     let mut secs = vec![Vec::new(); k];
     let mut ratios = vec![Vec::new(); k];

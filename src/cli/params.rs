@@ -87,6 +87,24 @@ pub struct ParamArgs {
     /// Prior probability that the touched object is not in the database (for the confidence).
     #[arg(long)]
     pub prior_unknown: Option<f64>,
+    /// Refine only the best this many screened candidates per model by their unrefined score
+    /// in the first and widened passes (`0` = refine every one).
+    #[arg(long)]
+    pub screen_prefilter: Option<usize>,
+    /// Screen at most this many candidates over the whole database in the first pass, the
+    /// nearest to the touch's curvature first, whichever model they belong to; a first pass
+    /// that fits nothing to the noise runs again without it (`0` = every model screens its
+    /// own lookup).
+    #[arg(long)]
+    pub screen_budget: Option<usize>,
+    /// Run the last-resort scan when even the widened pass leaves the best fit above this
+    /// multiple of the touch's noise floor (`0` = never).
+    #[arg(long)]
+    pub scan_ratio: Option<f64>,
+    /// Scan only the models whose fit before the scan is within this factor of the best one's
+    /// (`0` = every model).
+    #[arg(long)]
+    pub scan_within: Option<f64>,
     /// Start from the method as published (its table sampling, fixed box, full rotation sweep,
     /// greedy descent, no screening or refinement) instead of our defaults; other flags apply
     /// on top.
@@ -167,6 +185,24 @@ impl ParamArgs {
         if let Some(q) = self.prior_unknown {
             anyhow::ensure!((0.0..1.0).contains(&q), "--prior-unknown must be in [0, 1), got {q}");
             p.confidence.prior_unknown = q;
+        }
+        if let Some(n) = self.screen_prefilter {
+            anyhow::ensure!(
+                n <= MAX_CANDIDATES,
+                "--screen-prefilter must be at most {MAX_CANDIDATES} (0 = refine every candidate), got {n}"
+            );
+            p.screen.prefilter = n;
+        }
+        if let Some(b) = self.screen_budget {
+            p.screen.budget = b;
+        }
+        if let Some(r) = self.scan_ratio {
+            anyhow::ensure!(r >= 0.0 && r.is_finite(), "--scan-ratio must be zero or positive, got {r}");
+            p.widen.scan_ratio = r;
+        }
+        if let Some(f) = self.scan_within {
+            anyhow::ensure!(f == 0.0 || (f >= 1.0 && f.is_finite()), "--scan-within must be 0 (every model) or at least 1, got {f}");
+            p.widen.scan_within = f;
         }
         if let Some(s) = self.sides {
             p.sides = match s {

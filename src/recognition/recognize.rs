@@ -100,6 +100,10 @@ pub struct WidenParams {
     /// before the `scan_keep` are chosen ([`ScreenParams::rescore`]).
     #[serde(default = "default_scan_rescore")]
     pub scan_rescore: usize,
+    /// Scan only the models whose fit ratio before the scan is within this factor of the
+    /// best one's, and those with no registration yet (`0` = scan every model).
+    #[serde(default)]
+    pub scan_within: f64,
 }
 
 fn default_true() -> bool {
@@ -144,6 +148,7 @@ impl Default for WidenParams {
             scan_keep: default_scan_keep(),
             scan_patch_normals: true,
             scan_rescore: default_scan_rescore(),
+            scan_within: 0.0,
         }
     }
 }
@@ -219,7 +224,18 @@ pub struct ScreenParams {
     /// placements 15 mm off above the true one (EXPERIMENTS.md, the scan).
     #[serde(default)]
     pub rescore: usize,
+    /// Screened candidates over the whole database in the first pass (ours, the method's
+    /// geometric hashing across models): the nearest to the touch's curvature first, whichever
+    /// model they belong to, so each model keeps a prefix of its lookup (`0` = every model
+    /// keeps its own lookup). When that pass fits nothing to the floor it runs again without
+    /// the budget; the widened pass and the last-resort scan have none.
+    #[serde(default)]
+    pub budget: usize,
 }
+
+/// The first pass's screening budget over the whole database ([`ScreenParams::budget`]):
+/// about a quarter of what 18 models' lookups hold (EXPERIMENTS.md, "The screening budget").
+pub const DEFAULT_SCREEN_BUDGET: usize = 800;
 
 impl Default for ScreenParams {
     fn default() -> Self {
@@ -239,6 +255,7 @@ impl Default for ScreenParams {
             first_patch_side: default_first_patch_side(),
             start_from_screened: false,
             rescore: 0,
+            budget: DEFAULT_SCREEN_BUDGET,
         }
     }
 }
@@ -318,6 +335,13 @@ pub struct ModelResult {
     /// Whether this result comes from the widened pass ([`WidenParams`]).
     #[serde(default)]
     pub widened: bool,
+    /// Whether the last-resort scan searched this model ([`WidenParams::scan_within`]).
+    #[serde(default)]
+    pub scanned: bool,
+    /// Lookup candidates left out because nearer ones of the whole database filled the
+    /// screening budget ([`ScreenParams::budget`]; 0 without one).
+    #[serde(default)]
+    pub over_budget: usize,
     /// The error a right registration onto this model should reach on this touch, mm: the
     /// touch's noise floor, at least the model's own precision
     /// ([`super::confidence::model_precision_mm`]).
@@ -394,6 +418,10 @@ pub struct Recognition {
     /// Whether the last-resort scan of every table ran ([`WidenParams::scan_ratio`]).
     #[serde(default)]
     pub scanned: bool,
+    /// Whether a budgeted first pass ([`ScreenParams::budget`]) fitted nothing to the floor
+    /// and was run again over every model's whole lookup.
+    #[serde(default)]
+    pub budget_lifted: bool,
     /// Why no model is named, in words, when the answer is unknown (nothing fits the touch
     /// within its noise, every lookup came back empty, or the recognition was cancelled).
     #[serde(default)]
@@ -467,16 +495,37 @@ impl Recognition {
             (None, None) => {}
         }
         if let (Some(floor), Some(ratio)) = (self.floor_mm(), self.fit_ratio()) {
+            // Sessions from before the scan chose its models mark none of them.
+            let scanned = self.models.iter().filter(|m| m.scanned).count();
+            let pass = if self.scanned && (scanned == 0 || scanned == self.models.len()) {
+                " (every table scanned: the curvature lookups fitted nothing to the noise)".to_string()
+            } else if self.scanned {
+                format!(
+                    " (the tables of {scanned} of {} models scanned: the curvature lookups fitted nothing to the noise, and the others fitted much worse than the best)",
+                    self.models.len()
+                )
+            } else if self.widened {
+                " (lookup widened: the first pass fitted nothing to the noise)".to_string()
+            } else {
+                String::new()
+            };
             out.push(format!(
-                "fit: error {ratio:.2} × the noise floor {floor:.4} mm{}{}",
+                "fit: error {ratio:.2} × the noise floor {floor:.4} mm{}{pass}",
                 self.models.first().map_or(String::new(), |m| format!(" ({})", m.name)),
-                if self.scanned {
-                    " (every table scanned: the curvature lookups fitted nothing to the noise)"
-                } else if self.widened {
-                    " (lookup widened: the first pass fitted nothing to the noise)"
-                } else {
-                    ""
-                }
+            ));
+        }
+        let over: Vec<&ModelResult> = self.models.iter().filter(|m| m.over_budget > 0).collect();
+        if self.budget_lifted {
+            out.push(
+                "budget: the nearest candidates over the database fitted nothing to the floor, so every lookup was screened in full"
+                    .to_string(),
+            );
+        } else if !over.is_empty() {
+            let none = over.iter().filter(|m| m.candidates.is_empty()).count();
+            out.push(format!(
+                "budget: {} candidates of {} models left unscreened for nearer ones elsewhere in the database; {none} models kept none",
+                over.iter().map(|m| m.over_budget).sum::<usize>(),
+                over.len()
             ));
         }
         let tied = self.tied_with();
@@ -584,6 +633,25 @@ pub fn recognize_with<M: Borrow<Model> + Sync>(
     let mut results = search_pass(models, &estimates, params, &first, progress);
     let best_ratio = results.iter().zip(&floors).filter_map(|(r, f)| Some(r.error()? / f.max(1e-300))).fold(f64::INFINITY, f64::min);
     let w = &params.widen;
+    // A budgeted first pass that fitted nothing to the floor is run again over every model's
+    // whole lookup before any wider pass: the budget then costs no fit the full pass finds.
+    let lift_ratio = if w.scan_ratio > 0.0 { w.scan_ratio } else { w.ratio };
+    let budget_lifted = params.screen.budget > 0
+        && results.iter().any(|m| m.over_budget > 0)
+        && lift_ratio > 0.0
+        && !progress.cancel.load(Ordering::Relaxed)
+        && best_ratio > lift_ratio;
+    if budget_lifted {
+        let mut full = *params;
+        full.screen.budget = 0;
+        let again = search_pass(models, &estimates, &full, &first, progress);
+        keep_better(&mut results, again, false);
+        // Every candidate has now been screened.
+        for r in &mut results {
+            r.over_budget = 0;
+        }
+    }
+    let best_ratio = results.iter().zip(&floors).filter_map(|(r, f)| Some(r.error()? / f.max(1e-300))).fold(f64::INFINITY, f64::min);
     let widened = w.ratio > 0.0 && !progress.cancel.load(Ordering::Relaxed) && best_ratio > w.ratio;
     if widened {
         let wide = |m: &Model, _: &ContactEstimate| LookupParams {
@@ -592,8 +660,11 @@ pub fn recognize_with<M: Borrow<Model> + Sync>(
             max_candidates: if screened(m, params) { w.candidates } else { params.lookup.max_candidates },
             min_separation_mm: w.separation_mm,
         };
-        let second = search_pass(models, &estimates, params, &wide, progress);
-        keep_better(&mut results, second);
+        // The widened box looks for what is far in curvature: no budget, which keeps the nearest.
+        let mut wide_params = *params;
+        wide_params.screen.budget = 0;
+        let second = search_pass(models, &estimates, &wide_params, &wide, progress);
+        keep_better(&mut results, second, true);
     }
     let best_ratio = results.iter().zip(&floors).filter_map(|(r, f)| Some(r.error()? / f.max(1e-300))).fold(f64::INFINITY, f64::min);
     let scanned = w.scan_ratio > 0.0 && !progress.cancel.load(Ordering::Relaxed) && best_ratio > w.scan_ratio;
@@ -624,9 +695,17 @@ pub fn recognize_with<M: Borrow<Model> + Sync>(
         scan_params.screen.keep = w.scan_keep.max(1);
         scan_params.screen.start_from_screened = true;
         scan_params.screen.rescore = w.scan_rescore;
+        scan_params.screen.budget = 0;
         scan_params.search.theta_seed = false;
-        let third = search_pass(models, &estimates, &scan_params, &scan, progress);
-        keep_better(&mut results, third);
+        let ratio = |i: usize| Some(results[i].error()? / floors[i].max(1e-300));
+        let selected: Vec<usize> =
+            (0..models.len()).filter(|&i| w.scan_within <= 0.0 || ratio(i).is_none_or(|z| z <= w.scan_within * best_ratio)).collect();
+        let subset: Vec<&Model> = selected.iter().map(|&i| models[i].borrow()).collect();
+        let third = search_pass(&subset, &estimates, &scan_params, &scan, progress);
+        for (&i, s) in selected.iter().zip(third) {
+            keep_better(std::slice::from_mut(&mut results[i]), vec![s], true);
+            results[i].scanned = true;
+        }
     }
     for (r, f) in results.iter_mut().zip(&floors) {
         r.floor_mm = Some(*f);
@@ -640,6 +719,7 @@ pub fn recognize_with<M: Borrow<Model> + Sync>(
         noise_floor_mm,
         widened,
         scanned,
+        budget_lifted,
         unknown: None,
         confidence: 0.0,
         p_unknown: 0.0,
@@ -682,8 +762,9 @@ impl Recognition {
     }
 }
 
-/// Each model keeps the better of its result so far and that of a later pass (marked widened).
-fn keep_better(results: &mut [ModelResult], later: Vec<ModelResult>) {
+/// Each model keeps the better of its result so far and that of a later pass (marked widened
+/// when `widened`).
+fn keep_better(results: &mut [ModelResult], later: Vec<ModelResult>, widened: bool) {
     for (r, mut s) in results.iter_mut().zip(later) {
         let better = match (r.error(), s.error()) {
             (Some(a), Some(b)) => b < a,
@@ -691,7 +772,7 @@ fn keep_better(results: &mut [ModelResult], later: Vec<ModelResult>) {
             _ => false,
         };
         if better || (r.status == ModelStatus::NoCandidates && s.status != ModelStatus::NoCandidates) {
-            s.widened = true;
+            s.widened |= widened;
             s.lookup_secs += r.lookup_secs;
             s.screening_secs += r.screening_secs;
             s.search_secs += r.search_secs;
@@ -731,13 +812,14 @@ fn search_pass<M: Borrow<Model> + Sync>(
             (c, t.elapsed().as_secs_f64())
         })
         .collect();
+    let (lookups, over_budget) = within_budget(models, lookups, params);
     let planned = |m: &Model, n: usize| if screened(m, params) { n.min(params.screen.keep) } else { n };
     progress.total.fetch_add(models.iter().zip(&lookups).map(|(m, l)| planned(m.borrow(), l.0.len())).sum(), Ordering::Relaxed);
     let cancel = || progress.cancel.load(Ordering::Relaxed);
     models
         .par_iter()
-        .zip(lookups.into_par_iter())
-        .map(|(model, (candidates, lookup_secs))| {
+        .zip(lookups.into_par_iter().zip(over_budget))
+        .map(|(model, ((candidates, lookup_secs), over_budget))| {
             let model: &Model = model.borrow();
             let t = Instant::now();
             let Screening { scores: screening, chosen, poses: screened_poses, evaluations: screening_evaluations } =
@@ -790,6 +872,8 @@ fn search_pass<M: Borrow<Model> + Sync>(
                 screening_secs,
                 search_secs: t.elapsed().as_secs_f64(),
                 widened: false,
+                scanned: false,
+                over_budget,
                 floor_mm: None,
                 confidence: 0.0,
                 screened_poses,
@@ -850,6 +934,41 @@ impl Ord for TotalF64 {
     fn cmp(&self, other: &Self) -> std::cmp::Ordering {
         self.0.total_cmp(&other.0)
     }
+}
+
+/// The lookups cut to the screening budget ([`ScreenParams::budget`]): the `budget` candidates
+/// of the screened models nearest the touch's curvature, ties by model and rank. Each model's
+/// lookup is ranked by that distance, so it keeps a prefix. Also how many each model lost.
+fn within_budget<M: Borrow<Model>>(
+    models: &[M],
+    mut lookups: Vec<(Vec<Candidate>, f64)>,
+    params: &RecognizeParams,
+) -> (Vec<(Vec<Candidate>, f64)>, Vec<usize>) {
+    let budget = params.screen.budget;
+    let mut dropped = vec![0usize; lookups.len()];
+    let screened_model = |i: usize| screened(models[i].borrow(), params);
+    let mut all: Vec<(f64, usize, usize)> = lookups
+        .iter()
+        .enumerate()
+        .filter(|&(i, _)| screened_model(i))
+        .flat_map(|(i, (c, _))| c.iter().enumerate().map(move |(r, c)| (c.curvature_distance, i, r)))
+        .collect();
+    if budget == 0 || all.len() <= budget {
+        return (lookups, dropped);
+    }
+    let order = |a: &(f64, usize, usize), b: &(f64, usize, usize)| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)).then(a.2.cmp(&b.2));
+    all.select_nth_unstable_by(budget - 1, order);
+    let mut kept = vec![0usize; lookups.len()];
+    for &(_, i, _) in &all[..budget] {
+        kept[i] += 1;
+    }
+    for (i, (c, _)) in lookups.iter_mut().enumerate() {
+        if screened_model(i) {
+            dropped[i] = c.len() - kept[i];
+            c.truncate(kept[i]);
+        }
+    }
+    (lookups, dropped)
 }
 
 /// Whether `model`'s candidates are screened (meshes, with `screen.keep > 0`).

@@ -1,0 +1,127 @@
+//! Searching a database in less than its full cost: a screening budget over the whole
+//! database, nearest curvature first (on by default), and a scan of only the models that
+//! fitted nearly as well as the best (off by default). These tests show what each keeps and
+//! what it drops.
+
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use tactus::recognition::model::load_models;
+use tactus::recognition::simulate_on_model;
+use tactus::recognition::{Model, ModelStatus, RecognizeParams, TableParams, recognize};
+use tactus::touch::simulate::{ContactSpec, SimulateParams};
+
+use crate::support::root;
+
+fn meshes(names: &[&str]) -> Vec<Model> {
+    let files: Vec<_> = names.iter().map(|n| root().join(format!("assets/meshes/{n}.obj"))).collect();
+    load_models(&files, &TableParams::default(), &|_| {}).unwrap()
+}
+
+#[test]
+fn a_screening_budget_keeps_the_candidates_nearest_in_curvature_across_the_database() {
+    let db = meshes(&["mug", "teddy_bear", "bowl"]);
+    let mut rng = ChaCha8Rng::seed_from_u64(23);
+    let (touch, _) = simulate_on_model(&db[1], ContactSpec::Random, &SimulateParams::default(), 23, &mut rng).unwrap();
+    // The first pass alone, so that the lookups compared are the same ones.
+    let mut first = RecognizeParams::default();
+    first.widen.ratio = 0.0;
+    first.widen.scan_ratio = 0.0;
+    first.screen.budget = 0;
+    let free = recognize(&db, &touch, &first).unwrap();
+    let total: usize = free.models.iter().map(|m| m.candidates.len()).sum();
+    assert!(total > 60, "{total} candidates");
+    assert!(free.models.iter().all(|m| m.over_budget == 0));
+    assert!(!free.verdict().iter().any(|l| l.starts_with("budget:")));
+    // A budget above the lookups changes nothing.
+    let mut roomy = first;
+    roomy.screen.budget = total;
+    let same = recognize(&db, &touch, &roomy).unwrap();
+    for (a, b) in free.models.iter().zip(&same.models) {
+        assert_eq!((a.error(), a.candidates.len(), b.over_budget), (b.error(), b.candidates.len(), 0), "{}", a.name);
+    }
+    let budget = total / 3;
+    let mut tight = first;
+    tight.screen.budget = budget;
+    let cut = recognize(&db, &touch, &tight).unwrap();
+    let kept: usize = cut.models.iter().map(|m| m.candidates.len()).sum();
+    assert_eq!(kept, budget);
+    let mut worst_kept = 0.0f64;
+    let mut best_dropped = f64::INFINITY;
+    for m in &cut.models {
+        let full = free.model(&m.name).unwrap();
+        // Each model keeps a prefix of its own lookup and counts the rest.
+        assert_eq!(m.candidates.len() + m.over_budget, full.candidates.len(), "{}", m.name);
+        for (a, b) in m.candidates.iter().zip(&full.candidates) {
+            assert_eq!((a.entry, a.side), (b.entry, b.side), "{}", m.name);
+        }
+        worst_kept = m.candidates.iter().map(|c| c.curvature_distance).fold(worst_kept, f64::max);
+        best_dropped = full.candidates[m.candidates.len()..].iter().map(|c| c.curvature_distance).fold(best_dropped, f64::min);
+        if m.candidates.is_empty() {
+            assert_eq!(m.status, ModelStatus::NoCandidates, "{}", m.name);
+        }
+    }
+    // Across the database: nothing kept is farther in curvature than anything dropped.
+    assert!(worst_kept <= best_dropped, "kept up to {worst_kept}, dropped from {best_dropped}");
+    let line = cut.verdict().into_iter().find(|l| l.starts_with("budget:")).expect("the verdict states the budget");
+    assert!(line.contains(&format!("{} candidates", total - budget)), "{line}");
+    assert!(!cut.budget_lifted);
+    // When nothing fits to the floor (here: a trigger every fit exceeds), the first pass runs
+    // again without the budget before the wider pass, and each model keeps its better fit.
+    let mut strict = tight;
+    strict.widen.ratio = 1e-6;
+    let lifted = recognize(&db, &touch, &strict).unwrap();
+    assert!(lifted.budget_lifted && lifted.widened);
+    assert!(lifted.models.iter().all(|m| m.over_budget == 0));
+    for m in &lifted.models {
+        let (a, b) = (cut.model(&m.name).unwrap().error(), free.model(&m.name).unwrap().error());
+        let bound = a.into_iter().chain(b).fold(f64::INFINITY, f64::min);
+        assert!(m.error().unwrap_or(f64::INFINITY) <= bound, "{}: {:?} against {a:?} and {b:?}", m.name, m.error());
+    }
+    assert!(lifted.verdict().iter().any(|l| l.contains("every lookup was screened in full")), "{:?}", lifted.verdict());
+}
+
+#[test]
+fn the_scan_searches_only_the_models_that_fitted_within_its_factor_of_the_best() {
+    let db = meshes(&["hammer", "teddy_bear", "bowl"]);
+    let mut rng = ChaCha8Rng::seed_from_u64(41);
+    let (touch, _) = simulate_on_model(&db[0], ContactSpec::Random, &SimulateParams::default(), 41, &mut rng).unwrap();
+    // A trigger every fit exceeds, so that the scan always runs.
+    let mut every = RecognizeParams::default();
+    every.widen.scan_ratio = 1e-6;
+    let mut first = every;
+    first.widen.scan_ratio = 0.0;
+    let mut within = every;
+    within.widen.scan_within = 2.0;
+    let before = recognize(&db, &touch, &first).unwrap();
+    let all = recognize(&db, &touch, &every).unwrap();
+    let some = recognize(&db, &touch, &within).unwrap();
+    assert!(all.scanned && some.scanned && !before.scanned);
+    assert!(all.models.iter().all(|m| m.scanned), "{:?}", all.verdict());
+    // Which models the factor keeps, from the fits before the scan.
+    let ratio = |r: &tactus::recognition::Recognition, name: &str| r.model(name).and_then(|m| m.fit_ratio());
+    let best = before.fit_ratio().unwrap();
+    let kept: Vec<&str> = before.models.iter().filter(|m| m.fit_ratio().is_none_or(|z| z <= 2.0 * best)).map(|m| m.name.as_str()).collect();
+    let scanned: Vec<&str> = some.models.iter().filter(|m| m.scanned).map(|m| m.name.as_str()).collect();
+    let (mut kept_sorted, mut scanned_sorted) = (kept.clone(), scanned.clone());
+    kept_sorted.sort_unstable();
+    scanned_sorted.sort_unstable();
+    assert_eq!(kept_sorted, scanned_sorted);
+    assert!(!scanned.is_empty() && scanned.len() < db.len(), "scanned {scanned:?} of {}", db.len());
+    for m in &some.models {
+        if m.scanned {
+            // A scanned model's result is the full scan's, bit for bit.
+            assert_eq!(m.error(), all.model(&m.name).unwrap().error(), "{}", m.name);
+        } else {
+            // An unscanned one keeps its fit from before the scan.
+            assert_eq!(m.error(), before.model(&m.name).unwrap().error(), "{}", m.name);
+            assert!(ratio(&before, &m.name).unwrap() > 2.0 * best);
+        }
+    }
+    // The pruned scan names the same model with the same error as the full one.
+    assert_eq!(some.recognized, all.recognized);
+    assert_eq!(some.recognized.as_deref(), Some("hammer"), "{:?}", some.verdict());
+    assert_eq!(some.best().map(|b| b.error), all.best().map(|b| b.error));
+    let fit = &some.verdict()[1];
+    assert!(fit.contains(&format!("the tables of {} of 3 models scanned", scanned.len())), "{fit}");
+    assert!(all.verdict()[1].contains("every table scanned"), "{:?}", all.verdict());
+}
