@@ -643,9 +643,18 @@ fn ranking_markdown(touch_index: usize, r: &Recognition) -> String {
     }
     out += "| rank | model | status | error mm | × floor | P(model) | candidates | searches | distance queries | search s |\n|---:|---|---|---:|---:|---:|---:|---:|---:|---:|\n";
     for (i, m) in r.models.iter().enumerate() {
-        let err = m
-            .error()
-            .map_or_else(|| if m.status == ModelStatus::NoCandidates { "NC".to_string() } else { "–".to_string() }, |e| format!("{e:.5}"));
+        let err = m.error().map_or_else(
+            || {
+                if m.left_out_by_budget() {
+                    "budget".to_string()
+                } else if m.status == ModelStatus::NoCandidates {
+                    "NC".to_string()
+                } else {
+                    "–".to_string()
+                }
+            },
+            |e| format!("{e:.5}"),
+        );
         out += &format!(
             "| {} | {} | {} | {err} | {} | {:.3} | {} | {} | {} | {:.4} |\n",
             i + 1,
@@ -653,7 +662,7 @@ fn ranking_markdown(touch_index: usize, r: &Recognition) -> String {
             status_text(m.status),
             m.fit_ratio().map_or("–".to_string(), |z| format!("{z:.2}")),
             m.confidence,
-            m.candidates.len(),
+            m.candidates_text(),
             m.searches.len(),
             m.evaluations(),
             m.search_secs

@@ -287,10 +287,15 @@ fn answer_ui(ui: &mut egui::Ui, wb: &mut Workbench) {
                 }
                 ui.label(match (m.status, m.error()) {
                     (_, Some(e)) => format!("{e:.4}"),
+                    _ if m.left_out_by_budget() => "budget".into(),
                     (ModelStatus::NoCandidates, None) => "NC".into(),
                     _ => "—".into(),
                 });
-                ui.label(m.candidates.len().to_string());
+                ui.label(m.candidates_text()).on_hover_text(if m.over_budget > 0 {
+                    "candidates screened of those looked up: the screening budget went to nearer ones elsewhere in the database"
+                } else {
+                    "candidates looked up and screened"
+                });
                 ui.label(format!("{:.2}", m.lookup_secs + m.screening_secs + m.search_secs)).on_hover_text(format!(
                     "lookup {:.3} s, screening {:.3} s, local searches {:.3} s; {} distance queries",
                     m.lookup_secs,

@@ -68,6 +68,7 @@ pub fn recognition_json(touch: &str, r: &Recognition) -> serde_json::Value {
                 "status": match m.status { ModelStatus::Ok => "ok", ModelStatus::NoCandidates => "no_candidates", ModelStatus::Cancelled => "cancelled" },
                 "error": best.map(|b| b.error),
                 "candidates": m.candidates.len(),
+                "over_budget": m.over_budget,
                 "contact": best.map(|b| [b.contact_model.x, b.contact_model.y, b.contact_model.z]),
                 "rotation": rot,
                 "translation": tr,
@@ -117,21 +118,33 @@ pub fn recognition_table(touch: &str, r: &Recognition) -> String {
         e.k2,
         e.curvature_sigma
     );
-    out += "  rank  model                     error mm  × floor  P(model)  candidates  contact (model frame, mm)          search s\n";
+    out += "  rank  model                     error mm  × floor  P(model)   candidates  contact (model frame, mm)          search s\n";
     for (i, m) in r.models.iter().enumerate() {
         let (err, contact) = match m.best() {
             Some(b) => {
                 (format!("{:9.4}", b.error), format!("[{:9.3}, {:9.3}, {:9.3}]", b.contact_model.x, b.contact_model.y, b.contact_model.z))
             }
-            None => (format!("{:>9}", if m.status == ModelStatus::NoCandidates { "NC" } else { "-" }), String::from("-")),
+            None => (
+                format!(
+                    "{:>9}",
+                    if m.left_out_by_budget() {
+                        "budget"
+                    } else if m.status == ModelStatus::NoCandidates {
+                        "NC"
+                    } else {
+                        "-"
+                    }
+                ),
+                String::from("-"),
+            ),
         };
         let ratio = m.fit_ratio().map_or_else(|| format!("{:>7}", "-"), |z| format!("{z:7.2}"));
         out += &format!(
-            "  {:>4}  {:<24} {err}  {ratio}  {:8.3}  {:>10}  {:<34} {:8.3}\n",
+            "  {:>4}  {:<24} {err}  {ratio}  {:8.3}  {:>11}  {:<34} {:8.3}\n",
             i + 1,
             m.name,
             m.confidence,
-            m.candidates.len(),
+            m.candidates_text(),
             contact,
             m.search_secs
         );

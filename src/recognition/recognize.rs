@@ -228,9 +228,18 @@ pub struct ScreenParams {
     /// geometric hashing across models): the nearest to the touch's curvature first, whichever
     /// model they belong to, so each model keeps a prefix of its lookup (`0` = every model
     /// keeps its own lookup). When that pass fits nothing to the floor it runs again without
-    /// the budget; the widened pass and the last-resort scan have none.
+    /// the budget, and so does one whose answer is not clear (`budget_confidence`); the widened
+    /// pass and the last-resort scan have none.
     #[serde(default)]
     pub budget: usize,
+    /// The budgeted first pass is also run again when its most probable model has less than
+    /// this probability ([`ConfidenceParams`]).
+    #[serde(default = "default_budget_confidence")]
+    pub budget_confidence: f64,
+}
+
+fn default_budget_confidence() -> f64 {
+    0.9
 }
 
 /// The first pass's screening budget over the whole database ([`ScreenParams::budget`]):
@@ -256,6 +265,7 @@ impl Default for ScreenParams {
             start_from_screened: false,
             rescore: 0,
             budget: DEFAULT_SCREEN_BUDGET,
+            budget_confidence: default_budget_confidence(),
         }
     }
 }
@@ -390,6 +400,23 @@ impl ModelResult {
         )
     }
 
+    /// Whether this model has no candidate only because the screening budget went to nearer
+    /// ones of other models ([`ScreenParams::budget`]), not because its table lacks the
+    /// touch's curvature.
+    pub fn left_out_by_budget(&self) -> bool {
+        self.status == ModelStatus::NoCandidates && self.over_budget > 0
+    }
+
+    /// The candidates screened, and of how many looked up when the budget cut some: `"12"` or
+    /// `"12 of 250"`.
+    pub fn candidates_text(&self) -> String {
+        if self.over_budget > 0 {
+            format!("{} of {}", self.candidates.len(), self.candidates.len() + self.over_budget)
+        } else {
+            self.candidates.len().to_string()
+        }
+    }
+
     /// Distance queries spent on this model.
     pub fn evaluations(&self) -> u64 {
         self.screening_evaluations + self.searches.iter().map(SearchTrace::evaluations).sum::<u64>()
@@ -418,8 +445,8 @@ pub struct Recognition {
     /// Whether the last-resort scan of every table ran ([`WidenParams::scan_ratio`]).
     #[serde(default)]
     pub scanned: bool,
-    /// Whether a budgeted first pass ([`ScreenParams::budget`]) fitted nothing to the floor
-    /// and was run again over every model's whole lookup.
+    /// Whether a budgeted first pass ([`ScreenParams::budget`]) fitted nothing to the floor,
+    /// or named no model clearly, and was run again over every model's whole lookup.
     #[serde(default)]
     pub budget_lifted: bool,
     /// Why no model is named, in words, when the answer is unknown (nothing fits the touch
@@ -635,12 +662,19 @@ pub fn recognize_with<M: Borrow<Model> + Sync>(
     let w = &params.widen;
     // A budgeted first pass that fitted nothing to the floor is run again over every model's
     // whole lookup before any wider pass: the budget then costs no fit the full pass finds.
+    // So is one whose answer is not clear: a wrong model can fit to the floor where the
+    // budget left out the touched one's candidates, but then it rarely stands alone.
     let lift_ratio = if w.scan_ratio > 0.0 { w.scan_ratio } else { w.ratio };
+    let clear = || {
+        let ratios: Vec<Option<f64>> = results.iter().zip(&floors).map(|(r, f)| Some(r.error()? / f.max(1e-300))).collect();
+        let (posterior, _) = params.confidence.posterior(&ratios);
+        posterior.iter().copied().fold(0.0, f64::max) >= params.screen.budget_confidence
+    };
     let budget_lifted = params.screen.budget > 0
         && results.iter().any(|m| m.over_budget > 0)
         && lift_ratio > 0.0
         && !progress.cancel.load(Ordering::Relaxed)
-        && best_ratio > lift_ratio;
+        && (best_ratio > lift_ratio || !clear());
     if budget_lifted {
         let mut full = *params;
         full.screen.budget = 0;
