@@ -544,7 +544,7 @@ impl Recognition {
         let over: Vec<&ModelResult> = self.models.iter().filter(|m| m.over_budget > 0).collect();
         if self.budget_lifted {
             out.push(
-                "budget: the nearest candidates over the database fitted nothing to the floor, so every lookup was screened in full"
+                "budget: the nearest candidates over the database fitted nothing to the floor or named no model clearly, so every lookup was screened in full"
                     .to_string(),
             );
         } else if !over.is_empty() {
