@@ -88,6 +88,8 @@ fn the_scan_searches_only_the_models_that_fitted_within_its_factor_of_the_best()
     // A trigger every fit exceeds, so that the scan always runs.
     let mut every = RecognizeParams::default();
     every.widen.scan_ratio = 1e-6;
+    // The full first pass in all three, so that only the scan differs.
+    every.screen.budget = 0;
     let mut first = every;
     first.widen.scan_ratio = 0.0;
     let mut within = every;
