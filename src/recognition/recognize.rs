@@ -548,9 +548,13 @@ impl Recognition {
                     .to_string(),
             );
         } else if !over.is_empty() {
-            let none = over.iter().filter(|m| m.candidates.is_empty()).count();
+            let none = match over.iter().filter(|m| m.candidates.is_empty()).count() {
+                0 => "every model kept some".to_string(),
+                1 => "1 model kept none".to_string(),
+                k => format!("{k} models kept none"),
+            };
             out.push(format!(
-                "budget: {} candidates of {} models left unscreened for nearer ones elsewhere in the database; {none} models kept none",
+                "budget: {} candidates of {} models left unscreened for nearer ones elsewhere in the database; {none}",
                 over.iter().map(|m| m.over_budget).sum::<usize>(),
                 over.len()
             ));
