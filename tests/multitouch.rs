@@ -13,12 +13,7 @@ use tactus::recognition::{JointParams, Model, Progress, RecognizeParams, TablePa
 use tactus::touch::Touch;
 use tactus::touch::simulate::SimulateParams;
 
-use crate::support::{root, scratch, stderr, stdout, tactus};
-
-fn meshes(names: &[&str]) -> Vec<Model> {
-    let files: Vec<_> = names.iter().map(|n| root().join(format!("assets/meshes/{n}.obj"))).collect();
-    load_models(&files, &TableParams::default(), &|_| {}).unwrap()
-}
+use crate::support::{meshes, root, scratch, stderr, stdout, tactus};
 
 /// Three touches on `model` at one random pose (random contacts), with their true contacts.
 fn three_touches(model: &Model, seed: u64) -> (Vec<Touch>, Vec<Point3<f64>>, Pose) {

@@ -5,15 +5,10 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use tactus::recognition::model::load_models;
 use tactus::recognition::simulate_on_model;
-use tactus::recognition::{Model, RecognizeParams, TableParams, recognize};
+use tactus::recognition::{RecognizeParams, TableParams, recognize};
 use tactus::touch::simulate::{ContactSpec, SimulateParams};
 
-use crate::support::{root, scratch, stderr, tactus, write};
-
-fn meshes(names: &[&str]) -> Vec<Model> {
-    let files: Vec<_> = names.iter().map(|n| root().join(format!("assets/meshes/{n}.obj"))).collect();
-    load_models(&files, &TableParams::default(), &|_| {}).unwrap()
-}
+use crate::support::{meshes, root, scratch, stderr, tactus, write};
 
 #[test]
 fn a_touch_on_an_object_outside_the_database_is_answered_unknown_with_the_reason() {

@@ -5,17 +5,11 @@
 
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use tactus::recognition::model::load_models;
 use tactus::recognition::simulate_on_model;
-use tactus::recognition::{Model, ModelStatus, RecognizeParams, TableParams, recognize};
+use tactus::recognition::{ModelStatus, RecognizeParams, recognize};
 use tactus::touch::simulate::{ContactSpec, SimulateParams};
 
-use crate::support::root;
-
-fn meshes(names: &[&str]) -> Vec<Model> {
-    let files: Vec<_> = names.iter().map(|n| root().join(format!("assets/meshes/{n}.obj"))).collect();
-    load_models(&files, &TableParams::default(), &|_| {}).unwrap()
-}
+use crate::support::meshes;
 
 #[test]
 fn a_screening_budget_keeps_the_candidates_nearest_in_curvature_across_the_database() {

@@ -11,6 +11,12 @@ pub fn root() -> PathBuf {
 }
 
 /// A bundled closed-form model by name.
+/// The bundled meshes `assets/meshes/NAME.obj` loaded as models, with the default tables.
+pub fn meshes(names: &[&str]) -> Vec<Model> {
+    let files: Vec<_> = names.iter().map(|n| root().join(format!("assets/meshes/{n}.obj"))).collect();
+    tactus::recognition::model::load_models(&files, &TableParams::default(), &|_| {}).unwrap()
+}
+
 pub fn closed_form(name: &str) -> Model {
     Model::load(&root().join("assets/models").join(format!("{name}.toml")), &TableParams::default()).expect("bundled model loads")
 }

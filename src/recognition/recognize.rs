@@ -662,7 +662,7 @@ pub fn recognize_with<M: Borrow<Model> + Sync>(
         }
     };
     let mut results = search_pass(models, &estimates, params, &first, progress);
-    let best_ratio = results.iter().zip(&floors).filter_map(|(r, f)| Some(r.error()? / f.max(1e-300))).fold(f64::INFINITY, f64::min);
+    let best_ratio = fit_ratios(&results, &floors).into_iter().flatten().fold(f64::INFINITY, f64::min);
     let w = &params.widen;
     // A budgeted first pass that fitted nothing to the floor is run again over every model's
     // whole lookup before any wider pass: the budget then costs no fit the full pass finds.
@@ -670,8 +670,7 @@ pub fn recognize_with<M: Borrow<Model> + Sync>(
     // budget left out the touched one's candidates, but then it rarely stands alone.
     let lift_ratio = if w.scan_ratio > 0.0 { w.scan_ratio } else { w.ratio };
     let clear = || {
-        let ratios: Vec<Option<f64>> = results.iter().zip(&floors).map(|(r, f)| Some(r.error()? / f.max(1e-300))).collect();
-        let (posterior, _) = params.confidence.posterior(&ratios);
+        let (posterior, _) = params.confidence.posterior(&fit_ratios(&results, &floors));
         posterior.iter().copied().fold(0.0, f64::max) >= params.screen.budget_confidence
     };
     let budget_lifted = params.screen.budget > 0
@@ -689,7 +688,7 @@ pub fn recognize_with<M: Borrow<Model> + Sync>(
             r.over_budget = 0;
         }
     }
-    let best_ratio = results.iter().zip(&floors).filter_map(|(r, f)| Some(r.error()? / f.max(1e-300))).fold(f64::INFINITY, f64::min);
+    let best_ratio = fit_ratios(&results, &floors).into_iter().flatten().fold(f64::INFINITY, f64::min);
     let widened = w.ratio > 0.0 && !progress.cancel.load(Ordering::Relaxed) && best_ratio > w.ratio;
     if widened {
         let wide = |m: &Model, _: &ContactEstimate| LookupParams {
@@ -704,7 +703,7 @@ pub fn recognize_with<M: Borrow<Model> + Sync>(
         let second = search_pass(models, &estimates, &wide_params, &wide, progress);
         keep_better(&mut results, second, true);
     }
-    let best_ratio = results.iter().zip(&floors).filter_map(|(r, f)| Some(r.error()? / f.max(1e-300))).fold(f64::INFINITY, f64::min);
+    let best_ratio = fit_ratios(&results, &floors).into_iter().flatten().fold(f64::INFINITY, f64::min);
     let scanned = w.scan_ratio > 0.0 && !progress.cancel.load(Ordering::Relaxed) && best_ratio > w.scan_ratio;
     if scanned {
         let scan = |m: &Model, _: &ContactEstimate| LookupParams {
@@ -735,13 +734,13 @@ pub fn recognize_with<M: Borrow<Model> + Sync>(
         scan_params.screen.rescore = w.scan_rescore;
         scan_params.screen.budget = 0;
         scan_params.search.theta_seed = false;
-        let ratio = |i: usize| Some(results[i].error()? / floors[i].max(1e-300));
+        let ratios = fit_ratios(&results, &floors);
         let selected: Vec<usize> =
-            (0..models.len()).filter(|&i| w.scan_within <= 0.0 || ratio(i).is_none_or(|z| z <= w.scan_within * best_ratio)).collect();
+            (0..models.len()).filter(|&i| w.scan_within <= 0.0 || ratios[i].is_none_or(|z| z <= w.scan_within * best_ratio)).collect();
         let subset: Vec<&Model> = selected.iter().map(|&i| models[i].borrow()).collect();
         let third = search_pass(&subset, &estimates, &scan_params, &scan, progress);
         for (&i, s) in selected.iter().zip(third) {
-            keep_better(std::slice::from_mut(&mut results[i]), vec![s], true);
+            keep_better_of(&mut results[i], s, true);
             results[i].scanned = true;
         }
     }
@@ -803,27 +802,37 @@ impl Recognition {
 /// Each model keeps the better of its result so far and that of a later pass (marked widened
 /// when `widened`).
 fn keep_better(results: &mut [ModelResult], later: Vec<ModelResult>, widened: bool) {
-    for (r, mut s) in results.iter_mut().zip(later) {
-        let better = match (r.error(), s.error()) {
-            (Some(a), Some(b)) => b < a,
-            (None, Some(_)) => true,
-            _ => false,
-        };
-        if better || (r.status == ModelStatus::NoCandidates && s.status != ModelStatus::NoCandidates) {
-            s.widened |= widened;
-            s.lookup_secs += r.lookup_secs;
-            s.screening_secs += r.screening_secs;
-            s.search_secs += r.search_secs;
-            *r = s;
-        } else {
-            r.lookup_secs += s.lookup_secs;
-            r.screening_secs += s.screening_secs;
-            r.search_secs += s.search_secs;
-            if s.status == ModelStatus::Cancelled {
-                r.status = ModelStatus::Cancelled;
-            }
+    for (r, s) in results.iter_mut().zip(later) {
+        keep_better_of(r, s, widened);
+    }
+}
+
+/// [`keep_better`] for one model.
+fn keep_better_of(r: &mut ModelResult, mut s: ModelResult, widened: bool) {
+    let better = match (r.error(), s.error()) {
+        (Some(a), Some(b)) => b < a,
+        (None, Some(_)) => true,
+        _ => false,
+    };
+    if better || (r.status == ModelStatus::NoCandidates && s.status != ModelStatus::NoCandidates) {
+        s.widened |= widened;
+        s.lookup_secs += r.lookup_secs;
+        s.screening_secs += r.screening_secs;
+        s.search_secs += r.search_secs;
+        *r = s;
+    } else {
+        r.lookup_secs += s.lookup_secs;
+        r.screening_secs += s.screening_secs;
+        r.search_secs += s.search_secs;
+        if s.status == ModelStatus::Cancelled {
+            r.status = ModelStatus::Cancelled;
         }
     }
+}
+
+/// Each model's error over its floor so far (`None` where it has no registration).
+fn fit_ratios(results: &[ModelResult], floors: &[f64]) -> Vec<Option<f64>> {
+    results.iter().zip(floors).map(|(r, f)| Some(r.error()? / f.max(1e-300))).collect()
 }
 
 /// One pass over every model: the lookup per side with `lookup_for`, the screening, and the
@@ -984,6 +993,9 @@ fn within_budget<M: Borrow<Model>>(
 ) -> (Vec<(Vec<Candidate>, f64)>, Vec<usize>) {
     let budget = params.screen.budget;
     let mut dropped = vec![0usize; lookups.len()];
+    if budget == 0 {
+        return (lookups, dropped);
+    }
     let screened_model = |i: usize| screened(models[i].borrow(), params);
     let mut all: Vec<(f64, usize, usize)> = lookups
         .iter()
@@ -991,7 +1003,7 @@ fn within_budget<M: Borrow<Model>>(
         .filter(|&(i, _)| screened_model(i))
         .flat_map(|(i, (c, _))| c.iter().enumerate().map(move |(r, c)| (c.curvature_distance, i, r)))
         .collect();
-    if budget == 0 || all.len() <= budget {
+    if all.len() <= budget {
         return (lookups, dropped);
     }
     let order = |a: &(f64, usize, usize), b: &(f64, usize, usize)| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)).then(a.2.cmp(&b.2));
