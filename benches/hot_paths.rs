@@ -3,6 +3,9 @@
 //!
 //! - `distance_query`: one point-to-mesh closest point (the unit every error sum is made of),
 //!   and `distance_query_kd_tree`: the same without the nearest-vertex grid;
+//! - `exact_projection_near` and `exact_projection_far`: the exact closest point on the whole
+//!   mesh (the BVH's query: every query point outside the grid's band takes it), for the touch's
+//!   points and for them moved 20 mm off;
 //! - `lookup`: one curvature lookup of the touch's estimate in the model's table, and
 //!   `lookup_every_entry`: the same reading every entry;
 //! - `screen_candidates`: the screening of that lookup's candidates (their count is printed),
@@ -92,6 +95,29 @@ fn distance_query_kd_tree(b: divan::Bencher) {
         i = (i + 1) % f.queries.len();
         let p = mesh.local_projection_kd(divan::black_box(&f.queries[i]));
         (p.point, mesh.surface_point_frame(p.face, &p.point))
+    });
+}
+
+#[divan::bench]
+fn exact_projection_near(b: divan::Bencher) {
+    let f = fixture();
+    let tactus::recognition::ModelGeometry::Mesh(mesh) = &f.model.geometry else { unreachable!("mug.obj is a mesh") };
+    let mut i = 0usize;
+    b.bench_local(|| {
+        i = (i + 1) % f.queries.len();
+        mesh.project_point(divan::black_box(&f.queries[i]))
+    });
+}
+
+#[divan::bench]
+fn exact_projection_far(b: divan::Bencher) {
+    let f = fixture();
+    let tactus::recognition::ModelGeometry::Mesh(mesh) = &f.model.geometry else { unreachable!("mug.obj is a mesh") };
+    let off = nalgebra::Vector3::new(20.0, 0.0, 0.0);
+    let mut i = 0usize;
+    b.bench_local(|| {
+        i = (i + 1) % f.queries.len();
+        mesh.project_point(divan::black_box(&(f.queries[i] + off)))
     });
 }
 

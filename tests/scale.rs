@@ -121,3 +121,34 @@ fn the_scan_searches_only_the_models_that_fitted_within_its_factor_of_the_best()
     assert!(fit.contains(&format!("the tables of {} of 3 models scanned", scanned.len())), "{fit}");
     assert!(all.verdict()[1].contains("every table scanned"), "{:?}", all.verdict());
 }
+
+#[test]
+fn a_lifted_budget_screens_only_what_it_left_out_and_ends_as_a_pass_from_scratch() {
+    let db = meshes(&["mug", "teddy_bear", "bowl"]);
+    for seed in [23u64, 24] {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let (touch, _) = simulate_on_model(&db[1], ContactSpec::Random, &SimulateParams::default(), seed, &mut rng).unwrap();
+        // A small budget and a trigger every fit exceeds: the budget is always lifted.
+        let mut reuse = RecognizeParams::default();
+        reuse.screen.budget = 40;
+        reuse.widen.ratio = 1e-6;
+        reuse.widen.scan_ratio = 0.0;
+        let mut scratch = reuse;
+        scratch.lift_from_scratch = true;
+        let a = recognize(&db, &touch, &reuse).unwrap();
+        let b = recognize(&db, &touch, &scratch).unwrap();
+        assert!(a.budget_lifted && b.budget_lifted, "seed {seed}");
+        assert_eq!(a.recognized, b.recognized, "seed {seed}");
+        for (x, y) in a.models.iter().zip(&b.models) {
+            // The same ranking, lookups, screening scores and registrations, bit for bit.
+            assert_eq!(x.name, y.name, "seed {seed}");
+            assert_eq!(x.candidates, y.candidates, "{} seed {seed}", x.name);
+            assert_eq!(x.error(), y.error(), "{} seed {seed}", x.name);
+            assert_eq!(x.best().map(|r| r.contact_model), y.best().map(|r| r.contact_model), "{} seed {seed}", x.name);
+            assert_eq!(x.confidence, y.confidence, "{} seed {seed}", x.name);
+        }
+        // Every query counted once, and fewer of them: the budgeted prefix is not screened again.
+        let queries = |r: &tactus::recognition::Recognition| r.models.iter().map(|m| m.evaluations()).sum::<u64>();
+        assert!(queries(&a) < queries(&b), "seed {seed}: {} against {}", queries(&a), queries(&b));
+    }
+}

@@ -53,8 +53,8 @@ pub struct BenchArgs {
     /// Instead of scoring: recognize every touch once per speed-up switched off on its own
     /// (the nearest-vertex grid, the bounded distance sums, the k1-ordered lookup, its grid
     /// thinning, the refinement's reused projections, the farthest-first bounded sums, the
-    /// scan's shared bound, the candidates
-    /// spread over the cores), once with all off and once with all on, in one run, and print
+    /// scan's shared bound, the candidates spread over the cores, a lifted budget continuing
+    /// from the budgeted pass), once with all off and once with all on, in one run, and print
     /// each variant's time per touch, distance queries, the ratio to all-on and whether the
     /// answers stayed the same.
     #[arg(long, conflicts_with_all = ["sets", "json", "rrd", "records", "leave_one_out"])]
@@ -98,8 +98,8 @@ impl StageSplit {
             s.lookup_s += m.lookup_secs;
             s.screening_s += m.screening_secs;
             s.search_s += m.search_secs;
-            s.screening_queries += m.screening_evaluations;
-            s.search_queries += m.evaluations().saturating_sub(m.screening_evaluations);
+            s.screening_queries += m.all_screening_evaluations();
+            s.search_queries += m.evaluations().saturating_sub(m.all_screening_evaluations());
         }
         s
     }
@@ -396,6 +396,7 @@ fn run_ablation(files: &[PathBuf], models: &[Model], base: &RecognizeParams, loa
     let index_order = |p: &mut RecognizeParams| p.search.far_first = false;
     let unshared = |p: &mut RecognizeParams| p.unshared_scan_bound = true;
     let models_only = |p: &mut RecognizeParams| p.models_in_parallel_only = true;
+    let from_scratch = |p: &mut RecognizeParams| p.lift_from_scratch = true;
     let all_off = |p: &mut RecognizeParams| {
         for f in [
             &no_grid as &dyn Fn(&mut RecognizeParams),
@@ -406,6 +407,7 @@ fn run_ablation(files: &[PathBuf], models: &[Model], base: &RecognizeParams, loa
             &index_order,
             &unshared,
             &models_only,
+            &from_scratch,
         ] {
             f(p);
         }
@@ -422,6 +424,7 @@ fn run_ablation(files: &[PathBuf], models: &[Model], base: &RecognizeParams, loa
         Variant { name: "bounded sums in index order, not farthest point first", params: off(&index_order) },
         Variant { name: "without the scan's shared bound", params: off(&unshared) },
         Variant { name: "models in parallel, not their candidates", params: off(&models_only) },
+        Variant { name: "a lifted budget's pass from scratch, not from the budgeted one", params: off(&from_scratch) },
         Variant { name: "all off", params: off(&all_off) },
     ];
     // The two that change what is computed, when they are on: each against all on, with

@@ -1,6 +1,7 @@
 //! Triangle mesh in millimetres with the connectivity the method needs (method §6): vertex and
 //! face normals, vertex→triangle and triangle→triangle adjacency, vertex 1-rings and k-rings,
-//! a k-d tree over the vertices and a parry3d BVH for closest-point and ray queries.
+//! a k-d tree over the vertices and a parry3d BVH over clusters of triangles for closest-point
+//! and ray queries ([`crate::geometry::face_bvh`]).
 //!
 //! Built once from a vertex and an index buffer (or an OBJ, PLY or STL file: [`Mesh::load`]) and
 //! immutable afterwards.
@@ -14,12 +15,11 @@ use std::num::NonZeroUsize;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
+use crate::geometry::face_bvh::FaceBvh;
 use crate::geometry::mesh_io::{self, FormatError, MeshFormat};
 use crate::geometry::near_grid::{NearGrid, NearGridParams};
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
 use nalgebra::{Point3, Vector3};
-use parry3d::query::{PointQuery, Ray, RayCast};
-use parry3d::shape::TriMesh;
 
 /// Marker in [`Mesh::face_neighbours`] for an edge with no neighbour (boundary or unpaired
 /// non-manifold edge).
@@ -75,12 +75,6 @@ pub enum MeshError {
     /// A PLY or STL file is malformed (see [`FormatError`]), or the extension names no format.
     #[error(transparent)]
     Format(#[from] FormatError),
-    /// parry3d refused to build its triangle mesh.
-    #[error("cannot build the collision mesh: {reason}")]
-    Collision {
-        /// parry3d's message.
-        reason: String,
-    },
     /// The k-d tree over the vertices could not be built.
     #[error("cannot build the vertex k-d tree: {reason}")]
     KdTree {
@@ -131,7 +125,7 @@ pub struct MeshMemory {
     pub adjacency: usize,
     /// The k-d tree of the vertices.
     pub kd_tree: usize,
-    /// parry3d's triangle mesh and its BVH.
+    /// The BVH over clusters of triangles (parry3d's, and the triangles' order).
     pub bvh: usize,
     /// The nearest-vertex grid.
     pub near_grid: usize,
@@ -197,7 +191,6 @@ impl RingScratch {
 pub struct Mesh {
     vertices: Vec<Point3<f64>>,
     triangles: Vec<[u32; 3]>,
-    face_normals: Vec<Vector3<f64>>,
     vertex_normals: Vec<Vector3<f64>>,
     vertex_face_offsets: Vec<u32>,
     vertex_faces: Vec<u32>,
@@ -207,7 +200,7 @@ pub struct Mesh {
     mean_edge_length: f64,
     aabb: (Point3<f64>, Point3<f64>),
     kdtree: Arc<ImmutableKdTree<f64, 3>>,
-    collision: Arc<TriMesh>,
+    faces: Arc<FaceBvh>,
     /// The nearest-vertex grid, built on request ([`Mesh::prepare_near_grid`]); shared by clones.
     near: Arc<std::sync::OnceLock<NearGrid>>,
 }
@@ -329,13 +322,7 @@ impl Mesh {
         let nv = vertices.len();
         let nf = triangles.len();
 
-        let face_normals: Vec<Vector3<f64>> = triangles
-            .iter()
-            .map(|t| {
-                let (a, b, c) = (vertices[t[0] as usize], vertices[t[1] as usize], vertices[t[2] as usize]);
-                (b - a).cross(&(c - a)).try_normalize(0.0).unwrap_or_else(Vector3::z)
-            })
-            .collect();
+        let face_normals: Vec<Vector3<f64>> = triangles.iter().map(|t| winding_normal(&vertices, t)).collect();
 
         // Vertex → incident faces (CSR).
         let mut vertex_face_offsets = vec![0u32; nv + 1];
@@ -467,14 +454,11 @@ impl Mesh {
         let points: Vec<[f64; 3]> = vertices.iter().map(|p| [p.x, p.y, p.z]).collect();
         let kdtree = ImmutableKdTree::<f64, 3>::new_from_slice(&points).map_err(|e| MeshError::KdTree { reason: e.to_string() })?;
 
-        let parry_vertices: Vec<parry3d::math::Vector> =
-            vertices.iter().map(|p| parry3d::math::Vector::new(p.x as f32, p.y as f32, p.z as f32)).collect();
-        let collision = TriMesh::new(parry_vertices, triangles.clone()).map_err(|e| MeshError::Collision { reason: e.to_string() })?;
+        let faces = FaceBvh::build(&vertices, &triangles);
 
         Ok(Mesh {
             vertices,
             triangles,
-            face_normals,
             vertex_normals,
             vertex_face_offsets,
             vertex_faces,
@@ -484,7 +468,7 @@ impl Mesh {
             mean_edge_length,
             aabb: (lo, hi),
             kdtree: Arc::new(kdtree),
-            collision: Arc::new(collision),
+            faces: Arc::new(faces),
             near: Arc::new(std::sync::OnceLock::new()),
         })
     }
@@ -649,9 +633,10 @@ impl Mesh {
         [self.vertices[t[0] as usize], self.vertices[t[1] as usize], self.vertices[t[2] as usize]]
     }
 
-    /// Unit normals of the triangles (from the winding).
-    pub fn face_normals(&self) -> &[Vector3<f64>] {
-        &self.face_normals
+    /// Unit normal of triangle `f` (from the winding; `+z` for a triangle without area),
+    /// computed when asked: a mesh does not store them.
+    pub fn face_normal(&self, f: u32) -> Vector3<f64> {
+        winding_normal(&self.vertices, &self.triangles[f as usize])
     }
 
     /// Unit vertex normals: normalized sum of the unit normals of the incident triangles (method §6).
@@ -778,21 +763,22 @@ impl Mesh {
     }
 
     /// What this mesh holds in memory, bytes, by part: the geometry (positions, triangles and
-    /// normals, f64), the adjacency, the k-d tree (estimated from its points: coordinates and
-    /// item per point), parry3d's copy and BVH (f32), and the nearest-vertex grid once built.
+    /// vertex normals, f64), the adjacency, the k-d tree (estimated from its points: coordinates
+    /// and item per point), the BVH over clusters of triangles, and the nearest-vertex grid
+    /// once built.
     pub fn memory(&self) -> MeshMemory {
         fn bytes<T>(v: &[T]) -> usize {
             std::mem::size_of_val(v)
         }
         MeshMemory {
-            geometry: bytes(&self.vertices) + bytes(&self.triangles) + bytes(&self.face_normals) + bytes(&self.vertex_normals),
+            geometry: bytes(&self.vertices) + bytes(&self.triangles) + bytes(&self.vertex_normals),
             adjacency: bytes(&self.vertex_face_offsets)
                 + bytes(&self.vertex_faces)
                 + bytes(&self.face_neighbours)
                 + bytes(&self.vertex_ring_offsets)
                 + bytes(&self.vertex_ring),
             kd_tree: self.kdtree.size() * (3 * std::mem::size_of::<f64>() + std::mem::size_of::<u64>()),
-            bvh: self.collision.bvh().total_memory_size() + bytes(self.collision.vertices()) + bytes(self.collision.indices()),
+            bvh: self.faces.heap_bytes(),
             near_grid: self.near.get().map_or(0, NearGrid::heap_bytes),
         }
     }
@@ -851,17 +837,11 @@ impl Mesh {
         self.kdtree.query(&[p.x, p.y, p.z]).within::<SquaredEuclidean<f64>>(radius * radius).execute().into_iter().map(|r| r.item).collect()
     }
 
-    /// Closest point on the surface to `p`, its triangle and the unsigned distance (mm).
-    ///
-    /// The BVH search runs in f32 (parry3d); the point and distance are then recomputed in f64
-    /// on the triangle found. A non-finite `p` gives a NaN distance.
+    /// Closest point on the surface to `p`, its triangle and the unsigned distance (mm): the
+    /// closest triangle in f64 ([`FaceBvh::project`]). A non-finite `p` gives a NaN distance.
     pub fn project_point(&self, p: &Point3<f64>) -> MeshProjection {
-        let q = parry3d::math::Vector::new(p.x as f32, p.y as f32, p.z as f32);
-        let (proj, _feature) = self.collision.project_local_point_and_get_feature(q);
-        let face = if (proj.subshape as usize) < self.triangles.len() { proj.subshape } else { 0 };
-        let [a, b, c] = self.triangle_points(face);
-        let point = closest_point_on_triangle(p, &a, &b, &c);
-        MeshProjection { point, face, distance: (p - point).norm() }
+        let c = self.faces.project(&self.vertices, &self.triangles, p);
+        MeshProjection { point: c.point, face: c.face, distance: c.distance }
     }
 
     /// First hit of the ray `origin + t dir`, `t >= 0`, with the surface (either side), if any.
@@ -870,25 +850,7 @@ impl Mesh {
         if !dir_ok || !origin.coords.iter().all(|c| c.is_finite()) {
             return None;
         }
-        let ray = Ray::new(
-            parry3d::math::Vector::new(origin.x as f32, origin.y as f32, origin.z as f32),
-            parry3d::math::Vector::new(dir.x as f32, dir.y as f32, dir.z as f32),
-        );
-        let hit = self.collision.cast_local_ray_and_get_normal(&ray, f32::MAX, false)?;
-        let face = hit.subshape;
-        if face as usize >= self.triangles.len() {
-            return None;
-        }
-        // Refine t in f64 against the triangle's plane.
-        let [a, _, _] = self.triangle_points(face);
-        let n = self.face_normals[face as usize];
-        let denom = n.dot(dir);
-        let t = if denom.abs() > 1e-12 * dir.norm() {
-            let t = n.dot(&(a - origin)) / denom;
-            if t >= 0.0 { t } else { f64::from(hit.time_of_impact) }
-        } else {
-            f64::from(hit.time_of_impact)
-        };
+        let (face, t) = self.faces.cast_ray(&self.vertices, &self.triangles, origin, dir)?;
         Some(RayHit { t, face, point: origin + dir * t })
     }
 
@@ -916,7 +878,7 @@ impl Mesh {
         let n = self.vertex_normals[t[0] as usize] * w[0]
             + self.vertex_normals[t[1] as usize] * w[1]
             + self.vertex_normals[t[2] as usize] * w[2];
-        Some(n.try_normalize(1e-12).unwrap_or(self.face_normals[face as usize]))
+        Some(n.try_normalize(1e-12).unwrap_or_else(|| self.face_normal(face)))
     }
 }
 
@@ -991,6 +953,12 @@ fn barycentric(p: &Point3<f64>, a: &Point3<f64>, b: &Point3<f64>, c: &Point3<f64
     let u = (1.0 - v - w).max(0.0);
     let s = u + v + w;
     [u / s, v / s, w / s]
+}
+
+/// The unit normal of triangle `t` from its winding (`+z` for a triangle without area).
+fn winding_normal(vertices: &[Point3<f64>], t: &[u32; 3]) -> Vector3<f64> {
+    let (a, b, c) = (vertices[t[0] as usize], vertices[t[1] as usize], vertices[t[2] as usize]);
+    (b - a).cross(&(c - a)).try_normalize(0.0).unwrap_or_else(Vector3::z)
 }
 
 /// Closest point to `p` on the triangle `abc`, in f64 (Ericson, Real-Time Collision Detection §5.1.5).
@@ -1212,8 +1180,9 @@ mod tests {
             let radial = mesh.vertices()[v].coords.normalize();
             assert!(n.dot(&radial) > 0.999, "vertex {v}");
         }
-        for (f, n) in mesh.face_normals().iter().enumerate() {
-            let [a, b, c] = mesh.triangle_points(f as u32);
+        for f in 0..mesh.n_triangles() as u32 {
+            let n = mesh.face_normal(f);
+            let [a, b, c] = mesh.triangle_points(f);
             assert!(n.dot(&((a.coords + b.coords + c.coords) / 3.0).normalize()) > 0.99);
         }
         let d = mesh.diagonal();
@@ -1327,7 +1296,7 @@ mod tests {
         let dir = Vector3::new(1.0, 2.0, 3.0).normalize();
         let hit = mesh.cast_ray(&Point3::origin(), &dir).unwrap();
         assert!((hit.t - 33.0).abs() < sag);
-        assert!(mesh.face_normals()[hit.face as usize].dot(&dir) > 0.99);
+        assert!(mesh.face_normal(hit.face).dot(&dir) > 0.99);
         assert!(mesh.cast_ray(&origin, &Vector3::new(0.0, 0.0, -1.0)).is_none());
         assert!(mesh.cast_ray(&origin, &Vector3::zeros()).is_none());
     }

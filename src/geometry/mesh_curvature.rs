@@ -369,7 +369,7 @@ fn sample_table_rings(mesh: &Mesh, params: &TableSamplingParams) -> Vec<(u32, us
             let mut min_cos = 1.0f64;
             for &w in &ring[layer_start..layer_ends[j]] {
                 for &f in mesh.vertex_faces(w) {
-                    min_cos = min_cos.min(mesh.face_normals()[f as usize].dot(&n_v));
+                    min_cos = min_cos.min(mesh.face_normal(f).dot(&n_v));
                 }
             }
             *slot = min_cos;

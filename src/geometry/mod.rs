@@ -5,6 +5,7 @@
 //! stated once: **convex is positive** with respect to the outward normal, so a sphere of radius
 //! `r` has `k1 = k2 = 1/r`, and `k1 >= k2` always.
 
+pub mod face_bvh;
 pub mod mesh;
 pub mod mesh_curvature;
 pub mod mesh_io;

@@ -55,6 +55,12 @@ pub struct RecognizeParams {
     /// same answers; to measure the saving).
     #[serde(default)]
     pub unshared_scan_bound: bool,
+    /// When the screening budget is lifted, run the first pass again over every model from
+    /// the start instead of screening only the candidates the budget left out, in the models
+    /// that lost some, and reusing the searches already run (the same answers; to measure the
+    /// saving).
+    #[serde(default)]
+    pub lift_from_scratch: bool,
 }
 
 /// The wider second pass (ours). The first pass looks up candidates near the touch's estimated
@@ -333,6 +339,13 @@ pub struct ModelResult {
     pub screening: Vec<f64>,
     /// Distance queries spent on the screening.
     pub screening_evaluations: u64,
+    /// Distance queries spent on this model's screening by the recognition's other passes
+    /// (a budgeted pass before its lift, a pass whose result was not kept).
+    #[serde(default)]
+    pub other_screening_evaluations: u64,
+    /// The same for its local searches (a reused search counted once).
+    #[serde(default)]
+    pub other_search_evaluations: u64,
     /// Index into `searches` of the best one.
     pub best_search: Option<usize>,
     /// Seconds spent in the lookup.
@@ -417,9 +430,17 @@ impl ModelResult {
         }
     }
 
-    /// Distance queries spent on this model.
+    /// Distance queries spent on this model, by every pass of the recognition.
     pub fn evaluations(&self) -> u64 {
-        self.screening_evaluations + self.searches.iter().map(SearchTrace::evaluations).sum::<u64>()
+        self.screening_evaluations
+            + self.other_screening_evaluations
+            + self.other_search_evaluations
+            + self.searches.iter().map(SearchTrace::evaluations).sum::<u64>()
+    }
+
+    /// Distance queries spent on this model's screening, by every pass.
+    pub fn all_screening_evaluations(&self) -> u64 {
+        self.screening_evaluations + self.other_screening_evaluations
     }
 }
 
@@ -681,8 +702,12 @@ pub fn recognize_with<M: Borrow<Model> + Sync>(
     if budget_lifted {
         let mut full = *params;
         full.screen.budget = 0;
-        let again = search_pass(models, &estimates, &full, &first, progress);
-        keep_better(&mut results, again, false);
+        if params.lift_from_scratch {
+            let again = search_pass(models, &estimates, &full, &first, progress);
+            keep_better(&mut results, again, false);
+        } else {
+            lift_pass(models, &estimates, &full, &first, progress, &mut results);
+        }
         // Every candidate has now been screened.
         for r in &mut results {
             r.over_budget = 0;
@@ -740,7 +765,7 @@ pub fn recognize_with<M: Borrow<Model> + Sync>(
         let subset: Vec<&Model> = selected.iter().map(|&i| models[i].borrow()).collect();
         let third = search_pass(&subset, &estimates, &scan_params, &scan, progress);
         for (&i, s) in selected.iter().zip(third) {
-            keep_better_of(&mut results[i], s, true);
+            keep_better_of(&mut results[i], s, true, 0);
             results[i].scanned = true;
         }
     }
@@ -803,27 +828,32 @@ impl Recognition {
 /// when `widened`).
 fn keep_better(results: &mut [ModelResult], later: Vec<ModelResult>, widened: bool) {
     for (r, s) in results.iter_mut().zip(later) {
-        keep_better_of(r, s, widened);
+        keep_better_of(r, s, widened, 0);
     }
 }
 
-/// [`keep_better`] for one model.
-fn keep_better_of(r: &mut ModelResult, mut s: ModelResult, widened: bool) {
+/// [`keep_better`] for one model. The one kept also counts the other's time and distance
+/// queries, less `shared` queries of searches both hold (a lift's reused searches).
+fn keep_better_of(r: &mut ModelResult, mut s: ModelResult, widened: bool, shared: u64) {
     let better = match (r.error(), s.error()) {
         (Some(a), Some(b)) => b < a,
         (None, Some(_)) => true,
         _ => false,
     };
+    let add = |kept: &mut ModelResult, other: &ModelResult| {
+        kept.lookup_secs += other.lookup_secs;
+        kept.screening_secs += other.screening_secs;
+        kept.search_secs += other.search_secs;
+        kept.other_screening_evaluations += other.screening_evaluations + other.other_screening_evaluations;
+        let other_search = other.evaluations() - other.screening_evaluations - other.other_screening_evaluations;
+        kept.other_search_evaluations += other_search.saturating_sub(shared);
+    };
     if better || (r.status == ModelStatus::NoCandidates && s.status != ModelStatus::NoCandidates) {
         s.widened |= widened;
-        s.lookup_secs += r.lookup_secs;
-        s.screening_secs += r.screening_secs;
-        s.search_secs += r.search_secs;
+        add(&mut s, r);
         *r = s;
     } else {
-        r.lookup_secs += s.lookup_secs;
-        r.screening_secs += s.screening_secs;
-        r.search_secs += s.search_secs;
+        add(r, &s);
         if s.status == ModelStatus::Cancelled {
             r.status = ModelStatus::Cancelled;
         }
@@ -848,21 +878,14 @@ fn search_pass<M: Borrow<Model> + Sync>(
     let lookups: Vec<(Vec<Candidate>, f64)> = models
         .par_iter()
         .map(|m| {
-            let m: &Model = m.borrow();
             let t = Instant::now();
-            let mut c: Vec<Candidate> = Vec::new();
-            for (side, e) in estimates.iter().enumerate() {
-                let speed = LookupSpeed { ordered: !params.lookup_every_entry, grid_thinning: !params.pairwise_thinning };
-                c.extend(m.table.lookup_with(e.k1, e.k2, e.curvature_sigma, &lookup_for(m, e), side as u8, speed));
-            }
-            c.sort_by(|a, b| a.curvature_distance.total_cmp(&b.curvature_distance));
+            let c = lookup_candidates(m.borrow(), estimates, params, lookup_for);
             (c, t.elapsed().as_secs_f64())
         })
         .collect();
     let (lookups, over_budget) = within_budget(models, lookups, params);
     let planned = |m: &Model, n: usize| if screened(m, params) { n.min(params.screen.keep) } else { n };
     progress.total.fetch_add(models.iter().zip(&lookups).map(|(m, l)| planned(m.borrow(), l.0.len())).sum(), Ordering::Relaxed);
-    let cancel = || progress.cancel.load(Ordering::Relaxed);
     models
         .par_iter()
         .zip(lookups.into_par_iter().zip(over_budget))
@@ -873,48 +896,17 @@ fn search_pass<M: Borrow<Model> + Sync>(
                 screen(model, estimates, &candidates, params);
             let screening_secs = t.elapsed().as_secs_f64();
             let t = Instant::now();
-            let mut searches = Vec::with_capacity(chosen.len());
-            let mut cancelled = false;
-            for &rank in &chosen {
-                let c = &candidates[rank];
-                if cancel() {
-                    cancelled = true;
-                    break;
-                }
-                let e = &estimates[c.side as usize];
-                let start = if params.screen.start_from_screened { screened_poses.get(rank).copied().flatten() } else { None };
-                let search = match start {
-                    Some(pose) => LocalSearch::from_pose(model, e, *c, rank, pose, &params.search),
-                    None => LocalSearch::new(model, e, *c, rank, &params.search),
-                };
-                if let Some(s) = search {
-                    let trace = s.run(&cancel);
-                    cancelled |= trace.interrupted;
-                    searches.push(trace);
-                }
-                progress.done.fetch_add(1, Ordering::Relaxed);
-            }
-            let best_search = searches
-                .iter()
-                .enumerate()
-                .filter(|(_, s)| s.registration.error.is_finite())
-                .min_by(|a, b| a.1.registration.error.total_cmp(&b.1.registration.error))
-                .map(|(i, _)| i);
-            let status = if cancelled {
-                ModelStatus::Cancelled
-            } else if candidates.is_empty() {
-                ModelStatus::NoCandidates
-            } else {
-                ModelStatus::Ok
-            };
+            let (searches, cancelled) = run_searches(model, estimates, &candidates, &chosen, &screened_poses, &[], params, progress);
             ModelResult {
                 name: model.name.clone(),
-                status,
+                status: status_of(cancelled, &candidates),
+                best_search: best_of(&searches),
                 candidates,
                 searches,
                 screening,
                 screening_evaluations,
-                best_search,
+                other_screening_evaluations: 0,
+                other_search_evaluations: 0,
                 lookup_secs,
                 screening_secs,
                 search_secs: t.elapsed().as_secs_f64(),
@@ -927,6 +919,167 @@ fn search_pass<M: Borrow<Model> + Sync>(
             }
         })
         .collect()
+}
+
+/// A model's candidates for every side, ranked by their distance to the touch's curvature.
+fn lookup_candidates(
+    m: &Model,
+    estimates: &[ContactEstimate],
+    params: &RecognizeParams,
+    lookup_for: &(dyn Fn(&Model, &ContactEstimate) -> LookupParams + Sync),
+) -> Vec<Candidate> {
+    let mut c: Vec<Candidate> = Vec::new();
+    for (side, e) in estimates.iter().enumerate() {
+        let speed = LookupSpeed { ordered: !params.lookup_every_entry, grid_thinning: !params.pairwise_thinning };
+        c.extend(m.table.lookup_with(e.k1, e.k2, e.curvature_sigma, &lookup_for(m, e), side as u8, speed));
+    }
+    c.sort_by(|a, b| a.curvature_distance.total_cmp(&b.curvature_distance));
+    c
+}
+
+/// The local searches of the `chosen` candidate ranks, in order, each taken from `done` when
+/// a search of that rank was run before (the same search: it depends on its candidate alone),
+/// and whether the recognition was cancelled meanwhile.
+#[allow(clippy::too_many_arguments)]
+fn run_searches(
+    model: &Model,
+    estimates: &[ContactEstimate],
+    candidates: &[Candidate],
+    chosen: &[usize],
+    screened_poses: &[Option<Isometry3<f64>>],
+    done: &[SearchTrace],
+    params: &RecognizeParams,
+    progress: &Progress,
+) -> (Vec<SearchTrace>, bool) {
+    let cancel = || progress.cancel.load(Ordering::Relaxed);
+    let mut searches = Vec::with_capacity(chosen.len());
+    let mut cancelled = false;
+    for &rank in chosen {
+        if let Some(trace) = done.iter().find(|t| t.candidate_rank == rank && !t.interrupted) {
+            searches.push(trace.clone());
+            progress.done.fetch_add(1, Ordering::Relaxed);
+            continue;
+        }
+        let c = &candidates[rank];
+        if cancel() {
+            cancelled = true;
+            break;
+        }
+        let e = &estimates[c.side as usize];
+        let start = if params.screen.start_from_screened { screened_poses.get(rank).copied().flatten() } else { None };
+        let search = match start {
+            Some(pose) => LocalSearch::from_pose(model, e, *c, rank, pose, &params.search),
+            None => LocalSearch::new(model, e, *c, rank, &params.search),
+        };
+        if let Some(s) = search {
+            let trace = s.run(&cancel);
+            cancelled |= trace.interrupted;
+            searches.push(trace);
+        }
+        progress.done.fetch_add(1, Ordering::Relaxed);
+    }
+    (searches, cancelled)
+}
+
+/// The index of the search with the lowest finite error.
+fn best_of(searches: &[SearchTrace]) -> Option<usize> {
+    searches
+        .iter()
+        .enumerate()
+        .filter(|(_, s)| s.registration.error.is_finite())
+        .min_by(|a, b| a.1.registration.error.total_cmp(&b.1.registration.error))
+        .map(|(i, _)| i)
+}
+
+/// A model's status after a pass.
+fn status_of(cancelled: bool, candidates: &[Candidate]) -> ModelStatus {
+    if cancelled {
+        ModelStatus::Cancelled
+    } else if candidates.is_empty() {
+        ModelStatus::NoCandidates
+    } else {
+        ModelStatus::Ok
+    }
+}
+
+/// The budgeted first pass completed without its budget ([`ScreenParams::budget`]), `params`
+/// being those of the full pass: only the models that lost candidates to the budget are
+/// looked up again; their prefix's screening is kept and only the candidates left out are
+/// screened ([`screen_with`]); of the searches the full pass chooses, those run already are
+/// reused. Each model then keeps the better of its two results, as after a pass from scratch
+/// ([`keep_better`]), with the same registrations.
+fn lift_pass<M: Borrow<Model> + Sync>(
+    models: &[M],
+    estimates: &[ContactEstimate],
+    params: &RecognizeParams,
+    lookup_for: &(dyn Fn(&Model, &ContactEstimate) -> LookupParams + Sync),
+    progress: &Progress,
+    results: &mut [ModelResult],
+) {
+    use rayon::prelude::*;
+    let lifted: Vec<Option<(ModelResult, u64)>> = models
+        .par_iter()
+        .zip(results.par_iter())
+        .map(|(model, r)| {
+            let model: &Model = model.borrow();
+            if r.over_budget == 0 || r.status == ModelStatus::Cancelled {
+                return None;
+            }
+            let t = Instant::now();
+            let candidates = lookup_candidates(model, estimates, params, lookup_for);
+            let lookup_secs = t.elapsed().as_secs_f64();
+            let prefix_holds = candidates.len() >= r.candidates.len() && candidates[..r.candidates.len()] == r.candidates[..];
+            let known = (prefix_holds && r.screening.len() == r.candidates.len())
+                .then_some(Known { scores: &r.screening, poses: &r.screened_poses });
+            let t = Instant::now();
+            progress.total.fetch_add(
+                if screened(model, params) { candidates.len().min(params.screen.keep) } else { candidates.len() },
+                Ordering::Relaxed,
+            );
+            let sc = screen_with(model, estimates, &candidates, params, false, known);
+            let screening_secs = t.elapsed().as_secs_f64();
+            let t = Instant::now();
+            // A search depends on its candidate alone, or on its screened pose too when it
+            // starts from there (the same pose only when the prefix's screening was kept).
+            let reusable = prefix_holds && (!params.screen.start_from_screened || known.is_some());
+            let done: &[SearchTrace] = if reusable { &r.searches } else { &[] };
+            let (searches, cancelled) = run_searches(model, estimates, &candidates, &sc.chosen, &sc.poses, done, params, progress);
+            // Each query counted once: those of reused searches are the earlier result's.
+            let reused: u64 = searches
+                .iter()
+                .filter(|s| done.iter().any(|d| d.candidate_rank == s.candidate_rank && !d.interrupted))
+                .map(SearchTrace::evaluations)
+                .sum();
+            Some((
+                ModelResult {
+                    name: model.name.clone(),
+                    status: status_of(cancelled, &candidates),
+                    best_search: best_of(&searches),
+                    candidates,
+                    searches,
+                    screening: sc.scores,
+                    screening_evaluations: sc.evaluations,
+                    other_screening_evaluations: 0,
+                    other_search_evaluations: 0,
+                    lookup_secs,
+                    screening_secs,
+                    search_secs: t.elapsed().as_secs_f64(),
+                    widened: false,
+                    scanned: false,
+                    over_budget: 0,
+                    floor_mm: None,
+                    confidence: 0.0,
+                    screened_poses: sc.poses,
+                },
+                reused,
+            ))
+        })
+        .collect();
+    for (r, s) in results.iter_mut().zip(lifted) {
+        if let Some((s, reused)) = s {
+            keep_better_of(r, s, false, reused);
+        }
+    }
 }
 
 /// What the screening of one model's candidates found.
@@ -1040,7 +1193,15 @@ pub fn screen(model: &Model, estimates: &[ContactEstimate], candidates: &[Candid
         && candidates.len() > sc.prefilter
         && params.search.bounded_sums
         && !params.unshared_scan_bound;
-    screen_with(model, estimates, candidates, params, shared)
+    screen_with(model, estimates, candidates, params, shared, None)
+}
+
+/// The screening of a prefix of the candidates done before ([`screen_with`]): its scores and
+/// poses, in candidate order.
+#[derive(Clone, Copy)]
+struct Known<'a> {
+    scores: &'a [f64],
+    poses: &'a [Option<Isometry3<f64>>],
 }
 
 /// Candidates screened at a time when stage 1 shares a bound across them: the bound for a
@@ -1059,11 +1220,20 @@ fn screen_with(
     candidates: &[Candidate],
     params: &RecognizeParams,
     shared: bool,
+    known: Option<Known<'_>>,
 ) -> Screening {
     let sc = &params.screen;
     if !screened(model, params) || candidates.len() <= sc.keep {
         return Screening { scores: Vec::new(), chosen: (0..candidates.len()).collect(), poses: Vec::new(), evaluations: 0 };
     }
+    // The scores and poses of a prefix screened before are taken as they are: only the rest
+    // is placed and refined. Exact where every candidate is screened on its own (no shared
+    // bound, no prefilter, no rescoring: the first pass's settings).
+    let known = known.filter(|k| {
+        !shared && sc.prefilter == 0 && sc.rescore == 0 && k.scores.len() == k.poses.len() && k.scores.len() <= candidates.len()
+    });
+    let skip = known.map_or(0, |k| k.scores.len());
+    let fresh = &candidates[skip..];
     let par = !params.models_in_parallel_only;
     let mut evaluations = 0u64;
     let sp_params = &params.search;
@@ -1119,8 +1289,8 @@ fn screen_with(
     let placed: Vec<(f64, Option<Placement>, u64)> = if shared {
         // The `prefilter` best finite scores so far (a max-heap): its top is the bound.
         let mut best_scores: std::collections::BinaryHeap<TotalF64> = std::collections::BinaryHeap::with_capacity(sc.prefilter + 1);
-        let mut placed = Vec::with_capacity(candidates.len());
-        for chunk in candidates.chunks(SHARED_BOUND_CHUNK) {
+        let mut placed = Vec::with_capacity(fresh.len());
+        for chunk in fresh.chunks(SHARED_BOUND_CHUNK) {
             let bound = if best_scores.len() == sc.prefilter { best_scores.peek().map_or(f64::INFINITY, |b| b.0) } else { f64::INFINITY };
             let done: Vec<(f64, Option<Placement>, u64)> = map_cores(chunk, par, |c| place(c, bound));
             for (k, d) in done.iter().enumerate() {
@@ -1138,20 +1308,20 @@ fn screen_with(
         }
         placed
     } else {
-        map_cores(candidates, par, |c| place(c, f64::INFINITY))
+        map_cores(fresh, par, |c| place(c, f64::INFINITY))
     };
     evaluations += placed.iter().map(|p| p.2).sum::<u64>();
     // Stage 2: a short rigid refinement of the best `prefilter` placements (all when 0).
     let mut scores: Vec<f64> = placed.iter().map(|p| p.0).collect();
     let mut poses: Vec<Option<Isometry3<f64>>> =
-        placed.iter().zip(candidates).map(|(p, c)| p.1.map(|pl| pl.model_from_data(&estimates[c.side as usize]))).collect();
+        placed.iter().zip(fresh).map(|(p, c)| p.1.map(|pl| pl.model_from_data(&estimates[c.side as usize]))).collect();
     // A cut candidate has no best rotation, so no screened pose.
     for &i in &cut_at {
         poses[i] = None;
     }
     let cut = !cut_at.is_empty();
     if sc.refine_iterations > 0 {
-        let mut order: Vec<usize> = (0..candidates.len()).collect();
+        let mut order: Vec<usize> = (0..fresh.len()).collect();
         order.sort_by(|&a, &b| scores[a].total_cmp(&scores[b]).then(a.cmp(&b)));
         if sc.prefilter > 0 {
             order.truncate(sc.prefilter);
@@ -1161,7 +1331,7 @@ fn screen_with(
             if !score.is_finite() {
                 return None;
             }
-            let e = &estimates[candidates[i].side as usize];
+            let e = &estimates[fresh[i].side as usize];
             let mut sp = superposer(e);
             let (refined, e_refined) = refine_pose_subset(&mut sp, pl.model_from_data(e), sc.refine_iterations, sc.stride);
             Some((i, refined, e_refined, sp.evaluations))
@@ -1176,6 +1346,10 @@ fn screen_with(
             }
             evaluations += spent;
         }
+    }
+    if let Some(k) = known {
+        scores.splice(0..0, k.scores.iter().copied());
+        poses.splice(0..0, k.poses.iter().copied());
     }
     let mut order: Vec<usize> = (0..candidates.len()).collect();
     order.sort_by(|&a, &b| scores[a].total_cmp(&scores[b]).then(a.cmp(&b)));
@@ -1215,7 +1389,7 @@ fn screen_with(
         if cut && position >= sc.prefilter {
             // Past the candidates whose scores the shared bound kept exact: again without it
             // (the queries of both runs counted).
-            let mut again = screen_with(model, estimates, candidates, params, false);
+            let mut again = screen_with(model, estimates, candidates, params, false, None);
             again.evaluations += evaluations;
             return again;
         }
@@ -1275,7 +1449,7 @@ mod tests {
         let est = estimate_contact(&touch, &EstimateParams::default()).unwrap();
         let scan = LookupParams { tolerance: f64::INFINITY, sigma_scale: 0.0, max_candidates: 0, min_separation_mm: 6.0 };
         let candidates = model.table.lookup(est.k1, est.k2, est.curvature_sigma, &scan, 0);
-        let s = screen_with(&model, std::slice::from_ref(&est), &candidates, &scan_params(rescore), false);
+        let s = screen_with(&model, std::slice::from_ref(&est), &candidates, &scan_params(rescore), false, None);
         (s, candidates, est, model)
     }
 
@@ -1374,7 +1548,7 @@ mod tests {
     fn the_shared_bound_keeps_the_prefiltered_candidates_and_the_choice_exact() {
         let (exact, candidates, est, model) = scan_screening(16);
         let params = scan_params(16);
-        let fast = screen_with(&model, std::slice::from_ref(&est), &candidates, &params, true);
+        let fast = screen_with(&model, std::slice::from_ref(&est), &candidates, &params, true, None);
         assert!(candidates.len() > 4 * params.screen.prefilter, "{} candidates", candidates.len());
         assert_eq!(fast.chosen, exact.chosen);
         let ranked = |s: &Screening| {
@@ -1446,7 +1620,7 @@ mod tests {
         params.screen.refine_iterations = 0;
         params.screen.patch_radius_mm = est.span_radius_mm();
         params.screen.first_patch_side = 1;
-        let s = screen_with(&model, &[est.clone(), patched.clone()], &cands, &params, false);
+        let s = screen_with(&model, &[est.clone(), patched.clone()], &cands, &params, false, None);
         let mut apart = 0;
         for (i, c) in cands.iter().enumerate() {
             let pose = s.poses[i].expect("a screened pose");

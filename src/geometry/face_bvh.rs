@@ -1,0 +1,288 @@
+//! The closest-point and ray queries of a mesh: a parry3d BVH over clusters of triangles.
+//!
+//! parry3d's `TriMesh` keeps its own f32 copy of the vertices and triangles and one BVH leaf per
+//! triangle (6.4 MB for a 50,000-vertex scan, a third of a model's memory). This index keeps
+//! only a permutation of the triangles: a median split of their centroids orders them into
+//! compact clusters of [`CLUSTER`] consecutive ones, and parry3d's
+//! [`Bvh`] is built over the clusters' boxes (f32, rounded outwards, so a box always contains
+//! its triangles). A query walks the BVH best first and computes every distance or hit in f64
+//! on the mesh's own vertices, so the answer is the closest triangle in f64 arithmetic; the
+//! boxes only prune, with their distances rounded down and the best so far rounded up, so no
+//! triangle that could be closer is ever pruned.
+
+use std::cell::Cell;
+
+use nalgebra::{Point3, Vector3};
+use parry3d::bounding_volume::Aabb;
+use parry3d::math::Vector;
+use parry3d::partitioning::{Bvh, BvhBuildStrategy, BvhNode};
+
+use super::mesh::closest_point_on_triangle;
+
+/// Triangles per BVH leaf: 8 keeps the index at about a fifth of a per-triangle BVH and a
+/// query's leaf tests cheap (a far query visits a few leaves).
+pub const CLUSTER: usize = 8;
+
+/// A BVH over clusters of a mesh's triangles (see the module docs).
+#[derive(Debug)]
+pub struct FaceBvh {
+    bvh: Bvh,
+    /// The triangles in cluster order: cluster `c` holds `order[c * CLUSTER..]`, at most
+    /// [`CLUSTER`] of them.
+    order: Vec<u32>,
+}
+
+/// A point's closest triangle ([`FaceBvh::project`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Closest {
+    /// The triangle.
+    pub face: u32,
+    /// The closest point on it, mm.
+    pub point: Point3<f64>,
+    /// Its distance, mm.
+    pub distance: f64,
+}
+
+/// f32 below or at `x`.
+fn down(x: f64) -> f32 {
+    let f = x as f32;
+    if f64::from(f) > x { f.next_down() } else { f }
+}
+
+/// f32 above or at `x`.
+fn up(x: f64) -> f32 {
+    let f = x as f32;
+    if f64::from(f) < x { f.next_up() } else { f }
+}
+
+/// Orders `faces` so that every run of [`CLUSTER`] is compact: split at a multiple of
+/// [`CLUSTER`] near the middle along the longest axis of their centroids, recursively (a
+/// median-split tree whose leaves are the clusters).
+fn split(faces: &mut [u32], centroids: &[Point3<f64>]) {
+    if faces.len() <= CLUSTER {
+        return;
+    }
+    let (mut lo, mut hi) = (Point3::from([f64::INFINITY; 3]), Point3::from([f64::NEG_INFINITY; 3]));
+    for &f in faces.iter() {
+        lo = lo.inf(&centroids[f as usize]);
+        hi = hi.sup(&centroids[f as usize]);
+    }
+    let axis = (hi - lo).imax();
+    let mid = (faces.len().div_ceil(CLUSTER) / 2).max(1) * CLUSTER;
+    faces.select_nth_unstable_by(mid, |&a, &b| centroids[a as usize][axis].total_cmp(&centroids[b as usize][axis]).then(a.cmp(&b)));
+    let (left, right) = faces.split_at_mut(mid);
+    split(left, centroids);
+    split(right, centroids);
+}
+
+/// A lower bound of the squared distance from `p` to a node's box, in f32: `p32` is `p`
+/// rounded to f32 and `slack` at least its rounding error per axis, taken off every gap; the
+/// sum is shrunk by more than its own rounding. 0 inside.
+fn box_distance_sq(node: &BvhNode, p32: Vector, slack: f32) -> f32 {
+    let gap = (node.mins() - p32).max(p32 - node.maxs()) - Vector::splat(slack);
+    gap.max(Vector::ZERO).length_squared() * (1.0 - 1e-6)
+}
+
+/// The ray parameter of the hit of `origin + t dir` with triangle `abc` (either side), f64
+/// (Möller–Trumbore), if any with `t >= 0`.
+fn ray_triangle(origin: &Point3<f64>, dir: &Vector3<f64>, a: &Point3<f64>, b: &Point3<f64>, c: &Point3<f64>) -> Option<f64> {
+    let e1 = b - a;
+    let e2 = c - a;
+    let pv = dir.cross(&e2);
+    let det = e1.dot(&pv);
+    if det.abs() <= 1e-300 {
+        return None;
+    }
+    let inv = 1.0 / det;
+    let tv = origin - a;
+    let u = tv.dot(&pv) * inv;
+    if !(0.0..=1.0).contains(&u) {
+        return None;
+    }
+    let qv = tv.cross(&e1);
+    let v = dir.dot(&qv) * inv;
+    if v < 0.0 || u + v > 1.0 {
+        return None;
+    }
+    let t = e2.dot(&qv) * inv;
+    (t >= 0.0).then_some(t)
+}
+
+impl FaceBvh {
+    /// Builds the index of `triangles` over `vertices` (indices in range, at least one
+    /// triangle).
+    pub fn build(vertices: &[Point3<f64>], triangles: &[[u32; 3]]) -> FaceBvh {
+        let corner = |f: usize, k: usize| vertices[triangles[f][k] as usize];
+        let centroids: Vec<Point3<f64>> =
+            (0..triangles.len()).map(|f| Point3::from((corner(f, 0).coords + corner(f, 1).coords + corner(f, 2).coords) / 3.0)).collect();
+        let mut order: Vec<u32> = (0..triangles.len() as u32).collect();
+        split(&mut order, &centroids);
+        let boxes: Vec<Aabb> = order
+            .chunks(CLUSTER)
+            .map(|faces| {
+                let (mut l, mut h) = (Point3::from([f64::INFINITY; 3]), Point3::from([f64::NEG_INFINITY; 3]));
+                for &f in faces {
+                    for k in 0..3 {
+                        let v = corner(f as usize, k);
+                        l = l.inf(&v);
+                        h = h.sup(&v);
+                    }
+                }
+                Aabb::new(Vector::new(down(l.x), down(l.y), down(l.z)), Vector::new(up(h.x), up(h.y), up(h.z)))
+            })
+            .collect();
+        FaceBvh { bvh: Bvh::from_leaves(BvhBuildStrategy::Binned, &boxes), order }
+    }
+
+    /// The triangles of cluster `leaf`.
+    fn cluster(&self, leaf: u32) -> &[u32] {
+        let start = leaf as usize * CLUSTER;
+        &self.order[start.min(self.order.len())..(start + CLUSTER).min(self.order.len())]
+    }
+
+    /// The triangle closest to `p` and the closest point on it, in f64; the first found among
+    /// equally close ones. A non-finite `p` gives triangle 0 and a NaN distance.
+    pub fn project(&self, vertices: &[Point3<f64>], triangles: &[[u32; 3]], p: &Point3<f64>) -> Closest {
+        let points = |f: u32| {
+            let t = triangles[f as usize];
+            [vertices[t[0] as usize], vertices[t[1] as usize], vertices[t[2] as usize]]
+        };
+        let on = |f: u32| {
+            let [a, b, c] = points(f);
+            let q = closest_point_on_triangle(p, &a, &b, &c);
+            (f, q, (q - p).norm_squared())
+        };
+        let closest = |(face, point, _): (u32, Point3<f64>, f64)| Closest { face, point, distance: (point - p).norm() };
+        if !(p.x.is_finite() && p.y.is_finite() && p.z.is_finite()) {
+            return Closest { distance: f64::NAN, ..closest(on(0)) };
+        }
+        // Squared distances throughout (the same order); the costs the BVH compares are f32,
+        // a box's rounded down and the best triangle's rounded up.
+        let best: Cell<Option<(u32, Point3<f64>, f64)>> = Cell::new(None);
+        let p32 = Vector::new(p.x as f32, p.y as f32, p.z as f32);
+        let slack = 4.0 * f32::EPSILON * p.coords.amax().max(1.0) as f32;
+        self.bvh.find_best(
+            f32::MAX,
+            |node: &BvhNode, _| box_distance_sq(node, p32, slack),
+            |leaf, _| {
+                let mut improved = None;
+                for &f in self.cluster(leaf) {
+                    let c = on(f);
+                    if best.get().is_none_or(|b| c.2 < b.2) {
+                        best.set(Some(c));
+                        improved = Some(up(c.2));
+                    }
+                }
+                improved
+            },
+        );
+        closest(best.get().unwrap_or_else(|| on(0)))
+    }
+
+    /// The first hit of the ray `origin + t dir`, `t >= 0`, with a triangle (either side): the
+    /// triangle and `t`, in f64.
+    pub fn cast_ray(
+        &self,
+        vertices: &[Point3<f64>],
+        triangles: &[[u32; 3]],
+        origin: &Point3<f64>,
+        dir: &Vector3<f64>,
+    ) -> Option<(u32, f64)> {
+        let ray = parry3d::query::Ray::new(
+            Vector::new(origin.x as f32, origin.y as f32, origin.z as f32),
+            Vector::new(dir.x as f32, dir.y as f32, dir.z as f32),
+        );
+        let best: Cell<Option<(u32, f64)>> = Cell::new(None);
+        self.bvh.find_best(
+            f32::MAX,
+            // The f32 slab test can miss a box the ray grazes; widen every box by a margin
+            // of its own size before the test.
+            |node: &BvhNode, best_so_far| {
+                let aabb = node.aabb();
+                let margin = 1e-4 * (aabb.maxs - aabb.mins).max_element().max(1e-3);
+                let grown = Aabb::new(aabb.mins - Vector::splat(margin), aabb.maxs + Vector::splat(margin));
+                match parry3d::query::RayCast::cast_local_ray(&grown, &ray, best_so_far, true) {
+                    Some(t) => (t * (1.0 - 1e-4)).max(0.0),
+                    None => f32::MAX,
+                }
+            },
+            |leaf, _| {
+                let mut improved = None;
+                for &f in self.cluster(leaf) {
+                    let t = triangles[f as usize];
+                    let (a, b, c) = (vertices[t[0] as usize], vertices[t[1] as usize], vertices[t[2] as usize]);
+                    if let Some(tf) = ray_triangle(origin, dir, &a, &b, &c)
+                        && best.get().is_none_or(|(_, bt)| tf < bt)
+                    {
+                        best.set(Some((f, tf)));
+                        improved = Some(up(tf));
+                    }
+                }
+                improved
+            },
+        );
+        best.get()
+    }
+
+    /// Bytes held: the BVH and the triangle order.
+    pub fn heap_bytes(&self) -> usize {
+        self.bvh.total_memory_size() + std::mem::size_of_val(self.order.as_slice())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::mesh::test_shapes::icosphere;
+
+    /// Brute force over every triangle.
+    fn brute(vertices: &[Point3<f64>], triangles: &[[u32; 3]], p: &Point3<f64>) -> f64 {
+        triangles
+            .iter()
+            .map(|t| {
+                let (a, b, c) = (vertices[t[0] as usize], vertices[t[1] as usize], vertices[t[2] as usize]);
+                (closest_point_on_triangle(p, &a, &b, &c) - p).norm()
+            })
+            .fold(f64::INFINITY, f64::min)
+    }
+
+    #[test]
+    fn the_closest_triangle_is_the_brute_force_one_near_and_far() {
+        let mesh = icosphere(30.0, 12);
+        let (v, t) = (mesh.vertices(), mesh.triangles());
+        let bvh = FaceBvh::build(v, t);
+        let mut s = 12345u64;
+        let mut next = || {
+            s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (s >> 11) as f64 / (1u64 << 53) as f64
+        };
+        for i in 0..400 {
+            // Radii from inside the sphere to far outside it.
+            let r = [5.0, 29.0, 30.0, 31.0, 60.0, 400.0][i % 6];
+            let d = Vector3::new(next() - 0.5, next() - 0.5, next() - 0.5).normalize();
+            let p = Point3::from(d * r);
+            let c = bvh.project(v, t, &p);
+            assert_eq!(c.distance, brute(v, t, &p), "point {p:?}");
+            assert!((c.point - p).norm() == c.distance);
+        }
+        assert!(bvh.project(v, t, &Point3::new(f64::NAN, 0.0, 0.0)).distance.is_nan());
+    }
+
+    #[test]
+    fn a_ray_hits_the_first_triangle_in_front_either_side() {
+        let mesh = icosphere(30.0, 12);
+        let (v, t) = (mesh.vertices(), mesh.triangles());
+        let bvh = FaceBvh::build(v, t);
+        // From outside: the near side, at about 30 - 0 = 30 mm short of the centre.
+        let (f, tt) = bvh.cast_ray(v, t, &Point3::new(0.0, 0.0, -100.0), &Vector3::z()).unwrap();
+        assert!((tt - 70.0).abs() < 0.5, "{tt}");
+        let [a, b, c] = t[f as usize].map(|k| v[k as usize]);
+        assert!(ray_triangle(&Point3::new(0.0, 0.0, -100.0), &Vector3::z(), &a, &b, &c).is_some());
+        // From inside: the far wall, from its back side.
+        let (_, tt) = bvh.cast_ray(v, t, &Point3::origin(), &Vector3::x()).unwrap();
+        assert!((tt - 30.0).abs() < 0.5, "{tt}");
+        // Away from the sphere: nothing.
+        assert!(bvh.cast_ray(v, t, &Point3::new(0.0, 0.0, -100.0), &-Vector3::z()).is_none());
+        assert!(bvh.heap_bytes() > 0);
+    }
+}
