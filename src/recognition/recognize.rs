@@ -892,33 +892,55 @@ fn search_pass<M: Borrow<Model> + Sync>(
         .map(|(model, ((candidates, lookup_secs), over_budget))| {
             let model: &Model = model.borrow();
             let t = Instant::now();
-            let Screening { scores: screening, chosen, poses: screened_poses, evaluations: screening_evaluations } =
-                screen(model, estimates, &candidates, params);
+            let screening = screen(model, estimates, &candidates, params);
             let screening_secs = t.elapsed().as_secs_f64();
             let t = Instant::now();
-            let (searches, cancelled) = run_searches(model, estimates, &candidates, &chosen, &screened_poses, &[], params, progress);
-            ModelResult {
-                name: model.name.clone(),
-                status: status_of(cancelled, &candidates),
-                best_search: best_of(&searches),
-                candidates,
-                searches,
-                screening,
-                screening_evaluations,
-                other_screening_evaluations: 0,
-                other_search_evaluations: 0,
-                lookup_secs,
-                screening_secs,
-                search_secs: t.elapsed().as_secs_f64(),
-                widened: false,
-                scanned: false,
-                over_budget,
-                floor_mm: None,
-                confidence: 0.0,
-                screened_poses,
-            }
+            let searched = run_searches(model, estimates, &candidates, &screening, &[], params, progress);
+            pass_result(model, candidates, screening, searched, [lookup_secs, screening_secs, t.elapsed().as_secs_f64()], over_budget)
         })
         .collect()
+}
+
+/// A model's result after one pass: its candidates, their screening and the searches run,
+/// with the seconds of the lookup, the screening and the searches.
+fn pass_result(
+    model: &Model,
+    candidates: Vec<Candidate>,
+    sc: Screening,
+    searched: Searched,
+    secs: [f64; 3],
+    over_budget: usize,
+) -> ModelResult {
+    ModelResult {
+        name: model.name.clone(),
+        status: status_of(searched.cancelled, &candidates),
+        best_search: best_of(&searched.searches),
+        candidates,
+        searches: searched.searches,
+        screening: sc.scores,
+        screening_evaluations: sc.evaluations,
+        other_screening_evaluations: 0,
+        other_search_evaluations: 0,
+        lookup_secs: secs[0],
+        screening_secs: secs[1],
+        search_secs: secs[2],
+        widened: false,
+        scanned: false,
+        over_budget,
+        floor_mm: None,
+        confidence: 0.0,
+        screened_poses: sc.poses,
+    }
+}
+
+/// The searches of a model's chosen candidates ([`run_searches`]).
+struct Searched {
+    /// In the order of the chosen ranks.
+    searches: Vec<SearchTrace>,
+    /// Whether the recognition was cancelled meanwhile.
+    cancelled: bool,
+    /// Distance queries of the searches taken from earlier ones rather than run.
+    reused_evaluations: u64,
 }
 
 /// A model's candidates for every side, ranked by their distance to the touch's curvature.
@@ -937,25 +959,25 @@ fn lookup_candidates(
     c
 }
 
-/// The local searches of the `chosen` candidate ranks, in order, each taken from `done` when
-/// a search of that rank was run before (the same search: it depends on its candidate alone),
-/// and whether the recognition was cancelled meanwhile.
-#[allow(clippy::too_many_arguments)]
+/// The local searches of the candidate ranks the screening chose, in order, each taken from
+/// `done` when a search of that rank was run to its end before (the same search: it depends
+/// on its candidate, and on its screened pose where it starts from there).
 fn run_searches(
     model: &Model,
     estimates: &[ContactEstimate],
     candidates: &[Candidate],
-    chosen: &[usize],
-    screened_poses: &[Option<Isometry3<f64>>],
+    screening: &Screening,
     done: &[SearchTrace],
     params: &RecognizeParams,
     progress: &Progress,
-) -> (Vec<SearchTrace>, bool) {
+) -> Searched {
     let cancel = || progress.cancel.load(Ordering::Relaxed);
-    let mut searches = Vec::with_capacity(chosen.len());
+    let mut searches = Vec::with_capacity(screening.chosen.len());
     let mut cancelled = false;
-    for &rank in chosen {
+    let mut reused_evaluations = 0;
+    for &rank in &screening.chosen {
         if let Some(trace) = done.iter().find(|t| t.candidate_rank == rank && !t.interrupted) {
+            reused_evaluations += trace.evaluations();
             searches.push(trace.clone());
             progress.done.fetch_add(1, Ordering::Relaxed);
             continue;
@@ -966,7 +988,7 @@ fn run_searches(
             break;
         }
         let e = &estimates[c.side as usize];
-        let start = if params.screen.start_from_screened { screened_poses.get(rank).copied().flatten() } else { None };
+        let start = if params.screen.start_from_screened { screening.poses.get(rank).copied().flatten() } else { None };
         let search = match start {
             Some(pose) => LocalSearch::from_pose(model, e, *c, rank, pose, &params.search),
             None => LocalSearch::new(model, e, *c, rank, &params.search),
@@ -978,7 +1000,7 @@ fn run_searches(
         }
         progress.done.fetch_add(1, Ordering::Relaxed);
     }
-    (searches, cancelled)
+    Searched { searches, cancelled, reused_evaluations }
 }
 
 /// The index of the search with the lowest finite error.
@@ -1043,36 +1065,10 @@ fn lift_pass<M: Borrow<Model> + Sync>(
             // starts from there (the same pose only when the prefix's screening was kept).
             let reusable = prefix_holds && (!params.screen.start_from_screened || known.is_some());
             let done: &[SearchTrace] = if reusable { &r.searches } else { &[] };
-            let (searches, cancelled) = run_searches(model, estimates, &candidates, &sc.chosen, &sc.poses, done, params, progress);
+            let searched = run_searches(model, estimates, &candidates, &sc, done, params, progress);
             // Each query counted once: those of reused searches are the earlier result's.
-            let reused: u64 = searches
-                .iter()
-                .filter(|s| done.iter().any(|d| d.candidate_rank == s.candidate_rank && !d.interrupted))
-                .map(SearchTrace::evaluations)
-                .sum();
-            Some((
-                ModelResult {
-                    name: model.name.clone(),
-                    status: status_of(cancelled, &candidates),
-                    best_search: best_of(&searches),
-                    candidates,
-                    searches,
-                    screening: sc.scores,
-                    screening_evaluations: sc.evaluations,
-                    other_screening_evaluations: 0,
-                    other_search_evaluations: 0,
-                    lookup_secs,
-                    screening_secs,
-                    search_secs: t.elapsed().as_secs_f64(),
-                    widened: false,
-                    scanned: false,
-                    over_budget: 0,
-                    floor_mm: None,
-                    confidence: 0.0,
-                    screened_poses: sc.poses,
-                },
-                reused,
-            ))
+            let reused = searched.reused_evaluations;
+            Some((pass_result(model, candidates, sc, searched, [lookup_secs, screening_secs, t.elapsed().as_secs_f64()], 0), reused))
         })
         .collect();
     for (r, s) in results.iter_mut().zip(lifted) {
