@@ -175,6 +175,32 @@ fn lookup(b: divan::Bencher) {
     b.bench_local(|| f.model.table.lookup(e.k1, e.k2, e.curvature_sigma, &p, 0));
 }
 
+/// The lookup as a recognition's first pass makes it: capped at the screening's candidates and
+/// thinned at its separation.
+fn screened_lookup(speed: tactus::recognition::table::LookupSpeed) -> Vec<tactus::trace::Candidate> {
+    let f = fixture();
+    let e = &f.estimate;
+    let radius = 1.0 / e.k1.abs().max(e.k2.abs()).max(1e-9);
+    let p = LookupParams {
+        max_candidates: f.params.screen.candidates,
+        min_separation_mm: f.params.screen.lookup_separation_mm.min(radius),
+        ..f.params.lookup
+    };
+    f.model.table.lookup_with(e.k1, e.k2, e.curvature_sigma, &p, 0, speed)
+}
+
+#[divan::bench]
+fn lookup_thinned(b: divan::Bencher) {
+    b.bench_local(|| screened_lookup(tactus::recognition::table::LookupSpeed::ALL));
+}
+
+#[divan::bench]
+fn lookup_thinned_full_sort(b: divan::Bencher) {
+    b.bench_local(|| {
+        screened_lookup(tactus::recognition::table::LookupSpeed { partial_order: false, ..tactus::recognition::table::LookupSpeed::ALL })
+    });
+}
+
 #[divan::bench(sample_count = 20)]
 fn screen_candidates(b: divan::Bencher) {
     let f = fixture();

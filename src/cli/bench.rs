@@ -392,6 +392,7 @@ fn run_ablation(files: &[PathBuf], models: &[Model], base: &RecognizeParams, loa
     let unbounded = |p: &mut RecognizeParams| p.search.bounded_sums = false;
     let every_entry = |p: &mut RecognizeParams| p.lookup_every_entry = true;
     let pairwise = |p: &mut RecognizeParams| p.pairwise_thinning = true;
+    let full_sort = |p: &mut RecognizeParams| p.full_sort_lookups = true;
     let no_reuse = |p: &mut RecognizeParams| p.search.reuse_projections = false;
     let index_order = |p: &mut RecognizeParams| p.search.far_first = false;
     let unshared = |p: &mut RecognizeParams| p.unshared_scan_bound = true;
@@ -403,6 +404,7 @@ fn run_ablation(files: &[PathBuf], models: &[Model], base: &RecognizeParams, loa
             &unbounded,
             &every_entry,
             &pairwise,
+            &full_sort,
             &no_reuse,
             &index_order,
             &unshared,
@@ -420,6 +422,7 @@ fn run_ablation(files: &[PathBuf], models: &[Model], base: &RecognizeParams, loa
         Variant { name: "without the bounded sums", params: off(&unbounded) },
         Variant { name: "without the k1-ordered lookup", params: off(&every_entry) },
         Variant { name: "without the grid thinning of the lookup", params: off(&pairwise) },
+        Variant { name: "every hit of a lookup sorted, not the prefixes it reads", params: off(&full_sort) },
         Variant { name: "without the refinement's reused projections", params: off(&no_reuse) },
         Variant { name: "bounded sums in index order, not farthest point first", params: off(&index_order) },
         Variant { name: "without the scan's shared bound", params: off(&unshared) },

@@ -47,6 +47,10 @@ pub struct RecognizeParams {
     /// through a hash grid (the same candidates; to measure the saving).
     #[serde(default)]
     pub pairwise_thinning: bool,
+    /// Sort every hit of a lookup's box before thinning it instead of growing prefixes as far
+    /// as the thinning and the cap read (the same candidates; to measure the saving).
+    #[serde(default)]
+    pub full_sort_lookups: bool,
     /// Screen the candidates of one model one after the other instead of spreading them over
     /// the cores with the models (the same answers; to measure the saving).
     #[serde(default)]
@@ -952,7 +956,11 @@ fn lookup_candidates(
 ) -> Vec<Candidate> {
     let mut c: Vec<Candidate> = Vec::new();
     for (side, e) in estimates.iter().enumerate() {
-        let speed = LookupSpeed { ordered: !params.lookup_every_entry, grid_thinning: !params.pairwise_thinning };
+        let speed = LookupSpeed {
+            ordered: !params.lookup_every_entry,
+            grid_thinning: !params.pairwise_thinning,
+            partial_order: !params.full_sort_lookups,
+        };
         c.extend(m.table.lookup_with(e.k1, e.k2, e.curvature_sigma, &lookup_for(m, e), side as u8, speed));
     }
     c.sort_by(|a, b| a.curvature_distance.total_cmp(&b.curvature_distance));
@@ -1483,6 +1491,7 @@ mod tests {
         slow.search.bounded_sums = false;
         slow.lookup_every_entry = true;
         slow.pairwise_thinning = true;
+        slow.full_sort_lookups = true;
         slow.search.reuse_projections = false;
         slow.search.far_first = false;
         slow.unshared_scan_bound = true;

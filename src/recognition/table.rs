@@ -158,14 +158,39 @@ impl LookupTable {
     /// [`LookupTable::lookup`] with its speed-ups chosen (the same candidates either way; off,
     /// to measure the saving).
     pub fn lookup_with(&self, k1: f64, k2: f64, sigma: f64, params: &LookupParams, side: u8, speed: LookupSpeed) -> Vec<Candidate> {
-        let ordered = speed.ordered;
         let tol = params.effective_tolerance(sigma);
+        let mut hits = self.hits(k1, k2, tol, speed.ordered);
+        let mut kept: Vec<Candidate> = Vec::new();
+        let max = params.max_candidates;
+        let mut thinning = (params.min_separation_mm > 0.0).then(|| Thinning::new(params.min_separation_mm, speed.grid_thinning));
+        // In order of (distance, entry), as far as the thinning and the cap read.
+        in_order(&mut hits, speed.partial_order.then_some(max), |&Hit(d, entry)| {
+            let e = &self.entries[entry as usize];
+            if thinning.as_mut().is_none_or(|t| t.offer(&e.point)) {
+                kept.push(Candidate {
+                    entry: entry as usize,
+                    site: e.site,
+                    point_model: e.point,
+                    k1: e.k1,
+                    k2: e.k2,
+                    curvature_distance: d,
+                    side,
+                });
+            }
+            max > 0 && kept.len() >= max
+        });
+        kept
+    }
+
+    /// The entries inside the box of half-width `tol` around `(k1, k2)`, with their distance
+    /// `max(|Δk1|, |Δk2|)`, in no order; read from the order by `k1` when `ordered`.
+    fn hits(&self, k1: f64, k2: f64, tol: f64, ordered: bool) -> Vec<Hit> {
         let hit = |entry: usize| {
             let e = &self.entries[entry];
             let d = (e.k1 - k1).abs().max((e.k2 - k2).abs());
-            (d <= tol).then_some(Candidate { entry, site: e.site, point_model: e.point, k1: e.k1, k2: e.k2, curvature_distance: d, side })
+            (d <= tol).then_some(Hit(d, entry as u32))
         };
-        let mut hits: Vec<Candidate> = if ordered && k1.is_finite() && tol.is_finite() {
+        if ordered && k1.is_finite() && tol.is_finite() {
             // Every entry with |k1 - e.k1| <= tol lies in this slightly wider range; the
             // test above then decides exactly as the scan of every entry would.
             let slack = 1e-9 * (k1.abs() + tol.abs() + 1.0);
@@ -180,19 +205,7 @@ impl LookupTable {
                 .collect()
         } else {
             (0..self.entries.len()).filter_map(hit).collect()
-        };
-        hits.sort_by(|a, b| a.curvature_distance.total_cmp(&b.curvature_distance).then(a.entry.cmp(&b.entry)));
-        if params.min_separation_mm > 0.0 {
-            hits = if speed.grid_thinning {
-                thin(hits, params.min_separation_mm, params.max_candidates)
-            } else {
-                thin_by_pairs(hits, params.min_separation_mm, params.max_candidates)
-            };
         }
-        if params.max_candidates > 0 {
-            hits.truncate(params.max_candidates);
-        }
-        hits
     }
 
     /// For each query point, the index of the entry whose point is nearest (k-d tree); `None`
@@ -218,66 +231,165 @@ pub struct LookupSpeed {
     /// Read only the entries whose `k1` is inside the box (in an order by `k1` built on the
     /// first lookup), not every entry.
     pub ordered: bool,
-    /// Thin with a hash grid of the kept candidates ([`thin`]), not against every kept one.
+    /// Thin with a hash grid of the kept candidates ([`Thinning`]), not against every kept one.
     pub grid_thinning: bool,
+    /// Sort the hits in growing prefixes, as far as the thinning and the cap read them, not all
+    /// of them ([`in_order`]).
+    pub partial_order: bool,
 }
 
 impl LookupSpeed {
-    /// Both on.
-    pub const ALL: LookupSpeed = LookupSpeed { ordered: true, grid_thinning: true };
+    /// All on.
+    pub const ALL: LookupSpeed = LookupSpeed { ordered: true, grid_thinning: true, partial_order: true };
 }
 
-/// Greedy thinning in order: a candidate is kept when it is at least `separation` (mm) from
-/// every candidate kept before it; at most `max` kept (`0` = no limit). The kept candidates sit
+/// An entry inside a lookup's box: its distance to the touch's curvature and its index.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct Hit(f64, u32);
+
+/// The lookup's order: by distance, then by entry (so no two hits are equal).
+fn by_distance(a: &Hit, b: &Hit) -> std::cmp::Ordering {
+    a.0.total_cmp(&b.0).then(a.1.cmp(&b.1))
+}
+
+/// Calls `f` on the hits in the lookup's order ([`by_distance`]) until it returns `true`. With
+/// `prefix = Some(n)`, `n > 0`, the hits are sorted in growing prefixes (the nearest `4n`, then
+/// twice as many of the rest, …), so a lookup whose cap is reached early sorts a fraction of
+/// its box; otherwise all at once. Either way `f` sees the same hits in the same order.
+fn in_order(hits: &mut [Hit], prefix: Option<usize>, mut f: impl FnMut(&Hit) -> bool) {
+    let mut chunk = match prefix {
+        Some(n) if n > 0 => 4 * n,
+        _ => hits.len(),
+    };
+    let mut rest = hits;
+    while !rest.is_empty() {
+        let n = chunk.clamp(1, rest.len());
+        if n < rest.len() {
+            rest.select_nth_unstable_by(n - 1, by_distance);
+        }
+        let (head, tail) = rest.split_at_mut(n);
+        head.sort_unstable_by(by_distance);
+        if head.iter().any(&mut f) {
+            return;
+        }
+        rest = tail;
+        chunk = chunk.saturating_mul(2);
+    }
+}
+
+/// Greedy thinning, one candidate at a time in the lookup's order: a point is kept when it is
+/// at least `separation` (mm) from every point kept before it. With `grid`, the kept points sit
 /// in a hash grid of cells a little wider than `separation`, so each test reads the 27 cells
 /// around its point (points in any other cell are farther than `separation`): the same choice
-/// as comparing with every kept candidate, which [`thin_by_pairs`] does where a point is not
-/// finite or too far out for the cell numbers.
-fn thin(hits: Vec<Candidate>, separation: f64, max: usize) -> Vec<Candidate> {
-    // Cells a little wider than `separation`: two points closer than it are then in neighbouring
-    // cells whatever the rounding of `1 / separation` and of the products below.
-    let inv = (1.0 / separation) * (1.0 - 1e-9);
-    // Cell numbers far inside i64 (and no NaN or infinity), or the pairwise test.
-    let in_range = inv.is_finite() && hits.iter().all(|c| c.point_model.iter().all(|x| (x * inv).abs() < 1e15));
-    if !in_range {
-        return thin_by_pairs(hits, separation, max);
-    }
-    let cell = |p: &Point3<f64>| [(p.x * inv).floor() as i64, (p.y * inv).floor() as i64, (p.z * inv).floor() as i64];
-    let mut grid: std::collections::HashMap<[i64; 3], Vec<u32>> = std::collections::HashMap::new();
-    let mut kept: Vec<Candidate> = Vec::new();
-    for c in hits {
-        let [x, y, z] = cell(&c.point_model);
-        let clear = (-1..=1).all(|dx| {
-            (-1..=1).all(|dy| {
-                (-1..=1).all(|dz| {
-                    grid.get(&[x + dx, y + dy, z + dz])
-                        .is_none_or(|ks| ks.iter().all(|&k| (kept[k as usize].point_model - c.point_model).norm() >= separation))
-                })
-            })
-        });
-        if clear {
-            grid.entry([x, y, z]).or_default().push(kept.len() as u32);
-            kept.push(c);
-            if max > 0 && kept.len() >= max {
-                break;
-            }
-        }
-    }
-    kept
+/// as comparing with every kept point, which is done for a point that is not finite or too far
+/// out for the cell numbers (and for every point without `grid`).
+pub(crate) struct Thinning {
+    separation: f64,
+    /// `1 / cell width`, when the grid is used.
+    inv: Option<f64>,
+    /// Per occupied cell, the last point kept in it; `next` chains the others.
+    grid: std::collections::HashMap<[i64; 3], u32, std::hash::BuildHasherDefault<CellHasher>>,
+    /// Per kept point, the one kept before it in its cell ([`NONE`] for the first).
+    next: Vec<u32>,
+    /// Every point kept.
+    kept: Vec<Point3<f64>>,
+    /// The kept points that are not in the grid.
+    outside: Vec<u32>,
 }
 
-/// [`thin`] by comparing each candidate with every one kept before it.
-fn thin_by_pairs(hits: Vec<Candidate>, separation: f64, max: usize) -> Vec<Candidate> {
-    let mut kept: Vec<Candidate> = Vec::new();
-    for c in hits {
-        if kept.iter().all(|k| (k.point_model - c.point_model).norm() >= separation) {
-            kept.push(c);
-            if max > 0 && kept.len() >= max {
-                break;
-            }
+/// The end of a cell's chain of kept points.
+const NONE: u32 = u32::MAX;
+
+impl Thinning {
+    pub(crate) fn new(separation: f64, grid: bool) -> Thinning {
+        // Cells a little wider than `separation`: two points closer than it are then in
+        // neighbouring cells whatever the rounding of `1 / separation` and of the products below.
+        let inv = (1.0 / separation) * (1.0 - 1e-9);
+        Thinning {
+            separation,
+            inv: (grid && inv.is_finite()).then_some(inv),
+            grid: Default::default(),
+            next: Vec::new(),
+            kept: Vec::new(),
+            outside: Vec::new(),
         }
     }
-    kept
+
+    /// Whether `p` is kept (and then remembered).
+    pub(crate) fn offer(&mut self, p: &Point3<f64>) -> bool {
+        let far_from = |k: u32| (self.kept[k as usize] - p).norm() >= self.separation;
+        // Cell numbers far inside i64 (and no NaN or infinity), or the pairwise test.
+        let cell = self
+            .inv
+            .filter(|inv| p.iter().all(|x| (x * inv).abs() < 1e15))
+            .map(|inv| [(p.x * inv).floor() as i64, (p.y * inv).floor() as i64, (p.z * inv).floor() as i64]);
+        let clear = match cell {
+            Some([x, y, z]) => {
+                let cell_clear = |c: [i64; 3]| {
+                    let mut k = self.grid.get(&c).copied().unwrap_or(NONE);
+                    while k != NONE {
+                        if !far_from(k) {
+                            return false;
+                        }
+                        k = self.next[k as usize];
+                    }
+                    true
+                };
+                self.outside.iter().all(|&k| far_from(k))
+                    && (-1..=1).all(|dx| (-1..=1).all(|dy| (-1..=1).all(|dz| cell_clear([x + dx, y + dy, z + dz]))))
+            }
+            None => (0..self.kept.len() as u32).all(far_from),
+        };
+        if clear {
+            let k = self.kept.len() as u32;
+            match cell {
+                Some(c) => {
+                    let before = self.grid.insert(c, k).unwrap_or(NONE);
+                    self.next.push(before);
+                }
+                None => {
+                    self.outside.push(k);
+                    self.next.push(NONE);
+                }
+            }
+            self.kept.push(*p);
+        }
+        clear
+    }
+}
+
+/// A fast hash of a cell's three numbers (the thinning's cells are not chosen by an adversary
+/// who could make them collide; at worst a lookup slows down).
+#[derive(Default)]
+pub(crate) struct CellHasher(u64);
+
+impl std::hash::Hasher for CellHasher {
+    fn finish(&self) -> u64 {
+        self.0
+    }
+
+    fn write(&mut self, bytes: &[u8]) {
+        // A slice of integers comes as one run of bytes: eight at a time.
+        let mut words = bytes.chunks_exact(8);
+        for w in &mut words {
+            self.write_u64(u64::from_le_bytes(w.try_into().unwrap_or_default()));
+        }
+        for b in words.remainder() {
+            self.write_u64(u64::from(*b));
+        }
+    }
+
+    fn write_i64(&mut self, x: i64) {
+        self.write_u64(x as u64);
+    }
+
+    fn write_u64(&mut self, x: u64) {
+        self.0 = (self.0.rotate_left(5) ^ x).wrapping_mul(0x51_7c_c1_b7_27_22_0a_95);
+    }
+
+    fn write_usize(&mut self, x: usize) {
+        self.write_u64(x as u64);
+    }
 }
 
 #[cfg(test)]
@@ -285,8 +397,34 @@ mod tests {
     use super::*;
     use rand::{Rng, SeedableRng};
 
+    /// The lookup from its definition: every entry inside the box, all sorted by (distance,
+    /// entry), each kept when at least the separation from every one kept before it, at most
+    /// `max_candidates`.
+    fn lookup_by_definition(table: &LookupTable, k1: f64, k2: f64, sigma: f64, params: &LookupParams) -> Vec<(usize, u64)> {
+        let tol = params.effective_tolerance(sigma);
+        let mut hits: Vec<(f64, usize)> = table
+            .entries
+            .iter()
+            .enumerate()
+            .map(|(i, e)| ((e.k1 - k1).abs().max((e.k2 - k2).abs()), i))
+            .filter(|&(d, _)| d <= tol)
+            .collect();
+        hits.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        let mut kept: Vec<(f64, usize)> = Vec::new();
+        for (d, i) in hits {
+            let p = table.entries[i].point;
+            if kept.iter().all(|&(_, k)| (table.entries[k].point - p).norm() >= params.min_separation_mm) {
+                kept.push((d, i));
+            }
+        }
+        if params.max_candidates > 0 {
+            kept.truncate(params.max_candidates);
+        }
+        kept.into_iter().map(|(d, i)| (i, d.to_bits())).collect()
+    }
+
     #[test]
-    fn the_k1_ordered_lookup_returns_what_the_scan_of_every_entry_returns() {
+    fn every_speed_up_of_the_lookup_returns_the_candidates_of_its_definition() {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(8);
         let mut entries: Vec<TableEntry> = (0..3000)
             .map(|i| {
@@ -298,25 +436,54 @@ mod tests {
             })
             .collect();
         entries[17].k1 = f64::NAN;
+        entries[18].k1 = f64::INFINITY;
         let table = LookupTable::new(entries);
         let mut compared = 0;
-        for q in 0..300 {
+        let mut cut_early = 0;
+        for q in 0..100 {
             let (k1, k2) = if q % 10 == 0 { (0.0, 0.0) } else { (rng.random_range(-0.2..0.3), rng.random_range(-0.3..0.2)) };
             let sigma = rng.random_range(0.0..0.02);
             for params in [
                 LookupParams::default(),
                 LookupParams { tolerance: 0.05, sigma_scale: 0.0, max_candidates: 250, min_separation_mm: 2.5 },
+                LookupParams { tolerance: 0.08, sigma_scale: 0.0, max_candidates: 3, min_separation_mm: 0.5 },
                 LookupParams { tolerance: f64::INFINITY, sigma_scale: 0.0, max_candidates: 0, min_separation_mm: 3.0 },
+                LookupParams { tolerance: f64::INFINITY, sigma_scale: 0.0, max_candidates: 40, min_separation_mm: 0.0 },
             ] {
+                let truth = lookup_by_definition(&table, k1, k2, sigma, &params);
                 // (entry, distance bits): a candidate with a NaN curvature is not equal to itself.
-                let key = |c: Vec<Candidate>| c.iter().map(|c| (c.entry, c.curvature_distance.to_bits(), c.side)).collect::<Vec<_>>();
-                let fast = key(table.lookup(k1, k2, sigma, &params, 1));
-                let all = key(table.lookup_with(k1, k2, sigma, &params, 1, LookupSpeed { ordered: false, ..LookupSpeed::ALL }));
-                assert!(fast == all, "query {k1} {k2} {sigma} {params:?}: {} against {} candidates", fast.len(), all.len());
-                compared += fast.len();
+                let key = |c: Vec<Candidate>| c.iter().map(|c| (c.entry, c.curvature_distance.to_bits())).collect::<Vec<_>>();
+                for ordered in [true, false] {
+                    for grid_thinning in [true, false] {
+                        for partial_order in [true, false] {
+                            let speed = LookupSpeed { ordered, grid_thinning, partial_order };
+                            let got = table.lookup_with(k1, k2, sigma, &params, 1, speed);
+                            assert!(got.iter().all(|c| c.side == 1));
+                            assert!(key(got) == truth, "query {k1} {k2} {sigma} {params:?} {speed:?}");
+                        }
+                    }
+                }
+                compared += truth.len();
+                cut_early += usize::from(params.max_candidates > 0 && truth.len() == params.max_candidates);
             }
         }
-        assert!(compared > 10_000, "{compared} candidates compared");
+        assert!(compared > 5_000, "{compared} candidates compared");
+        assert!(cut_early > 150, "{cut_early} lookups stopped at their cap");
+    }
+
+    /// The indices of the points kept by a [`Thinning`], at most `max` (`0`: all).
+    fn thinned(points: &[Point3<f64>], separation: f64, max: usize, grid: bool) -> Vec<usize> {
+        let mut t = Thinning::new(separation, grid);
+        let mut kept = Vec::new();
+        for (i, p) in points.iter().enumerate() {
+            if t.offer(p) {
+                kept.push(i);
+                if max > 0 && kept.len() >= max {
+                    break;
+                }
+            }
+        }
+        kept
     }
 
     #[test]
@@ -325,37 +492,31 @@ mod tests {
         for (n, spread, separation, max) in
             [(4000, 60.0, 3.0, 0), (4000, 60.0, 2.5, 250), (500, 5.0, 1.0, 0), (300, 1e6, 7.0, 0), (50, 10.0, 1e-30, 0)]
         {
-            let hits: Vec<Candidate> = (0..n)
+            let mut points: Vec<Point3<f64>> = (0..n)
                 .map(|i| {
                     // Some points repeated and some on cell boundaries.
-                    let p = if i % 9 == 0 {
+                    if i % 9 == 0 {
                         Point3::new(separation * (i % 5) as f64, 0.0, -separation)
                     } else {
                         Point3::new(rng.random_range(-spread..spread), rng.random_range(-spread..spread), rng.random_range(-spread..spread))
-                    };
-                    Candidate { entry: i, site: Site::Vertex(i as u32), point_model: p, k1: 0.0, k2: 0.0, curvature_distance: 0.0, side: 0 }
+                    }
                 })
                 .collect();
-            let a: Vec<usize> = thin(hits.clone(), separation, max).iter().map(|c| c.entry).collect();
-            let b: Vec<usize> = thin_by_pairs(hits, separation, max).iter().map(|c| c.entry).collect();
+            // Points too far out for the grid's cell numbers, and one not finite, among the others.
+            points[n / 2] = Point3::new(1e300, 0.0, 0.0);
+            points[n / 2 + 1] = Point3::new(1e300, separation / 2.0, 0.0);
+            points[n / 3] = Point3::new(f64::NAN, 0.0, 0.0);
+            let a = thinned(&points, separation, max, true);
+            let b = thinned(&points, separation, max, false);
             assert!(a.len() > 1, "{n} points: {} kept", a.len());
             assert_eq!(a, b, "{n} points, separation {separation}, at most {max}");
         }
         // Two points a hair closer than the separation, on either side of a cell boundary (an
         // earlier grid of cells exactly `separation` wide put them two cells apart).
-        let at = |x: f64, entry: usize| Candidate {
-            entry,
-            site: Site::Vertex(entry as u32),
-            point_model: Point3::new(x, 0.0, 0.0),
-            k1: 0.0,
-            k2: 0.0,
-            curvature_distance: 0.0,
-            side: 0,
-        };
-        let pair = vec![at(0.7999999999999999, 0), at(0.8999999999999999, 1)];
-        assert!((pair[1].point_model - pair[0].point_model).norm() < 0.1);
-        assert_eq!(thin(pair.clone(), 0.1, 0).len(), 1);
-        assert_eq!(thin_by_pairs(pair, 0.1, 0).len(), 1);
+        let pair = [Point3::new(0.7999999999999999, 0.0, 0.0), Point3::new(0.8999999999999999, 0.0, 0.0)];
+        assert!((pair[1] - pair[0]).norm() < 0.1);
+        assert_eq!(thinned(&pair, 0.1, 0, true), vec![0]);
+        assert_eq!(thinned(&pair, 0.1, 0, false), vec![0]);
     }
 
     #[test]
