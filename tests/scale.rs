@@ -43,8 +43,9 @@ fn a_screening_budget_keeps_the_candidates_nearest_in_curvature_across_the_datab
     let mut best_dropped = f64::INFINITY;
     for m in &cut.models {
         let full = free.model(&m.name).unwrap();
-        // Each model keeps a prefix of its own lookup and counts the rest.
-        assert_eq!(m.candidates.len() + m.over_budget, full.candidates.len(), "{}", m.name);
+        // Each model keeps a prefix of its own lookup and says whether it lost the rest.
+        assert!(m.candidates.len() + m.over_budget <= full.candidates.len(), "{}", m.name);
+        assert_eq!(m.over_budget > 0, m.candidates.len() < full.candidates.len(), "{}", m.name);
         for (a, b) in m.candidates.iter().zip(&full.candidates) {
             assert_eq!((a.entry, a.side), (b.entry, b.side), "{}", m.name);
         }
@@ -57,7 +58,19 @@ fn a_screening_budget_keeps_the_candidates_nearest_in_curvature_across_the_datab
     // Across the database: nothing kept is farther in curvature than anything dropped.
     assert!(worst_kept <= best_dropped, "kept up to {worst_kept}, dropped from {best_dropped}");
     let line = cut.verdict().into_iter().find(|l| l.starts_with("budget:")).expect("the verdict states the budget");
-    assert!(line.contains(&format!("{} candidates", total - budget)), "{line}");
+    let cut_models = cut.models.iter().filter(|m| m.over_budget > 0).count();
+    assert!(cut_models > 0);
+    assert!(line.contains(&format!("{cut_models} of 3 models left candidates unscreened")), "{line}");
+    // Looked up per model, the lookups are the same and every candidate left out is counted.
+    let mut per_model = tight;
+    per_model.lookup_per_model = true;
+    let counted = recognize(&db, &touch, &per_model).unwrap();
+    for m in &counted.models {
+        let (a, full) = (cut.model(&m.name).unwrap(), free.model(&m.name).unwrap());
+        assert_eq!(m.candidates, a.candidates, "{}", m.name);
+        assert_eq!((m.error(), m.over_budget > 0), (a.error(), a.over_budget > 0), "{}", m.name);
+        assert_eq!(m.candidates.len() + m.over_budget, full.candidates.len(), "{}", m.name);
+    }
     assert!(!cut.budget_lifted);
     // When nothing fits to the floor (here: a trigger every fit exceeds), the first pass runs
     // again without the budget before the wider pass, and each model keeps its better fit.

@@ -52,7 +52,8 @@ pub struct BenchArgs {
     pub proposed_noise: Option<f64>,
     /// Instead of scoring: recognize every touch once per speed-up switched off on its own
     /// (the nearest-vertex grid, the bounded distance sums, the k1-ordered lookup, its grid
-    /// thinning, the refinement's reused projections, the farthest-first bounded sums, the
+    /// thinning, its order in growing prefixes, the budgeted lookup nearest first across the
+    /// models, the refinement's reused projections, the farthest-first bounded sums, the
     /// scan's shared bound, the candidates spread over the cores, a lifted budget continuing
     /// from the budgeted pass), once with all off and once with all on, in one run, and print
     /// each variant's time per touch, distance queries, the ratio to all-on and whether the
@@ -393,6 +394,7 @@ fn run_ablation(files: &[PathBuf], models: &[Model], base: &RecognizeParams, loa
     let every_entry = |p: &mut RecognizeParams| p.lookup_every_entry = true;
     let pairwise = |p: &mut RecognizeParams| p.pairwise_thinning = true;
     let full_sort = |p: &mut RecognizeParams| p.full_sort_lookups = true;
+    let per_model = |p: &mut RecognizeParams| p.lookup_per_model = true;
     let no_reuse = |p: &mut RecognizeParams| p.search.reuse_projections = false;
     let index_order = |p: &mut RecognizeParams| p.search.far_first = false;
     let unshared = |p: &mut RecognizeParams| p.unshared_scan_bound = true;
@@ -405,6 +407,7 @@ fn run_ablation(files: &[PathBuf], models: &[Model], base: &RecognizeParams, loa
             &every_entry,
             &pairwise,
             &full_sort,
+            &per_model,
             &no_reuse,
             &index_order,
             &unshared,
@@ -423,6 +426,7 @@ fn run_ablation(files: &[PathBuf], models: &[Model], base: &RecognizeParams, loa
         Variant { name: "without the k1-ordered lookup", params: off(&every_entry) },
         Variant { name: "without the grid thinning of the lookup", params: off(&pairwise) },
         Variant { name: "every hit of a lookup sorted, not the prefixes it reads", params: off(&full_sort) },
+        Variant { name: "the budgeted lookups per model, not nearest first across the models", params: off(&per_model) },
         Variant { name: "without the refinement's reused projections", params: off(&no_reuse) },
         Variant { name: "bounded sums in index order, not farthest point first", params: off(&index_order) },
         Variant { name: "without the scan's shared bound", params: off(&unshared) },

@@ -15,7 +15,7 @@ use super::confidence::{ConfidenceParams, model_precision_mm};
 use super::model::{Model, ModelGeometry};
 use super::search::{LocalSearch, SearchParams, refine_pose_subset};
 use super::superposition::{Placement, subset_error_below};
-use super::table::{LookupParams, LookupSpeed};
+use super::table::{LookupParams, LookupSpeed, LookupTable, SideQuery, lookup_nearest_first};
 use crate::touch::{ContactEstimate, EstimateError, EstimateParams, Touch, estimate_contact, noise_sigma};
 use crate::trace::{Candidate, Registration, SearchTrace, Site};
 
@@ -51,6 +51,12 @@ pub struct RecognizeParams {
     /// as the thinning and the cap read (the same candidates; to measure the saving).
     #[serde(default)]
     pub full_sort_lookups: bool,
+    /// Under a screening budget, look up every model on its own and cut the lookups to the
+    /// budget instead of reading the tables nearest first across the models
+    /// ([`crate::recognition::table::lookup_nearest_first`]: the same candidates; to measure
+    /// the saving, and to count every candidate the budget leaves out).
+    #[serde(default)]
+    pub lookup_per_model: bool,
     /// Screen the candidates of one model one after the other instead of spreading them over
     /// the cores with the models (the same answers; to measure the saving).
     #[serde(default)]
@@ -366,7 +372,11 @@ pub struct ModelResult {
     #[serde(default)]
     pub scanned: bool,
     /// Lookup candidates left out because nearer ones of the whole database filled the
-    /// screening budget ([`ScreenParams::budget`]; 0 without one).
+    /// screening budget ([`ScreenParams::budget`]; 0 without one): at least this many. The
+    /// lookup nearest first across the models reads no further than the budget's cut and
+    /// counts one for each side that had more; the lookups per model
+    /// ([`RecognizeParams::lookup_per_model`]) count them all. Either way it is 0 exactly when
+    /// the budget cut nothing of this model.
     #[serde(default)]
     pub over_budget: usize,
     /// The error a right registration onto this model should reach on this touch, mm: the
@@ -424,14 +434,9 @@ impl ModelResult {
         self.status == ModelStatus::NoCandidates && self.over_budget > 0
     }
 
-    /// The candidates screened, and of how many looked up when the budget cut some: `"12"` or
-    /// `"12 of 250"`.
+    /// The candidates screened, and whether the budget cut some: `"12"` or `"12 of more"`.
     pub fn candidates_text(&self) -> String {
-        if self.over_budget > 0 {
-            format!("{} of {}", self.candidates.len(), self.candidates.len() + self.over_budget)
-        } else {
-            self.candidates.len().to_string()
-        }
+        if self.over_budget > 0 { format!("{} of more", self.candidates.len()) } else { self.candidates.len().to_string() }
     }
 
     /// Distance queries spent on this model, by every pass of the recognition.
@@ -579,9 +584,9 @@ impl Recognition {
                 k => format!("{k} models kept none"),
             };
             out.push(format!(
-                "budget: {} candidates of {} models left unscreened for nearer ones elsewhere in the database; {none}",
-                over.iter().map(|m| m.over_budget).sum::<usize>(),
-                over.len()
+                "budget: {} of {} models left candidates unscreened for nearer ones elsewhere in the database; {none}",
+                over.len(),
+                self.models.len()
             ));
         }
         let tied = self.tied_with();
@@ -879,15 +884,20 @@ fn search_pass<M: Borrow<Model> + Sync>(
     progress: &Progress,
 ) -> Vec<ModelResult> {
     use rayon::prelude::*;
-    let lookups: Vec<(Vec<Candidate>, f64)> = models
-        .par_iter()
-        .map(|m| {
-            let t = Instant::now();
-            let c = lookup_candidates(m.borrow(), estimates, params, lookup_for);
-            (c, t.elapsed().as_secs_f64())
-        })
-        .collect();
-    let (lookups, over_budget) = within_budget(models, lookups, params);
+    let (lookups, over_budget) = match budgeted_lookups(models, estimates, params, lookup_for) {
+        Some(cut) => cut,
+        None => {
+            let lookups: Vec<(Vec<Candidate>, f64)> = models
+                .par_iter()
+                .map(|m| {
+                    let t = Instant::now();
+                    let c = lookup_candidates(m.borrow(), estimates, params, lookup_for);
+                    (c, t.elapsed().as_secs_f64())
+                })
+                .collect();
+            within_budget(models, lookups, params)
+        }
+    };
     let planned = |m: &Model, n: usize| if screened(m, params) { n.min(params.screen.keep) } else { n };
     progress.total.fetch_add(models.iter().zip(&lookups).map(|(m, l)| planned(m.borrow(), l.0.len())).sum(), Ordering::Relaxed);
     models
@@ -1176,6 +1186,58 @@ fn within_budget<M: Borrow<Model>>(
         }
     }
     (lookups, dropped)
+}
+
+/// The lookups of a pass under a screening budget, read nearest first across the screened
+/// models ([`lookup_nearest_first`]): the candidates [`within_budget`] keeps of every model's
+/// own lookup, with `over_budget` at least 1 where it cuts some. Each screened model is
+/// charged an equal share of the one lookup's time. `None` without a budget, with
+/// `lookup_per_model` or `lookup_every_entry`, or where the estimate is not finite.
+fn budgeted_lookups<M: Borrow<Model>>(
+    models: &[M],
+    estimates: &[ContactEstimate],
+    params: &RecognizeParams,
+    lookup_for: &(dyn Fn(&Model, &ContactEstimate) -> LookupParams + Sync),
+) -> Option<(Vec<(Vec<Candidate>, f64)>, Vec<usize>)> {
+    if params.screen.budget == 0 || params.lookup_per_model || params.lookup_every_entry {
+        return None;
+    }
+    let t = Instant::now();
+    let chosen: Vec<usize> = (0..models.len()).filter(|&i| screened(models[i].borrow(), params)).collect();
+    let tables: Vec<&LookupTable> = chosen.iter().map(|&i| &models[i].borrow().table).collect();
+    let queries: Vec<Vec<SideQuery>> = chosen
+        .iter()
+        .map(|&i| {
+            let m: &Model = models[i].borrow();
+            estimates
+                .iter()
+                .enumerate()
+                .map(|(side, e)| SideQuery { k1: e.k1, k2: e.k2, sigma: e.curvature_sigma, params: lookup_for(m, e), side: side as u8 })
+                .collect()
+        })
+        .collect();
+    let speed = LookupSpeed { ordered: true, grid_thinning: !params.pairwise_thinning, partial_order: !params.full_sort_lookups };
+    let cut = lookup_nearest_first(&tables, &queries, params.screen.budget, speed)?;
+    let share = t.elapsed().as_secs_f64() / chosen.len().max(1) as f64;
+    let mut lookups: Vec<Option<(Vec<Candidate>, f64)>> = vec![None; models.len()];
+    let mut over_budget = vec![0usize; models.len()];
+    for (&i, b) in chosen.iter().zip(cut) {
+        over_budget[i] = b.sides_cut;
+        lookups[i] = Some((b.candidates, share));
+    }
+    // The models not screened keep their own lookups (the budget is not theirs).
+    let lookups = lookups
+        .into_iter()
+        .zip(models)
+        .map(|(l, m)| {
+            l.unwrap_or_else(|| {
+                let t = Instant::now();
+                let c = lookup_candidates(m.borrow(), estimates, params, lookup_for);
+                (c, t.elapsed().as_secs_f64())
+            })
+        })
+        .collect();
+    Some((lookups, over_budget))
 }
 
 /// Whether `model`'s candidates are screened (meshes, with `screen.keep > 0`).
@@ -1492,6 +1554,7 @@ mod tests {
         slow.lookup_every_entry = true;
         slow.pairwise_thinning = true;
         slow.full_sort_lookups = true;
+        slow.lookup_per_model = true;
         slow.search.reuse_projections = false;
         slow.search.far_first = false;
         slow.unshared_scan_bound = true;

@@ -164,7 +164,7 @@ impl LookupTable {
         let max = params.max_candidates;
         let mut thinning = (params.min_separation_mm > 0.0).then(|| Thinning::new(params.min_separation_mm, speed.grid_thinning));
         // In order of (distance, entry), as far as the thinning and the cap read.
-        in_order(&mut hits, speed.partial_order.then_some(max), |&Hit(d, entry)| {
+        in_order(&mut hits, speed.partial_order.then_some(max), by_distance, |&Hit(d, entry)| {
             let e = &self.entries[entry as usize];
             if thinning.as_mut().is_none_or(|t| t.offer(&e.point)) {
                 kept.push(Candidate {
@@ -225,6 +225,208 @@ impl LookupTable {
     }
 }
 
+/// One side of a lookup: the touch's curvature estimate, its uncertainty and how candidates
+/// are chosen, for the candidates of that side ([`LookupTable::lookup_with`]'s arguments).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SideQuery {
+    /// Larger principal curvature, mm⁻¹.
+    pub k1: f64,
+    /// Smaller principal curvature, mm⁻¹.
+    pub k2: f64,
+    /// The estimate's curvature uncertainty, mm⁻¹.
+    pub sigma: f64,
+    /// The box, the cap and the thinning.
+    pub params: LookupParams,
+    /// The candidates' side.
+    pub side: u8,
+}
+
+/// What [`lookup_nearest_first`] gives one table.
+#[derive(Clone, Debug, PartialEq)]
+pub struct BudgetedLookup {
+    /// Its candidates within the budget, ranked as its own lookups of every side merged by
+    /// distance (then side, then entry).
+    pub candidates: Vec<Candidate>,
+    /// How many of its sides had more candidates than the budget let it keep: at least this
+    /// many candidates were left out (the lookup reads no further than the budget's cut).
+    pub sides_cut: usize,
+}
+
+/// The `budget` candidates nearest the touch's curvature over several tables (the method's
+/// geometric hashing across a database): the same candidates, bit for bit, as looking up every
+/// side of every table on its own ([`LookupTable::lookup_with`]), ranking them all by (distance,
+/// table, side, entry) and keeping the first `budget`, but read nearest first: each side of
+/// each table reads its order by `k1` outwards from the estimate in doubling bands of
+/// curvature, every hit nearer than the band's edge is ranked across the tables and thinned in
+/// that order, and the reading stops once the budget is filled. Then, for each side, whether
+/// the budget cut it: whether any hit it did not reach would have been kept (the first such,
+/// in order, would have been). `None` when a query's curvature or box is not finite (the
+/// bands need both); `queries[t]` are table `t`'s sides, in side order.
+pub fn lookup_nearest_first(
+    tables: &[&LookupTable],
+    queries: &[Vec<SideQuery>],
+    budget: usize,
+    speed: LookupSpeed,
+) -> Option<Vec<BudgetedLookup>> {
+    let mut cursors: Vec<Cursor> = Vec::new();
+    for (t, (table, sides)) in tables.iter().zip(queries).enumerate() {
+        for q in sides {
+            cursors.push(Cursor::new(t, table, *q, speed)?);
+        }
+    }
+    let mut out: Vec<BudgetedLookup> = tables.iter().map(|_| BudgetedLookup { candidates: Vec::new(), sides_cut: 0 }).collect();
+    let widest = cursors.iter().map(|c| c.tol).fold(0.0, f64::max);
+    let mut edge = widest / 64.0;
+    let mut kept = 0usize;
+    // (hit, cursor): cursors are in (table, side) order, so this is the order of a ranking of
+    // every table's lookups.
+    let order = |a: &(Hit, u32), b: &(Hit, u32)| a.0.0.total_cmp(&b.0.0).then(a.1.cmp(&b.1)).then(a.0.1.cmp(&b.0.1));
+    loop {
+        let last = edge >= widest;
+        let mut band: Vec<(Hit, u32)> = Vec::new();
+        for (i, c) in cursors.iter_mut().enumerate() {
+            c.read_within(if last { f64::INFINITY } else { edge });
+            // Every hit nearer than the edge has been read: its k1 is nearer than the edge too.
+            c.pending.retain(|h| {
+                let now = last || h.0 < edge;
+                if now {
+                    band.push((*h, i as u32));
+                }
+                !now
+            });
+        }
+        let stop = in_order(&mut band, speed.partial_order.then_some(budget - kept), order, |&(Hit(d, entry), i)| {
+            let c = &mut cursors[i as usize];
+            if c.full() {
+                return false;
+            }
+            let e = &c.table.entries[entry as usize];
+            if c.thinning.as_mut().is_none_or(|t| t.offer(&e.point)) {
+                c.kept += 1;
+                kept += 1;
+                out[c.t].candidates.push(Candidate {
+                    entry: entry as usize,
+                    site: e.site,
+                    point_model: e.point,
+                    k1: e.k1,
+                    k2: e.k2,
+                    curvature_distance: d,
+                    side: c.q.side,
+                });
+            }
+            kept >= budget
+        });
+        if let Some(at) = stop {
+            // The budget is filled: put back what was not reached, and ask each side whether
+            // it would have kept more.
+            for &(h, i) in &band[at + 1..] {
+                cursors[i as usize].pending.push(h);
+            }
+            for c in &cursors {
+                if c.cut() {
+                    out[c.t].sides_cut += 1;
+                }
+            }
+            return Some(out);
+        }
+        if last {
+            // Every hit read: nothing was cut.
+            return Some(out);
+        }
+        edge *= 2.0;
+    }
+}
+
+/// One side of one table in [`lookup_nearest_first`]: the part of its order by `k1` read so
+/// far, the hits read and not yet ranked, and its thinning.
+struct Cursor<'a> {
+    /// The table's place in the lookup's tables.
+    t: usize,
+    table: &'a LookupTable,
+    order: &'a K1Order,
+    q: SideQuery,
+    /// The box's half-width, and the slack of the range by `k1` ([`LookupTable::hits`]).
+    tol: f64,
+    slack: f64,
+    /// The box's range of `order.sorted`, and the part of it read.
+    box_range: (usize, usize),
+    read: (usize, usize),
+    /// Hits read, not yet ranked.
+    pending: Vec<Hit>,
+    thinning: Option<Thinning>,
+    /// Candidates kept.
+    kept: usize,
+}
+
+impl<'a> Cursor<'a> {
+    fn new(t: usize, table: &'a LookupTable, q: SideQuery, speed: LookupSpeed) -> Option<Cursor<'a>> {
+        let tol = q.params.effective_tolerance(q.sigma);
+        if !(q.k1.is_finite() && q.k2.is_finite() && tol.is_finite()) {
+            return None;
+        }
+        let slack = 1e-9 * (q.k1.abs() + tol.abs() + 1.0);
+        let order = table.k1_order();
+        let first = order.sorted.partition_point(|&(x, _)| x < q.k1 - tol - slack);
+        let end = first + order.sorted[first..].partition_point(|&(x, _)| x <= q.k1 + tol + slack);
+        let middle = (first + order.sorted[first..end].partition_point(|&(x, _)| x < q.k1)).clamp(first, end);
+        let mut c = Cursor {
+            t,
+            table,
+            order,
+            q,
+            tol,
+            slack,
+            box_range: (first, end),
+            read: (middle, middle),
+            pending: Vec::new(),
+            thinning: (q.params.min_separation_mm > 0.0).then(|| Thinning::new(q.params.min_separation_mm, speed.grid_thinning)),
+            kept: 0,
+        };
+        // The entries whose k1 is not finite are read by every lookup.
+        c.pending = order.other.iter().filter_map(|&i| c.hit(i)).collect();
+        Some(c)
+    }
+
+    /// Entry `i` as a hit, if it is inside the box (the test of [`LookupTable::hits`]).
+    fn hit(&self, i: u32) -> Option<Hit> {
+        let e = &self.table.entries[i as usize];
+        let d = (e.k1 - self.q.k1).abs().max((e.k2 - self.q.k2).abs());
+        (d <= self.tol).then_some(Hit(d, i))
+    }
+
+    /// Reads the entries whose `k1` is within `r` of the estimate's (at most the box) into
+    /// `pending`.
+    fn read_within(&mut self, r: f64) {
+        let r = r.min(self.tol);
+        let sorted = &self.order.sorted;
+        let (first, end) = self.box_range;
+        let (lo, hi) = self.read;
+        let new_lo = first + sorted[first..lo].partition_point(|&(x, _)| x < self.q.k1 - r - self.slack);
+        let new_hi = hi + sorted[hi..end].partition_point(|&(x, _)| x <= self.q.k1 + r + self.slack);
+        let hits: Vec<Hit> = sorted[new_lo..lo].iter().chain(&sorted[hi..new_hi]).filter_map(|&(_, i)| self.hit(i)).collect();
+        self.pending.extend(hits);
+        self.read = (new_lo, new_hi);
+    }
+
+    /// Whether this side has kept as many as its cap.
+    fn full(&self) -> bool {
+        self.q.params.max_candidates > 0 && self.kept >= self.q.params.max_candidates
+    }
+
+    /// Whether this side would have kept another candidate had the budget allowed: some hit
+    /// not ranked yet is clear of every kept one.
+    fn cut(&self) -> bool {
+        if self.full() {
+            return false;
+        }
+        let kept = |i: u32| self.thinning.as_ref().is_none_or(|t| t.check(&self.table.entries[i as usize].point).0);
+        let (first, end) = self.box_range;
+        let (lo, hi) = self.read;
+        self.pending.iter().any(|h| kept(h.1))
+            || self.order.sorted[first..lo].iter().chain(&self.order.sorted[hi..end]).any(|&(_, i)| self.hit(i).is_some() && kept(i))
+    }
+}
+
 /// The lookup's speed-ups, each of which leaves the candidates as they are.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct LookupSpeed {
@@ -252,29 +454,37 @@ fn by_distance(a: &Hit, b: &Hit) -> std::cmp::Ordering {
     a.0.total_cmp(&b.0).then(a.1.cmp(&b.1))
 }
 
-/// Calls `f` on the hits in the lookup's order ([`by_distance`]) until it returns `true`. With
-/// `prefix = Some(n)`, `n > 0`, the hits are sorted in growing prefixes (the nearest `4n`, then
-/// twice as many of the rest, …), so a lookup whose cap is reached early sorts a fraction of
-/// its box; otherwise all at once. Either way `f` sees the same hits in the same order.
-fn in_order(hits: &mut [Hit], prefix: Option<usize>, mut f: impl FnMut(&Hit) -> bool) {
+/// Calls `f` on the items in the order `cmp` (a total order: no two items equal) until it
+/// returns `true`, and returns where it stopped: the items after that position were not seen.
+/// With `prefix = Some(n)`, `n > 0`, the items are sorted in growing prefixes (the first `4n`,
+/// then twice as many of the rest, …), so a lookup whose cap is reached early sorts a fraction
+/// of its box; otherwise all at once. Either way `f` sees the same items in the same order.
+fn in_order<T>(
+    items: &mut [T],
+    prefix: Option<usize>,
+    cmp: impl Fn(&T, &T) -> std::cmp::Ordering + Copy,
+    mut f: impl FnMut(&T) -> bool,
+) -> Option<usize> {
     let mut chunk = match prefix {
-        Some(n) if n > 0 => 4 * n,
-        _ => hits.len(),
+        Some(n) if n > 0 => n.saturating_mul(4),
+        _ => items.len(),
     };
-    let mut rest = hits;
-    while !rest.is_empty() {
+    let mut start = 0;
+    while start < items.len() {
+        let rest = &mut items[start..];
         let n = chunk.clamp(1, rest.len());
         if n < rest.len() {
-            rest.select_nth_unstable_by(n - 1, by_distance);
+            rest.select_nth_unstable_by(n - 1, cmp);
         }
-        let (head, tail) = rest.split_at_mut(n);
-        head.sort_unstable_by(by_distance);
-        if head.iter().any(&mut f) {
-            return;
+        let head = &mut rest[..n];
+        head.sort_unstable_by(cmp);
+        if let Some(i) = head.iter().position(&mut f) {
+            return Some(start + i);
         }
-        rest = tail;
+        start += n;
         chunk = chunk.saturating_mul(2);
     }
+    None
 }
 
 /// Greedy thinning, one candidate at a time in the lookup's order: a point is kept when it is
@@ -283,7 +493,7 @@ fn in_order(hits: &mut [Hit], prefix: Option<usize>, mut f: impl FnMut(&Hit) -> 
 /// around its point (points in any other cell are farther than `separation`): the same choice
 /// as comparing with every kept point, which is done for a point that is not finite or too far
 /// out for the cell numbers (and for every point without `grid`).
-pub(crate) struct Thinning {
+struct Thinning {
     separation: f64,
     /// `1 / cell width`, when the grid is used.
     inv: Option<f64>,
@@ -301,7 +511,7 @@ pub(crate) struct Thinning {
 const NONE: u32 = u32::MAX;
 
 impl Thinning {
-    pub(crate) fn new(separation: f64, grid: bool) -> Thinning {
+    fn new(separation: f64, grid: bool) -> Thinning {
         // Cells a little wider than `separation`: two points closer than it are then in
         // neighbouring cells whatever the rounding of `1 / separation` and of the products below.
         let inv = (1.0 / separation) * (1.0 - 1e-9);
@@ -316,7 +526,27 @@ impl Thinning {
     }
 
     /// Whether `p` is kept (and then remembered).
-    pub(crate) fn offer(&mut self, p: &Point3<f64>) -> bool {
+    fn offer(&mut self, p: &Point3<f64>) -> bool {
+        let (clear, cell) = self.check(p);
+        if clear {
+            let k = self.kept.len() as u32;
+            match cell {
+                Some(c) => {
+                    let before = self.grid.insert(c, k).unwrap_or(NONE);
+                    self.next.push(before);
+                }
+                None => {
+                    self.outside.push(k);
+                    self.next.push(NONE);
+                }
+            }
+            self.kept.push(*p);
+        }
+        clear
+    }
+
+    /// Whether `p` would be kept now, and its cell (none where it is tested pairwise).
+    fn check(&self, p: &Point3<f64>) -> (bool, Option<[i64; 3]>) {
         let far_from = |k: u32| (self.kept[k as usize] - p).norm() >= self.separation;
         // Cell numbers far inside i64 (and no NaN or infinity), or the pairwise test.
         let cell = self
@@ -340,28 +570,14 @@ impl Thinning {
             }
             None => (0..self.kept.len() as u32).all(far_from),
         };
-        if clear {
-            let k = self.kept.len() as u32;
-            match cell {
-                Some(c) => {
-                    let before = self.grid.insert(c, k).unwrap_or(NONE);
-                    self.next.push(before);
-                }
-                None => {
-                    self.outside.push(k);
-                    self.next.push(NONE);
-                }
-            }
-            self.kept.push(*p);
-        }
-        clear
+        (clear, cell)
     }
 }
 
 /// A fast hash of a cell's three numbers (the thinning's cells are not chosen by an adversary
 /// who could make them collide; at worst a lookup slows down).
 #[derive(Default)]
-pub(crate) struct CellHasher(u64);
+struct CellHasher(u64);
 
 impl std::hash::Hasher for CellHasher {
     fn finish(&self) -> u64 {
@@ -469,6 +685,94 @@ mod tests {
         }
         assert!(compared > 5_000, "{compared} candidates compared");
         assert!(cut_early > 150, "{cut_early} lookups stopped at their cap");
+    }
+
+    /// Every side of every table looked up on its own, ranked by (distance, table, side,
+    /// entry), the first `budget` kept: each table's candidates and how many it lost.
+    fn budget_by_definition(tables: &[&LookupTable], queries: &[Vec<SideQuery>], budget: usize) -> Vec<(Vec<Candidate>, usize)> {
+        let own: Vec<Vec<Candidate>> = tables
+            .iter()
+            .zip(queries)
+            .map(|(t, sides)| {
+                let mut c: Vec<Candidate> = sides.iter().flat_map(|q| t.lookup(q.k1, q.k2, q.sigma, &q.params, q.side)).collect();
+                c.sort_by(|a, b| a.curvature_distance.total_cmp(&b.curvature_distance));
+                c
+            })
+            .collect();
+        let mut all: Vec<(f64, usize, usize)> =
+            own.iter().enumerate().flat_map(|(t, c)| c.iter().enumerate().map(move |(r, c)| (c.curvature_distance, t, r))).collect();
+        all.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)).then(a.2.cmp(&b.2)));
+        let mut kept = vec![0; tables.len()];
+        for &(_, t, _) in all.iter().take(budget) {
+            kept[t] += 1;
+        }
+        own.into_iter()
+            .zip(kept)
+            .map(|(mut c, k)| {
+                let lost = c.len() - k;
+                c.truncate(k);
+                (c, lost)
+            })
+            .collect()
+    }
+
+    #[test]
+    fn the_lookup_nearest_first_across_tables_keeps_what_a_budget_over_their_own_lookups_keeps() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(31);
+        let tables: Vec<LookupTable> = (0..5)
+            .map(|t| {
+                let mut entries: Vec<TableEntry> = (0..1500)
+                    .map(|i| {
+                        // Shared curvatures across tables (ties between them), flat patches.
+                        let k1 = if i % 6 == 0 { 0.0 } else { (rng.random_range(-0.2..0.3) * 200.0f64).round() / 200.0 };
+                        let k2 = if i % 7 == 0 { 0.0 } else { rng.random_range(-0.3..k1 + 1e-9) };
+                        let point = Point3::new(rng.random_range(-20.0..20.0), rng.random_range(-20.0..20.0), 0.0);
+                        TableEntry { site: Site::Vertex(i), point, normal: Vector3::z(), k1, k2, dir1: Vector3::x() }
+                    })
+                    .collect();
+                entries[3 + t].k1 = f64::NAN;
+                LookupTable::new(entries)
+            })
+            .collect();
+        let refs: Vec<&LookupTable> = tables.iter().collect();
+        let (mut compared, mut cut, mut whole) = (0, 0, 0);
+        for q in 0..60 {
+            let (k1, k2) = if q % 10 == 0 { (0.0, 0.0) } else { (rng.random_range(-0.2..0.3), rng.random_range(-0.3..0.2)) };
+            let sigma = rng.random_range(0.0..0.02);
+            let budget = [1, 7, 60, 250, 4000][q % 5];
+            let params = LookupParams {
+                tolerance: 0.03,
+                sigma_scale: 3.0,
+                max_candidates: [0, 40][q % 2],
+                min_separation_mm: [0.0, 2.0][(q / 2) % 2],
+            };
+            // Each table its own box on its second side, as a pass may give.
+            let queries: Vec<Vec<SideQuery>> = (0..tables.len())
+                .map(|t| {
+                    let flipped = LookupParams { tolerance: 0.02 + 0.005 * t as f64, ..params };
+                    vec![SideQuery { k1, k2, sigma, params, side: 0 }, SideQuery { k1: -k2, k2: -k1, sigma, params: flipped, side: 1 }]
+                })
+                .collect();
+            let truth = budget_by_definition(&refs, &queries, budget);
+            for partial_order in [true, false] {
+                let speed = LookupSpeed { partial_order, ..LookupSpeed::ALL };
+                let got = lookup_nearest_first(&refs, &queries, budget, speed).expect("finite queries");
+                // (entry, side, distance bits): a candidate with a NaN curvature is not equal to itself.
+                let key = |c: &[Candidate]| c.iter().map(|c| (c.entry, c.side, c.curvature_distance.to_bits())).collect::<Vec<_>>();
+                for (t, (g, (c, lost))) in got.iter().zip(&truth).enumerate() {
+                    assert!(key(&g.candidates) == key(c), "query {q}, table {t}: {} against {} candidates", g.candidates.len(), c.len());
+                    assert_eq!(g.sides_cut > 0, *lost > 0, "query {q}, table {t}: {} sides cut, {lost} lost", g.sides_cut);
+                    assert!(g.sides_cut <= *lost);
+                }
+            }
+            compared += truth.iter().map(|t| t.0.len()).sum::<usize>();
+            cut += truth.iter().filter(|t| t.1 > 0).count();
+            whole += truth.iter().filter(|t| t.1 == 0 && !t.0.is_empty()).count();
+        }
+        assert!(compared > 2_000 && cut > 50 && whole > 20, "{compared} candidates, {cut} tables cut, {whole} kept whole");
+        // A curvature or box that is not finite is left to the lookups per table.
+        let bad = vec![vec![SideQuery { k1: f64::NAN, k2: 0.0, sigma: 0.0, params: LookupParams::default(), side: 0 }]];
+        assert!(lookup_nearest_first(&refs[..1], &bad, 10, LookupSpeed::ALL).is_none());
     }
 
     /// The indices of the points kept by a [`Thinning`], at most `max` (`0`: all).
