@@ -372,9 +372,9 @@ pub struct ModelResult {
     #[serde(default)]
     pub scanned: bool,
     /// Lookup candidates left out because nearer ones of the whole database filled the
-    /// screening budget ([`ScreenParams::budget`]; 0 without one): at least this many. The
-    /// lookup nearest first across the models reads no further than the budget's cut and
-    /// counts one for each side that had more; the lookups per model
+    /// screening budget ([`ScreenParams::budget`]; 0 without one), or fewer: a lower bound.
+    /// The lookup nearest first across the models ranks no further than the budget's cut and
+    /// counts one for each side that would have kept more; the lookups per model
     /// ([`RecognizeParams::lookup_per_model`]) count them all. Either way it is 0 exactly when
     /// the budget cut nothing of this model.
     #[serde(default)]
@@ -1188,6 +1188,9 @@ fn within_budget<M: Borrow<Model>>(
     (lookups, dropped)
 }
 
+/// Each model's candidates and the seconds its lookup took.
+type Lookups = Vec<(Vec<Candidate>, f64)>;
+
 /// The lookups of a pass under a screening budget, read nearest first across the screened
 /// models ([`lookup_nearest_first`]): the candidates [`within_budget`] keeps of every model's
 /// own lookup, with `over_budget` at least 1 where it cuts some. Each screened model is
@@ -1198,7 +1201,7 @@ fn budgeted_lookups<M: Borrow<Model>>(
     estimates: &[ContactEstimate],
     params: &RecognizeParams,
     lookup_for: &(dyn Fn(&Model, &ContactEstimate) -> LookupParams + Sync),
-) -> Option<(Vec<(Vec<Candidate>, f64)>, Vec<usize>)> {
+) -> Option<(Lookups, Vec<usize>)> {
     if params.screen.budget == 0 || params.lookup_per_model || params.lookup_every_entry {
         return None;
     }

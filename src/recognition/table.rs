@@ -85,7 +85,7 @@ impl PartialEq for LookupTable {
     }
 }
 
-/// The entries of a table by increasing `k1`, and those whose `k1` is not a number (read by
+/// The entries of a table by increasing `k1`, and those whose `k1` is not finite (read by
 /// every lookup, as the scan over all entries would).
 #[derive(Clone, Debug, Default)]
 struct K1Order {
@@ -247,8 +247,9 @@ pub struct BudgetedLookup {
     /// Its candidates within the budget, ranked as its own lookups of every side merged by
     /// distance (then side, then entry).
     pub candidates: Vec<Candidate>,
-    /// How many of its sides had more candidates than the budget let it keep: at least this
-    /// many candidates were left out (the lookup reads no further than the budget's cut).
+    /// How many of its sides had more candidates than the budget let it keep: a lower bound on
+    /// the candidates left out (the lookup ranks and thins no further than the budget's cut,
+    /// and reads on only to find whether a side would have kept another).
     pub sides_cut: usize,
 }
 
@@ -261,22 +262,37 @@ pub struct BudgetedLookup {
 /// that order, and the reading stops once the budget is filled. Then, for each side, whether
 /// the budget cut it: whether any hit it did not reach would have been kept (the first such,
 /// in order, would have been). `None` when a query's curvature or box is not finite (the
-/// bands need both); `queries[t]` are table `t`'s sides, in side order.
+/// bands need both); `queries[t]` are table `t`'s sides, in side order. A `budget` of 0 means
+/// none (every candidate, nothing cut). The tables are always read by their order by `k1`
+/// (`speed.ordered` is not consulted).
 pub fn lookup_nearest_first(
     tables: &[&LookupTable],
     queries: &[Vec<SideQuery>],
     budget: usize,
     speed: LookupSpeed,
 ) -> Option<Vec<BudgetedLookup>> {
+    // Each table's order by k1, built over the cores where this is its first lookup.
+    {
+        use rayon::prelude::*;
+        tables.par_iter().for_each(|t| {
+            t.k1_order();
+        });
+    }
     let mut cursors: Vec<Cursor> = Vec::new();
     for (t, (table, sides)) in tables.iter().zip(queries).enumerate() {
         for q in sides {
             cursors.push(Cursor::new(t, table, *q, speed)?);
         }
     }
+    // No budget: every candidate of every side (the reference's `0`).
+    let budget = if budget == 0 { usize::MAX } else { budget };
     let mut out: Vec<BudgetedLookup> = tables.iter().map(|_| BudgetedLookup { candidates: Vec::new(), sides_cut: 0 }).collect();
     let widest = cursors.iter().map(|c| c.tol).fold(0.0, f64::max);
+    // The first band's edge; a tolerance so small that a 64th of it is 0 gets one band.
     let mut edge = widest / 64.0;
+    if edge == 0.0 {
+        edge = widest;
+    }
     let mut kept = 0usize;
     // (hit, cursor): cursors are in (table, side) order, so this is the order of a ranking of
     // every table's lookups.
@@ -368,7 +384,7 @@ impl<'a> Cursor<'a> {
         let order = table.k1_order();
         let first = order.sorted.partition_point(|&(x, _)| x < q.k1 - tol - slack);
         let end = first + order.sorted[first..].partition_point(|&(x, _)| x <= q.k1 + tol + slack);
-        let middle = (first + order.sorted[first..end].partition_point(|&(x, _)| x < q.k1)).clamp(first, end);
+        let middle = first + order.sorted[first..end].partition_point(|&(x, _)| x < q.k1);
         let mut c = Cursor {
             t,
             table,
@@ -770,6 +786,22 @@ mod tests {
             whole += truth.iter().filter(|t| t.1 == 0 && !t.0.is_empty()).count();
         }
         assert!(compared > 2_000 && cut > 50 && whole > 20, "{compared} candidates, {cut} tables cut, {whole} kept whole");
+        // A box so narrow that a 64th of it is 0, a cap of one, no budget, and an entry whose k1
+        // is infinite: the same as the definition.
+        let mut odd = tables[0].entries.clone();
+        odd[40].k1 = f64::INFINITY;
+        odd[41] = TableEntry { k1: 0.0, k2: 0.0, ..odd[41] };
+        odd[42] = TableEntry { k1: 0.0, k2: 0.0, point: odd[41].point + Vector3::new(5.0, 0.0, 0.0), ..odd[42] };
+        let odd = LookupTable::new(odd);
+        for (tolerance, max_candidates, budget) in [(5e-324, 0, 3), (0.0, 0, 1), (0.01, 1, 0), (0.03, 0, 0), (f64::MIN_POSITIVE, 2, 1)] {
+            let params = LookupParams { tolerance, sigma_scale: 0.0, max_candidates, min_separation_mm: 1.0 };
+            let queries = vec![vec![SideQuery { k1: 0.0, k2: 0.0, sigma: 0.0, params, side: 0 }]];
+            let truth = budget_by_definition(&[&odd], &queries, if budget == 0 { usize::MAX } else { budget });
+            let got = lookup_nearest_first(&[&odd], &queries, budget, LookupSpeed::ALL).expect("finite queries");
+            let key = |c: &[Candidate]| c.iter().map(|c| (c.entry, c.curvature_distance.to_bits())).collect::<Vec<_>>();
+            assert!(key(&got[0].candidates) == key(&truth[0].0), "tolerance {tolerance}, cap {max_candidates}, budget {budget}");
+            assert_eq!(got[0].sides_cut > 0, truth[0].1 > 0, "tolerance {tolerance}, cap {max_candidates}, budget {budget}");
+        }
         // A curvature or box that is not finite is left to the lookups per table.
         let bad = vec![vec![SideQuery { k1: f64::NAN, k2: 0.0, sigma: 0.0, params: LookupParams::default(), side: 0 }]];
         assert!(lookup_nearest_first(&refs[..1], &bad, 10, LookupSpeed::ALL).is_none());
