@@ -887,14 +887,8 @@ fn search_pass<M: Borrow<Model> + Sync>(
     let (lookups, over_budget) = match budgeted_lookups(models, estimates, params, lookup_for) {
         Some(cut) => cut,
         None => {
-            let lookups: Vec<(Vec<Candidate>, f64)> = models
-                .par_iter()
-                .map(|m| {
-                    let t = Instant::now();
-                    let c = lookup_candidates(m.borrow(), estimates, params, lookup_for);
-                    (c, t.elapsed().as_secs_f64())
-                })
-                .collect();
+            let lookups: Vec<(Vec<Candidate>, f64)> =
+                models.par_iter().map(|m| lookup_candidates(m.borrow(), estimates, params, lookup_for)).collect();
             within_budget(models, lookups, params)
         }
     };
@@ -957,24 +951,26 @@ struct Searched {
     reused_evaluations: u64,
 }
 
-/// A model's candidates for every side, ranked by their distance to the touch's curvature.
+/// A model's candidates for every side, ranked by their distance to the touch's curvature,
+/// and the seconds the lookup took.
 fn lookup_candidates(
     m: &Model,
     estimates: &[ContactEstimate],
     params: &RecognizeParams,
     lookup_for: &(dyn Fn(&Model, &ContactEstimate) -> LookupParams + Sync),
-) -> Vec<Candidate> {
+) -> (Vec<Candidate>, f64) {
+    let t = Instant::now();
     let mut c: Vec<Candidate> = Vec::new();
     for (side, e) in estimates.iter().enumerate() {
-        let speed = LookupSpeed {
-            ordered: !params.lookup_every_entry,
-            grid_thinning: !params.pairwise_thinning,
-            partial_order: !params.full_sort_lookups,
-        };
-        c.extend(m.table.lookup_with(e.k1, e.k2, e.curvature_sigma, &lookup_for(m, e), side as u8, speed));
+        c.extend(m.table.lookup_with(e.k1, e.k2, e.curvature_sigma, &lookup_for(m, e), side as u8, lookup_speed(params)));
     }
     c.sort_by(|a, b| a.curvature_distance.total_cmp(&b.curvature_distance));
-    c
+    (c, t.elapsed().as_secs_f64())
+}
+
+/// The lookup's speed-ups as `params` switch them.
+fn lookup_speed(params: &RecognizeParams) -> LookupSpeed {
+    LookupSpeed { ordered: !params.lookup_every_entry, grid_thinning: !params.pairwise_thinning, partial_order: !params.full_sort_lookups }
 }
 
 /// The local searches of the candidate ranks the screening chose, in order, each taken from
@@ -1065,9 +1061,7 @@ fn lift_pass<M: Borrow<Model> + Sync>(
             if r.over_budget == 0 || r.status == ModelStatus::Cancelled {
                 return None;
             }
-            let t = Instant::now();
-            let candidates = lookup_candidates(model, estimates, params, lookup_for);
-            let lookup_secs = t.elapsed().as_secs_f64();
+            let (candidates, lookup_secs) = lookup_candidates(model, estimates, params, lookup_for);
             let prefix_holds = candidates.len() >= r.candidates.len() && candidates[..r.candidates.len()] == r.candidates[..];
             let known = (prefix_holds && r.screening.len() == r.candidates.len())
                 .then_some(Known { scores: &r.screening, poses: &r.screened_poses });
@@ -1219,8 +1213,7 @@ fn budgeted_lookups<M: Borrow<Model>>(
                 .collect()
         })
         .collect();
-    let speed = LookupSpeed { ordered: true, grid_thinning: !params.pairwise_thinning, partial_order: !params.full_sort_lookups };
-    let cut = lookup_nearest_first(&tables, &queries, params.screen.budget, speed)?;
+    let cut = lookup_nearest_first(&tables, &queries, params.screen.budget, lookup_speed(params))?;
     let share = t.elapsed().as_secs_f64() / chosen.len().max(1) as f64;
     let mut lookups: Vec<Option<(Vec<Candidate>, f64)>> = vec![None; models.len()];
     let mut over_budget = vec![0usize; models.len()];
@@ -1232,13 +1225,7 @@ fn budgeted_lookups<M: Borrow<Model>>(
     let lookups = lookups
         .into_iter()
         .zip(models)
-        .map(|(l, m)| {
-            l.unwrap_or_else(|| {
-                let t = Instant::now();
-                let c = lookup_candidates(m.borrow(), estimates, params, lookup_for);
-                (c, t.elapsed().as_secs_f64())
-            })
-        })
+        .map(|(l, m)| l.unwrap_or_else(|| lookup_candidates(m.borrow(), estimates, params, lookup_for)))
         .collect();
     Some((lookups, over_budget))
 }

@@ -165,17 +165,8 @@ impl LookupTable {
         let mut thinning = (params.min_separation_mm > 0.0).then(|| Thinning::new(params.min_separation_mm, speed.grid_thinning));
         // In order of (distance, entry), as far as the thinning and the cap read.
         in_order(&mut hits, speed.partial_order.then_some(max), by_distance, |&Hit(d, entry)| {
-            let e = &self.entries[entry as usize];
-            if thinning.as_mut().is_none_or(|t| t.offer(&e.point)) {
-                kept.push(Candidate {
-                    entry: entry as usize,
-                    site: e.site,
-                    point_model: e.point,
-                    k1: e.k1,
-                    k2: e.k2,
-                    curvature_distance: d,
-                    side,
-                });
+            if thinning.as_mut().is_none_or(|t| t.offer(&self.entries[entry as usize].point)) {
+                kept.push(self.candidate(Hit(d, entry), side));
             }
             max > 0 && kept.len() >= max
         });
@@ -185,27 +176,38 @@ impl LookupTable {
     /// The entries inside the box of half-width `tol` around `(k1, k2)`, with their distance
     /// `max(|Δk1|, |Δk2|)`, in no order; read from the order by `k1` when `ordered`.
     fn hits(&self, k1: f64, k2: f64, tol: f64, ordered: bool) -> Vec<Hit> {
-        let hit = |entry: usize| {
-            let e = &self.entries[entry];
-            let d = (e.k1 - k1).abs().max((e.k2 - k2).abs());
-            (d <= tol).then_some(Hit(d, entry as u32))
-        };
+        let hit = |i: u32| self.hit(i, k1, k2, tol);
         if ordered && k1.is_finite() && tol.is_finite() {
-            // Every entry with |k1 - e.k1| <= tol lies in this slightly wider range; the
-            // test above then decides exactly as the scan of every entry would.
-            let slack = 1e-9 * (k1.abs() + tol.abs() + 1.0);
+            let (start, end, _) = self.k1_box(k1, tol);
             let order = self.k1_order();
-            let start = order.sorted.partition_point(|&(x, _)| x < k1 - tol - slack);
-            order.sorted[start..]
-                .iter()
-                .take_while(|&&(x, _)| x <= k1 + tol + slack)
-                .map(|&(_, i)| i as usize)
-                .chain(order.other.iter().map(|&i| i as usize))
-                .filter_map(hit)
-                .collect()
+            order.sorted[start..end].iter().map(|&(_, i)| i).chain(order.other.iter().copied()).filter_map(hit).collect()
         } else {
-            (0..self.entries.len()).filter_map(hit).collect()
+            (0..self.entries.len() as u32).filter_map(hit).collect()
         }
+    }
+
+    /// Entry `i` as a hit of the box of half-width `tol` around `(k1, k2)`, if it is inside.
+    fn hit(&self, i: u32, k1: f64, k2: f64, tol: f64) -> Option<Hit> {
+        let e = &self.entries[i as usize];
+        let d = (e.k1 - k1).abs().max((e.k2 - k2).abs());
+        (d <= tol).then_some(Hit(d, i))
+    }
+
+    /// The range of the order by `k1` that holds every entry with `|k1 - e.k1| <= tol`, a
+    /// little wider (the test of [`LookupTable::hit`] then decides exactly as the scan of every
+    /// entry would), and that slack; `k1` and `tol` finite.
+    fn k1_box(&self, k1: f64, tol: f64) -> (usize, usize, f64) {
+        let slack = 1e-9 * (k1.abs() + tol.abs() + 1.0);
+        let sorted = &self.k1_order().sorted;
+        let start = sorted.partition_point(|&(x, _)| x < k1 - tol - slack);
+        let end = start + sorted[start..].partition_point(|&(x, _)| x <= k1 + tol + slack);
+        (start, end, slack)
+    }
+
+    /// The candidate of a hit, placed by `side`.
+    fn candidate(&self, Hit(d, entry): Hit, side: u8) -> Candidate {
+        let e = &self.entries[entry as usize];
+        Candidate { entry: entry as usize, site: e.site, point_model: e.point, k1: e.k1, k2: e.k2, curvature_distance: d, side }
     }
 
     /// For each query point, the index of the entry whose point is nearest (k-d tree); `None`
@@ -290,7 +292,7 @@ pub fn lookup_nearest_first(
     let widest = cursors.iter().map(|c| c.tol).fold(0.0, f64::max);
     // The first band's edge; a tolerance so small that a 64th of it is 0 gets one band.
     let mut edge = widest / 64.0;
-    if edge == 0.0 {
+    if edge <= 0.0 {
         edge = widest;
     }
     let mut kept = 0usize;
@@ -316,19 +318,10 @@ pub fn lookup_nearest_first(
             if c.full() {
                 return false;
             }
-            let e = &c.table.entries[entry as usize];
-            if c.thinning.as_mut().is_none_or(|t| t.offer(&e.point)) {
+            if c.thinning.as_mut().is_none_or(|t| t.offer(&c.table.entries[entry as usize].point)) {
                 c.kept += 1;
                 kept += 1;
-                out[c.t].candidates.push(Candidate {
-                    entry: entry as usize,
-                    site: e.site,
-                    point_model: e.point,
-                    k1: e.k1,
-                    k2: e.k2,
-                    curvature_distance: d,
-                    side: c.q.side,
-                });
+                out[c.t].candidates.push(c.table.candidate(Hit(d, entry), c.q.side));
             }
             kept >= budget
         });
@@ -361,7 +354,7 @@ struct Cursor<'a> {
     table: &'a LookupTable,
     order: &'a K1Order,
     q: SideQuery,
-    /// The box's half-width, and the slack of the range by `k1` ([`LookupTable::hits`]).
+    /// The box's half-width, and the slack of the range by `k1` ([`LookupTable::k1_box`]).
     tol: f64,
     slack: f64,
     /// The box's range of `order.sorted`, and the part of it read.
@@ -380,10 +373,8 @@ impl<'a> Cursor<'a> {
         if !(q.k1.is_finite() && q.k2.is_finite() && tol.is_finite()) {
             return None;
         }
-        let slack = 1e-9 * (q.k1.abs() + tol.abs() + 1.0);
+        let (first, end, slack) = table.k1_box(q.k1, tol);
         let order = table.k1_order();
-        let first = order.sorted.partition_point(|&(x, _)| x < q.k1 - tol - slack);
-        let end = first + order.sorted[first..].partition_point(|&(x, _)| x <= q.k1 + tol + slack);
         let middle = first + order.sorted[first..end].partition_point(|&(x, _)| x < q.k1);
         let mut c = Cursor {
             t,
@@ -403,11 +394,9 @@ impl<'a> Cursor<'a> {
         Some(c)
     }
 
-    /// Entry `i` as a hit, if it is inside the box (the test of [`LookupTable::hits`]).
+    /// Entry `i` as a hit, if it is inside the box.
     fn hit(&self, i: u32) -> Option<Hit> {
-        let e = &self.table.entries[i as usize];
-        let d = (e.k1 - self.q.k1).abs().max((e.k2 - self.q.k2).abs());
-        (d <= self.tol).then_some(Hit(d, i))
+        self.table.hit(i, self.q.k1, self.q.k2, self.tol)
     }
 
     /// Reads the entries whose `k1` is within `r` of the estimate's (at most the box) into
