@@ -45,6 +45,7 @@ struct Fixture {
     queries: Vec<Point3<f64>>,
     cache_file: PathBuf,
     cache_hash: [u8; 32],
+    path: PathBuf,
 }
 
 fn fixture() -> &'static Fixture {
@@ -72,7 +73,7 @@ fn fixture() -> &'static Fixture {
             queries.len(),
             cache_file.display()
         );
-        Fixture { model, touch, estimate, candidates, params, queries, cache_file, cache_hash }
+        Fixture { model, touch, estimate, candidates, params, queries, cache_file, cache_hash, path }
     })
 }
 
@@ -231,4 +232,31 @@ fn cached_table_load(b: divan::Bencher) {
     let f = fixture();
     let bytes = std::fs::read(&f.cache_file).expect("the fixture's load wrote the cache file");
     b.bench_local(|| cache::decode(divan::black_box(&bytes), &f.cache_hash).map(|(t, g)| (t.entries.len(), g.is_some())));
+}
+
+/// Parsing and building the mug from its OBJ file's bytes: what a load does without a stored
+/// copy of the mesh.
+#[divan::bench(sample_count = 20)]
+fn mesh_parse(b: divan::Bencher) {
+    let f = fixture();
+    let bytes = std::fs::read(&f.path).expect("the bundled mug reads");
+    b.bench_local(|| tactus::geometry::mesh::Mesh::from_file_bytes(&f.path, divan::black_box(&bytes)).map(|(m, _)| m.n_vertices()));
+}
+
+/// The same mesh from its stored copy in the model cache (checksum, arrays, k-d tree and BVH).
+#[divan::bench(sample_count = 20)]
+fn cached_mesh_load(b: divan::Bencher) {
+    let f = fixture();
+    let bytes = std::fs::read(&f.path).expect("the bundled mug reads");
+    let key = cache::mesh_key(&f.path, &bytes);
+    let stored = std::fs::read(cache::mesh_cache_path(&f.path, &key)).expect("the fixture's load stored the mesh");
+    b.bench_local(|| cache::decode_mesh(divan::black_box(&stored), &key).map(|(m, _)| m.n_vertices()));
+}
+
+/// A whole model load with both cache files in place: reading and hashing the mesh file, the
+/// stored mesh, the table and the grid.
+#[divan::bench(sample_count = 20)]
+fn model_load(b: divan::Bencher) {
+    let f = fixture();
+    b.bench_local(|| Model::load(divan::black_box(&f.path), &TableParams::default()).map(|m| m.table.entries.len()));
 }

@@ -1,6 +1,8 @@
-//! The lookup-table cache of meshes, through `tactus tables`: a cached table is read back as
+//! The model cache of meshes, through `tactus tables`: a cached table is read back as
 //! stored, and a changed mesh, a stale hash, an older format version, a foreign or a truncated
-//! file each lead to a fresh table (with a warning when a cache file was there but unusable).
+//! file each lead to a fresh table (with a warning when a cache file was there but unusable);
+//! the built mesh stored beside it gives the same recognition as a parse, and a bad copy of it
+//! is parsed again with a warning.
 
 use std::path::{Path, PathBuf};
 use std::process::Output;
@@ -10,7 +12,7 @@ use tactus::geometry::near_grid::NearGrid;
 use tactus::recognition::cache::TABLE_FORMAT_VERSION;
 use tactus::recognition::table::LookupTable;
 
-use crate::support::{ball_obj, scratch, stderr, stdout, tactus_with_cache};
+use crate::support::{ball_obj, good_touch_json, scratch, stderr, stdout, tactus_with_cache, write};
 
 /// The cache file's layout (`src/recognition/cache.rs`), to read and craft cache files: a
 /// postcard header (magic, version), the SHA-256 of the payload, the postcard payload (content
@@ -219,4 +221,68 @@ fn a_truncated_table_cache_is_rebuilt_with_a_warning() {
     assert!(err.contains("rebuilt") && err.contains("corrupt"), "no warning: {err}");
     assert_eq!(row(&third, "ball").1, "built");
     assert_eq!(std::fs::read(&file).unwrap(), bytes, "the rebuilt cache differs from the first build's");
+}
+
+/// The files in `cache` with extension `ext`, sorted.
+fn files_with(cache: &Path, ext: &str) -> Vec<PathBuf> {
+    let mut v: Vec<PathBuf> = std::fs::read_dir(cache)
+        .map(|rd| rd.filter_map(|e| e.ok()).map(|e| e.path()).filter(|p| p.extension().is_some_and(|e| e == ext)).collect())
+        .unwrap_or_default();
+    v.sort();
+    v
+}
+
+/// `tactus recognize --json` of one touch against `obj`, without its timings.
+fn recognition(obj: &Path, touch: &Path, cache: &Path) -> serde_json::Value {
+    let o = tactus_with_cache(&["recognize", "--models", obj.to_str().unwrap(), "--touch", touch.to_str().unwrap(), "--json"], cache);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    fn untimed(v: &mut serde_json::Value) {
+        match v {
+            serde_json::Value::Object(m) => {
+                m.retain(|k, _| !k.ends_with("secs") && k != "seconds");
+                m.values_mut().for_each(untimed);
+            }
+            serde_json::Value::Array(a) => a.iter_mut().for_each(untimed),
+            _ => {}
+        }
+    }
+    let mut v: serde_json::Value = serde_json::from_str(stdout(&o).lines().next().expect("one line")).unwrap();
+    untimed(&mut v);
+    v
+}
+
+#[test]
+fn the_built_mesh_is_stored_beside_its_table_and_recognizes_as_the_parsed_one() {
+    let (obj, cache, _) = cached_ball("mesh-copy");
+    let stored = files_with(&cache, "mesh");
+    assert_eq!(stored.len(), 1, "one stored mesh after the first load: {stored:?}");
+    let touch = write(&scratch("cache-mesh-copy"), "touch.json", &good_touch_json());
+    // From both cache files, then with the stored mesh gone (parsed again and stored again).
+    let warm = recognition(&obj, &touch, &cache);
+    let bytes = std::fs::read(&stored[0]).unwrap();
+    std::fs::remove_file(&stored[0]).unwrap();
+    let parsed = recognition(&obj, &touch, &cache);
+    assert_eq!(warm, parsed, "the stored mesh and the parsed one answer differently");
+    assert_eq!(std::fs::read(&stored[0]).unwrap(), bytes, "the parse stored the same bytes again");
+
+    // A corrupt copy: a warning naming it, the same answer, and a good copy in its place.
+    let mut bad = bytes.clone();
+    let at = bad.len() - 100;
+    bad[at] ^= 0x10;
+    std::fs::write(&stored[0], &bad).unwrap();
+    let err = stderr(&tables(&obj, &cache));
+    let name = stored[0].file_name().unwrap().to_string_lossy().into_owned();
+    assert!(err.contains(&name) && err.contains("cached mesh ignored and rebuilt: payload checksum mismatch"), "{err}");
+    assert_eq!(std::fs::read(&stored[0]).unwrap(), bytes);
+    std::fs::write(&stored[0], &bad).unwrap();
+    assert_eq!(recognition(&obj, &touch, &cache), warm);
+
+    // An edited file is parsed again and stored under a new key; a comment leaves the mesh,
+    // so its table still comes from the cache.
+    let mut text = std::fs::read_to_string(&obj).unwrap();
+    text.push_str("# edited\n");
+    std::fs::write(&obj, text).unwrap();
+    let o = tables(&obj, &cache);
+    assert_eq!(row(&o, "ball").1, "cache");
+    assert_eq!(files_with(&cache, "mesh").len(), 2);
 }

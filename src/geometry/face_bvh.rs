@@ -117,6 +117,32 @@ impl FaceBvh {
             (0..triangles.len()).map(|f| Point3::from((corner(f, 0).coords + corner(f, 1).coords + corner(f, 2).coords) / 3.0)).collect();
         let mut order: Vec<u32> = (0..triangles.len() as u32).collect();
         split(&mut order, &centroids);
+        FaceBvh::from_valid_order(vertices, triangles, order)
+    }
+
+    /// The index of `triangles` with its clusters already ordered (`order`, a permutation of
+    /// the triangles, as [`FaceBvh::order`] gave it, read back from the model cache): the
+    /// clusters' boxes and the BVH over them, without the median split. `None` if `order` is
+    /// not a permutation of the triangles.
+    pub fn from_order(vertices: &[Point3<f64>], triangles: &[[u32; 3]], order: Vec<u32>) -> Option<FaceBvh> {
+        let mut seen = vec![false; triangles.len()];
+        if order.len() != triangles.len() || triangles.is_empty() {
+            return None;
+        }
+        for &f in &order {
+            if std::mem::replace(seen.get_mut(f as usize)?, true) {
+                return None;
+            }
+        }
+        if triangles.iter().flatten().any(|&v| v as usize >= vertices.len()) {
+            return None;
+        }
+        Some(FaceBvh::from_valid_order(vertices, triangles, order))
+    }
+
+    /// [`FaceBvh::from_order`] of an order known to be a permutation of in-range triangles.
+    fn from_valid_order(vertices: &[Point3<f64>], triangles: &[[u32; 3]], order: Vec<u32>) -> FaceBvh {
+        let corner = |f: usize, k: usize| vertices[triangles[f][k] as usize];
         let boxes: Vec<Aabb> = order
             .chunks(CLUSTER)
             .map(|faces| {
@@ -132,6 +158,11 @@ impl FaceBvh {
             })
             .collect();
         FaceBvh { bvh: Bvh::from_leaves(BvhBuildStrategy::Binned, &boxes), order }
+    }
+
+    /// The triangles in cluster order (what [`FaceBvh::from_order`] takes back).
+    pub fn order(&self) -> &[u32] {
+        &self.order
     }
 
     /// The triangles of cluster `leaf`.

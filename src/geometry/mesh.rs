@@ -21,6 +21,8 @@ use crate::geometry::near_grid::{NearGrid, NearGridParams};
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
 use nalgebra::{Point3, Vector3};
 
+mod store;
+
 /// Marker in [`Mesh::face_neighbours`] for an edge with no neighbour (boundary or unpaired
 /// non-manifold edge).
 pub const NO_FACE: u32 = u32::MAX;
@@ -494,18 +496,34 @@ impl Mesh {
     /// # std::fs::remove_file(&path).unwrap();
     /// ```
     pub fn load(path: &Path) -> Result<(Mesh, Vec<String>), MeshError> {
-        Self::load_inner(path).map_err(|e| e.in_file(path))
+        let bytes = Self::read_file(path)?;
+        Self::from_file_bytes(path, &bytes)
     }
 
-    fn load_inner(path: &Path) -> Result<(Mesh, Vec<String>), MeshError> {
-        let read = || {
+    /// The bytes of a mesh file, after checking that its extension names a format ([`Mesh::load`]
+    /// in two steps, so that the model cache can hash the bytes before parsing them).
+    pub fn read_file(path: &Path) -> Result<Vec<u8>, MeshError> {
+        (|| {
+            if MeshFormat::from_path(path).is_none() {
+                let ext = path.extension().map(|e| e.to_string_lossy().into_owned()).unwrap_or_default();
+                return Err(FormatError::UnknownExtension { ext }.into());
+            }
             crate::io::read_capped(path, crate::io::MAX_MESH_FILE_BYTES, "mesh file")
                 .map_err(|source| MeshError::Io { action: "read the file".into(), source })
-        };
+        })()
+        .map_err(|e| e.in_file(path))
+    }
+
+    /// Parses the bytes of the mesh file `path` ([`Mesh::read_file`]) as its extension says.
+    pub fn from_file_bytes(path: &Path, bytes: &[u8]) -> Result<(Mesh, Vec<String>), MeshError> {
+        Self::parse(path, bytes).map_err(|e| e.in_file(path))
+    }
+
+    fn parse(path: &Path, bytes: &[u8]) -> Result<(Mesh, Vec<String>), MeshError> {
         let (vertices, triangles) = match MeshFormat::from_path(path) {
-            Some(MeshFormat::Obj) => return Self::load_obj(path),
-            Some(MeshFormat::Ply) => mesh_io::read_ply(&read()?)?,
-            Some(MeshFormat::Stl) => mesh_io::read_stl(&read()?)?,
+            Some(MeshFormat::Obj) => return Self::parse_obj(path, bytes),
+            Some(MeshFormat::Ply) => mesh_io::read_ply(bytes)?,
+            Some(MeshFormat::Stl) => mesh_io::read_stl(bytes)?,
             None => {
                 let ext = path.extension().map(|e| e.to_string_lossy().into_owned()).unwrap_or_default();
                 return Err(FormatError::UnknownExtension { ext }.into());
@@ -514,12 +532,10 @@ impl Mesh {
         Self::from_triangles(vertices, triangles)
     }
 
-    /// Reads an OBJ file through tobj (positions as `f64`).
-    fn load_obj(path: &Path) -> Result<(Mesh, Vec<String>), MeshError> {
-        let bytes = crate::io::read_capped(path, crate::io::MAX_MESH_FILE_BYTES, "mesh file")
-            .map_err(|source| MeshError::Io { action: "open the file".into(), source })?;
-        let text = String::from_utf8(bytes).map_err(|_| MeshError::Obj { reason: "read error (is it a text OBJ file?)".into() })?;
-        let mut reader = BufReader::new(std::io::Cursor::new(positions_and_faces_only(&text)));
+    /// Reads an OBJ file's bytes through tobj (positions as `f64`).
+    fn parse_obj(path: &Path, bytes: &[u8]) -> Result<(Mesh, Vec<String>), MeshError> {
+        let text = std::str::from_utf8(bytes).map_err(|_| MeshError::Obj { reason: "read error (is it a text OBJ file?)".into() })?;
+        let mut reader = BufReader::new(std::io::Cursor::new(positions_and_faces_only(text)));
         let options = tobj::LoadOptions { triangulate: true, single_index: true, ignore_points: true, ignore_lines: true };
         // Materials are irrelevant here; refusing them keeps tobj from opening other files.
         let (models, _materials) =
@@ -1422,6 +1438,6 @@ mod tests {
             let _ = std::fs::remove_file(&path);
         }
         let e = Mesh::load(Path::new("/nonexistent/x.obj")).unwrap_err().to_string();
-        assert!(e.contains("/nonexistent/x.obj") && e.contains("open"), "{e}");
+        assert!(e.contains("/nonexistent/x.obj") && e.contains("cannot read the file"), "{e}");
     }
 }

@@ -1,9 +1,14 @@
-//! Lookup tables cached on disk: built once per mesh and parameter set, stored with a format
-//! version, a content hash and a SHA-256 checksum of the payload; a stale, foreign, old or corrupt
-//! cache is rebuilt with a warning that says which.
+//! Models cached on disk, two files per mesh file, each stored with a format version, a key and
+//! a SHA-256 checksum of its payload; a stale, foreign, old or corrupt file is rebuilt with a
+//! warning that says which.
 //!
-//! Location: `$TACTUS_CACHE_DIR` if set, else `$HOME/.cache/tactus/tables`, one file per model
-//! named `STEM-HASH.table` (postcard).
+//! - `STEM-HASH.mesh`: the built mesh ([`Mesh::to_stored`]: arrays, no text), keyed by the
+//!   SHA-256 of the mesh file's bytes, so that opening a database hashes and copies arrays
+//!   instead of parsing text and sorting edges ([`load_mesh`]).
+//! - `STEM-HASH.table`: the lookup table and the mesh's nearest-vertex grid (postcard), keyed by
+//!   the content hash of the cleaned mesh and the table parameters ([`load_or_build`]).
+//!
+//! Location: `$TACTUS_CACHE_DIR` if set, else `$HOME/.cache/tactus/tables`.
 
 use std::path::{Path, PathBuf};
 
@@ -35,6 +40,11 @@ struct CachePayload {
     table: LookupTable,
     grid: Option<NearGrid>,
 }
+
+/// Bumped whenever the stored mesh's layout or what a load derives from a file (the cleaning
+/// of [`Mesh::from_triangles`], the adjacency, the normals, the BVH's order) changes.
+pub const MESH_FORMAT_VERSION: u32 = 1;
+const MESH_MAGIC: &str = "tactus-mesh";
 
 /// The folder holding cached tables.
 pub fn cache_dir() -> PathBuf {
@@ -69,6 +79,103 @@ pub fn cache_path(model_path: &Path, hash: &[u8; 32]) -> PathBuf {
     let stem = model_path.file_stem().and_then(|s| s.to_str()).unwrap_or("model");
     let hex: String = hash.iter().take(8).map(|b| format!("{b:02x}")).collect();
     cache_dir().join(format!("{stem}-{hex}.table"))
+}
+
+/// The key of a mesh file's stored mesh: the SHA-256 of the format version, the extension
+/// (which chooses the parser) and the file's bytes.
+pub fn mesh_key(model_path: &Path, bytes: &[u8]) -> [u8; 32] {
+    let ext = model_path.extension().map(|e| e.to_string_lossy().to_ascii_lowercase()).unwrap_or_default();
+    let mut h = Sha256::new();
+    h.update(MESH_MAGIC.as_bytes());
+    h.update(MESH_FORMAT_VERSION.to_le_bytes());
+    h.update((ext.len() as u64).to_le_bytes());
+    h.update(ext.as_bytes());
+    h.update(bytes);
+    h.finalize().into()
+}
+
+/// Where the stored mesh of a mesh file with this key lives.
+pub fn mesh_cache_path(model_path: &Path, key: &[u8; 32]) -> PathBuf {
+    cache_path(model_path, key).with_extension("mesh")
+}
+
+/// A mesh file's mesh: read from its stored copy in the cache if one matches the file's
+/// bytes, else parsed from `bytes` (what [`Mesh::read_file`] read from `model_path`) and
+/// stored. Returns the mesh, the warnings of its load (the same either way), whether it came
+/// from the cache, and the cache's own warnings (a copy ignored, or not stored). A file that
+/// does not parse is an error and stores nothing.
+pub fn load_mesh(model_path: &Path, bytes: &[u8]) -> Result<(Mesh, Vec<String>, bool, Vec<String>), crate::geometry::mesh::MeshError> {
+    let key = mesh_key(model_path, bytes);
+    load_mesh_at(&mesh_cache_path(model_path, &key), &key, || Mesh::from_file_bytes(model_path, bytes))
+}
+
+/// [`load_mesh`] with the stored copy's path and key given, and the parse to run on a miss.
+pub fn load_mesh_at<E>(
+    path: &Path,
+    key: &[u8; 32],
+    parse: impl FnOnce() -> Result<(Mesh, Vec<String>), E>,
+) -> Result<(Mesh, Vec<String>, bool, Vec<String>), E> {
+    let mut cache_warnings = Vec::new();
+    if path.exists() {
+        let read = crate::io::read_capped(path, crate::io::MAX_CACHE_FILE_BYTES, "mesh cache").map_err(|e| e.to_string());
+        match read.and_then(|bytes| decode_mesh(&bytes, key)) {
+            Ok((mesh, warnings)) => return Ok((mesh, warnings, true, cache_warnings)),
+            Err(reason) => cache_warnings.push(format!("{}: cached mesh ignored and rebuilt: {reason}", path.display())),
+        }
+    }
+    let (mesh, warnings) = parse()?;
+    if let Err(e) = crate::io::write_atomic(path, &encode_mesh(key, &mesh, &warnings)) {
+        cache_warnings.push(format!("{}: could not store the mesh cache: {e}", path.display()));
+    }
+    Ok((mesh, warnings, false, cache_warnings))
+}
+
+/// The bytes of a stored mesh: header, SHA-256 of the payload, payload (the key, then
+/// [`Mesh::to_stored`]).
+pub fn encode_mesh(key: &[u8; 32], mesh: &Mesh, warnings: &[String]) -> Vec<u8> {
+    let mut payload = key.to_vec();
+    payload.extend_from_slice(&mesh.to_stored(warnings));
+    framed(MESH_MAGIC, MESH_FORMAT_VERSION, &payload)
+}
+
+/// Reads a stored mesh's bytes: the mesh and its load's warnings if the header, the checksum,
+/// the key and the mesh itself ([`Mesh::from_stored`]) all check, else why not.
+pub fn decode_mesh(bytes: &[u8], key: &[u8; 32]) -> Result<(Mesh, Vec<String>), String> {
+    let payload = unframed(bytes, MESH_MAGIC, MESH_FORMAT_VERSION, "mesh")?;
+    let Some((stored_key, mesh)) = payload.split_at_checked(32) else {
+        return Err(format!("truncated: a payload of {} bytes, the key alone is 32", payload.len()));
+    };
+    if stored_key != key {
+        return Err("stale: the mesh file changed".into());
+    }
+    Mesh::from_stored(mesh).map_err(|e| format!("corrupt mesh: {e}"))
+}
+
+/// Header (postcard, the same for every version), SHA-256 of `payload`, `payload`.
+fn framed(magic: &str, version: u32, payload: &[u8]) -> Vec<u8> {
+    let mut bytes = postcard::to_stdvec(&CacheHeader { magic: magic.into(), version }).unwrap_or_default();
+    bytes.extend_from_slice(&Sha256::digest(payload));
+    bytes.extend_from_slice(payload);
+    bytes
+}
+
+/// The payload of [`framed`] bytes if their magic, version and checksum check, else why not.
+fn unframed<'a>(bytes: &'a [u8], magic: &str, version: u32, what: &str) -> Result<&'a [u8], String> {
+    let (header, rest): (CacheHeader, &[u8]) =
+        postcard::take_from_bytes(bytes).map_err(|e| format!("corrupt or truncated header ({e})"))?;
+    if header.magic != magic {
+        return Err(format!("not a tactus {what}"));
+    }
+    if header.version != version {
+        return Err(format!("format version {} (this build writes {version})", header.version));
+    }
+    let Some((checksum, payload)) = rest.split_at_checked(32) else {
+        return Err(format!("truncated: {} bytes after the header, the checksum alone is 32", rest.len()));
+    };
+    if Sha256::digest(payload).as_slice() != checksum {
+        return Err(format!("payload checksum mismatch (SHA-256 of {} payload bytes differs from the stored one): corrupt", payload.len()));
+    }
+    Ok(payload)
 }
 
 /// Loads the cached table if it is present and valid, otherwise builds it and tries to store it;
@@ -129,29 +236,13 @@ pub fn encode(hash: &[u8; 32], table: &LookupTable, grid: Option<&NearGrid>) -> 
 pub fn encode_version(version: u32, hash: &[u8; 32], table: &LookupTable, grid: Option<&NearGrid>) -> Result<Vec<u8>, String> {
     let payload =
         postcard::to_stdvec(&CachePayload { hash: *hash, table: table.clone(), grid: grid.cloned() }).map_err(|e| e.to_string())?;
-    let mut bytes = postcard::to_stdvec(&CacheHeader { magic: MAGIC.into(), version }).map_err(|e| e.to_string())?;
-    bytes.extend_from_slice(&Sha256::digest(&payload));
-    bytes.extend_from_slice(&payload);
-    Ok(bytes)
+    Ok(framed(MAGIC, version, &payload))
 }
 
 /// Reads a cache file's bytes: the table and the grid stored with it if the header, the
 /// checksum and the content hash all match, else why not (a sentence for the rebuild warning).
 pub fn decode(bytes: &[u8], hash: &[u8; 32]) -> Result<(LookupTable, Option<NearGrid>), String> {
-    let (header, rest): (CacheHeader, &[u8]) =
-        postcard::take_from_bytes(bytes).map_err(|e| format!("corrupt or truncated header ({e})"))?;
-    if header.magic != MAGIC {
-        return Err("not a tactus table".into());
-    }
-    if header.version != TABLE_FORMAT_VERSION {
-        return Err(format!("format version {} (this build writes {TABLE_FORMAT_VERSION})", header.version));
-    }
-    let Some((checksum, payload)) = rest.split_at_checked(32) else {
-        return Err(format!("truncated: {} bytes after the header, the checksum alone is 32", rest.len()));
-    };
-    if Sha256::digest(payload).as_slice() != checksum {
-        return Err(format!("payload checksum mismatch (SHA-256 of {} payload bytes differs from the stored one): corrupt", payload.len()));
-    }
+    let payload = unframed(bytes, MAGIC, TABLE_FORMAT_VERSION, "table")?;
     let file: CachePayload = postcard::from_bytes(payload).map_err(|e| format!("corrupt payload ({e})"))?;
     if &file.hash != hash {
         return Err("stale: the mesh or the table parameters changed".into());
@@ -234,6 +325,83 @@ mod tests {
         assert!(!cached);
         let expected = format!("format version {} (this build writes {TABLE_FORMAT_VERSION})", TABLE_FORMAT_VERSION - 1);
         assert!(w.len() == 1 && w[0].contains(&expected), "{w:?}");
+    }
+
+    /// An OBJ file of an icosphere with one degenerate face (a load warning), in `dir`.
+    fn obj_file(dir: &Path) -> (PathBuf, Vec<u8>) {
+        let mesh = crate::geometry::mesh::test_shapes::icosphere(10.0, 3);
+        let path = dir.join("ball.obj");
+        mesh.write_obj(&path).unwrap();
+        let mut bytes = std::fs::read(&path).unwrap();
+        bytes.extend_from_slice(b"f 1 1 2\n");
+        std::fs::write(&path, &bytes).unwrap();
+        (path, bytes)
+    }
+
+    #[test]
+    fn a_stored_mesh_reads_back_with_its_load_warnings_and_a_changed_file_is_parsed_again() {
+        let dir = scratch("mesh").parent().unwrap().to_path_buf();
+        let (obj, bytes) = obj_file(&dir);
+        let key = mesh_key(&obj, &bytes);
+        let path = dir.join("ball.mesh");
+        let parse = || Mesh::from_file_bytes(&obj, &bytes);
+        let (built, warnings, cached, w) = load_mesh_at(&path, &key, parse).unwrap();
+        assert!(!cached && w.is_empty(), "{w:?}");
+        assert!(warnings.len() == 1 && warnings[0].contains("dropped 1 degenerate faces"), "{warnings:?}");
+        let (again, warnings_again, cached, w) = load_mesh_at(&path, &key, || -> Result<_, String> { panic!("must not parse") }).unwrap();
+        assert!(cached && w.is_empty(), "{w:?}");
+        assert_eq!(warnings_again, warnings);
+        assert_eq!(again.vertices(), built.vertices());
+        assert_eq!(again.triangles(), built.triangles());
+        assert_eq!(content_hash(&again, &TableParams::default()), content_hash(&built, &TableParams::default()));
+
+        // Another file's bytes give another key; the copy under the old key is stale.
+        let mut edited = bytes.clone();
+        edited.extend_from_slice(b"# edited\n");
+        let other = mesh_key(&obj, &edited);
+        assert_ne!(other, key);
+        std::fs::copy(&path, dir.join("stale.mesh")).unwrap();
+        let (_, _, cached, w) = load_mesh_at(&dir.join("stale.mesh"), &other, parse).unwrap();
+        assert!(!cached && w.len() == 1 && w[0].contains("stale: the mesh file changed"), "{w:?}");
+        // The same bytes under another extension are another parse.
+        assert_ne!(mesh_key(&obj.with_extension("ply"), &bytes), key);
+    }
+
+    #[test]
+    fn a_corrupt_or_truncated_stored_mesh_is_parsed_again_with_the_reason_and_replaced() {
+        let dir = scratch("mesh-corrupt").parent().unwrap().to_path_buf();
+        let (obj, bytes) = obj_file(&dir);
+        let key = mesh_key(&obj, &bytes);
+        let (mesh, warnings) = Mesh::from_file_bytes(&obj, &bytes).unwrap();
+        let good = encode_mesh(&key, &mesh, &warnings);
+        let path = dir.join("ball.mesh");
+        let mut flipped = good.clone();
+        let at = flipped.len() / 2;
+        flipped[at] ^= 1;
+        for (bad, reason) in
+            [(flipped, "checksum mismatch"), (good[..good.len() - 3].to_vec(), "checksum mismatch"), (good[..20].to_vec(), "truncated")]
+        {
+            std::fs::write(&path, &bad).unwrap();
+            let (_, _, cached, w) = load_mesh_at(&path, &key, || Mesh::from_file_bytes(&obj, &bytes)).unwrap();
+            assert!(!cached && w.len() == 1 && w[0].contains(reason) && w[0].contains("ball.mesh"), "{w:?}");
+            assert!(decode_mesh(&std::fs::read(&path).unwrap(), &key).is_ok(), "the parsed mesh replaced the bad copy");
+        }
+        for n in 0..good.len().min(400) {
+            assert!(decode_mesh(&good[..n], &key).is_err(), "prefix of {n} bytes accepted");
+        }
+        let table = encode(&key, &table(), None).unwrap();
+        assert_eq!(decode_mesh(&table, &key).unwrap_err(), "not a tactus mesh");
+    }
+
+    #[test]
+    fn a_mesh_file_that_does_not_parse_is_an_error_and_stores_nothing() {
+        let dir = scratch("mesh-bad").parent().unwrap().to_path_buf();
+        let obj = dir.join("bad.obj");
+        let bytes = b"v 0 0 0\nv 1 0 0\nf 1 2 3\n".to_vec();
+        std::fs::write(&obj, &bytes).unwrap();
+        let path = dir.join("bad.mesh");
+        assert!(load_mesh_at(&path, &mesh_key(&obj, &bytes), || Mesh::from_file_bytes(&obj, &bytes)).is_err());
+        assert!(!path.exists());
     }
 
     #[test]

@@ -188,7 +188,10 @@ impl Model {
                 })
             }
             Some("obj" | "ply" | "stl") => {
-                let (mesh, mut warnings) = Mesh::load(path)?;
+                let bytes = Mesh::read_file(path)?;
+                let (mesh, mut warnings, _, mesh_cache_warnings) = cache::load_mesh(path, &bytes)?;
+                drop(bytes);
+                warnings.extend(mesh_cache_warnings);
                 let start = Instant::now();
                 let (table, from_cache, cache_warnings) = cache::load_or_build(path, &mesh, params, || mesh_table(&mesh, params));
                 warnings.extend(cache_warnings);

@@ -1,0 +1,302 @@
+//! A built mesh as bytes, and back without parsing or rebuilding (ours, issue 11): the model
+//! cache ([`crate::recognition::cache`]) keeps one per mesh file so that opening a database
+//! reads arrays instead of parsing text and sorting edges.
+//!
+//! The bytes hold what [`Mesh::build`] derived, little-endian and length-prefixed: the
+//! positions, triangles and vertex normals (f64, u32), the vertex → faces, face → neighbours and
+//! 1-ring adjacency, the mean edge length, the box, the triangles' cluster order of the BVH, and
+//! the warnings of the load that built it. The k-d tree and the BVH's nodes are rebuilt from
+//! them, which costs a few milliseconds and gives exactly the built ones (both are
+//! deterministic functions of the points and the order).
+//!
+//! Reading checks everything a query relies on (every index in range, every offset table
+//! non-decreasing and ending at its array's length, the order a permutation, every number
+//! finite), so a file that passes its checksum but was written by something else is refused
+//! with the reason, never a panic or a wrong answer.
+
+use std::sync::Arc;
+
+use kiddo::ImmutableKdTree;
+use nalgebra::{Point3, Vector3};
+
+use super::{Mesh, NO_FACE};
+use crate::geometry::face_bvh::FaceBvh;
+
+/// Appends little-endian values.
+struct Writer(Vec<u8>);
+
+impl Writer {
+    fn u64(&mut self, x: u64) {
+        self.0.extend_from_slice(&x.to_le_bytes());
+    }
+    fn f64s(&mut self, xs: impl IntoIterator<Item = f64>) {
+        for x in xs {
+            self.0.extend_from_slice(&x.to_le_bytes());
+        }
+    }
+    fn u32s(&mut self, xs: impl IntoIterator<Item = u32>) {
+        for x in xs {
+            self.0.extend_from_slice(&x.to_le_bytes());
+        }
+    }
+    /// A length, then the values.
+    fn u32_array(&mut self, xs: &[u32]) {
+        self.u64(xs.len() as u64);
+        self.u32s(xs.iter().copied());
+    }
+}
+
+/// Reads little-endian values, each failure naming the part being read and the byte offset.
+struct Reader<'a> {
+    bytes: &'a [u8],
+    at: usize,
+}
+
+impl<'a> Reader<'a> {
+    fn take(&mut self, n: usize, what: &str) -> Result<&'a [u8], String> {
+        match self.at.checked_add(n).filter(|&end| end <= self.bytes.len()) {
+            Some(end) => {
+                let s = &self.bytes[self.at..end];
+                self.at = end;
+                Ok(s)
+            }
+            None => Err(format!("truncated in {what} at byte {} ({n} more bytes needed, {} left)", self.at, self.bytes.len() - self.at)),
+        }
+    }
+    fn u64(&mut self, what: &str) -> Result<u64, String> {
+        let b = self.take(8, what)?;
+        Ok(u64::from_le_bytes(b.try_into().map_err(|_| format!("truncated in {what}"))?))
+    }
+    /// A count of `size`-byte items that the rest of the bytes can hold.
+    fn count(&mut self, size: usize, what: &str) -> Result<usize, String> {
+        let at = self.at;
+        let n = self.u64(what)?;
+        let left = (self.bytes.len() - self.at) / size.max(1);
+        usize::try_from(n)
+            .ok()
+            .filter(|&n| n <= left)
+            .ok_or_else(|| format!("{what} at byte {at}: a count of {n} items of {size} bytes, but {left} fit in the rest"))
+    }
+    fn f64s(&mut self, n: usize, what: &str) -> Result<Vec<f64>, String> {
+        let b = self.take(n.checked_mul(8).ok_or_else(|| format!("{what}: {n} numbers overflow"))?, what)?;
+        Ok(b.chunks_exact(8).map(|c| f64::from_le_bytes([c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7]])).collect())
+    }
+    fn u32s(&mut self, n: usize, what: &str) -> Result<Vec<u32>, String> {
+        let b = self.take(n.checked_mul(4).ok_or_else(|| format!("{what}: {n} indices overflow"))?, what)?;
+        Ok(b.chunks_exact(4).map(|c| u32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect())
+    }
+    fn u32_array(&mut self, what: &str) -> Result<Vec<u32>, String> {
+        let n = self.count(4, what)?;
+        self.u32s(n, what)
+    }
+    fn finite_f64s(&mut self, n: usize, what: &str) -> Result<Vec<f64>, String> {
+        let xs = self.f64s(n, what)?;
+        match xs.iter().position(|x| !x.is_finite()) {
+            Some(i) => Err(format!("{what}: number {i} is {}, not finite", xs[i])),
+            None => Ok(xs),
+        }
+    }
+}
+
+/// Checks that `values` are all below `bound` (or equal to `except`).
+fn in_range(values: &[u32], bound: usize, except: Option<u32>, what: &str) -> Result<(), String> {
+    match values.iter().position(|&v| v as usize >= bound && Some(v) != except) {
+        Some(i) => Err(format!("{what}: entry {i} is {}, at most {} allowed", values[i], bound.saturating_sub(1))),
+        None => Ok(()),
+    }
+}
+
+/// Checks a CSR offset table: `n + 1` entries from 0, non-decreasing, ending at `len`.
+fn offsets(table: &[u32], n: usize, len: usize, what: &str) -> Result<(), String> {
+    if table.len() != n + 1 || table.first() != Some(&0) || table.last().map(|&l| l as usize) != Some(len) {
+        return Err(format!("{what}: {} offsets for {n} items of an array of {len} (want {} from 0 to {len})", table.len(), n + 1));
+    }
+    match table.windows(2).position(|w| w[0] > w[1]) {
+        Some(i) => Err(format!("{what}: offset {} ({}) is below offset {i} ({})", i + 1, table[i + 1], table[i])),
+        None => Ok(()),
+    }
+}
+
+fn points(xs: Vec<f64>) -> Vec<Point3<f64>> {
+    xs.chunks_exact(3).map(|c| Point3::new(c[0], c[1], c[2])).collect()
+}
+
+fn triples(xs: Vec<u32>) -> Vec<[u32; 3]> {
+    xs.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect()
+}
+
+impl Mesh {
+    /// The mesh and the warnings of the load that built it, as bytes ([`Mesh::from_stored`]
+    /// reads them back).
+    pub fn to_stored(&self, warnings: &[String]) -> Vec<u8> {
+        let mut w = Writer(Vec::with_capacity(
+            8 * (3 * 2 * self.vertices.len() + 16) + 4 * (self.triangles.len() * 16 + self.vertex_ring.len() + 2 * self.vertices.len()),
+        ));
+        w.u64(warnings.len() as u64);
+        for s in warnings {
+            w.u64(s.len() as u64);
+            w.0.extend_from_slice(s.as_bytes());
+        }
+        w.u64(self.vertices.len() as u64);
+        w.u64(self.triangles.len() as u64);
+        w.f64s(self.vertices.iter().flat_map(|p| [p.x, p.y, p.z]));
+        w.u32s(self.triangles.iter().flatten().copied());
+        w.f64s(self.vertex_normals.iter().flat_map(|n| [n.x, n.y, n.z]));
+        w.u32s(self.vertex_face_offsets.iter().copied());
+        w.u32s(self.vertex_faces.iter().copied());
+        w.u32s(self.face_neighbours.iter().flatten().copied());
+        w.u32s(self.vertex_ring_offsets.iter().copied());
+        w.u32_array(&self.vertex_ring);
+        w.f64s([self.mean_edge_length, self.aabb.0.x, self.aabb.0.y, self.aabb.0.z, self.aabb.1.x, self.aabb.1.y, self.aabb.1.z]);
+        w.u32s(self.faces.order().iter().copied());
+        w.0
+    }
+
+    /// Reads what [`Mesh::to_stored`] wrote: the mesh (its k-d tree and BVH rebuilt, no
+    /// nearest-vertex grid yet) and the warnings of the load that built it, or why not.
+    pub fn from_stored(bytes: &[u8]) -> Result<(Mesh, Vec<String>), String> {
+        let mut r = Reader { bytes, at: 0 };
+        let n_warnings = r.count(8, "the warnings")?;
+        let mut warnings = Vec::with_capacity(n_warnings);
+        for i in 0..n_warnings {
+            let what = format!("warning {i}");
+            let n = r.count(1, &what)?;
+            let s = std::str::from_utf8(r.take(n, &what)?).map_err(|e| format!("{what}: not UTF-8 ({e})"))?;
+            warnings.push(s.to_string());
+        }
+        let nv = r.count(24, "the vertex count")?;
+        let nf = r.count(12, "the triangle count")?;
+        if nv == 0 || nf == 0 || nv >= u32::MAX as usize || nf >= u32::MAX as usize {
+            return Err(format!("{nv} vertices and {nf} triangles: a mesh has at least one of each and fewer than 2^32 - 1"));
+        }
+        let vertices = points(r.finite_f64s(3 * nv, "the vertices")?);
+        let triangles_flat = r.u32s(3 * nf, "the triangles")?;
+        in_range(&triangles_flat, nv, None, "the triangles")?;
+        let triangles = triples(triangles_flat);
+        let normals_flat = r.finite_f64s(3 * nv, "the vertex normals")?;
+        let vertex_normals: Vec<Vector3<f64>> = normals_flat.chunks_exact(3).map(|c| Vector3::new(c[0], c[1], c[2])).collect();
+        let vertex_face_offsets = r.u32s(nv + 1, "the vertex-face offsets")?;
+        offsets(&vertex_face_offsets, nv, 3 * nf, "the vertex-face offsets")?;
+        let vertex_faces = r.u32s(3 * nf, "the vertex faces")?;
+        in_range(&vertex_faces, nf, None, "the vertex faces")?;
+        let neighbours_flat = r.u32s(3 * nf, "the face neighbours")?;
+        in_range(&neighbours_flat, nf, Some(NO_FACE), "the face neighbours")?;
+        let face_neighbours = triples(neighbours_flat);
+        let vertex_ring_offsets = r.u32s(nv + 1, "the 1-ring offsets")?;
+        let vertex_ring = r.u32_array("the 1-rings")?;
+        offsets(&vertex_ring_offsets, nv, vertex_ring.len(), "the 1-ring offsets")?;
+        in_range(&vertex_ring, nv, None, "the 1-rings")?;
+        let scalars = r.finite_f64s(7, "the edge length and the box")?;
+        let order = r.u32s(nf, "the BVH's triangle order")?;
+        if r.at != bytes.len() {
+            return Err(format!("{} bytes after the end of the mesh", bytes.len() - r.at));
+        }
+        let faces = FaceBvh::from_order(&vertices, &triangles, order)
+            .ok_or_else(|| "the BVH's triangle order is not a permutation of the triangles".to_string())?;
+        let coords: Vec<[f64; 3]> = vertices.iter().map(|p| [p.x, p.y, p.z]).collect();
+        let kdtree = ImmutableKdTree::<f64, 3>::new_from_slice(&coords).map_err(|e| format!("cannot build the vertex k-d tree: {e}"))?;
+        let mesh = Mesh {
+            vertices,
+            triangles,
+            vertex_normals,
+            vertex_face_offsets,
+            vertex_faces,
+            face_neighbours,
+            vertex_ring_offsets,
+            vertex_ring,
+            mean_edge_length: scalars[0],
+            aabb: (Point3::new(scalars[1], scalars[2], scalars[3]), Point3::new(scalars[4], scalars[5], scalars[6])),
+            kdtree: Arc::new(kdtree),
+            faces: Arc::new(faces),
+            near: Arc::new(std::sync::OnceLock::new()),
+        };
+        Ok((mesh, warnings))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::mesh::test_shapes::icosphere;
+
+    fn same(a: &Mesh, b: &Mesh) {
+        assert_eq!(a.vertices, b.vertices);
+        assert_eq!(a.triangles, b.triangles);
+        assert_eq!(a.vertex_normals, b.vertex_normals);
+        assert_eq!(a.vertex_face_offsets, b.vertex_face_offsets);
+        assert_eq!(a.vertex_faces, b.vertex_faces);
+        assert_eq!(a.face_neighbours, b.face_neighbours);
+        assert_eq!(a.vertex_ring_offsets, b.vertex_ring_offsets);
+        assert_eq!(a.vertex_ring, b.vertex_ring);
+        assert_eq!(a.mean_edge_length.to_bits(), b.mean_edge_length.to_bits());
+        assert_eq!(a.aabb, b.aabb);
+        assert_eq!(a.faces.order(), b.faces.order());
+    }
+
+    #[test]
+    fn a_stored_mesh_reads_back_as_the_same_mesh_answering_the_same_queries() {
+        let mesh = icosphere(20.0, 3);
+        let warnings = vec!["merged 3 duplicate vertices (bit-equal positions) of 645".to_string(), "ünïcode".to_string()];
+        let (back, w) = Mesh::from_stored(&mesh.to_stored(&warnings)).unwrap();
+        same(&mesh, &back);
+        assert_eq!(w, warnings);
+        for k in 0..50 {
+            let t = k as f64 * 0.37;
+            let p = Point3::new(25.0 * t.cos(), 18.0 * (1.3 * t).sin(), 21.0 * (0.7 * t).cos() - 3.0);
+            assert_eq!(mesh.nearest_vertex_kd(&p), back.nearest_vertex_kd(&p));
+            assert_eq!(mesh.vertices_within(&p, 9.0), back.vertices_within(&p, 9.0));
+            let (a, b) = (mesh.project_point(&p), back.project_point(&p));
+            assert_eq!((a.face, a.point, a.distance.to_bits()), (b.face, b.point, b.distance.to_bits()));
+        }
+        assert_eq!(mesh.memory().bvh, back.memory().bvh);
+    }
+
+    #[test]
+    fn every_truncation_and_every_extra_byte_is_refused_with_its_reason() {
+        let bytes = icosphere(5.0, 2).to_stored(&["one".to_string()]);
+        for n in 0..bytes.len() {
+            let e = Mesh::from_stored(&bytes[..n]).unwrap_err();
+            assert!(e.contains("truncated") || e.contains("fit in the rest") || e.contains("offsets"), "{n}: {e}");
+        }
+        let mut longer = bytes.clone();
+        longer.push(0);
+        assert_eq!(Mesh::from_stored(&longer).unwrap_err(), "1 bytes after the end of the mesh");
+    }
+
+    /// `bytes` with the u32 at `offset` overwritten.
+    fn with_u32_at(bytes: &[u8], offset: usize, value: u32) -> Vec<u8> {
+        let mut b = bytes.to_vec();
+        b[offset..offset + 4].copy_from_slice(&value.to_le_bytes());
+        b
+    }
+
+    #[test]
+    fn a_well_formed_file_with_an_index_out_of_range_or_a_nan_is_refused_naming_the_part() {
+        let mesh = icosphere(5.0, 2);
+        let (nv, nf) = (mesh.n_vertices(), mesh.n_triangles());
+        let bytes = mesh.to_stored(&[]);
+        // warnings count, nv, nf, then the vertices.
+        let triangles = 24 + 24 * nv;
+        let e = Mesh::from_stored(&with_u32_at(&bytes, triangles + 4, nv as u32)).unwrap_err();
+        assert_eq!(e, format!("the triangles: entry 1 is {nv}, at most {} allowed", nv - 1));
+        let normals = triangles + 12 * nf;
+        let mut nan = bytes.clone();
+        nan[normals + 8..normals + 16].copy_from_slice(&f64::NAN.to_le_bytes());
+        assert_eq!(Mesh::from_stored(&nan).unwrap_err(), "the vertex normals: number 1 is NaN, not finite");
+        let face_offsets = normals + 24 * nv;
+        let e = Mesh::from_stored(&with_u32_at(&bytes, face_offsets + 4, 3 * nf as u32 + 1)).unwrap_err();
+        assert!(e.starts_with("the vertex-face offsets: offset 2"), "{e}");
+        let vertex_faces = face_offsets + 4 * (nv + 1);
+        let e = Mesh::from_stored(&with_u32_at(&bytes, vertex_faces, nf as u32)).unwrap_err();
+        assert!(e.starts_with("the vertex faces: entry 0"), "{e}");
+        let neighbours = vertex_faces + 12 * nf;
+        assert!(Mesh::from_stored(&with_u32_at(&bytes, neighbours, NO_FACE)).is_ok(), "no neighbour is a valid entry");
+        let e = Mesh::from_stored(&with_u32_at(&bytes, neighbours, nf as u32)).unwrap_err();
+        assert!(e.starts_with("the face neighbours: entry 0"), "{e}");
+        let order = bytes.len() - 4 * nf;
+        let e = Mesh::from_stored(&with_u32_at(&bytes, order, mesh.faces.order()[1])).unwrap_err();
+        assert_eq!(e, "the BVH's triangle order is not a permutation of the triangles");
+        let huge = with_u32_at(&bytes, 8, u32::MAX);
+        assert!(Mesh::from_stored(&huge).unwrap_err().starts_with("the vertex count at byte 8"));
+    }
+}
