@@ -161,21 +161,26 @@ pub struct RayHit {
     pub point: Point3<f64>,
 }
 
-/// Reusable visited-stamps for breadth-first k-ring queries without per-call allocation.
-#[derive(Clone, Debug, Default)]
-pub struct RingScratch {
+/// The 1-rings of every vertex of one mesh (CSR, each ascending) and reusable visited-stamps,
+/// for callers that walk many k-rings ([`Mesh::ring_walker`]; the table's sampling). A mesh
+/// does not keep its rings: [`Mesh::vertex_neighbours`] derives one from the incident triangles.
+#[derive(Clone, Debug)]
+pub struct RingWalker {
+    offsets: Vec<u32>,
+    ring: Vec<u32>,
     stamp: Vec<u32>,
     generation: u32,
 }
 
-impl RingScratch {
-    /// Starts a new query over `n` vertices; returns the stamp that marks "visited".
-    fn begin(&mut self, n: usize) -> u32 {
-        if self.stamp.len() != n {
-            self.stamp.clear();
-            self.stamp.resize(n, 0);
-            self.generation = 0;
-        }
+impl RingWalker {
+    /// Vertices sharing an edge with `v`, ascending (what [`Mesh::vertex_neighbours`] gives).
+    pub fn neighbours(&self, v: u32) -> &[u32] {
+        let v = v as usize;
+        &self.ring[self.offsets[v] as usize..self.offsets[v + 1] as usize]
+    }
+
+    /// Starts a new query; returns the stamp that marks "visited".
+    fn begin(&mut self) -> u32 {
         self.generation = self.generation.wrapping_add(1);
         if self.generation == 0 {
             self.stamp.iter_mut().for_each(|s| *s = 0);
@@ -183,6 +188,111 @@ impl RingScratch {
         }
         self.generation
     }
+
+    /// The k-ring of `v` in BFS order into `out`, with `layer_ends[j]` the end in `out` of the
+    /// vertices at exactly `j` edges (so `out[..layer_ends[j]]` is the j-ring).
+    pub fn layers_into(&mut self, v: u32, k: usize, out: &mut Vec<u32>, layer_ends: &mut Vec<usize>) {
+        out.clear();
+        layer_ends.clear();
+        if v as usize >= self.stamp.len() {
+            return;
+        }
+        let stamp = self.begin();
+        self.stamp[v as usize] = stamp;
+        out.push(v);
+        layer_ends.push(1);
+        let mut layer_start = 0;
+        for _ in 0..k {
+            let layer_end = out.len();
+            for i in layer_start..layer_end {
+                let u = out[i] as usize;
+                for &w in &self.ring[self.offsets[u] as usize..self.offsets[u + 1] as usize] {
+                    if self.stamp[w as usize] != stamp {
+                        self.stamp[w as usize] = stamp;
+                        out.push(w);
+                    }
+                }
+            }
+            layer_ends.push(out.len());
+            if out.len() == layer_end {
+                break;
+            }
+            layer_start = layer_end;
+        }
+        // Keep one entry per requested layer even when the component ran out.
+        while layer_ends.len() < k + 1 {
+            layer_ends.push(out.len());
+        }
+    }
+}
+
+/// What pairing the triangles across their edges gives ([`face_adjacency`]).
+struct FaceAdjacency {
+    /// Per triangle, the neighbour across each edge or [`NO_FACE`].
+    neighbours: Vec<[u32; 3]>,
+    /// Every edge once, `(lower, higher)` vertex, ascending.
+    unique_edges: Vec<(u32, u32)>,
+    n_boundary: usize,
+    n_non_manifold: usize,
+}
+
+/// Pairs the triangles across their edges: equal edges are made adjacent by a sort; an edge of
+/// two triangles pairs them, a non-manifold one pairs the triangles that run it in opposite
+/// directions (a consistently oriented sheet), first come first served, and leaves the others
+/// unpaired.
+fn face_adjacency(triangles: &[[u32; 3]]) -> FaceAdjacency {
+    let nf = triangles.len();
+    // Edges: (min, max, face, local edge), sorted so that equal edges are adjacent.
+    let mut edges: Vec<(u32, u32, u32, u8)> = Vec::with_capacity(3 * nf);
+    for (f, t) in triangles.iter().enumerate() {
+        for i in 0..3 {
+            let (a, b) = (t[i], t[(i + 1) % 3]);
+            edges.push((a.min(b), a.max(b), f as u32, i as u8));
+        }
+    }
+    edges.sort_unstable();
+    let mut neighbours = vec![[NO_FACE; 3]; nf];
+    let (mut n_boundary, mut n_non_manifold) = (0usize, 0usize);
+    let mut unique_edges: Vec<(u32, u32)> = Vec::with_capacity(3 * nf / 2 + 1);
+    let mut start = 0;
+    while start < edges.len() {
+        let (a, b) = (edges[start].0, edges[start].1);
+        let mut end = start + 1;
+        while end < edges.len() && edges[end].0 == a && edges[end].1 == b {
+            end += 1;
+        }
+        unique_edges.push((a, b));
+        let group = &edges[start..end];
+        match group.len() {
+            1 => n_boundary += 1,
+            2 => {
+                let (f0, e0) = (group[0].2, group[0].3);
+                let (f1, e1) = (group[1].2, group[1].3);
+                neighbours[f0 as usize][e0 as usize] = f1;
+                neighbours[f1 as usize][e1 as usize] = f0;
+            }
+            _ => {
+                n_non_manifold += 1;
+                let forward = |&(_, _, f, e): &(u32, u32, u32, u8)| triangles[f as usize][e as usize] == a;
+                let mut paired = vec![false; group.len()];
+                for i in 0..group.len() {
+                    if paired[i] {
+                        continue;
+                    }
+                    if let Some(j) = (i + 1..group.len()).find(|&j| !paired[j] && forward(&group[i]) != forward(&group[j])) {
+                        paired[i] = true;
+                        paired[j] = true;
+                        let (fi, ei) = (group[i].2, group[i].3);
+                        let (fj, ej) = (group[j].2, group[j].3);
+                        neighbours[fi as usize][ei as usize] = fj;
+                        neighbours[fj as usize][ej as usize] = fi;
+                    }
+                }
+            }
+        }
+        start = end;
+    }
+    FaceAdjacency { neighbours, unique_edges, n_boundary, n_non_manifold }
 }
 
 /// An immutable triangle mesh (mm, f64) with connectivity and spatial indices (method §6).
@@ -196,9 +306,9 @@ pub struct Mesh {
     vertex_normals: Vec<Vector3<f64>>,
     vertex_face_offsets: Vec<u32>,
     vertex_faces: Vec<u32>,
-    face_neighbours: Vec<[u32; 3]>,
-    vertex_ring_offsets: Vec<u32>,
-    vertex_ring: Vec<u32>,
+    /// Built on request ([`Mesh::face_neighbours`]): a recognition never asks, a touch's
+    /// simulation does. Shared by clones.
+    face_neighbours: Arc<std::sync::OnceLock<Vec<[u32; 3]>>>,
     mean_edge_length: f64,
     aabb: (Point3<f64>, Point3<f64>),
     kdtree: Arc<ImmutableKdTree<f64, 3>>,
@@ -363,61 +473,7 @@ impl Mesh {
             ));
         }
 
-        // Edges: (min, max, face, local edge), sorted so that equal edges are adjacent.
-        let mut edges: Vec<(u32, u32, u32, u8)> = Vec::with_capacity(3 * nf);
-        for (f, t) in triangles.iter().enumerate() {
-            for i in 0..3 {
-                let (a, b) = (t[i], t[(i + 1) % 3]);
-                edges.push((a.min(b), a.max(b), f as u32, i as u8));
-            }
-        }
-        edges.sort_unstable();
-        let mut face_neighbours = vec![[NO_FACE; 3]; nf];
-        let mut n_boundary = 0usize;
-        let mut n_non_manifold = 0usize;
-        let mut unique_edges: Vec<(u32, u32)> = Vec::with_capacity(3 * nf / 2 + 1);
-        let mut edge_length_sum = 0.0;
-        let mut start = 0;
-        while start < edges.len() {
-            let (a, b) = (edges[start].0, edges[start].1);
-            let mut end = start + 1;
-            while end < edges.len() && edges[end].0 == a && edges[end].1 == b {
-                end += 1;
-            }
-            unique_edges.push((a, b));
-            edge_length_sum += (vertices[b as usize] - vertices[a as usize]).norm();
-            let group = &edges[start..end];
-            match group.len() {
-                1 => n_boundary += 1,
-                2 => {
-                    let (f0, e0) = (group[0].2, group[0].3);
-                    let (f1, e1) = (group[1].2, group[1].3);
-                    face_neighbours[f0 as usize][e0 as usize] = f1;
-                    face_neighbours[f1 as usize][e1 as usize] = f0;
-                }
-                _ => {
-                    // Non-manifold: pair faces that run the edge in opposite directions (a
-                    // consistently oriented sheet), first come first served; others stay unpaired.
-                    n_non_manifold += 1;
-                    let forward = |&(_, _, f, e): &(u32, u32, u32, u8)| triangles[f as usize][e as usize] == a;
-                    let mut paired = vec![false; group.len()];
-                    for i in 0..group.len() {
-                        if paired[i] {
-                            continue;
-                        }
-                        if let Some(j) = (i + 1..group.len()).find(|&j| !paired[j] && forward(&group[i]) != forward(&group[j])) {
-                            paired[i] = true;
-                            paired[j] = true;
-                            let (fi, ei) = (group[i].2, group[i].3);
-                            let (fj, ej) = (group[j].2, group[j].3);
-                            face_neighbours[fi as usize][ei as usize] = fj;
-                            face_neighbours[fj as usize][ej as usize] = fi;
-                        }
-                    }
-                }
-            }
-            start = end;
-        }
+        let FaceAdjacency { unique_edges, n_boundary, n_non_manifold, .. } = face_adjacency(&triangles);
         if n_non_manifold > 0 {
             warnings.push(format!(
                 "{n_non_manifold} non-manifold edges (shared by more than two faces); each face keeps at most one oppositely oriented neighbour across them"
@@ -426,25 +482,8 @@ impl Mesh {
         if n_boundary > 0 {
             log::debug!("mesh has {n_boundary} boundary edges");
         }
+        let edge_length_sum: f64 = unique_edges.iter().map(|&(a, b)| (vertices[b as usize] - vertices[a as usize]).norm()).sum();
         let mean_edge_length = edge_length_sum / unique_edges.len() as f64;
-
-        // Vertex 1-rings (CSR) from the unique edges.
-        let mut vertex_ring_offsets = vec![0u32; nv + 1];
-        for &(a, b) in &unique_edges {
-            vertex_ring_offsets[a as usize + 1] += 1;
-            vertex_ring_offsets[b as usize + 1] += 1;
-        }
-        for i in 0..nv {
-            vertex_ring_offsets[i + 1] += vertex_ring_offsets[i];
-        }
-        let mut fill = vertex_ring_offsets.clone();
-        let mut vertex_ring = vec![0u32; 2 * unique_edges.len()];
-        for &(a, b) in &unique_edges {
-            vertex_ring[fill[a as usize] as usize] = b;
-            fill[a as usize] += 1;
-            vertex_ring[fill[b as usize] as usize] = a;
-            fill[b as usize] += 1;
-        }
 
         let mut lo = vertices[0];
         let mut hi = vertices[0];
@@ -464,9 +503,7 @@ impl Mesh {
             vertex_normals,
             vertex_face_offsets,
             vertex_faces,
-            face_neighbours,
-            vertex_ring_offsets,
-            vertex_ring,
+            face_neighbours: Arc::new(std::sync::OnceLock::new()),
             mean_edge_length,
             aabb: (lo, hi),
             kdtree: Arc::new(kdtree),
@@ -671,66 +708,76 @@ impl Mesh {
         &self.vertex_faces[self.vertex_face_offsets[v] as usize..self.vertex_face_offsets[v + 1] as usize]
     }
 
-    /// Vertices sharing an edge with `v` (its 1-ring, without `v`).
-    pub fn vertex_neighbours(&self, v: u32) -> &[u32] {
-        let v = v as usize;
-        &self.vertex_ring[self.vertex_ring_offsets[v] as usize..self.vertex_ring_offsets[v + 1] as usize]
+    /// Vertices sharing an edge with `v` (its 1-ring, without `v`), ascending: the other
+    /// corners of its triangles.
+    pub fn vertex_neighbours(&self, v: u32) -> Vec<u32> {
+        let mut out = Vec::new();
+        self.vertex_neighbours_into(v, &mut out);
+        out
+    }
+
+    /// [`Mesh::vertex_neighbours`] into `out`.
+    pub fn vertex_neighbours_into(&self, v: u32, out: &mut Vec<u32>) {
+        out.clear();
+        for &f in self.vertex_faces(v) {
+            out.extend(self.triangles[f as usize].iter().copied().filter(|&w| w != v));
+        }
+        out.sort_unstable();
+        out.dedup();
+    }
+
+    /// Every vertex's 1-ring at once, for walking many k-rings ([`RingWalker`]).
+    pub fn ring_walker(&self) -> RingWalker {
+        let n = self.vertices.len();
+        let mut offsets = Vec::with_capacity(n + 1);
+        let mut ring = Vec::with_capacity(2 * self.vertex_faces.len());
+        let mut one = Vec::new();
+        offsets.push(0u32);
+        for v in 0..n as u32 {
+            self.vertex_neighbours_into(v, &mut one);
+            ring.extend_from_slice(&one);
+            offsets.push(ring.len() as u32);
+        }
+        RingWalker { offsets, ring, stamp: vec![0; n], generation: 0 }
     }
 
     /// For each triangle, the neighbour across edge `i` (from corner `i` to corner `i+1`), or
-    /// [`NO_FACE`] on a boundary or an unpaired non-manifold edge.
+    /// [`NO_FACE`] on a boundary or an unpaired non-manifold edge. Built on the first call.
     pub fn face_neighbours(&self) -> &[[u32; 3]] {
-        &self.face_neighbours
+        self.face_neighbours.get_or_init(|| face_adjacency(&self.triangles).neighbours)
     }
 
     /// The neighbour of triangle `f` across its edge `edge` (0..3), if any.
     pub fn face_neighbour(&self, f: u32, edge: usize) -> Option<u32> {
-        let n = self.face_neighbours[f as usize][edge];
+        let n = self.face_neighbours()[f as usize][edge];
         (n != NO_FACE).then_some(n)
     }
 
     /// The k-ring of `v` by breadth-first search over edges: every vertex at most `k` edges
     /// away, `v` first, in BFS order (method §6).
     pub fn ring(&self, v: u32, k: usize) -> Vec<u32> {
-        let mut out = Vec::new();
-        let mut layer_ends = Vec::new();
-        self.ring_layers_into(v, k, &mut RingScratch::default(), &mut out, &mut layer_ends);
-        out
-    }
-
-    /// The k-ring of `v` in BFS order into `out`, with `layer_ends[j]` the end in `out` of the
-    /// vertices at exactly `j` edges (so `out[..layer_ends[j]]` is the j-ring). Reuses `scratch`.
-    pub fn ring_layers_into(&self, v: u32, k: usize, scratch: &mut RingScratch, out: &mut Vec<u32>, layer_ends: &mut Vec<usize>) {
-        out.clear();
-        layer_ends.clear();
         if v as usize >= self.vertices.len() {
-            return;
+            return Vec::new();
         }
-        let stamp = scratch.begin(self.vertices.len());
-        scratch.stamp[v as usize] = stamp;
-        out.push(v);
-        layer_ends.push(1);
-        let mut layer_start = 0;
+        let mut out = vec![v];
+        let mut seen = std::collections::HashSet::from([v]);
+        let (mut layer_start, mut one) = (0, Vec::new());
         for _ in 0..k {
             let layer_end = out.len();
             for i in layer_start..layer_end {
-                for &w in self.vertex_neighbours(out[i]) {
-                    if scratch.stamp[w as usize] != stamp {
-                        scratch.stamp[w as usize] = stamp;
+                self.vertex_neighbours_into(out[i], &mut one);
+                for &w in &one {
+                    if seen.insert(w) {
                         out.push(w);
                     }
                 }
             }
-            layer_ends.push(out.len());
             if out.len() == layer_end {
                 break;
             }
             layer_start = layer_end;
         }
-        // Keep one entry per requested layer even when the component ran out.
-        while layer_ends.len() < k + 1 {
-            layer_ends.push(out.len());
-        }
+        out
     }
 
     /// The `k` vertices nearest to `p` (Euclidean), nearest first.
@@ -788,11 +835,7 @@ impl Mesh {
         }
         MeshMemory {
             geometry: bytes(&self.vertices) + bytes(&self.triangles) + bytes(&self.vertex_normals),
-            adjacency: bytes(&self.vertex_face_offsets)
-                + bytes(&self.vertex_faces)
-                + bytes(&self.face_neighbours)
-                + bytes(&self.vertex_ring_offsets)
-                + bytes(&self.vertex_ring),
+            adjacency: bytes(&self.vertex_face_offsets) + bytes(&self.vertex_faces) + self.face_neighbours.get().map_or(0, |n| bytes(n)),
             kd_tree: self.kdtree.size() * (3 * std::mem::size_of::<f64>() + std::mem::size_of::<u64>()),
             bvh: self.faces.heap_bytes(),
             near_grid: self.near.get().map_or(0, NearGrid::heap_bytes),
@@ -1203,6 +1246,57 @@ mod tests {
         }
         let d = mesh.diagonal();
         assert!((d - 66.0 * 3f64.sqrt()).abs() < 1e-9, "{d}");
+    }
+
+    /// A mesh with a boundary and a non-manifold edge: a fan of four triangles around edge
+    /// 0-1 and a square beside it.
+    fn fan_and_square() -> Mesh {
+        let v = vec![
+            Point3::new(0.0, 0.0, 0.0),
+            Point3::new(1.0, 0.0, 0.0),
+            Point3::new(0.5, 1.0, 0.0),
+            Point3::new(0.5, -1.0, 0.0),
+            Point3::new(0.5, 0.0, 1.0),
+            Point3::new(0.5, 0.0, -1.0),
+            Point3::new(2.0, 1.0, 0.0),
+        ];
+        let t = vec![[0, 1, 2], [1, 0, 3], [0, 1, 4], [1, 0, 5], [1, 6, 2]];
+        Mesh::from_triangles(v, t).unwrap().0
+    }
+
+    #[test]
+    fn one_rings_are_the_ascending_other_corners_and_every_walk_agrees() {
+        for mesh in [icosphere(10.0, 5), fan_and_square()] {
+            // The rings from the edges, as the mesh once stored them.
+            let mut edges: Vec<(u32, u32)> =
+                mesh.triangles().iter().flat_map(|t| (0..3).map(move |i| (t[i].min(t[(i + 1) % 3]), t[i].max(t[(i + 1) % 3])))).collect();
+            edges.sort_unstable();
+            edges.dedup();
+            let mut rings = vec![Vec::new(); mesh.n_vertices()];
+            for &(a, b) in &edges {
+                rings[a as usize].push(b);
+                rings[b as usize].push(a);
+            }
+            let mut walker = mesh.ring_walker();
+            let (mut out, mut ends) = (Vec::new(), Vec::new());
+            for v in 0..mesh.n_vertices() as u32 {
+                assert_eq!(mesh.vertex_neighbours(v), rings[v as usize], "vertex {v}");
+                assert_eq!(walker.neighbours(v), rings[v as usize].as_slice());
+                for k in 0..4 {
+                    walker.layers_into(v, k, &mut out, &mut ends);
+                    assert_eq!(out, mesh.ring(v, k), "vertex {v}, {k}-ring");
+                    assert_eq!(ends.len(), k + 1);
+                    assert_eq!(mesh.ring(v, k.saturating_sub(1)).len(), ends[k.saturating_sub(1)]);
+                }
+            }
+        }
+        let mesh = fan_and_square();
+        assert_eq!(mesh.vertex_neighbours(0), vec![1, 2, 3, 4, 5]);
+        assert_eq!(mesh.vertex_neighbours(6), vec![1, 2]);
+        // The non-manifold edge 0-1 pairs oppositely oriented faces, first come first served.
+        assert_eq!(mesh.face_neighbours()[0], [1, 4, NO_FACE]);
+        assert_eq!(mesh.face_neighbours()[2], [3, NO_FACE, NO_FACE]);
+        assert_eq!(mesh.memory().adjacency, 4 * 8 + 4 * 15 + 12 * 5, "the face neighbours count once built");
     }
 
     #[test]

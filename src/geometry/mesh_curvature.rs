@@ -12,7 +12,7 @@ use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
 
 use crate::geometry::Curvature;
-use crate::geometry::mesh::{Mesh, RingScratch};
+use crate::geometry::mesh::Mesh;
 
 /// Which mesh vertices around a point enter one quadric fit.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -349,7 +349,7 @@ fn sample_table_rings(mesh: &Mesh, params: &TableSamplingParams) -> Vec<(u32, us
     let mut marked = vec![false; n];
     let mut n_marked = 0usize;
     let mut picks = Vec::new();
-    let mut scratch = RingScratch::default();
+    let mut walker = mesh.ring_walker();
     let mut ring = Vec::new();
     let mut layer_ends = Vec::new();
     let mut layer_min_cos = vec![1.0f64; max_ring];
@@ -362,7 +362,7 @@ fn sample_table_rings(mesh: &Mesh, params: &TableSamplingParams) -> Vec<(u32, us
             continue;
         }
         let n_v = mesh.vertex_normal(v);
-        mesh.ring_layers_into(v, max_ring, &mut scratch, &mut ring, &mut layer_ends);
+        walker.layers_into(v, max_ring, &mut ring, &mut layer_ends);
         // layer_min_cos[j]: smallest cos(normal deviation) over faces touching layer j.
         let mut layer_start = 0;
         for (j, slot) in layer_min_cos.iter_mut().enumerate() {

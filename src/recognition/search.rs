@@ -355,7 +355,7 @@ impl<'a> LocalSearch<'a> {
 
     fn step_vertex(&mut self, v: u32) -> bool {
         let ModelGeometry::Mesh(mesh) = &self.sp.model.geometry else { return false };
-        let ring: Vec<u32> = mesh.vertex_neighbours(v).iter().copied().filter(|w| !self.visited.contains(w)).collect();
+        let ring: Vec<u32> = mesh.vertex_neighbours(v).into_iter().filter(|w| !self.visited.contains(w)).collect();
         let mut best: Option<(u32, SiteFrame, ThetaFit)> = None;
         for w in ring {
             self.visited.insert(w);

@@ -3,9 +3,9 @@
 //! reads arrays instead of parsing text and sorting edges.
 //!
 //! The bytes hold what [`Mesh::build`] derived, little-endian and length-prefixed: the
-//! positions, triangles and vertex normals (f64, u32), the vertex → faces, face → neighbours and
-//! 1-ring adjacency, the mean edge length, the box, the triangles' cluster order of the BVH, and
-//! the warnings of the load that built it. The k-d tree and the BVH's nodes are rebuilt from
+//! positions, triangles and vertex normals (f64, u32), the vertex → faces adjacency, the mean
+//! edge length, the box, the triangles' cluster order of the BVH, and the warnings of the load
+//! that built it. The k-d tree and the BVH's nodes are rebuilt from
 //! them, which costs a few milliseconds and gives exactly the built ones (both are
 //! deterministic functions of the points and the order).
 //!
@@ -19,7 +19,7 @@ use std::sync::Arc;
 use kiddo::ImmutableKdTree;
 use nalgebra::{Point3, Vector3};
 
-use super::{Mesh, NO_FACE};
+use super::Mesh;
 use crate::geometry::face_bvh::FaceBvh;
 
 /// Appends little-endian values.
@@ -38,11 +38,6 @@ impl Writer {
         for x in xs {
             self.0.extend_from_slice(&x.to_le_bytes());
         }
-    }
-    /// A length, then the values.
-    fn u32_array(&mut self, xs: &[u32]) {
-        self.u64(xs.len() as u64);
-        self.u32s(xs.iter().copied());
     }
 }
 
@@ -85,10 +80,6 @@ impl<'a> Reader<'a> {
         let b = self.take(n.checked_mul(4).ok_or_else(|| format!("{what}: {n} indices overflow"))?, what)?;
         Ok(b.chunks_exact(4).map(|c| u32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect())
     }
-    fn u32_array(&mut self, what: &str) -> Result<Vec<u32>, String> {
-        let n = self.count(4, what)?;
-        self.u32s(n, what)
-    }
     fn finite_f64s(&mut self, n: usize, what: &str) -> Result<Vec<f64>, String> {
         let xs = self.f64s(n, what)?;
         match xs.iter().position(|x| !x.is_finite()) {
@@ -98,9 +89,9 @@ impl<'a> Reader<'a> {
     }
 }
 
-/// Checks that `values` are all below `bound` (or equal to `except`).
-fn in_range(values: &[u32], bound: usize, except: Option<u32>, what: &str) -> Result<(), String> {
-    match values.iter().position(|&v| v as usize >= bound && Some(v) != except) {
+/// Checks that `values` are all below `bound`.
+fn in_range(values: &[u32], bound: usize, what: &str) -> Result<(), String> {
+    match values.iter().position(|&v| v as usize >= bound) {
         Some(i) => Err(format!("{what}: entry {i} is {}, at most {} allowed", values[i], bound.saturating_sub(1))),
         None => Ok(()),
     }
@@ -129,9 +120,8 @@ impl Mesh {
     /// The mesh and the warnings of the load that built it, as bytes ([`Mesh::from_stored`]
     /// reads them back).
     pub fn to_stored(&self, warnings: &[String]) -> Vec<u8> {
-        let mut w = Writer(Vec::with_capacity(
-            8 * (3 * 2 * self.vertices.len() + 16) + 4 * (self.triangles.len() * 16 + self.vertex_ring.len() + 2 * self.vertices.len()),
-        ));
+        let mut w =
+            Writer(Vec::with_capacity(8 * (6 * self.vertices.len() + 16) + 4 * (7 * self.triangles.len() + self.vertices.len() + 1)));
         w.u64(warnings.len() as u64);
         for s in warnings {
             w.u64(s.len() as u64);
@@ -144,9 +134,6 @@ impl Mesh {
         w.f64s(self.vertex_normals.iter().flat_map(|n| [n.x, n.y, n.z]));
         w.u32s(self.vertex_face_offsets.iter().copied());
         w.u32s(self.vertex_faces.iter().copied());
-        w.u32s(self.face_neighbours.iter().flatten().copied());
-        w.u32s(self.vertex_ring_offsets.iter().copied());
-        w.u32_array(&self.vertex_ring);
         w.f64s([self.mean_edge_length, self.aabb.0.x, self.aabb.0.y, self.aabb.0.z, self.aabb.1.x, self.aabb.1.y, self.aabb.1.z]);
         w.u32s(self.faces.order().iter().copied());
         w.0
@@ -171,21 +158,14 @@ impl Mesh {
         }
         let vertices = points(r.finite_f64s(3 * nv, "the vertices")?);
         let triangles_flat = r.u32s(3 * nf, "the triangles")?;
-        in_range(&triangles_flat, nv, None, "the triangles")?;
+        in_range(&triangles_flat, nv, "the triangles")?;
         let triangles = triples(triangles_flat);
         let normals_flat = r.finite_f64s(3 * nv, "the vertex normals")?;
         let vertex_normals: Vec<Vector3<f64>> = normals_flat.chunks_exact(3).map(|c| Vector3::new(c[0], c[1], c[2])).collect();
         let vertex_face_offsets = r.u32s(nv + 1, "the vertex-face offsets")?;
         offsets(&vertex_face_offsets, nv, 3 * nf, "the vertex-face offsets")?;
         let vertex_faces = r.u32s(3 * nf, "the vertex faces")?;
-        in_range(&vertex_faces, nf, None, "the vertex faces")?;
-        let neighbours_flat = r.u32s(3 * nf, "the face neighbours")?;
-        in_range(&neighbours_flat, nf, Some(NO_FACE), "the face neighbours")?;
-        let face_neighbours = triples(neighbours_flat);
-        let vertex_ring_offsets = r.u32s(nv + 1, "the 1-ring offsets")?;
-        let vertex_ring = r.u32_array("the 1-rings")?;
-        offsets(&vertex_ring_offsets, nv, vertex_ring.len(), "the 1-ring offsets")?;
-        in_range(&vertex_ring, nv, None, "the 1-rings")?;
+        in_range(&vertex_faces, nf, "the vertex faces")?;
         let scalars = r.finite_f64s(7, "the edge length and the box")?;
         let order = r.u32s(nf, "the BVH's triangle order")?;
         if r.at != bytes.len() {
@@ -201,9 +181,7 @@ impl Mesh {
             vertex_normals,
             vertex_face_offsets,
             vertex_faces,
-            face_neighbours,
-            vertex_ring_offsets,
-            vertex_ring,
+            face_neighbours: Arc::new(std::sync::OnceLock::new()),
             mean_edge_length: scalars[0],
             aabb: (Point3::new(scalars[1], scalars[2], scalars[3]), Point3::new(scalars[4], scalars[5], scalars[6])),
             kdtree: Arc::new(kdtree),
@@ -225,9 +203,7 @@ mod tests {
         assert_eq!(a.vertex_normals, b.vertex_normals);
         assert_eq!(a.vertex_face_offsets, b.vertex_face_offsets);
         assert_eq!(a.vertex_faces, b.vertex_faces);
-        assert_eq!(a.face_neighbours, b.face_neighbours);
-        assert_eq!(a.vertex_ring_offsets, b.vertex_ring_offsets);
-        assert_eq!(a.vertex_ring, b.vertex_ring);
+        assert_eq!(a.face_neighbours(), b.face_neighbours());
         assert_eq!(a.mean_edge_length.to_bits(), b.mean_edge_length.to_bits());
         assert_eq!(a.aabb, b.aabb);
         assert_eq!(a.faces.order(), b.faces.order());
@@ -289,10 +265,6 @@ mod tests {
         let vertex_faces = face_offsets + 4 * (nv + 1);
         let e = Mesh::from_stored(&with_u32_at(&bytes, vertex_faces, nf as u32)).unwrap_err();
         assert!(e.starts_with("the vertex faces: entry 0"), "{e}");
-        let neighbours = vertex_faces + 12 * nf;
-        assert!(Mesh::from_stored(&with_u32_at(&bytes, neighbours, NO_FACE)).is_ok(), "no neighbour is a valid entry");
-        let e = Mesh::from_stored(&with_u32_at(&bytes, neighbours, nf as u32)).unwrap_err();
-        assert!(e.starts_with("the face neighbours: entry 0"), "{e}");
         let order = bytes.len() - 4 * nf;
         let e = Mesh::from_stored(&with_u32_at(&bytes, order, mesh.faces.order()[1])).unwrap_err();
         assert_eq!(e, "the BVH's triangle order is not a permutation of the triangles");
