@@ -35,6 +35,20 @@ pub struct Candidate {
     pub side: u8,
 }
 
+impl Candidate {
+    /// The same candidate, bit for bit (a NaN equals itself here, unlike `==`): whether a
+    /// lookup run again gave back what an earlier one did.
+    pub fn same_as(&self, o: &Candidate) -> bool {
+        let site = match (self.site, o.site) {
+            (Site::Uv { u, v }, Site::Uv { u: ou, v: ov }) => u.to_bits() == ou.to_bits() && v.to_bits() == ov.to_bits(),
+            (Site::Vertex(a), Site::Vertex(b)) => a == b,
+            _ => false,
+        };
+        let bits = |c: &Candidate| [c.point_model.x, c.point_model.y, c.point_model.z, c.k1, c.k2, c.curvature_distance].map(f64::to_bits);
+        site && self.entry == o.entry && self.side == o.side && bits(self) == bits(o)
+    }
+}
+
 /// What moved the search to a step.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub enum StepKind {
@@ -100,5 +114,32 @@ impl SearchTrace {
     /// Distance queries spent by the whole search.
     pub fn evaluations(&self) -> u64 {
         self.steps.last().map_or(0, |s| s.evaluations)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_candidate_is_the_same_as_its_copy_even_with_a_nan_and_differs_in_any_bit() {
+        let c = Candidate {
+            entry: 7,
+            site: Site::Uv { u: 0.5, v: f64::NAN },
+            point_model: Point3::new(1.0, 2.0, 3.0),
+            k1: f64::NAN,
+            k2: -0.0,
+            curvature_distance: 0.01,
+            side: 1,
+        };
+        let copy = c;
+        assert!(c.same_as(&copy) && c != copy, "`==` says a NaN differs, same_as does not");
+        let zero = Candidate { k2: 0.0, ..c };
+        assert!(!c.same_as(&zero), "-0 and +0 are other bits");
+        assert!(!c.same_as(&Candidate { side: 0, ..c }));
+        assert!(!c.same_as(&Candidate { entry: 8, ..c }));
+        assert!(!c.same_as(&Candidate { site: Site::Vertex(7), ..c }));
+        let v = Candidate { site: Site::Vertex(3), k1: 0.2, ..c };
+        assert!(v.same_as(&v) && !v.same_as(&Candidate { site: Site::Vertex(4), ..v }));
     }
 }

@@ -1062,7 +1062,7 @@ fn lift_pass<M: Borrow<Model> + Sync>(
                 return None;
             }
             let (candidates, lookup_secs) = lookup_candidates(model, estimates, params, lookup_for);
-            let prefix_holds = candidates.len() >= r.candidates.len() && candidates[..r.candidates.len()] == r.candidates[..];
+            let prefix_holds = candidates.len() >= r.candidates.len() && candidates.iter().zip(&r.candidates).all(|(a, b)| a.same_as(b));
             let known = (prefix_holds && r.screening.len() == r.candidates.len())
                 .then_some(Known { scores: &r.screening, poses: &r.screened_poses });
             let t = Instant::now();
