@@ -41,13 +41,16 @@ pub enum Target {
     /// `cache::decode` on a table-cache file (the checksum is often fixed up after mutating, so
     /// the payload decoder is reached too).
     Cache,
+    /// `cache::decode_mesh` on a stored mesh (checksum fixed up likewise), then the queries a
+    /// recognition and a simulation make on what it accepts.
+    MeshCache,
 }
 
 /// What went wrong running the fuzzer.
 #[derive(Debug, thiserror::Error)]
 pub enum FuzzError {
     /// An unknown target name.
-    #[error("unknown fuzz target `{0}` (touch, csv, obj, model, session, cache)")]
+    #[error("unknown fuzz target `{0}` (touch, csv, obj, model, session, cache, mesh-cache)")]
     UnknownTarget(String),
     /// A seed could not be built.
     #[error("building the seed corpus of `{target}`: {reason}")]
@@ -59,7 +62,8 @@ pub enum FuzzError {
 
 impl Target {
     /// Every target.
-    pub const ALL: [Target; 6] = [Target::Touch, Target::Csv, Target::Obj, Target::Model, Target::Session, Target::Cache];
+    pub const ALL: [Target; 7] =
+        [Target::Touch, Target::Csv, Target::Obj, Target::Model, Target::Session, Target::Cache, Target::MeshCache];
 
     /// Its name on the command line and in the corpus folder.
     pub fn name(self) -> &'static str {
@@ -70,6 +74,7 @@ impl Target {
             Target::Model => "model",
             Target::Session => "session",
             Target::Cache => "cache",
+            Target::MeshCache => "mesh-cache",
         }
     }
 
@@ -113,6 +118,17 @@ impl Target {
             Target::Cache => cache::decode(input, &CACHE_HASH)
                 .and_then(|(_, grid)| grid.map_or(Ok(()), |g| g.check(SEED_GRID_VERTICES)))
                 .map_err(|e| e.to_string()),
+            Target::MeshCache => {
+                let (mesh, _) = cache::decode_mesh(input, &CACHE_HASH)?;
+                mesh.prepare_near_grid();
+                let (lo, hi) = mesh.aabb();
+                for t in [0.0, 0.37, 1.0, 3.0] {
+                    let p = lo + (hi - lo) * t;
+                    let _ = (mesh.local_projection(&p), mesh.project_point(&p), mesh.vertices_within(&p, 5.0));
+                }
+                let _ = (mesh.vertex_neighbours(0), mesh.ring(0, 2), mesh.face_neighbour(0, 0), mesh.surface_point_frame(0, &lo));
+                Ok(())
+            }
         }
     }
 
@@ -134,17 +150,29 @@ impl Target {
                     cache::encode(&CACHE_HASH, &table, Some(&seed_grid())).map_err(err)?,
                 ]
             }
+            Target::MeshCache => SEED_OBJS
+                .iter()
+                .map(|text| {
+                    let (mesh, warnings) = Mesh::from_file_bytes(Path::new("seed.obj"), text.as_bytes()).map_err(|e| err(e.to_string()))?;
+                    Ok(cache::encode_mesh(&CACHE_HASH, &mesh, &warnings))
+                })
+                .collect::<Result<_, FuzzError>>()?,
         })
     }
 
     /// Adjusts a mutated input so it gets past integrity checks that would otherwise stop
     /// nearly every input at the door (the cache's checksum), half of the time.
     fn fix_up(self, input: &mut [u8], rng: &mut ChaCha8Rng) {
-        if self != Target::Cache || rng.random_bool(0.5) {
+        let magic = match self {
+            Target::Cache => "tactus-table",
+            Target::MeshCache => "tactus-mesh",
+            _ => return,
+        };
+        if rng.random_bool(0.5) {
             return;
         }
         // The header is a postcard string and a varint; its length is that of the seed's.
-        let header_len = 1 + "tactus-table".len() + 1;
+        let header_len = 1 + magic.len() + 1;
         if input.len() >= header_len + 32 {
             let digest = Sha256::digest(&input[header_len + 32..]);
             input[header_len..header_len + 32].copy_from_slice(&digest);

@@ -11,7 +11,7 @@ use crate::fuzz::{Target, fuzz};
 /// Arguments of `tactus fuzz`.
 #[derive(Args, Debug)]
 pub struct FuzzArgs {
-    /// The reader: touch, csv, obj, model, session, cache, or `all`.
+    /// The reader: touch, csv, obj, model, session, cache, mesh-cache, or `all`.
     #[arg(long)]
     pub target: String,
     /// How many mutated inputs (per target).

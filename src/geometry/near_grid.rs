@@ -129,12 +129,15 @@ impl NearGrid {
             dims[k] = (((hi[k] - lo[k] + 2.0 * margin) / h).ceil() as usize).max(1);
         }
         let block_dims = [dims[0].div_ceil(B), dims[1].div_ceil(B), dims[2].div_ceil(B)];
-        let n_blocks = block_dims[0] * block_dims[1] * block_dims[2];
-        // A grid too fine for its mesh (a huge mesh of tiny triangles) is not built: the k-d
-        // tree answers every query.
-        if n_blocks > 1 << 24 {
-            return NearGrid::empty();
-        }
+        // A grid too fine for its mesh (a huge mesh of tiny triangles, or a few tiny ones far
+        // apart) is not built: every query takes the exact projection. Its dense tables cost
+        // 68 bytes a block, so the blocks are bounded by the vertices (a real scan needs under
+        // one block per vertex) as well as in all.
+        let max_blocks = (64 * vertices.len()).clamp(1 << 16, 1 << 24);
+        let n_blocks = match block_dims.iter().try_fold(1usize, |a, &d| a.checked_mul(d)) {
+            Some(n) if n <= max_blocks => n,
+            _ => return NearGrid::empty(),
+        };
         // The occupied cells: within `band` of some vertex (boxes of cells around each vertex).
         let reach = (band / h).ceil() as i64;
         let mut occupied = vec![false; n_blocks * B3];
@@ -380,6 +383,24 @@ mod tests {
     fn kd(points: &[Point3<f64>]) -> ImmutableKdTree<f64, 3> {
         let coords: Vec<[f64; 3]> = points.iter().map(|p| [p.x, p.y, p.z]).collect();
         ImmutableKdTree::new_from_slice(&coords).unwrap()
+    }
+
+    #[test]
+    fn a_grid_that_would_need_more_blocks_than_its_vertices_justify_is_not_built() {
+        // Tiny triangles 10^20 mm apart (more cells per axis than a usize counts), and 1 m
+        // apart (a dense grid of 10^15 blocks for four vertices): neither is built.
+        for far in [1e20, 1e3] {
+            let pts = vec![
+                Point3::new(0.0, 0.0, 0.0),
+                Point3::new(1e-3, 0.0, 0.0),
+                Point3::new(far, far, far),
+                Point3::new(far, far, far + 1e-3),
+            ];
+            let g = NearGrid::build(&pts, &kd(&pts), NearGridParams::for_edge_length(1e-3));
+            assert_eq!(g.counts(), (0, 0));
+            assert!(g.nearest(&pts, &pts[0]).is_none(), "every query takes the exact projection");
+            assert!(g.check(pts.len()).is_ok());
+        }
     }
 
     /// On a noisy sphere of points, every query inside the band gets the brute-force nearest

@@ -4,8 +4,8 @@
 //!
 //! The bytes hold what [`Mesh::build`] derived, little-endian and length-prefixed: the
 //! positions, triangles and vertex normals (f64, u32), the vertex → faces adjacency, the mean
-//! edge length, the box, the triangles' cluster order of the BVH, and the warnings of the load
-//! that built it. The k-d tree and the BVH's nodes are rebuilt from
+//! edge length, the triangles' cluster order of the BVH, and the warnings of the load that
+//! built it. The box is computed again from the positions. The k-d tree and the BVH's nodes are rebuilt from
 //! them, which costs a few milliseconds and gives exactly the built ones (both are
 //! deterministic functions of the points and the order).
 //!
@@ -134,7 +134,7 @@ impl Mesh {
         w.f64s(self.vertex_normals.iter().flat_map(|n| [n.x, n.y, n.z]));
         w.u32s(self.vertex_face_offsets.iter().copied());
         w.u32s(self.vertex_faces.iter().copied());
-        w.f64s([self.mean_edge_length, self.aabb.0.x, self.aabb.0.y, self.aabb.0.z, self.aabb.1.x, self.aabb.1.y, self.aabb.1.z]);
+        w.f64s([self.mean_edge_length]);
         w.u32s(self.faces.order().iter().copied());
         w.0
     }
@@ -166,13 +166,17 @@ impl Mesh {
         offsets(&vertex_face_offsets, nv, 3 * nf, "the vertex-face offsets")?;
         let vertex_faces = r.u32s(3 * nf, "the vertex faces")?;
         in_range(&vertex_faces, nf, "the vertex faces")?;
-        let scalars = r.finite_f64s(7, "the edge length and the box")?;
+        let mean_edge_length = r.finite_f64s(1, "the mean edge length")?[0];
+        if mean_edge_length <= 0.0 {
+            return Err(format!("the mean edge length: {mean_edge_length} mm, not positive"));
+        }
         let order = r.u32s(nf, "the BVH's triangle order")?;
         if r.at != bytes.len() {
             return Err(format!("{} bytes after the end of the mesh", bytes.len() - r.at));
         }
         let faces = FaceBvh::from_order(&vertices, &triangles, order)
             .ok_or_else(|| "the BVH's triangle order is not a permutation of the triangles".to_string())?;
+        let aabb = vertices.iter().fold((vertices[0], vertices[0]), |(lo, hi), p| (lo.inf(p), hi.sup(p)));
         let coords: Vec<[f64; 3]> = vertices.iter().map(|p| [p.x, p.y, p.z]).collect();
         let kdtree = ImmutableKdTree::<f64, 3>::new_from_slice(&coords).map_err(|e| format!("cannot build the vertex k-d tree: {e}"))?;
         let mesh = Mesh {
@@ -182,8 +186,8 @@ impl Mesh {
             vertex_face_offsets,
             vertex_faces,
             face_neighbours: Arc::new(std::sync::OnceLock::new()),
-            mean_edge_length: scalars[0],
-            aabb: (Point3::new(scalars[1], scalars[2], scalars[3]), Point3::new(scalars[4], scalars[5], scalars[6])),
+            mean_edge_length,
+            aabb,
             kdtree: Arc::new(kdtree),
             faces: Arc::new(faces),
             near: Arc::new(std::sync::OnceLock::new()),
