@@ -231,6 +231,7 @@ fn sphere(name: &str, radius: f64) -> Result<Model, String> {
         table,
         table_secs: 0.0,
         table_from_cache: false,
+        mesh_from_cache: false,
         warnings: Vec::new(),
     })
 }

@@ -25,7 +25,8 @@
 //! let spec = parse_model_text(Path::new("sphere.toml"), "family = \"sphere\"\nradius = 33.0\n").unwrap();
 //! let table = closed_form_table(&spec);
 //! let model = Model { name: "sphere".into(), path: "sphere.toml".into(), geometry: ModelGeometry::ClosedForm(spec),
-//!                     table, table_secs: 0.0, table_from_cache: false, warnings: vec![] };
+//!                     table, table_secs: 0.0, table_from_cache: false,
+//!                     mesh_from_cache: false, warnings: vec![] };
 //! let ModelGeometry::ClosedForm(spec) = &model.geometry else { unreachable!() };
 //! let p = spec.surface.point(0.3, 0.2);
 //! let params = SimulateParams { n_points: 21, spacing_mm: 1.2, noise_mm: 0.0, ..Default::default() };

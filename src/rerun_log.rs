@@ -728,6 +728,7 @@ mod tests {
             table,
             table_secs: 0.0,
             table_from_cache: false,
+            mesh_from_cache: false,
             warnings: vec![],
         };
         let sim = crate::touch::simulate::SimulateParams { noise_mm: 0.0, ..Default::default() };

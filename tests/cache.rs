@@ -232,6 +232,13 @@ fn files_with(cache: &Path, ext: &str) -> Vec<PathBuf> {
     v
 }
 
+/// The `mesh` column of model `name` in the output of `tactus tables`: where its mesh came from.
+fn mesh_source(o: &Output, name: &str) -> String {
+    let out = stdout(o);
+    let line = out.lines().find(|l| l.split_whitespace().next() == Some(name)).unwrap_or_else(|| panic!("no row for {name} in:\n{out}"));
+    line.split_whitespace().nth(5).unwrap_or_default().to_string()
+}
+
 /// `tactus recognize --json` of one touch against `obj`, without its timings.
 fn recognition(obj: &Path, touch: &Path, cache: &Path) -> serde_json::Value {
     let o = tactus_with_cache(&["recognize", "--models", obj.to_str().unwrap(), "--touch", touch.to_str().unwrap(), "--json"], cache);
@@ -256,6 +263,7 @@ fn the_built_mesh_is_stored_beside_its_table_and_recognizes_as_the_parsed_one() 
     let (obj, cache, _) = cached_ball("mesh-copy");
     let stored = files_with(&cache, "mesh");
     assert_eq!(stored.len(), 1, "one stored mesh after the first load: {stored:?}");
+    assert_eq!(mesh_source(&tables(&obj, &cache), "ball"), "stored");
     let touch = write(&scratch("cache-mesh-copy"), "touch.json", &good_touch_json());
     // From both cache files, then with the stored mesh gone (parsed again and stored again).
     let warm = recognition(&obj, &touch, &cache);
@@ -270,7 +278,9 @@ fn the_built_mesh_is_stored_beside_its_table_and_recognizes_as_the_parsed_one() 
     let at = bad.len() - 100;
     bad[at] ^= 0x10;
     std::fs::write(&stored[0], &bad).unwrap();
-    let err = stderr(&tables(&obj, &cache));
+    let o = tables(&obj, &cache);
+    assert_eq!(mesh_source(&o, "ball"), "parsed");
+    let err = stderr(&o);
     let name = stored[0].file_name().unwrap().to_string_lossy().into_owned();
     assert!(err.contains(&name) && err.contains("cached mesh ignored and rebuilt: payload checksum mismatch"), "{err}");
     assert_eq!(std::fs::read(&stored[0]).unwrap(), bytes);

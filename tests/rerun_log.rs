@@ -24,6 +24,7 @@ fn closed_form(name: &str, text: &str) -> Model {
         table,
         table_secs: 0.0,
         table_from_cache: false,
+        mesh_from_cache: false,
         warnings: vec![],
     }
 }

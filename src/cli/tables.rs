@@ -28,18 +28,23 @@ pub fn run(args: TablesArgs) -> anyhow::Result<()> {
         bar.inc(1);
     })?;
     bar.finish_and_clear();
-    println!("{:<24} {:>6} {:>9} {:>8}  source", "model", "kind", "entries", "secs");
+    println!("{:<24} {:>6} {:>9} {:>8}  {:<6}  mesh", "model", "kind", "entries", "secs", "source");
     for m in &models {
         for w in &m.warnings {
             eprintln!("warning: {w}");
         }
         println!(
-            "{:<24} {:>6} {:>9} {:>8.3}  {}",
+            "{:<24} {:>6} {:>9} {:>8.3}  {:<6}  {}",
             m.name,
             if m.kind() == "mesh" { "mesh" } else { "closed" },
             m.table.entries.len(),
             m.table_secs,
-            if m.table_from_cache { "cache" } else { "built" }
+            if m.table_from_cache { "cache" } else { "built" },
+            match (m.kind(), m.mesh_from_cache) {
+                ("mesh", true) => "stored",
+                ("mesh", false) => "parsed",
+                _ => "-",
+            }
         );
     }
     println!("cache folder: {}", crate::recognition::cache::cache_dir().display());

@@ -72,6 +72,9 @@ pub struct Model {
     pub table_secs: f64,
     /// Whether the table came from the on-disk cache.
     pub table_from_cache: bool,
+    /// Whether its mesh came from the copy stored in the cache rather than a parse of its file
+    /// (`false` for closed forms and meshes built in memory).
+    pub mesh_from_cache: bool,
     /// Warnings met while loading (dropped faces, rebuilt cache, ...).
     pub warnings: Vec<String>,
 }
@@ -156,6 +159,7 @@ impl Model {
             table,
             table_secs: t.elapsed().as_secs_f64(),
             table_from_cache: false,
+            mesh_from_cache: false,
             warnings: Vec::new(),
         }
     }
@@ -184,12 +188,13 @@ impl Model {
                     table,
                     table_secs: start.elapsed().as_secs_f64(),
                     table_from_cache: false,
+                    mesh_from_cache: false,
                     warnings: Vec::new(),
                 })
             }
             Some("obj" | "ply" | "stl") => {
                 let bytes = Mesh::read_file(path)?;
-                let (mesh, mut warnings, _, mesh_cache_warnings) = cache::load_mesh(path, &bytes)?;
+                let (mesh, mut warnings, mesh_from_cache, mesh_cache_warnings) = cache::load_mesh(path, &bytes)?;
                 drop(bytes);
                 warnings.extend(mesh_cache_warnings);
                 let start = Instant::now();
@@ -208,6 +213,7 @@ impl Model {
                     table,
                     table_secs: start.elapsed().as_secs_f64(),
                     table_from_cache: from_cache,
+                    mesh_from_cache,
                     warnings,
                 })
             }
