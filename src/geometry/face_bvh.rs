@@ -125,10 +125,10 @@ impl FaceBvh {
     /// clusters' boxes and the BVH over them, without the median split. `None` if `order` is
     /// not a permutation of the triangles.
     pub fn from_order(vertices: &[Point3<f64>], triangles: &[[u32; 3]], order: Vec<u32>) -> Option<FaceBvh> {
-        let mut seen = vec![false; triangles.len()];
         if order.len() != triangles.len() || triangles.is_empty() {
             return None;
         }
+        let mut seen = vec![false; triangles.len()];
         for &f in &order {
             if std::mem::replace(seen.get_mut(f as usize)?, true) {
                 return None;

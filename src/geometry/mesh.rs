@@ -485,18 +485,27 @@ impl Mesh {
         let edge_length_sum: f64 = unique_edges.iter().map(|&(a, b)| (vertices[b as usize] - vertices[a as usize]).norm()).sum();
         let mean_edge_length = edge_length_sum / unique_edges.len() as f64;
 
-        let mut lo = vertices[0];
-        let mut hi = vertices[0];
-        for p in &vertices {
-            lo = lo.inf(p);
-            hi = hi.sup(p);
-        }
-
-        let points: Vec<[f64; 3]> = vertices.iter().map(|p| [p.x, p.y, p.z]).collect();
-        let kdtree = ImmutableKdTree::<f64, 3>::new_from_slice(&points).map_err(|e| MeshError::KdTree { reason: e.to_string() })?;
-
         let faces = FaceBvh::build(&vertices, &triangles);
+        Self::assemble(vertices, triangles, vertex_normals, vertex_face_offsets, vertex_faces, mean_edge_length, faces)
+            .map_err(|reason| MeshError::KdTree { reason })
+    }
 
+    /// The mesh of its stored parts (built here or read back by [`Mesh::from_stored`]): the box
+    /// and the k-d tree computed from the positions, the rest built on request. Errs with
+    /// kiddo's message if the k-d tree cannot be built.
+    fn assemble(
+        vertices: Vec<Point3<f64>>,
+        triangles: Vec<[u32; 3]>,
+        vertex_normals: Vec<Vector3<f64>>,
+        vertex_face_offsets: Vec<u32>,
+        vertex_faces: Vec<u32>,
+        mean_edge_length: f64,
+        faces: FaceBvh,
+    ) -> Result<Mesh, String> {
+        let first = vertices.first().copied().unwrap_or_else(Point3::origin);
+        let aabb = vertices.iter().fold((first, first), |(lo, hi), p| (lo.inf(p), hi.sup(p)));
+        let points: Vec<[f64; 3]> = vertices.iter().map(|p| [p.x, p.y, p.z]).collect();
+        let kdtree = ImmutableKdTree::<f64, 3>::new_from_slice(&points).map_err(|e| e.to_string())?;
         Ok(Mesh {
             vertices,
             triangles,
@@ -505,7 +514,7 @@ impl Mesh {
             vertex_faces,
             face_neighbours: Arc::new(std::sync::OnceLock::new()),
             mean_edge_length,
-            aabb: (lo, hi),
+            aabb,
             kdtree: Arc::new(kdtree),
             faces: Arc::new(faces),
             near: Arc::new(std::sync::OnceLock::new()),

@@ -14,9 +14,6 @@
 //! finite), so a file that passes its checksum but was written by something else is refused
 //! with the reason, never a panic or a wrong answer.
 
-use std::sync::Arc;
-
-use kiddo::ImmutableKdTree;
 use nalgebra::{Point3, Vector3};
 
 use super::Mesh;
@@ -176,22 +173,8 @@ impl Mesh {
         }
         let faces = FaceBvh::from_order(&vertices, &triangles, order)
             .ok_or_else(|| "the BVH's triangle order is not a permutation of the triangles".to_string())?;
-        let aabb = vertices.iter().fold((vertices[0], vertices[0]), |(lo, hi), p| (lo.inf(p), hi.sup(p)));
-        let coords: Vec<[f64; 3]> = vertices.iter().map(|p| [p.x, p.y, p.z]).collect();
-        let kdtree = ImmutableKdTree::<f64, 3>::new_from_slice(&coords).map_err(|e| format!("cannot build the vertex k-d tree: {e}"))?;
-        let mesh = Mesh {
-            vertices,
-            triangles,
-            vertex_normals,
-            vertex_face_offsets,
-            vertex_faces,
-            face_neighbours: Arc::new(std::sync::OnceLock::new()),
-            mean_edge_length,
-            aabb,
-            kdtree: Arc::new(kdtree),
-            faces: Arc::new(faces),
-            near: Arc::new(std::sync::OnceLock::new()),
-        };
+        let mesh = Mesh::assemble(vertices, triangles, vertex_normals, vertex_face_offsets, vertex_faces, mean_edge_length, faces)
+            .map_err(|e| format!("cannot build the vertex k-d tree: {e}"))?;
         Ok((mesh, warnings))
     }
 }
