@@ -165,3 +165,37 @@ fn a_lifted_budget_screens_only_what_it_left_out_and_ends_as_a_pass_from_scratch
         assert!(queries(&a) < queries(&b), "seed {seed}: {} against {}", queries(&a), queries(&b));
     }
 }
+
+#[test]
+fn capped_far_queries_give_the_uncapped_recognition_bit_for_bit_at_the_same_query_count() {
+    let db = meshes(&["hammer", "teddy_bear", "mug"]);
+    for seed in [51u64, 52] {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let (touch, _) =
+            simulate_on_model(&db[(seed % 3) as usize], ContactSpec::Random, &SimulateParams::default(), seed, &mut rng).unwrap();
+        // A trigger every fit exceeds: the budget is lifted, the wider pass and the scan run,
+        // whose swept rotations put many points far off the surface.
+        let mut capped = RecognizeParams::default();
+        capped.widen.ratio = 1e-6;
+        capped.widen.scan_ratio = 1e-6;
+        let mut uncapped = capped;
+        uncapped.search.capped_queries = false;
+        let a = recognize(&db, &touch, &capped).unwrap();
+        let b = recognize(&db, &touch, &uncapped).unwrap();
+        assert!(a.scanned && b.scanned && a.widened, "seed {seed}");
+        assert_eq!(a.recognized, b.recognized, "seed {seed}");
+        assert_eq!(a.confidence.to_bits(), b.confidence.to_bits(), "seed {seed}");
+        for (x, y) in a.models.iter().zip(&b.models) {
+            assert_eq!(x.name, y.name, "seed {seed}");
+            assert_eq!(x.candidates, y.candidates, "{} seed {seed}", x.name);
+            let bits = |v: &[f64]| v.iter().map(|s| s.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&x.screening), bits(&y.screening), "{} seed {seed}", x.name);
+            assert_eq!(x.screened_poses, y.screened_poses, "{} seed {seed}", x.name);
+            assert_eq!(x.error().map(f64::to_bits), y.error().map(f64::to_bits), "{} seed {seed}", x.name);
+            assert_eq!(x.best().map(|r| r.contact_model), y.best().map(|r| r.contact_model), "{} seed {seed}", x.name);
+            assert_eq!(x.confidence.to_bits(), y.confidence.to_bits(), "{} seed {seed}", x.name);
+            // One query each, capped or not.
+            assert_eq!(x.evaluations(), y.evaluations(), "{} seed {seed}", x.name);
+        }
+    }
+}

@@ -60,6 +60,11 @@ pub struct BenchArgs {
     /// answers stayed the same.
     #[arg(long, conflicts_with_all = ["sets", "json", "rrd", "records", "leave_one_out"])]
     pub ablate: bool,
+    /// With `--ablate`: run only the variants whose name contains one of these texts (and
+    /// "all on"), e.g. `--only "bounded sums"`: a slow touch set then costs two or three runs
+    /// per touch, not fifteen.
+    #[arg(long, requires = "ablate", num_args = 1..)]
+    pub only: Vec<String>,
     /// Recognition parameters.
     #[command(flatten)]
     pub params: ParamArgs,
@@ -148,7 +153,7 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
     }
     anyhow::ensure!(!files.is_empty(), "{}: no touch files", touches_dir.display());
     if args.ablate {
-        return run_ablation(&files, &models, &params, load_secs);
+        return run_ablation(&files, &models, &params, load_secs, &args.only);
     }
     let mut logger = crate::rerun_log::Logger::from_args(args.rrd.as_deref(), None, "tactus bench")?;
     logger.log_models(&models);
@@ -378,7 +383,7 @@ struct Variant {
 
 /// `tactus bench --ablate`: every touch recognized under each variant in turn (the order
 /// rotates from touch to touch, so that drift in the machine's speed spreads over all).
-fn run_ablation(files: &[PathBuf], models: &[Model], base: &RecognizeParams, load_secs: f64) -> anyhow::Result<()> {
+fn run_ablation(files: &[PathBuf], models: &[Model], base: &RecognizeParams, load_secs: f64, only: &[String]) -> anyhow::Result<()> {
     use crate::recognition::superposition::MeshDistance;
     let off = |f: &dyn Fn(&mut RecognizeParams)| {
         let mut p = *base;
@@ -397,6 +402,7 @@ fn run_ablation(files: &[PathBuf], models: &[Model], base: &RecognizeParams, loa
     let per_model = |p: &mut RecognizeParams| p.lookup_per_model = true;
     let no_reuse = |p: &mut RecognizeParams| p.search.reuse_projections = false;
     let index_order = |p: &mut RecognizeParams| p.search.far_first = false;
+    let uncapped = |p: &mut RecognizeParams| p.search.capped_queries = false;
     let unshared = |p: &mut RecognizeParams| p.unshared_scan_bound = true;
     let models_only = |p: &mut RecognizeParams| p.models_in_parallel_only = true;
     let from_scratch = |p: &mut RecognizeParams| p.lift_from_scratch = true;
@@ -410,6 +416,7 @@ fn run_ablation(files: &[PathBuf], models: &[Model], base: &RecognizeParams, loa
             &per_model,
             &no_reuse,
             &index_order,
+            &uncapped,
             &unshared,
             &models_only,
             &from_scratch,
@@ -429,6 +436,7 @@ fn run_ablation(files: &[PathBuf], models: &[Model], base: &RecognizeParams, loa
         Variant { name: "the budgeted lookups per model, not nearest first across the models", params: off(&per_model) },
         Variant { name: "without the refinement's reused projections", params: off(&no_reuse) },
         Variant { name: "bounded sums in index order, not farthest point first", params: off(&index_order) },
+        Variant { name: "far queries not capped by what is left of their sum", params: off(&uncapped) },
         Variant { name: "without the scan's shared bound", params: off(&unshared) },
         Variant { name: "models in parallel, not their candidates", params: off(&models_only) },
         Variant { name: "a lifted budget's pass from scratch, not from the budgeted one", params: off(&from_scratch) },
@@ -441,6 +449,10 @@ fn run_ablation(files: &[PathBuf], models: &[Model], base: &RecognizeParams, loa
     }
     if base.widen.scan_within > 0.0 {
         variants.push(Variant { name: "the scan over every model (changes answers)", params: off(&scan_all) });
+    }
+    if !only.is_empty() {
+        variants.retain(|v| v.name == "all on" || only.iter().any(|o| v.name.contains(o.as_str())));
+        anyhow::ensure!(variants.len() > 1, "--only {only:?}: no variant's name contains it");
     }
     let k = variants.len();
     let mut secs = vec![Vec::new(); k];

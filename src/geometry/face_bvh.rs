@@ -174,26 +174,42 @@ impl FaceBvh {
     /// The triangle closest to `p` and the closest point on it, in f64; the first found among
     /// equally close ones. A non-finite `p` gives triangle 0 and a NaN distance.
     pub fn project(&self, vertices: &[Point3<f64>], triangles: &[[u32; 3]], p: &Point3<f64>) -> Closest {
-        let points = |f: u32| {
-            let t = triangles[f as usize];
-            [vertices[t[0] as usize], vertices[t[1] as usize], vertices[t[2] as usize]]
-        };
+        match self.project_below(vertices, triangles, p, f64::INFINITY) {
+            Some(c) => c,
+            // Unreachable with an infinite cap: some triangle is always found.
+            None => self.on_triangle(vertices, triangles, p, 0),
+        }
+    }
+
+    /// [`FaceBvh::project`] of a point whose distance matters only below `cap`, mm: the same
+    /// triangle, point and distance as `project` when the distance is below `cap`, and `None`
+    /// exactly when it is not. The search starts with `cap` as its best so far, so it prunes
+    /// every node farther away from the start: a point far off the surface, asked by a bounded
+    /// sum with little left before its limit, costs a few box tests. The answer is the same
+    /// because a pruned node holds no triangle closer than `cap`, and the depth-first walk visits
+    /// the other nodes in the same order (the closest triangle's leaf is never pruned, and the
+    /// first found of equally close ones stays first). A non-finite `p` gives triangle 0 and a
+    /// NaN distance, whatever the cap.
+    pub fn project_below(&self, vertices: &[Point3<f64>], triangles: &[[u32; 3]], p: &Point3<f64>, cap: f64) -> Option<Closest> {
+        if !(p.x.is_finite() && p.y.is_finite() && p.z.is_finite()) {
+            return Some(Closest { distance: f64::NAN, ..self.on_triangle(vertices, triangles, p, 0) });
+        }
+        if cap.is_nan() || cap <= 0.0 {
+            return None;
+        }
         let on = |f: u32| {
-            let [a, b, c] = points(f);
-            let q = closest_point_on_triangle(p, &a, &b, &c);
+            let t = triangles[f as usize];
+            let q = closest_point_on_triangle(p, &vertices[t[0] as usize], &vertices[t[1] as usize], &vertices[t[2] as usize]);
             (f, q, (q - p).norm_squared())
         };
-        let closest = |(face, point, _): (u32, Point3<f64>, f64)| Closest { face, point, distance: (point - p).norm() };
-        if !(p.x.is_finite() && p.y.is_finite() && p.z.is_finite()) {
-            return Closest { distance: f64::NAN, ..closest(on(0)) };
-        }
         // Squared distances throughout (the same order); the costs the BVH compares are f32,
-        // a box's rounded down and the best triangle's rounded up.
+        // a box's rounded down and the best triangle's rounded up, and so is the cap.
+        let start = if cap.is_finite() { up(cap * cap * (1.0 + 4.0 * f64::EPSILON)) } else { f32::MAX };
         let best: Cell<Option<(u32, Point3<f64>, f64)>> = Cell::new(None);
         let p32 = Vector::new(p.x as f32, p.y as f32, p.z as f32);
         let slack = 4.0 * f32::EPSILON * p.coords.amax().max(1.0) as f32;
         self.bvh.find_best(
-            f32::MAX,
+            start,
             |node: &BvhNode, _| box_distance_sq(node, p32, slack),
             |leaf, _| {
                 let mut improved = None;
@@ -207,7 +223,22 @@ impl FaceBvh {
                 improved
             },
         );
-        closest(best.get().unwrap_or_else(|| on(0)))
+        let (face, point, _) = match best.get() {
+            Some(b) => b,
+            // An infinite cap prunes nothing (a tree of one partial leaf aside): triangle 0 is
+            // the answer only where the walk found none, as before.
+            None if !cap.is_finite() => on(0),
+            None => return None,
+        };
+        let distance = (point - p).norm();
+        (distance < cap).then_some(Closest { face, point, distance })
+    }
+
+    /// Triangle `f`'s closest point to `p`.
+    fn on_triangle(&self, vertices: &[Point3<f64>], triangles: &[[u32; 3]], p: &Point3<f64>, f: u32) -> Closest {
+        let t = triangles[f as usize];
+        let point = closest_point_on_triangle(p, &vertices[t[0] as usize], &vertices[t[1] as usize], &vertices[t[2] as usize]);
+        Closest { face: f, point, distance: (point - p).norm() }
     }
 
     /// The first hit of the ray `origin + t dir`, `t >= 0`, with a triangle (either side): the
@@ -297,6 +328,51 @@ mod tests {
             assert!((c.point - p).norm() == c.distance);
         }
         assert!(bvh.project(v, t, &Point3::new(f64::NAN, 0.0, 0.0)).distance.is_nan());
+    }
+
+    /// A search that starts at a cap gives the uncapped search's triangle, point and distance
+    /// bit for bit whenever the distance is below the cap, and nothing exactly when it is not:
+    /// caps around the distance itself, points from inside to far outside, and points straight
+    /// off a vertex, whose triangles around it tie at the same distance (the first found wins
+    /// in both).
+    #[test]
+    fn a_capped_search_is_the_full_one_below_its_cap_and_nothing_above() {
+        let mesh = icosphere(30.0, 12);
+        let (v, t) = (mesh.vertices(), mesh.triangles());
+        let bvh = FaceBvh::build(v, t);
+        let mut s = 777u64;
+        let mut next = || {
+            s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (s >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let (mut below, mut above) = (0, 0);
+        for i in 0..300 {
+            let r = [5.0, 29.5, 31.0, 45.0, 90.0, 400.0][i % 6];
+            let dir = if i % 3 == 0 {
+                v[(i * 37) % v.len()].coords.normalize()
+            } else {
+                Vector3::new(next() - 0.5, next() - 0.5, next() - 0.5).normalize()
+            };
+            let p = Point3::from(dir * r);
+            let full = bvh.project(v, t, &p);
+            let d = full.distance;
+            for cap in [0.0, 0.5 * d, d * (1.0 - 1e-15), d, d.next_up(), d * (1.0 + 1e-15), 1.5 * d + 0.01, 1e9, f64::INFINITY] {
+                match bvh.project_below(v, t, &p, cap) {
+                    Some(c) => {
+                        assert!(d < cap, "point {i}: found at {d} with cap {cap}");
+                        assert_eq!((c.face, c.point, c.distance.to_bits()), (full.face, full.point, d.to_bits()), "point {i}, cap {cap}");
+                        below += 1;
+                    }
+                    None => {
+                        assert!(d >= cap, "point {i}: nothing found below {cap} though the distance is {d}");
+                        above += 1;
+                    }
+                }
+            }
+        }
+        assert!(below > 1000 && above > 600, "{below} found, {above} not");
+        assert!(bvh.project_below(v, t, &Point3::new(f64::NAN, 0.0, 0.0), 1.0).is_some_and(|c| c.distance.is_nan()));
+        assert!(bvh.project_below(v, t, &Point3::origin(), f64::NAN).is_none());
     }
 
     #[test]

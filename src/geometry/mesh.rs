@@ -870,6 +870,21 @@ impl Mesh {
         }
     }
 
+    /// [`Mesh::local_projection`] of a point whose distance matters only below `cap`, mm (a
+    /// term of a bounded sum): the same projection when [`Mesh::local_projection`]'s distance is
+    /// below `cap`, and `None` exactly when it is not. Only a point outside the grid's band
+    /// gains: its exact projection starts the BVH's search at `cap`
+    /// ([`Mesh::project_point_below`]).
+    pub fn local_projection_below(&self, p: &Point3<f64>, cap: f64) -> Option<MeshProjection> {
+        match self.near.get() {
+            Some(grid) => match grid.nearest(&self.vertices, p) {
+                Some((v, _)) => Some(self.projection_around(p, v)).filter(|q| q.distance < cap || q.distance.is_nan()),
+                None => self.project_point_below(p, cap),
+            },
+            None => Some(self.projection_around(p, self.nearest_vertex_kd(p).0)).filter(|q| q.distance < cap || q.distance.is_nan()),
+        }
+    }
+
     /// [`Mesh::local_projection`] without the grid: the nearest vertex from the k-d tree for
     /// every point (to measure what the grid saves).
     pub fn local_projection_kd(&self, p: &Point3<f64>) -> MeshProjection {
@@ -910,6 +925,15 @@ impl Mesh {
     pub fn project_point(&self, p: &Point3<f64>) -> MeshProjection {
         let c = self.faces.project(&self.vertices, &self.triangles, p);
         MeshProjection { point: c.point, face: c.face, distance: c.distance }
+    }
+
+    /// [`Mesh::project_point`] of a point whose distance matters only below `cap`, mm: the same
+    /// projection when its distance is below `cap`, `None` exactly when it is not
+    /// ([`FaceBvh::project_below`]: the search prunes from `cap` on). A non-finite `p` gives a
+    /// NaN distance.
+    pub fn project_point_below(&self, p: &Point3<f64>, cap: f64) -> Option<MeshProjection> {
+        let c = self.faces.project_below(&self.vertices, &self.triangles, p, cap)?;
+        Some(MeshProjection { point: c.point, face: c.face, distance: c.distance })
     }
 
     /// First hit of the ray `origin + t dir`, `t >= 0`, with the surface (either side), if any.
@@ -1397,6 +1421,13 @@ mod tests {
                 assert!(got.distance <= mesh.local_projection_kd(&q).distance + 1e-4);
             }
             assert_eq!(mesh.nearest_vertex(&q), mesh.nearest_vertex_kd(&q));
+            // Capped, in the band and off it: the same projection below the cap, none above.
+            for cap in [0.5 * got.distance, got.distance, got.distance.next_up(), 2.0 * got.distance + 0.1] {
+                match mesh.local_projection_below(&q, cap) {
+                    Some(c) => assert!(got.distance < cap && c == got, "query {q:?}, cap {cap}"),
+                    None => assert!(got.distance >= cap, "query {q:?}, cap {cap}"),
+                }
+            }
         }
         assert!(near > 1000 && far > 300, "{near} near, {far} far");
         assert_eq!(mesh.local_projection(&Point3::new(0.0, 0.0, 26.0)), before);

@@ -1547,6 +1547,7 @@ mod tests {
         slow.lookup_per_model = true;
         slow.search.reuse_projections = false;
         slow.search.far_first = false;
+        slow.search.capped_queries = false;
         slow.unshared_scan_bound = true;
         slow.models_in_parallel_only = true;
         let sim = SimulateParams::default();
@@ -1649,14 +1650,35 @@ mod tests {
                 let exact = terms.iter().fold(0.0, |a, &t| a + t);
                 let mut order: Vec<usize> = (0..n).collect();
                 order.shuffle(&mut rng);
-                for limit in [0.3 * exact, exact * (1.0 - 1e-15), exact, exact * (1.0 + 1e-15), 2.0 * exact, f64::INFINITY] {
-                    let canonical = bounded_sum(n, &[], limit, |i| terms[i]);
+                // A prefix's sum as the limit puts the stop exactly at a term.
+                let prefix = terms[..n / 2].iter().fold(0.0, |a, &t| a + t);
+                for limit in [0.3 * exact, exact * (1.0 - 1e-15), exact, exact * (1.0 + 1e-15), 2.0 * exact, f64::INFINITY, prefix] {
+                    let canonical = bounded_sum(n, &[], limit, |i, _| terms[i]);
                     let mut asked = 0;
-                    let reordered = bounded_sum(n, &order, limit, |i| {
+                    let reordered = bounded_sum(n, &order, limit, |i, _| {
                         asked += 1;
                         terms[i]
                     });
                     assert_eq!(reordered.to_bits(), canonical.to_bits(), "{n} terms, trial {trial}, limit {limit} of {exact}");
+                    // A term at or above its cap may come back as ∞ (a capped query): the same
+                    // answer in either order, and the cap is never below a term the sum needs.
+                    let capped = |i: usize, cap: f64| if terms[i] >= cap { f64::INFINITY } else { terms[i] };
+                    let (mut needed_at_cap, mut t_sum) = (false, 0.0);
+                    let in_index_order = bounded_sum(n, &[], limit, |i, cap| {
+                        // Below the cap, the sum with this term must still be below the limit
+                        // or the term is one the index-order sum stops at anyway.
+                        needed_at_cap |= terms[i] >= cap && t_sum + terms[i] < limit;
+                        t_sum += terms[i];
+                        capped(i, cap)
+                    });
+                    assert!(!needed_at_cap, "a cap below a term the sum needed: limit {limit} of {exact}");
+                    assert_eq!(in_index_order.to_bits(), canonical.to_bits(), "capped, {n} terms, trial {trial}, limit {limit} of {exact}");
+                    let reordered_capped = bounded_sum(n, &order, limit, capped);
+                    assert_eq!(
+                        reordered_capped.to_bits(),
+                        canonical.to_bits(),
+                        "capped, reordered, {n} terms, trial {trial}, limit {limit}"
+                    );
                     if limit < 0.5 * exact {
                         (asked_low, offered_low) = (asked_low + asked, offered_low + n);
                     }

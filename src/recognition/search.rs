@@ -78,6 +78,12 @@ pub struct SearchParams {
     /// all the same (ours, exact: bit for bit the same values; `false` measures the saving).
     #[serde(default = "default_on")]
     pub far_first: bool,
+    /// A bounded sum tells each distance query how much of the sum is left, and a point off
+    /// the nearest-vertex grid's band gets its exact projection from a BVH search that starts
+    /// there ([`Superposer::point_distance_below`]; ours, exact: the same values and the same
+    /// query count; `false` measures the saving).
+    #[serde(default = "default_on")]
+    pub capped_queries: bool,
 }
 
 fn default_on() -> bool {
@@ -105,6 +111,7 @@ impl Default for SearchParams {
             bounded_sums: true,
             reuse_projections: true,
             far_first: true,
+            capped_queries: true,
         }
     }
 }
@@ -141,6 +148,7 @@ impl SearchParams {
             reuse_projections: self.reuse_projections,
             far_first: self.far_first,
             far_order: None,
+            capped_queries: self.capped_queries,
         }
     }
 
@@ -506,13 +514,13 @@ fn pose_error_points_kept(
         k.clear();
         k.resize(data.len(), None);
     }
-    let sum = bounded_sum(data.len(), order, limit, |i| match kept.as_deref_mut() {
+    let sum = bounded_sum(data.len(), order, limit, |i, cap| match kept.as_deref_mut() {
         Some(k) => {
-            let (d, proj) = sp.point_distance_kept(&(pose * data[i]));
+            let (d, proj) = sp.point_distance_kept_below(&(pose * data[i]), cap);
             k[i] = proj;
             d
         }
-        None => sp.point_distance(&(pose * data[i])),
+        None => sp.point_distance_below(&(pose * data[i]), cap),
     });
     sum / n as f64
 }

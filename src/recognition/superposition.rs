@@ -111,6 +111,9 @@ pub struct Superposer<'a> {
     pub far_first: bool,
     /// The order of [`Superposer::farthest_first`] for the stride it was last asked for.
     pub far_order: Option<(usize, Vec<usize>)>,
+    /// Whether a bounded sum's terms tell the mesh how much of the sum is left
+    /// ([`Superposer::point_distance_below`]; [`crate::recognition::SearchParams::capped_queries`]).
+    pub capped_queries: bool,
 }
 
 impl<'a> Superposer<'a> {
@@ -143,6 +146,39 @@ impl<'a> Superposer<'a> {
             MeshDistance::Local | MeshDistance::PlaneWalk => mesh.local_projection(p),
             MeshDistance::LocalKdTree => mesh.local_projection_kd(p),
         }
+    }
+
+    /// [`Superposer::point_distance`] of a term of a bounded sum that stops once this term
+    /// reaches `cap` ([`bounded_sum`]): the same distance when it is below `cap`; at or above
+    /// it, the distance or `∞`. On a mesh with the local distance, a point off the grid's band
+    /// gets its exact projection from a BVH search that prunes from `cap` on
+    /// ([`crate::geometry::mesh::Mesh::local_projection_below`]): a placement far from fitting
+    /// costs a few box tests per point instead of a search. One distance query either way.
+    pub fn point_distance_below(&mut self, p: &Point3<f64>, cap: f64) -> f64 {
+        if let (ModelGeometry::Mesh(mesh), MeshDistance::Local, true) = (&self.model.geometry, self.mesh_distance, self.capped_queries)
+            && cap.is_finite()
+        {
+            self.evaluations += 1;
+            return mesh.local_projection_below(p, cap).map_or(f64::INFINITY, |q| q.distance);
+        }
+        self.point_distance(p)
+    }
+
+    /// [`Superposer::point_distance_kept`] of a term of a bounded sum that stops once this term
+    /// reaches `cap` ([`Superposer::point_distance_below`]): no projection when the distance
+    /// came back as `∞`.
+    pub fn point_distance_kept_below(&mut self, p: &Point3<f64>, cap: f64) -> (f64, Option<MeshProjection>) {
+        if let (ModelGeometry::Mesh(mesh), MeshDistance::Local, true, true) =
+            (&self.model.geometry, self.mesh_distance, self.capped_queries, self.reuse_projections)
+            && cap.is_finite()
+        {
+            self.evaluations += 1;
+            return match mesh.local_projection_below(p, cap) {
+                Some(q) => (q.distance, Some(q)),
+                None => (f64::INFINITY, None),
+            };
+        }
+        self.point_distance_kept(p)
     }
 
     /// [`Superposer::point_distance`], and the projection it came from where the closest point
@@ -386,9 +422,9 @@ pub fn subset_error_below(sp: &mut Superposer, pl: &Placement, stride: usize, bo
     let limit = sp.sum_limit(bound, n);
     let order = if limit.is_finite() && sp.far_first { sp.farthest_first(stride) } else { Vec::new() };
     let est = sp.estimate;
-    let sum = bounded_sum(count, &order, limit, |k| {
+    let sum = bounded_sum(count, &order, limit, |k, cap| {
         let q = est.local_points[k * stride];
-        sp.point_distance(&(pl.point + m * Vector3::new(q[0], q[1], q[2])))
+        sp.point_distance_below(&(pl.point + m * Vector3::new(q[0], q[1], q[2])), cap)
     });
     if !order.is_empty() {
         sp.far_order = Some((stride, order));
@@ -404,13 +440,19 @@ pub fn subset_error_below(sp: &mut Superposer, pl: &Placement, stride: usize, bo
 /// stop test on the reordered partial sum keeps a relative slack above rounding). Without an
 /// order (or of the wrong length) the terms are summed and tested in index order.
 ///
+/// Each term is asked with a cap: a term at or above its cap would make the sum stop there,
+/// so it may come back as `∞` instead of its value (a query that can tell "at least this much"
+/// sooner than "exactly this much": [`Superposer::point_distance_below`]). The cap is rounded
+/// up, so a term below it is one the sum still needs, and the answer is the same either way.
+/// An infinite limit gives infinite caps.
+///
 /// For finite terms (distances of finite points). A NaN term gives NaN or `∞` depending on
 /// where it falls, in either order; callers treat both alike (neither is below any bound).
-pub fn bounded_sum(n: usize, order: &[usize], limit: f64, mut term: impl FnMut(usize) -> f64) -> f64 {
+pub fn bounded_sum(n: usize, order: &[usize], limit: f64, mut term: impl FnMut(usize, f64) -> f64) -> f64 {
     if order.len() != n || n == 0 || !limit.is_finite() {
         let mut sum = 0.0;
         for i in 0..n {
-            sum += term(i);
+            sum += term(i, cap_before(limit, sum));
             if sum >= limit {
                 return f64::INFINITY;
             }
@@ -430,7 +472,7 @@ pub fn bounded_sum(n: usize, order: &[usize], limit: f64, mut term: impl FnMut(u
     let stop = limit * (1.0 + 1e-12f64.max(4.0 * n as f64 * f64::EPSILON));
     let mut partial = 0.0;
     for &i in order {
-        let t = term(i);
+        let t = term(i, cap_before(stop, partial));
         terms[i] = t;
         partial += t;
         if partial >= stop {
@@ -439,6 +481,18 @@ pub fn bounded_sum(n: usize, order: &[usize], limit: f64, mut term: impl FnMut(u
     }
     let sum = terms.iter().fold(0.0, |a, &t| a + t);
     if sum >= limit { f64::INFINITY } else { sum }
+}
+
+/// The smallest term that certainly brings a sum at `partial` to `limit`, rounded up: for any
+/// `t` at least this, `partial + t` (rounded) is at least `limit` (∞ for an infinite or NaN
+/// limit, which nothing reaches).
+fn cap_before(limit: f64, partial: f64) -> f64 {
+    if !limit.is_finite() {
+        return f64::INFINITY;
+    }
+    // `limit − partial` is rounded by at most half an ulp of itself: four ulps up cover it, and
+    // the smallest normal covers a difference in the subnormals.
+    (limit - partial).max(0.0) * (1.0 + 4.0 * f64::EPSILON) + f64::MIN_POSITIVE
 }
 
 /// The indices `0..n` of `points` by decreasing distance from `centre` (ties by index): the
