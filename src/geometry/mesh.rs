@@ -1,7 +1,7 @@
 //! Triangle mesh in millimetres with the connectivity the method needs (method §6): vertex and
 //! face normals, vertex→triangle and triangle→triangle adjacency, vertex 1-rings and k-rings,
-//! a k-d tree over the vertices and a parry3d BVH over clusters of triangles for closest-point
-//! and ray queries ([`crate::geometry::face_bvh`]).
+//! a k-d tree over the vertices (built on the first query that needs it) and a parry3d BVH over
+//! clusters of triangles for closest-point and ray queries ([`crate::geometry::face_bvh`]).
 //!
 //! Built once from a vertex and an index buffer (or an OBJ, PLY or STL file: [`Mesh::load`]) and
 //! immutable afterwards.
@@ -77,12 +77,6 @@ pub enum MeshError {
     /// A PLY or STL file is malformed (see [`FormatError`]), or the extension names no format.
     #[error(transparent)]
     Format(#[from] FormatError),
-    /// The k-d tree over the vertices could not be built.
-    #[error("cannot build the vertex k-d tree: {reason}")]
-    KdTree {
-        /// kiddo's message.
-        reason: String,
-    },
     /// An I/O operation failed.
     #[error("cannot {action}: {source}")]
     Io {
@@ -311,7 +305,10 @@ pub struct Mesh {
     face_neighbours: Arc<std::sync::OnceLock<Vec<[u32; 3]>>>,
     mean_edge_length: f64,
     aabb: (Point3<f64>, Point3<f64>),
-    kdtree: Arc<ImmutableKdTree<f64, 3>>,
+    /// Built on the first query that needs it ([`Mesh::kd_tree`]): a recognition's distances
+    /// go through the nearest-vertex grid and the BVH, so only the table's sampling, a
+    /// simulation and the scan's patch normals ask. Shared by clones.
+    kdtree: Arc<std::sync::OnceLock<Option<ImmutableKdTree<f64, 3>>>>,
     faces: Arc<FaceBvh>,
     /// The nearest-vertex grid, built on request ([`Mesh::prepare_near_grid`]); shared by clones.
     near: Arc<std::sync::OnceLock<NearGrid>>,
@@ -486,13 +483,12 @@ impl Mesh {
         let mean_edge_length = edge_length_sum / unique_edges.len() as f64;
 
         let faces = FaceBvh::build(&vertices, &triangles);
-        Self::assemble(vertices, triangles, vertex_normals, vertex_face_offsets, vertex_faces, mean_edge_length, faces)
-            .map_err(|reason| MeshError::KdTree { reason })
+        Ok(Self::assemble(vertices, triangles, vertex_normals, vertex_face_offsets, vertex_faces, mean_edge_length, faces))
     }
 
     /// The mesh of its stored parts (built here or read back by [`Mesh::from_stored`]): the box
-    /// and the k-d tree computed from the positions, the rest built on request. Errs with
-    /// kiddo's message if the k-d tree cannot be built.
+    /// computed from the positions, the k-d tree, the grid and the face neighbours built on
+    /// request.
     fn assemble(
         vertices: Vec<Point3<f64>>,
         triangles: Vec<[u32; 3]>,
@@ -501,12 +497,10 @@ impl Mesh {
         vertex_faces: Vec<u32>,
         mean_edge_length: f64,
         faces: FaceBvh,
-    ) -> Result<Mesh, String> {
+    ) -> Mesh {
         let first = vertices.first().copied().unwrap_or_else(Point3::origin);
         let aabb = vertices.iter().fold((first, first), |(lo, hi), p| (lo.inf(p), hi.sup(p)));
-        let points: Vec<[f64; 3]> = vertices.iter().map(|p| [p.x, p.y, p.z]).collect();
-        let kdtree = ImmutableKdTree::<f64, 3>::new_from_slice(&points).map_err(|e| e.to_string())?;
-        Ok(Mesh {
+        Mesh {
             vertices,
             triangles,
             vertex_normals,
@@ -515,10 +509,31 @@ impl Mesh {
             face_neighbours: Arc::new(std::sync::OnceLock::new()),
             mean_edge_length,
             aabb,
-            kdtree: Arc::new(kdtree),
+            kdtree: Arc::new(std::sync::OnceLock::new()),
             faces: Arc::new(faces),
             near: Arc::new(std::sync::OnceLock::new()),
-        })
+        }
+    }
+
+    /// The k-d tree over the vertices, built on the first call (every later call and every
+    /// clone shares it). `None` only if kiddo refuses the points, which its immutable tree
+    /// never does for fewer than 2⁶⁴ of them; the queries then scan every vertex.
+    fn kd_tree(&self) -> Option<&ImmutableKdTree<f64, 3>> {
+        self.kdtree
+            .get_or_init(|| {
+                let points: Vec<[f64; 3]> = self.vertices.iter().map(|p| [p.x, p.y, p.z]).collect();
+                ImmutableKdTree::<f64, 3>::new_from_slice(&points).ok()
+            })
+            .as_ref()
+    }
+
+    /// Every vertex by squared distance from `p` (ties by index), nearest first, while `keep`
+    /// holds: the k-d tree's answers by brute force (the fallback of [`Mesh::kd_tree`]).
+    fn vertices_by_distance(&self, p: &Point3<f64>, keep: impl Fn(f64) -> bool) -> Vec<(u32, f64)> {
+        let mut all: Vec<(u32, f64)> =
+            self.vertices.iter().enumerate().map(|(i, v)| (i as u32, (v - p).norm_squared())).filter(|&(_, d2)| keep(d2)).collect();
+        all.sort_by(|a, b| a.1.total_cmp(&b.1).then(a.0.cmp(&b.0)));
+        all
     }
 
     /// Loads a mesh file, the format chosen by the extension (`.obj`, `.ply`, `.stl`, any case),
@@ -794,7 +809,10 @@ impl Mesh {
         let Some(k) = NonZeroUsize::new(k) else {
             return Vec::new();
         };
-        self.kdtree.query(&[p.x, p.y, p.z]).nearest_n::<SquaredEuclidean<f64>>(k).execute().into_iter().map(|r| r.item).collect()
+        match self.kd_tree() {
+            Some(kd) => kd.query(&[p.x, p.y, p.z]).nearest_n::<SquaredEuclidean<f64>>(k).execute().into_iter().map(|r| r.item).collect(),
+            None => self.vertices_by_distance(p, |_| true).into_iter().take(k.get()).map(|(v, _)| v).collect(),
+        }
     }
 
     /// The vertex nearest to `p` and its distance, mm: from the nearest-vertex grid where it
@@ -809,15 +827,23 @@ impl Mesh {
 
     /// [`Mesh::nearest_vertex`] from the k-d tree alone.
     pub fn nearest_vertex_kd(&self, p: &Point3<f64>) -> (u32, f64) {
-        let nn = self.kdtree.query(&[p.x, p.y, p.z]).nearest_one::<SquaredEuclidean<f64>>().execute();
-        (nn.item, nn.distance.max(0.0).sqrt())
+        match self.kd_tree() {
+            Some(kd) => {
+                let nn = kd.query(&[p.x, p.y, p.z]).nearest_one::<SquaredEuclidean<f64>>().execute();
+                (nn.item, nn.distance.max(0.0).sqrt())
+            }
+            None => self.vertices_by_distance(p, |_| true).first().map_or((0, f64::NAN), |&(v, d2)| (v, d2.max(0.0).sqrt())),
+        }
     }
 
     /// Builds the nearest-vertex grid ([`NearGrid`], cells of 1.5 mean edge lengths in a band
     /// of four cells) if it is not built yet, and returns it. Until then every nearest-vertex
     /// query goes to the k-d tree; the answers are the same either way.
     pub fn prepare_near_grid(&self) -> &NearGrid {
-        self.near.get_or_init(|| NearGrid::build(&self.vertices, &self.kdtree, NearGridParams::for_edge_length(self.mean_edge_length)))
+        self.near.get_or_init(|| match self.kd_tree() {
+            Some(kd) => NearGrid::build(&self.vertices, kd, NearGridParams::for_edge_length(self.mean_edge_length)),
+            None => NearGrid::empty(),
+        })
     }
 
     /// The nearest-vertex grid, if built.
@@ -835,9 +861,9 @@ impl Mesh {
     }
 
     /// What this mesh holds in memory, bytes, by part: the geometry (positions, triangles and
-    /// vertex normals, f64), the adjacency, the k-d tree (estimated from its points: coordinates
-    /// and item per point), the BVH over clusters of triangles, and the nearest-vertex grid
-    /// once built.
+    /// vertex normals, f64), the adjacency, the k-d tree once built (estimated from its points:
+    /// coordinates and item per point), the BVH over clusters of triangles, and the
+    /// nearest-vertex grid once built.
     pub fn memory(&self) -> MeshMemory {
         fn bytes<T>(v: &[T]) -> usize {
             std::mem::size_of_val(v)
@@ -845,7 +871,11 @@ impl Mesh {
         MeshMemory {
             geometry: bytes(&self.vertices) + bytes(&self.triangles) + bytes(&self.vertex_normals),
             adjacency: bytes(&self.vertex_face_offsets) + bytes(&self.vertex_faces) + self.face_neighbours.get().map_or(0, |n| bytes(n)),
-            kd_tree: self.kdtree.size() * (3 * std::mem::size_of::<f64>() + std::mem::size_of::<u64>()),
+            kd_tree: self
+                .kdtree
+                .get()
+                .and_then(Option::as_ref)
+                .map_or(0, |kd| kd.size() * (3 * std::mem::size_of::<f64>() + std::mem::size_of::<u64>())),
             bvh: self.faces.heap_bytes(),
             near_grid: self.near.get().map_or(0, NearGrid::heap_bytes),
         }
@@ -917,7 +947,12 @@ impl Mesh {
         if radius.is_nan() || radius < 0.0 {
             return Vec::new();
         }
-        self.kdtree.query(&[p.x, p.y, p.z]).within::<SquaredEuclidean<f64>>(radius * radius).execute().into_iter().map(|r| r.item).collect()
+        match self.kd_tree() {
+            Some(kd) => {
+                kd.query(&[p.x, p.y, p.z]).within::<SquaredEuclidean<f64>>(radius * radius).execute().into_iter().map(|r| r.item).collect()
+            }
+            None => self.vertices_by_distance(p, |d2| d2 <= radius * radius).into_iter().map(|(v, _)| v).collect(),
+        }
     }
 
     /// Closest point on the surface to `p`, its triangle and the unsigned distance (mm): the

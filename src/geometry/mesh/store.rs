@@ -173,8 +173,7 @@ impl Mesh {
         }
         let faces = FaceBvh::from_order(&vertices, &triangles, order)
             .ok_or_else(|| "the BVH's triangle order is not a permutation of the triangles".to_string())?;
-        let mesh = Mesh::assemble(vertices, triangles, vertex_normals, vertex_face_offsets, vertex_faces, mean_edge_length, faces)
-            .map_err(|e| format!("cannot build the vertex k-d tree: {e}"))?;
+        let mesh = Mesh::assemble(vertices, triangles, vertex_normals, vertex_face_offsets, vertex_faces, mean_edge_length, faces);
         Ok((mesh, warnings))
     }
 }
@@ -203,6 +202,19 @@ mod tests {
         let (back, w) = Mesh::from_stored(&mesh.to_stored(&warnings)).unwrap();
         same(&mesh, &back);
         assert_eq!(w, warnings);
+        // The k-d tree is built on the first query that needs it, not on reading; the grid's
+        // queries and the exact ones never need it.
+        assert_eq!(back.memory().kd_tree, 0);
+        let grid = back.prepare_near_grid().clone();
+        assert!(back.memory().kd_tree > 0, "the grid is built from the k-d tree");
+        let (again, _) = Mesh::from_stored(&mesh.to_stored(&warnings)).unwrap();
+        again.install_near_grid(grid).unwrap();
+        let p = Point3::new(20.5, 0.3, -0.2);
+        assert_eq!(again.local_projection(&p), back.local_projection(&p));
+        assert_eq!(again.project_point(&p), back.project_point(&p));
+        assert_eq!(again.memory().kd_tree, 0, "a grid query or an exact one built the k-d tree");
+        assert_eq!(again.vertices_within(&p, 9.0), mesh.vertices_within(&p, 9.0));
+        assert!(again.memory().kd_tree > 0);
         for k in 0..50 {
             let t = k as f64 * 0.37;
             let p = Point3::new(25.0 * t.cos(), 18.0 * (1.3 * t).sin(), 21.0 * (0.7 * t).cos() - 3.0);
