@@ -2,7 +2,10 @@
 //! and a touch simulated on it (±0.1 mm, seed 2012):
 //!
 //! - `distance_query`: one point-to-mesh closest point (the unit every error sum is made of),
-//!   and `distance_query_kd_tree`: the same without the nearest-vertex grid;
+//!   `distance_query_kd_tree`: the same without the nearest-vertex grid, and
+//!   `distance_query_grid_layout`: the grid's query on a copy of the mesh, its blocks sharing
+//!   their candidates (`false`) or its cells each keeping their own list (`true`, the layout
+//!   before);
 //! - `exact_projection_near` and `exact_projection_far`: the exact closest point on the whole
 //!   mesh (the BVH's query: every query point outside the grid's band takes it), for the touch's
 //!   points and for them moved 20 mm off;
@@ -95,6 +98,32 @@ fn distance_query_kd_tree(b: divan::Bencher) {
     b.bench_local(|| {
         i = (i + 1) % f.queries.len();
         let p = mesh.local_projection_kd(divan::black_box(&f.queries[i]));
+        (p.point, mesh.surface_point_frame(p.face, &p.point))
+    });
+}
+
+/// A copy of the mug with its grid in the layout of `cells` (shared per block, or each cell's
+/// own list), for [`distance_query_grid_layout`].
+fn mug_with_grid(cell_lists: bool) -> tactus::geometry::mesh::Mesh {
+    let f = fixture();
+    let tactus::recognition::ModelGeometry::Mesh(mesh) = &f.model.geometry else { unreachable!("mug.obj is a mesh") };
+    let grid = mesh.prepare_near_grid();
+    let grid = if cell_lists { grid.with_cell_lists() } else { grid.clone() };
+    let (copy, _) = tactus::geometry::mesh::Mesh::from_stored(&mesh.to_stored(&[])).expect("the mug reads back");
+    copy.install_near_grid(grid).expect("the grid indexes the mug");
+    copy
+}
+
+/// The grid's local projection on a copy of the mug, its blocks sharing their candidates
+/// (`false`) or each cell keeping its own list (`true`, the layout before).
+#[divan::bench(args = [false, true])]
+fn distance_query_grid_layout(b: divan::Bencher, cell_lists: bool) {
+    let f = fixture();
+    let mesh = mug_with_grid(cell_lists);
+    let mut i = 0usize;
+    b.bench_local(|| {
+        i = (i + 1) % f.queries.len();
+        let p = mesh.local_projection(divan::black_box(&f.queries[i]));
         (p.point, mesh.surface_point_frame(p.face, &p.point))
     });
 }

@@ -115,9 +115,19 @@ impl Target {
                 let text = std::str::from_utf8(input).map_err(|e| e.to_string())?;
                 Session::parse(Path::new("fuzz.session.json"), text).map(|_| ()).map_err(|e| e.to_string())
             }
-            Target::Cache => cache::decode(input, &CACHE_HASH)
-                .and_then(|(_, grid)| grid.map_or(Ok(()), |g| g.check(SEED_GRID_VERTICES)))
-                .map_err(|e| e.to_string()),
+            Target::Cache => {
+                let (_, grid) = cache::decode(input, &CACHE_HASH)?;
+                if let Some(g) = grid {
+                    g.check(SEED_GRID_VERTICES)?;
+                    // A grid that checks answers every query without reading out of bounds.
+                    let points = seed_grid_points();
+                    for k in 0..40 {
+                        let p = nalgebra::Point3::new(0.3 * k as f64 - 1.0, (k % 5) as f64 - 1.0, 0.25 * (k % 3) as f64);
+                        let _ = (g.nearest(&points, &p), g.candidates_at(&p));
+                    }
+                }
+                Ok(())
+            }
             Target::MeshCache => {
                 let (mesh, _) = cache::decode_mesh(input, &CACHE_HASH)?;
                 mesh.prepare_near_grid();
@@ -148,6 +158,7 @@ impl Target {
                 vec![
                     cache::encode(&CACHE_HASH, &table, None).map_err(err)?,
                     cache::encode(&CACHE_HASH, &table, Some(&seed_grid())).map_err(err)?,
+                    cache::encode_format_5(&CACHE_HASH, &table, Some(&seed_grid())).map_err(err)?,
                 ]
             }
             Target::MeshCache => SEED_OBJS
@@ -567,10 +578,14 @@ impl Drop for QuietPanics {
 const SEED_GRID_VERTICES: usize = 12;
 
 /// A small nearest-vertex grid for the cache seeds: twelve vertices on a bent line.
+/// The vertices the seed grid indexes.
+fn seed_grid_points() -> Vec<nalgebra::Point3<f64>> {
+    (0..SEED_GRID_VERTICES).map(|i| nalgebra::Point3::new(i as f64, (i % 3) as f64, 0.0)).collect()
+}
+
 fn seed_grid() -> crate::geometry::near_grid::NearGrid {
     use crate::geometry::near_grid::{NearGrid, NearGridParams};
-    let points: Vec<nalgebra::Point3<f64>> =
-        (0..SEED_GRID_VERTICES).map(|i| nalgebra::Point3::new(i as f64, (i % 3) as f64, 0.0)).collect();
+    let points = seed_grid_points();
     let coords: Vec<[f64; 3]> = points.iter().map(|p| [p.x, p.y, p.z]).collect();
     let tree = kiddo::ImmutableKdTree::<f64, 3>::new_from_slice(&coords).expect("twelve points make a tree");
     NearGrid::build(&points, &tree, NearGridParams { cell_mm: 1.5, band_mm: 1.5 })

@@ -183,12 +183,13 @@ fn a_cache_file_with_a_stale_hash_is_rebuilt_with_a_warning() {
 fn a_cache_file_of_an_older_format_version_is_rebuilt_with_a_warning() {
     let (obj, cache, file) = cached_ball("old-version");
     let mut stored = read_cache(&file);
-    stored.version = TABLE_FORMAT_VERSION - 1;
+    // Format 5 is still read (its grid converted): 4 is the newest that is not.
+    stored.version = 4;
     stored.table.entries.truncate(7);
     write_cache(&file, &stored);
     let o = tables(&obj, &cache);
     let err = stderr(&o);
-    let expected = format!("format version {} (this build writes {TABLE_FORMAT_VERSION})", TABLE_FORMAT_VERSION - 1);
+    let expected = format!("format version 4 (this build writes {TABLE_FORMAT_VERSION})");
     assert!(err.contains(file.to_str().unwrap()) && err.contains("rebuilt") && err.contains(&expected), "expected `{expected}` in: {err}");
     let (entries, source) = row(&o, "ball");
     assert_eq!(source, "built");

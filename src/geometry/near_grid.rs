@@ -12,7 +12,11 @@
 //! each of the centre's few nearest vertices `w`, some point of the cell is at least as close to
 //! it as to `w` (the bisector half-space meets the box: a linear test at one corner), a necessary
 //! condition for being nearest anywhere in the cell. The cells are stored in blocks of 4×4×4
-//! behind a dense block index, so empty space costs four bytes per block.
+//! behind a dense block index, so empty space costs four bytes per block. Neighbouring cells
+//! share most of their candidates, so each block lists its distinct candidates once and each cell
+//! holds one-byte indices into that list (a block with more than 256, far out in the band or
+//! over a cluster of small triangles, keeps its cells' own lists): a little over half the bytes
+//! of one list per cell.
 
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
 use nalgebra::Point3;
@@ -57,11 +61,110 @@ pub struct NearGrid {
     block_dims: [usize; 3],
     /// Per block: its number among the occupied blocks, or [`EMPTY`].
     block_index: Vec<u32>,
-    /// Per cell of the occupied blocks, block by block: where its candidates start in
-    /// `candidates`; one more entry at the end. An empty range: the cell is outside the band.
+    /// The candidates of the occupied blocks' cells.
+    cells: Cells,
+}
+
+/// Where the candidates of each cell of the occupied blocks are. An empty list: the cell is
+/// outside the band.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+enum Cells {
+    /// Each cell's own list of candidate vertices (the layout of the table cache's format 5, and
+    /// the grid of a mesh with a block of more than 256 distinct candidates).
+    Lists {
+        /// Per cell, block by block: where its candidates start in `candidates`; one more
+        /// entry at the end.
+        cell_start: Vec<u32>,
+        /// The candidate vertices, cell after cell, each cell's ascending.
+        candidates: Indices,
+    },
+    /// Each block's distinct candidates once, and each cell's as one-byte indices into them;
+    /// a block of more than 256 distinct candidates (a direct block) keeps its cells' own lists.
+    Shared {
+        /// Per occupied block, [`HEAD`] entries, so that a query reads one place: where its
+        /// vertices start in `vertices` (two entries, low half first), where its cells' indices
+        /// start in `local` (two entries, [`DIRECT`] set for a direct block, which has none),
+        /// then [`B3`] + 1 offsets: where each cell's candidates start, counted from the
+        /// block's start in `local` (in `vertices` for a direct block).
+        blocks: Vec<u16>,
+        /// Each block's distinct candidate vertices, ascending; a direct block's cells' lists,
+        /// cell after cell.
+        vertices: Indices,
+        /// Each cell's candidates as indices into its block's distinct ones, ascending.
+        local: Vec<u8>,
+    },
+}
+
+/// Entries per block of [`Cells::Shared`]'s `blocks`: two starts of two entries, and the cells'
+/// offsets.
+const HEAD: usize = 4 + B3 + 1;
+/// Marks a direct block in its local start.
+const DIRECT: u32 = 1 << 31;
+
+/// One block of [`Cells::Shared`]: where its vertices and indices start, whether it is direct,
+/// and its cells' offsets.
+#[inline]
+fn block_head(blocks: &[u16], b: usize) -> (usize, usize, bool, &[u16]) {
+    let h = &blocks[b * HEAD..(b + 1) * HEAD];
+    let vb = u32::from(h[0]) | u32::from(h[1]) << 16;
+    let lb = u32::from(h[2]) | u32::from(h[3]) << 16;
+    (vb as usize, (lb & !DIRECT) as usize, lb & DIRECT != 0, &h[4..])
+}
+
+/// The grid as the table cache's format 5 stored it (one list per cell), read back from an
+/// older cache file and turned into today's ([`NearGridV5::upgrade`]).
+#[derive(serde::Deserialize, serde::Serialize)]
+pub struct NearGridV5 {
+    origin: [f64; 3],
+    inv_cell: f64,
+    dims: [usize; 3],
+    block_dims: [usize; 3],
+    block_index: Vec<u32>,
     cell_start: Vec<u32>,
-    /// The candidate vertices, cell after cell.
     candidates: Indices,
+}
+
+impl NearGridV5 {
+    /// Today's grid of the same cells and candidates, if its layout checks (the bound on the
+    /// vertices is checked when it is installed on its mesh: [`NearGrid::check`]).
+    pub fn upgrade(self) -> Result<NearGrid, String> {
+        let grid = NearGrid {
+            origin: self.origin,
+            inv_cell: self.inv_cell,
+            dims: self.dims,
+            block_dims: self.block_dims,
+            block_index: self.block_index,
+            cells: Cells::Lists { cell_start: self.cell_start, candidates: self.candidates },
+        };
+        grid.check_layout()?;
+        Ok(grid.shared())
+    }
+
+    /// Puts the last cell's start before the first's (for the tests of damaged old files).
+    #[doc(hidden)]
+    pub fn corrupt_cell_start_for_tests(&mut self) {
+        if let Some(last) = self.cell_start.last_mut() {
+            *last = last.saturating_add(1);
+        }
+        if let Some(first) = self.cell_start.first_mut() {
+            *first = u32::MAX;
+        }
+    }
+
+    /// The format-5 layout of `grid` (to write old cache files in the tests).
+    #[doc(hidden)]
+    pub fn of(grid: &NearGrid) -> NearGridV5 {
+        let (cell_start, candidates) = grid.lists();
+        NearGridV5 {
+            origin: grid.origin,
+            inv_cell: grid.inv_cell,
+            dims: grid.dims,
+            block_dims: grid.block_dims,
+            block_index: grid.block_index.clone(),
+            cell_start,
+            candidates,
+        }
+    }
 }
 
 /// Vertex indices, two bytes each when the mesh has at most 65,536 vertices (the grid's bulk).
@@ -72,10 +175,30 @@ enum Indices {
 }
 
 impl Indices {
+    /// Two bytes each when every index is below 65,536.
+    fn of(ids: Vec<u32>, n_vertices: usize) -> Indices {
+        if n_vertices <= 1 << 16 { Indices::Narrow(ids.iter().map(|&v| v as u16).collect()) } else { Indices::Wide(ids) }
+    }
+
     fn len(&self) -> usize {
         match self {
             Indices::Narrow(v) => v.len(),
             Indices::Wide(v) => v.len(),
+        }
+    }
+
+    #[inline]
+    fn get(&self, i: usize) -> u32 {
+        match self {
+            Indices::Narrow(v) => u32::from(v[i]),
+            Indices::Wide(v) => v[i],
+        }
+    }
+
+    fn width(&self) -> usize {
+        match self {
+            Indices::Narrow(_) => 2,
+            Indices::Wide(_) => 4,
         }
     }
 
@@ -92,21 +215,6 @@ impl Indices {
 #[inline]
 fn block_and_cell(block_dims: &[usize; 3], c: [usize; 3]) -> (usize, usize) {
     ((c[2] / B * block_dims[1] + c[1] / B) * block_dims[0] + c[0] / B, ((c[2] % B) * B + c[1] % B) * B + c[0] % B)
-}
-
-/// The nearest of the vertices `ids` to `p` (lower index on a tie) and its squared distance.
-#[inline]
-fn nearest_of<I: Copy + Into<u32>>(ids: &[I], vertices: &[Point3<f64>], p: &Point3<f64>) -> Option<(u32, f64)> {
-    let mut best: Option<(u32, f64)> = None;
-    for &v in ids {
-        let v: u32 = v.into();
-        let d2 = (vertices[v as usize] - p).norm_squared();
-        match best {
-            Some((bv, bd)) if d2 > bd || (d2 == bd && v > bv) => {}
-            _ => best = Some((v, d2)),
-        }
-    }
-    best
 }
 
 impl NearGrid {
@@ -210,9 +318,94 @@ impl NearGrid {
         if u32::try_from(all.len()).is_err() {
             return NearGrid::empty();
         }
-        let candidates =
-            if vertices.len() <= 1 << 16 { Indices::Narrow(all.iter().map(|&v| v as u16).collect()) } else { Indices::Wide(all) };
-        NearGrid { origin, inv_cell: 1.0 / h, dims, block_dims, block_index, cell_start, candidates }
+        let candidates = Indices::of(all, vertices.len());
+        NearGrid { origin, inv_cell: 1.0 / h, dims, block_dims, block_index, cells: Cells::Lists { cell_start, candidates } }.shared()
+    }
+
+    /// The same grid with each block's distinct candidates listed once and its cells' as
+    /// one-byte indices into them ([`Cells::Shared`]), unless some block has more than 256
+    /// (then as it is). For a grid whose layout checks ([`NearGrid::check_layout`]).
+    fn shared(self) -> NearGrid {
+        match self.shared_cells() {
+            Some(cells) => NearGrid { cells, ..self },
+            None => self,
+        }
+    }
+
+    /// The cells of [`NearGrid::shared`], or `None` to keep them as they are.
+    fn shared_cells(&self) -> Option<Cells> {
+        let Cells::Lists { cell_start, candidates } = &self.cells else { return None };
+        let occupied = (cell_start.len().saturating_sub(1)) / B3;
+        let mut blocks: Vec<u16> = Vec::with_capacity(occupied * HEAD);
+        let mut vertices: Vec<u32> = Vec::new();
+        let mut local: Vec<u8> = Vec::with_capacity(candidates.len());
+        let mut distinct: Vec<u32> = Vec::new();
+        for b in 0..occupied {
+            let cells = &cell_start[b * B3..=(b + 1) * B3];
+            let (lo, hi) = (cells[0] as usize, cells[B3] as usize);
+            distinct.clear();
+            distinct.extend((lo..hi).map(|i| candidates.get(i)));
+            distinct.sort_unstable();
+            distinct.dedup();
+            // Offsets within a block are two bytes: a block of more is left as it is.
+            if hi - lo > usize::from(u16::MAX) {
+                return None;
+            }
+            let is_direct = distinct.len() > 256;
+            let (vb, lb) = (vertices.len() as u32, local.len() as u32 | if is_direct { DIRECT } else { 0 });
+            blocks.extend_from_slice(&[vb as u16, (vb >> 16) as u16, lb as u16, (lb >> 16) as u16]);
+            // `cells` holds the block's B3 starts and its end.
+            blocks.extend(cells.iter().map(|&c| (c as usize - lo) as u16));
+            if is_direct {
+                vertices.extend((lo..hi).map(|i| candidates.get(i)));
+            } else {
+                vertices.extend_from_slice(&distinct);
+                for i in lo..hi {
+                    let v = candidates.get(i);
+                    local.push(distinct.partition_point(|&d| d < v) as u8);
+                }
+            }
+            // Starts below 2³¹ (the direct mark is the top bit).
+            if vertices.len() >= DIRECT as usize || local.len() >= DIRECT as usize {
+                return None;
+            }
+        }
+        let vertices = match candidates {
+            Indices::Narrow(_) => Indices::Narrow(vertices.iter().map(|&v| v as u16).collect()),
+            Indices::Wide(_) => Indices::Wide(vertices),
+        };
+        Some(Cells::Shared { blocks, vertices, local })
+    }
+
+    /// Each cell's own list ([`Cells::Lists`]): where each cell's candidates start, and the
+    /// candidates cell after cell.
+    fn lists(&self) -> (Vec<u32>, Indices) {
+        match &self.cells {
+            Cells::Lists { cell_start, candidates } => (cell_start.clone(), candidates.clone()),
+            Cells::Shared { blocks, vertices, local } => {
+                let occupied = blocks.len() / HEAD;
+                let mut cell_start = Vec::with_capacity(occupied * B3 + 1);
+                let mut all: Vec<u32> = Vec::with_capacity(local.len());
+                for b in 0..occupied {
+                    let (vb, lb, direct, offsets) = block_head(blocks, b);
+                    for i in 0..B3 {
+                        cell_start.push(all.len() as u32);
+                        let (from, to) = (offsets[i] as usize, offsets[i + 1] as usize);
+                        if direct {
+                            all.extend((vb + from..vb + to).map(|k| vertices.get(k)));
+                        } else {
+                            all.extend(local[lb + from..lb + to].iter().map(|&l| vertices.get(vb + l as usize)));
+                        }
+                    }
+                }
+                cell_start.push(all.len() as u32);
+                let candidates = match vertices {
+                    Indices::Narrow(_) => Indices::Narrow(all.iter().map(|&v| v as u16).collect()),
+                    Indices::Wide(_) => Indices::Wide(all),
+                };
+                (cell_start, candidates)
+            }
+        }
     }
 
     /// A grid that answers nothing (every query goes to the k-d tree).
@@ -223,14 +416,14 @@ impl NearGrid {
             dims: [0; 3],
             block_dims: [0; 3],
             block_index: Vec::new(),
-            cell_start: vec![0],
-            candidates: Indices::Wide(Vec::new()),
+            cells: Cells::Lists { cell_start: vec![0], candidates: Indices::Wide(Vec::new()) },
         }
     }
 
-    /// Where the candidates of the cell holding `p` lie in `candidates`; `None` outside the band.
+    /// The occupied block holding `p` (its number) and the cell's place in it; `None` outside
+    /// the band.
     #[inline]
-    fn cell_range(&self, p: &Point3<f64>) -> Option<std::ops::Range<usize>> {
+    fn cell_of(&self, p: &Point3<f64>) -> Option<(usize, usize)> {
         let mut c = [0usize; 3];
         for k in 0..3 {
             let x = (p[k] - self.origin[k]) * self.inv_cell;
@@ -245,32 +438,84 @@ impl NearGrid {
         if block == EMPTY {
             return None;
         }
-        let i = block as usize * B3 + in_block;
-        Some(self.cell_start[i] as usize..self.cell_start[i + 1] as usize)
+        Some((block as usize, in_block))
+    }
+
+    /// The candidates of the cell holding `p`, ascending, each given to `visit` (no dynamic
+    /// dispatch: a query's inner loop is monomorphic for each layout); `false` outside the
+    /// band.
+    #[inline]
+    fn for_candidates(&self, p: &Point3<f64>, mut visit: impl FnMut(u32)) -> bool {
+        let Some((block, in_block)) = self.cell_of(p) else { return false };
+        match &self.cells {
+            Cells::Lists { cell_start, candidates } => {
+                let i = block * B3 + in_block;
+                let r = cell_start[i] as usize..cell_start[i + 1] as usize;
+                match candidates {
+                    Indices::Narrow(v) => v[r].iter().for_each(|&x| visit(u32::from(x))),
+                    Indices::Wide(v) => v[r].iter().for_each(|&x| visit(x)),
+                }
+            }
+            Cells::Shared { blocks, vertices, local } => {
+                let (vb, lb, direct, offsets) = block_head(blocks, block);
+                let (from, to) = (offsets[in_block] as usize, offsets[in_block + 1] as usize);
+                match (vertices, direct) {
+                    (Indices::Narrow(v), false) => {
+                        let own = &v[vb..];
+                        local[lb + from..lb + to].iter().for_each(|&l| visit(u32::from(own[l as usize])));
+                    }
+                    (Indices::Wide(v), false) => {
+                        let own = &v[vb..];
+                        local[lb + from..lb + to].iter().for_each(|&l| visit(own[l as usize]));
+                    }
+                    (Indices::Narrow(v), true) => v[vb + from..vb + to].iter().for_each(|&x| visit(u32::from(x))),
+                    (Indices::Wide(v), true) => v[vb + from..vb + to].iter().for_each(|&x| visit(x)),
+                }
+            }
+        }
+        true
     }
 
     /// The candidates of the cell holding `p`; empty outside the band.
     pub fn candidates_at(&self, p: &Point3<f64>) -> Vec<u32> {
-        match (self.cell_range(p), &self.candidates) {
-            (None, _) => Vec::new(),
-            (Some(r), Indices::Narrow(v)) => v[r].iter().map(|&x| u32::from(x)).collect(),
-            (Some(r), Indices::Wide(v)) => v[r].to_vec(),
-        }
+        let mut out = Vec::new();
+        self.for_candidates(p, |v| out.push(v));
+        out
     }
 
     /// The nearest of `vertices` to `p` and its squared distance, if `p` lies in the band.
     #[inline]
     pub fn nearest(&self, vertices: &[Point3<f64>], p: &Point3<f64>) -> Option<(u32, f64)> {
-        let r = self.cell_range(p)?;
-        match &self.candidates {
-            Indices::Narrow(v) => nearest_of(&v[r], vertices, p),
-            Indices::Wide(v) => nearest_of(&v[r], vertices, p),
-        }
+        let mut best: Option<(u32, f64)> = None;
+        let inside = self.for_candidates(p, |v| {
+            let d2 = (vertices[v as usize] - p).norm_squared();
+            match best {
+                Some((bv, bd)) if d2 > bd || (d2 == bd && v > bv) => {}
+                _ => best = Some((v, d2)),
+            }
+        });
+        if inside { best } else { None }
     }
 
     /// Whether this grid can serve a mesh of `n_vertices` vertices without reading out of
-    /// bounds (a grid read from a file): every index in range, the cell ranges in order.
+    /// bounds (a grid read from a file): its layout ([`NearGrid::check_layout`]) and every
+    /// candidate vertex in range.
     pub fn check(&self, n_vertices: usize) -> Result<(), String> {
+        self.check_layout()?;
+        let max = match &self.cells {
+            Cells::Lists { candidates, .. } => candidates.max(),
+            Cells::Shared { vertices, .. } => vertices.max(),
+        };
+        if max.is_some_and(|v| v as usize >= n_vertices) {
+            return Err(format!("nearest-vertex grid: a candidate vertex beyond the mesh's {n_vertices}"));
+        }
+        Ok(())
+    }
+
+    /// Whether every index of this grid but its vertices' stays in bounds: the block and cell
+    /// tables of the right lengths, the ranges in order, each cell's indices within its block's
+    /// candidates.
+    fn check_layout(&self) -> Result<(), String> {
         let bad = |what: &str| Err(format!("nearest-vertex grid: {what}"));
         if !(self.origin.iter().all(|c| c.is_finite()) && self.inv_cell.is_finite() && self.inv_cell > 0.0) {
             return bad("non-finite origin or cell size");
@@ -292,17 +537,54 @@ impl NearGrid {
                 _ => return bad("block numbers out of range or repeated"),
             }
         }
-        if self.cell_start.len() != occupied * B3 + 1 {
-            return bad("cell table of the wrong length");
-        }
-        if self.cell_start.first() != Some(&0)
-            || self.cell_start.windows(2).any(|w| w[1] < w[0])
-            || self.cell_start.last().map(|&e| e as usize) != Some(self.candidates.len())
-        {
-            return bad("cell ranges out of order");
-        }
-        if self.candidates.max().is_some_and(|v| v as usize >= n_vertices) {
-            return bad(&format!("a candidate vertex beyond the mesh's {n_vertices}"));
+        let ordered = |starts: &[u32], end: usize| {
+            starts.first() == Some(&0) && starts.windows(2).all(|w| w[0] <= w[1]) && starts.last().map(|&e| e as usize) == Some(end)
+        };
+        match &self.cells {
+            Cells::Lists { cell_start, candidates } => {
+                if cell_start.len() != occupied * B3 + 1 {
+                    return bad("cell table of the wrong length");
+                }
+                if !ordered(cell_start, candidates.len()) {
+                    return bad("cell ranges out of order");
+                }
+            }
+            Cells::Shared { blocks, vertices, local } => {
+                if blocks.len() != occupied * HEAD {
+                    return bad("cell table of the wrong length");
+                }
+                // Each block's starts, then the ends: the next block's starts, or the totals.
+                let heads: Vec<(usize, usize, bool, &[u16])> = (0..occupied).map(|b| block_head(blocks, b)).collect();
+                let ends = |b: usize| heads.get(b + 1).map_or((vertices.len(), local.len()), |h| (h.0, h.1));
+                // The starts in order up to the totals first: then every block's range is in
+                // bounds.
+                if heads.first().is_some_and(|h| h.0 != 0 || h.1 != 0)
+                    || (0..occupied).any(|b| ends(b).0 < heads[b].0 || ends(b).1 < heads[b].1)
+                {
+                    return bad("block ranges out of order");
+                }
+                for (b, &(vb, lb, direct, offsets)) in heads.iter().enumerate() {
+                    let (ve, le) = ends(b);
+                    let (n, m) = (ve - vb, le - lb);
+                    // A direct block's cells index its vertices; a shared block's its indices.
+                    let len = if direct { n } else { m };
+                    if offsets[0] != 0 || offsets.windows(2).any(|w| w[1] < w[0]) || offsets[B3] as usize != len {
+                        return bad("cell ranges out of order");
+                    }
+                    if direct && m != 0 {
+                        return bad("a block listing its cells' vertices has indices too");
+                    }
+                    if !direct && n > 256 {
+                        return bad(&format!("a block indexing {n} candidates with one byte"));
+                    }
+                    if local[lb..le].iter().any(|&l| l as usize >= n) {
+                        return bad(&format!("a cell index beyond its block's {n} candidates"));
+                    }
+                }
+                if occupied == 0 && (vertices.len() > 0 || !local.is_empty()) {
+                    return bad("candidates without a block");
+                }
+            }
         }
         Ok(())
     }
@@ -310,7 +592,8 @@ impl NearGrid {
     /// Replaces the first stored candidate by `vertex` (for the tests of damaged cache files).
     #[doc(hidden)]
     pub fn corrupt_first_candidate_for_tests(&mut self, vertex: u32) {
-        match &mut self.candidates {
+        let (Cells::Lists { candidates, .. } | Cells::Shared { vertices: candidates, .. }) = &mut self.cells;
+        match candidates {
             Indices::Narrow(v) => {
                 if let Some(c) = v.first_mut() {
                     *c = vertex.min(u32::from(u16::MAX)) as u16;
@@ -326,13 +609,36 @@ impl NearGrid {
 
     /// Bytes held.
     pub fn heap_bytes(&self) -> usize {
-        let width = if matches!(self.candidates, Indices::Narrow(_)) { 2 } else { 4 };
-        self.block_index.len() * 4 + self.cell_start.len() * 4 + self.candidates.len() * width
+        self.block_index.len() * 4
+            + match &self.cells {
+                Cells::Lists { cell_start, candidates } => cell_start.len() * 4 + candidates.len() * candidates.width(),
+                Cells::Shared { blocks, vertices, local } => blocks.len() * 2 + vertices.len() * vertices.width() + local.len(),
+            }
     }
 
     /// Cells that hold candidates, and the candidates stored in all.
     pub fn counts(&self) -> (usize, usize) {
-        (self.cell_start.windows(2).filter(|w| w[1] > w[0]).count(), self.candidates.len())
+        match &self.cells {
+            Cells::Lists { cell_start, candidates } => (cell_start.windows(2).filter(|w| w[1] > w[0]).count(), candidates.len()),
+            Cells::Shared { blocks, .. } => (
+                blocks.chunks(HEAD).map(|h| h[4..].windows(2).filter(|w| w[1] > w[0]).count()).sum(),
+                blocks.chunks(HEAD).map(|h| usize::from(h[HEAD - 1])).sum(),
+            ),
+        }
+    }
+
+    /// The same grid with each cell's own list of candidates (the layout before the blocks
+    /// shared theirs: to measure what the sharing costs a query).
+    #[doc(hidden)]
+    pub fn with_cell_lists(&self) -> NearGrid {
+        let (cell_start, candidates) = self.lists();
+        NearGrid { cells: Cells::Lists { cell_start, candidates }, ..self.clone() }
+    }
+
+    /// Whether each block lists its distinct candidates once ([`Cells::Shared`]), not each
+    /// cell its own.
+    pub fn is_shared(&self) -> bool {
+        matches!(self.cells, Cells::Shared { .. })
     }
 }
 
@@ -443,17 +749,81 @@ mod tests {
             }
         }
         assert!(inside > 10_000 && outside > 300, "{inside} inside, {outside} outside");
-        // Two-byte indices here; four-byte ones (a mesh of more than 65,536 vertices) answer alike.
-        let Indices::Narrow(narrow) = &grid.candidates else { panic!("3000 vertices take two-byte indices") };
-        let wide = NearGrid { candidates: Indices::Wide(narrow.iter().map(|&v| u32::from(v)).collect()), ..grid.clone() };
-        assert_eq!(wide.check(points.len()), Ok(()));
-        for i in 0..2000 {
-            let q = Point3::new((i % 40) as f64 - 20.0, ((i / 40) % 50) as f64 - 25.0, 20.0 - (i % 7) as f64);
-            assert_eq!(wide.nearest(&points, &q), grid.nearest(&points, &q));
+        // Shared per block here; each cell's own list (the old layout, and the fallback), and
+        // four-byte indices (a mesh of more than 65,536 vertices), answer alike.
+        assert!(grid.is_shared());
+        let (cell_start, candidates) = grid.lists();
+        let lists = NearGrid { cells: Cells::Lists { cell_start, candidates }, ..grid.clone() };
+        let wide = |g: &NearGrid| {
+            let widen = |v: &Indices| match v {
+                Indices::Narrow(n) => Indices::Wide(n.iter().map(|&x| u32::from(x)).collect()),
+                Indices::Wide(_) => panic!("3000 vertices take two-byte indices"),
+            };
+            let cells = match g.cells.clone() {
+                Cells::Lists { cell_start, candidates } => Cells::Lists { cell_start, candidates: widen(&candidates) },
+                Cells::Shared { blocks, vertices, local } => Cells::Shared { blocks, vertices: widen(&vertices), local },
+            };
+            NearGrid { cells, ..g.clone() }
+        };
+        let variants = [wide(&grid), lists.clone(), wide(&lists), lists.clone().shared()];
+        assert_eq!(variants[3], grid, "the lists share back into the same grid");
+        for v in &variants {
+            assert_eq!(v.check(points.len()), Ok(()));
+            assert_eq!(v.counts(), grid.counts());
+            assert!(v.heap_bytes() > grid.heap_bytes() || v == &grid);
         }
-        assert!(wide.heap_bytes() > grid.heap_bytes());
+        for i in 0..4000 {
+            let q = Point3::new((i % 40) as f64 - 20.0, ((i / 40) % 50) as f64 - 25.0, 20.0 - (i % 7) as f64);
+            for v in &variants {
+                assert_eq!(v.nearest(&points, &q), grid.nearest(&points, &q));
+                assert_eq!(v.candidates_at(&q), grid.candidates_at(&q));
+            }
+        }
+        // The shared layout holds a little over half the bytes of the lists.
+        assert!(grid.heap_bytes() * 10 < lists.heap_bytes() * 7, "{} against {}", grid.heap_bytes(), lists.heap_bytes());
         assert!(grid.nearest(&points, &Point3::new(f64::NAN, 0.0, 0.0)).is_none());
         assert!(grid.nearest(&points, &Point3::new(1e9, 0.0, 0.0)).is_none());
+    }
+
+    /// A block with more than 256 distinct candidates (a dense cluster of small triangles among
+    /// large ones) keeps its cells' own lists beside the shared blocks, and the grid still finds
+    /// the nearest vertex, as the cells' lists do.
+    #[test]
+    fn a_block_of_more_than_256_candidates_keeps_the_cells_own_lists() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        // A dense cube of points, and a sparse line of them beside it.
+        let mut points: Vec<Point3<f64>> =
+            (0..3000).map(|_| Point3::new(rng.random_range(0.0..4.0), rng.random_range(0.0..4.0), rng.random_range(0.0..4.0))).collect();
+        points.extend((0..60).map(|i| Point3::new(8.0 + 0.5 * i as f64, 2.0, 2.0)));
+        let grid = NearGrid::build(&points, &kd(&points), NearGridParams { cell_mm: 1.0, band_mm: 1.0 });
+        let Cells::Shared { blocks, .. } = &grid.cells else { panic!("the grid keeps every cell's list") };
+        let direct: Vec<bool> = (0..blocks.len() / HEAD).map(|b| block_head(blocks, b).2).collect();
+        assert!(direct.iter().any(|&d| d) && direct.iter().any(|&d| !d), "{direct:?}");
+        assert_eq!(grid.check(points.len()), Ok(()));
+        let (cell_start, candidates) = grid.lists();
+        let lists = NearGrid { cells: Cells::Lists { cell_start, candidates }, ..grid.clone() };
+        assert_eq!(lists.counts(), grid.counts());
+        for _ in 0..2000 {
+            let q = Point3::new(rng.random_range(-0.5..40.0), rng.random_range(-0.5..4.5), rng.random_range(-0.5..4.5));
+            let brute = points
+                .iter()
+                .enumerate()
+                .map(|(i, p)| (i as u32, (p - q).norm_squared()))
+                .min_by(|a, b| a.1.total_cmp(&b.1).then(a.0.cmp(&b.0)))
+                .unwrap();
+            match grid.nearest(&points, &q) {
+                Some(got) => assert_eq!(got, brute, "query {q:?}"),
+                None => assert!(brute.1.sqrt() > 1.0 - 1e-9, "query {q:?} in the band got no vertex"),
+            }
+            assert_eq!(grid.candidates_at(&q), lists.candidates_at(&q));
+        }
+        // A direct block's cells are checked against its own vertices.
+        let mut g = grid.clone();
+        if let Cells::Shared { blocks, .. } = &mut g.cells {
+            let b = direct.iter().position(|&d| d).unwrap();
+            blocks[b * HEAD + HEAD - 1] += 1;
+        }
+        assert!(g.check(points.len()).unwrap_err().contains("out of order"));
     }
 
     #[test]
@@ -462,8 +832,44 @@ mod tests {
         let grid = NearGrid::build(&points, &kd(&points), NearGridParams { cell_mm: 1.0, band_mm: 2.0 });
         assert_eq!(grid.check(points.len()), Ok(()));
         assert!(grid.check(10).unwrap_err().contains("beyond the mesh's 10"));
-        let mut g = grid.clone();
-        g.cell_start[3] = u32::MAX;
+        let damaged = |f: &dyn Fn(&mut Cells)| {
+            let mut g = grid.clone();
+            f(&mut g.cells);
+            g.check(points.len()).unwrap_err()
+        };
+        let Cells::Shared { .. } = &grid.cells else { panic!("a small grid shares its blocks' candidates") };
+        let shared = |f: &dyn Fn(&mut Vec<u16>, &mut Vec<u8>)| {
+            damaged(&|c: &mut Cells| {
+                if let Cells::Shared { blocks, local, .. } = c {
+                    f(blocks, local);
+                }
+            })
+        };
+        // A cell's offset, the first cell's, the second block's vertex start, a block's
+        // direct mark, the table's length, and an index past its block's candidates.
+        assert!(shared(&|h, _| h[4 + 3] = u16::MAX).contains("out of order"));
+        assert!(shared(&|h, _| h[4] = 1).contains("out of order"));
+        let e = shared(&|h, _| h[HEAD + 1] = u16::MAX);
+        assert!(e.contains("with one byte") || e.contains("out of order"), "{e}");
+        // A start past the totals in a later block (found by the fuzzer: the earlier block's
+        // range then reached past the end before the later start was checked).
+        assert!(shared(&|h, _| h[HEAD + 2] = u16::MAX).contains("out of order"));
+        assert!(shared(&|h, _| h[HEAD] = u16::MAX).contains("out of order"));
+        let e = shared(&|h, _| h[3] |= 0x8000);
+        assert!(e.contains("out of order") || e.contains("indices too"), "{e}");
+        assert!(
+            shared(&|h, _| {
+                h.pop();
+            })
+            .contains("wrong length")
+        );
+        assert!(shared(&|_, l| l[0] = u8::MAX).contains("beyond its block's"));
+        let (cell_start, candidates) = grid.lists();
+        let mut g = NearGrid { cells: Cells::Lists { cell_start, candidates }, ..grid.clone() };
+        assert_eq!(g.check(points.len()), Ok(()));
+        if let Cells::Lists { cell_start, .. } = &mut g.cells {
+            cell_start[3] = u32::MAX;
+        }
         assert!(g.check(points.len()).unwrap_err().contains("out of order"));
         let mut g = grid.clone();
         g.block_index.pop();

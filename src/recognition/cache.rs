@@ -17,11 +17,16 @@ use sha2::{Digest, Sha256};
 
 use super::table::{LookupTable, TableParams};
 use crate::geometry::mesh::Mesh;
-use crate::geometry::near_grid::NearGrid;
+use crate::geometry::near_grid::{NearGrid, NearGridV5};
 
-/// Bumped whenever the table's meaning or the file's layout changes (4: payload checksum; 5:
-/// the mesh's nearest-vertex grid stored beside the table).
-pub const TABLE_FORMAT_VERSION: u32 = 5;
+/// Bumped whenever the file's layout changes (4: payload checksum; 5: the mesh's nearest-vertex
+/// grid stored beside the table; 6: the grid's blocks list their candidates once). A file of
+/// format 5 is read and written again as 6: its table and grid are the same.
+pub const TABLE_FORMAT_VERSION: u32 = 6;
+/// Bumped whenever what a table holds for a mesh changes: it enters the content hash, so a
+/// table of another content version is stale (a new file name) and built again. It was the
+/// format version up to 5.
+pub const TABLE_CONTENT_VERSION: u32 = 5;
 const MAGIC: &str = "tactus-table";
 
 /// The head of every cache file, read before anything else (postcard, so files of every version
@@ -39,6 +44,14 @@ struct CachePayload {
     hash: [u8; 32],
     table: LookupTable,
     grid: Option<NearGrid>,
+}
+
+/// The payload of format 5: the grid with one list per cell.
+#[derive(Serialize, Deserialize)]
+struct CachePayloadV5 {
+    hash: [u8; 32],
+    table: LookupTable,
+    grid: Option<NearGridV5>,
 }
 
 /// Bumped whenever the stored mesh's layout or what a load derives from a file (the cleaning
@@ -59,7 +72,7 @@ pub fn cache_dir() -> PathBuf {
 pub fn content_hash(mesh: &Mesh, params: &TableParams) -> [u8; 32] {
     let mut h = Sha256::new();
     h.update(MAGIC.as_bytes());
-    h.update(TABLE_FORMAT_VERSION.to_le_bytes());
+    h.update(TABLE_CONTENT_VERSION.to_le_bytes());
     for p in mesh.vertices() {
         for k in 0..3 {
             h.update(p[k].to_le_bytes());
@@ -161,13 +174,19 @@ fn framed(magic: &str, version: u32, payload: &[u8]) -> Vec<u8> {
 
 /// The payload of [`framed`] bytes if their magic, version and checksum check, else why not.
 fn unframed<'a>(bytes: &'a [u8], magic: &str, version: u32, what: &str) -> Result<&'a [u8], String> {
+    unframed_of(bytes, magic, &[version], what).map(|(_, payload)| payload)
+}
+
+/// [`unframed`] accepting any of `versions` (the first is the one this build writes), with the
+/// version read.
+fn unframed_of<'a>(bytes: &'a [u8], magic: &str, versions: &[u32], what: &str) -> Result<(u32, &'a [u8]), String> {
     let (header, rest): (CacheHeader, &[u8]) =
         postcard::take_from_bytes(bytes).map_err(|e| format!("corrupt or truncated header ({e})"))?;
     if header.magic != magic {
         return Err(format!("not a tactus {what}"));
     }
-    if header.version != version {
-        return Err(format!("format version {} (this build writes {version})", header.version));
+    if !versions.contains(&header.version) {
+        return Err(format!("format version {} (this build writes {})", header.version, versions.first().copied().unwrap_or(0)));
     }
     let Some((checksum, payload)) = rest.split_at_checked(32) else {
         return Err(format!("truncated: {} bytes after the header, the checksum alone is 32", rest.len()));
@@ -175,7 +194,7 @@ fn unframed<'a>(bytes: &'a [u8], magic: &str, version: u32, what: &str) -> Resul
     if Sha256::digest(payload).as_slice() != checksum {
         return Err(format!("payload checksum mismatch (SHA-256 of {} payload bytes differs from the stored one): corrupt", payload.len()));
     }
-    Ok(payload)
+    Ok((header.version, payload))
 }
 
 /// Loads the cached table if it is present and valid, otherwise builds it and tries to store it;
@@ -203,13 +222,30 @@ pub fn load_or_build_at(
     let mut warnings = Vec::new();
     if path.exists() {
         let read = crate::io::read_capped(path, crate::io::MAX_CACHE_FILE_BYTES, "table cache").map_err(|e| e.to_string());
-        let usable = read.and_then(|bytes| decode(&bytes, hash)).and_then(|(table, grid)| match (mesh, grid) {
-            (None, _) => Ok(table),
-            (Some(mesh), Some(grid)) => mesh.install_near_grid(grid).map(|()| table),
+        let usable = read.and_then(|bytes| decode_any(&bytes, hash)).and_then(|(table, grid, version)| match (mesh, grid) {
+            (None, grid) => Ok((table, grid, version)),
+            (Some(mesh), Some(grid)) => mesh.install_near_grid(grid).map(|()| (table, mesh.near_grid().cloned(), version)),
             (Some(_), None) => Err("no nearest-vertex grid stored with the table".to_string()),
         });
         match usable {
-            Ok(table) => return (table, true, warnings),
+            Ok((table, grid, version)) => {
+                // A file of an older layout is written again in this one (the same table and
+                // grid), so that the next load reads it as it is.
+                if version != TABLE_FORMAT_VERSION {
+                    match encode(hash, &table, grid.as_ref()) {
+                        Ok(bytes) => {
+                            if let Err(e) = crate::io::write_atomic(path, &bytes) {
+                                warnings.push(format!(
+                                    "{}: could not store the table cache in format {TABLE_FORMAT_VERSION}: {e}",
+                                    path.display()
+                                ));
+                            }
+                        }
+                        Err(e) => warnings.push(format!("could not encode the table cache: {e}")),
+                    }
+                }
+                return (table, true, warnings);
+            }
             Err(reason) => warnings.push(format!("{}: cached table ignored and rebuilt: {reason}", path.display())),
         }
     }
@@ -239,15 +275,36 @@ pub fn encode_version(version: u32, hash: &[u8; 32], table: &LookupTable, grid: 
     Ok(framed(MAGIC, version, &payload))
 }
 
+/// The bytes of a cache file of format 5 (the grid with one list per cell), as the builds before
+/// format 6 wrote it: for the tests and the fuzzer of the upgrade.
+#[doc(hidden)]
+pub fn encode_format_5(hash: &[u8; 32], table: &LookupTable, grid: Option<&NearGrid>) -> Result<Vec<u8>, String> {
+    let payload = postcard::to_stdvec(&CachePayloadV5 { hash: *hash, table: table.clone(), grid: grid.map(NearGridV5::of) })
+        .map_err(|e| e.to_string())?;
+    Ok(framed(MAGIC, 5, &payload))
+}
+
 /// Reads a cache file's bytes: the table and the grid stored with it if the header, the
 /// checksum and the content hash all match, else why not (a sentence for the rebuild warning).
 pub fn decode(bytes: &[u8], hash: &[u8; 32]) -> Result<(LookupTable, Option<NearGrid>), String> {
-    let payload = unframed(bytes, MAGIC, TABLE_FORMAT_VERSION, "table")?;
-    let file: CachePayload = postcard::from_bytes(payload).map_err(|e| format!("corrupt payload ({e})"))?;
-    if &file.hash != hash {
+    decode_any(bytes, hash).map(|(table, grid, _)| (table, grid))
+}
+
+/// [`decode`], of this build's format or of format 5 (its grid upgraded), with the version read.
+fn decode_any(bytes: &[u8], hash: &[u8; 32]) -> Result<(LookupTable, Option<NearGrid>, u32), String> {
+    let (version, payload) = unframed_of(bytes, MAGIC, &[TABLE_FORMAT_VERSION, 5], "table")?;
+    let corrupt = |e: postcard::Error| format!("corrupt payload ({e})");
+    let (file_hash, table, grid) = if version == TABLE_FORMAT_VERSION {
+        let file: CachePayload = postcard::from_bytes(payload).map_err(corrupt)?;
+        (file.hash, file.table, file.grid)
+    } else {
+        let file: CachePayloadV5 = postcard::from_bytes(payload).map_err(corrupt)?;
+        (file.hash, file.table, file.grid.map(NearGridV5::upgrade).transpose()?)
+    };
+    if &file_hash != hash {
         return Err("stale: the mesh or the table parameters changed".into());
     }
-    Ok((file.table, file.grid))
+    Ok((table, grid, version))
 }
 
 #[cfg(test)]
@@ -320,11 +377,44 @@ mod tests {
     fn an_older_format_version_is_rebuilt_with_a_version_warning() {
         let path = scratch("version");
         let hash = [3u8; 32];
-        std::fs::write(&path, encode_version(TABLE_FORMAT_VERSION - 1, &hash, &table(), None).unwrap()).unwrap();
+        std::fs::write(&path, encode_version(4, &hash, &table(), None).unwrap()).unwrap();
         let (_, cached, w) = load_or_build_at(&path, &hash, None, table);
         assert!(!cached);
-        let expected = format!("format version {} (this build writes {TABLE_FORMAT_VERSION})", TABLE_FORMAT_VERSION - 1);
+        let expected = format!("format version 4 (this build writes {TABLE_FORMAT_VERSION})");
         assert!(w.len() == 1 && w[0].contains(&expected), "{w:?}");
+    }
+
+    /// A table file of format 5 (each grid cell its own list) is read as it is, its grid
+    /// shared per block, and written again in this build's format: the same table, the same
+    /// grid, no warning, and no rebuild (the content hash, and so the file name, is the same).
+    #[test]
+    fn a_format_5_file_is_read_and_written_again_in_this_format() {
+        let path = scratch("format-5");
+        let mesh = crate::geometry::mesh::test_shapes::icosphere(30.0, 12);
+        let params = TableParams::default();
+        let hash = content_hash(&mesh, &params);
+        let grid = mesh.prepare_near_grid().clone();
+        assert!(grid.is_shared());
+        let old = encode_format_5(&hash, &table(), Some(&grid)).unwrap();
+        std::fs::write(&path, &old).unwrap();
+        let fresh = crate::geometry::mesh::test_shapes::icosphere(30.0, 12);
+        let (t, cached, w) = load_or_build_at(&path, &hash, Some(&fresh), || panic!("rebuilt"));
+        assert!(cached && w.is_empty(), "{w:?}");
+        assert_eq!(t.entries.len(), table().entries.len());
+        assert_eq!(fresh.near_grid(), Some(&grid));
+        let bytes = std::fs::read(&path).unwrap();
+        let (version, _) = unframed_of(&bytes, MAGIC, &[TABLE_FORMAT_VERSION], "table").unwrap();
+        assert_eq!(version, TABLE_FORMAT_VERSION);
+        assert_eq!(decode(&bytes, &hash).unwrap().1, Some(grid.clone()));
+        assert!(bytes.len() < old.len(), "the shared grid is smaller on disk too");
+        // A format-5 grid whose layout does not check is refused with the reason, and rebuilt.
+        let mut broken = NearGridV5::of(&grid);
+        broken.corrupt_cell_start_for_tests();
+        let old = postcard::to_stdvec(&CachePayloadV5 { hash, table: table(), grid: Some(broken) }).unwrap();
+        std::fs::write(&path, framed(MAGIC, 5, &old)).unwrap();
+        let fresh = crate::geometry::mesh::test_shapes::icosphere(30.0, 12);
+        let (_, cached, w) = load_or_build_at(&path, &hash, Some(&fresh), table);
+        assert!(!cached && w.len() == 1 && w[0].contains("nearest-vertex grid: cell ranges out of order"), "{w:?}");
     }
 
     /// An OBJ file of an icosphere with one degenerate face (a load warning), in `dir`.
