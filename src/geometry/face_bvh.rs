@@ -204,7 +204,9 @@ impl FaceBvh {
         };
         // Squared distances throughout (the same order); the costs the BVH compares are f32,
         // a box's rounded down and the best triangle's rounded up, and so is the cap.
-        let start = if cap.is_finite() { up(cap * cap * (1.0 + 4.0 * f64::EPSILON)) } else { f32::MAX };
+        // A cap whose square underflows to 0 still lets a distance of 0 through: the start is
+        // at least the smallest positive f32.
+        let start = if cap.is_finite() { up(cap * cap * (1.0 + 4.0 * f64::EPSILON)).max(f32::from_bits(1)) } else { f32::MAX };
         let best: Cell<Option<(u32, Point3<f64>, f64)>> = Cell::new(None);
         let p32 = Vector::new(p.x as f32, p.y as f32, p.z as f32);
         let slack = 4.0 * f32::EPSILON * p.coords.amax().max(1.0) as f32;
@@ -372,6 +374,13 @@ mod tests {
         }
         assert!(below > 1000 && above > 600, "{below} found, {above} not");
         assert!(bvh.project_below(v, t, &Point3::new(f64::NAN, 0.0, 0.0), 1.0).is_some_and(|c| c.distance.is_nan()));
+        // A point on the surface under a cap whose square underflows (found in review): still
+        // found, at distance 0.
+        for cap in [1e-200, f64::MIN_POSITIVE, 5e-324] {
+            let on = bvh.project_below(v, t, &v[7], cap).expect("a vertex is on the surface");
+            assert_eq!(on.distance, 0.0);
+            assert_eq!(on.face, bvh.project(v, t, &v[7]).face);
+        }
         assert!(bvh.project_below(v, t, &Point3::origin(), f64::NAN).is_none());
     }
 

@@ -343,14 +343,14 @@ impl NearGrid {
         for b in 0..occupied {
             let cells = &cell_start[b * B3..=(b + 1) * B3];
             let (lo, hi) = (cells[0] as usize, cells[B3] as usize);
-            distinct.clear();
-            distinct.extend((lo..hi).map(|i| candidates.get(i)));
-            distinct.sort_unstable();
-            distinct.dedup();
             // Offsets within a block are two bytes: a block of more is left as it is.
             if hi - lo > usize::from(u16::MAX) {
                 return None;
             }
+            distinct.clear();
+            distinct.extend((lo..hi).map(|i| candidates.get(i)));
+            distinct.sort_unstable();
+            distinct.dedup();
             let is_direct = distinct.len() > 256;
             let (vb, lb) = (vertices.len() as u32, local.len() as u32 | if is_direct { DIRECT } else { 0 });
             blocks.extend_from_slice(&[vb as u16, (vb >> 16) as u16, lb as u16, (lb >> 16) as u16]);
