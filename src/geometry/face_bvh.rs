@@ -299,6 +299,14 @@ mod tests {
     use super::*;
     use crate::geometry::mesh::test_shapes::icosphere;
 
+    /// Uniform numbers in [0, 1) from a 64-bit LCG seeded with `seed`.
+    fn uniform(mut s: u64) -> impl FnMut() -> f64 {
+        move || {
+            s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (s >> 11) as f64 / (1u64 << 53) as f64
+        }
+    }
+
     /// Brute force over every triangle.
     fn brute(vertices: &[Point3<f64>], triangles: &[[u32; 3]], p: &Point3<f64>) -> f64 {
         triangles
@@ -315,11 +323,7 @@ mod tests {
         let mesh = icosphere(30.0, 12);
         let (v, t) = (mesh.vertices(), mesh.triangles());
         let bvh = FaceBvh::build(v, t);
-        let mut s = 12345u64;
-        let mut next = || {
-            s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-            (s >> 11) as f64 / (1u64 << 53) as f64
-        };
+        let mut next = uniform(12345u64);
         for i in 0..400 {
             // Radii from inside the sphere to far outside it.
             let r = [5.0, 29.0, 30.0, 31.0, 60.0, 400.0][i % 6];
@@ -342,11 +346,7 @@ mod tests {
         let mesh = icosphere(30.0, 12);
         let (v, t) = (mesh.vertices(), mesh.triangles());
         let bvh = FaceBvh::build(v, t);
-        let mut s = 777u64;
-        let mut next = || {
-            s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-            (s >> 11) as f64 / (1u64 << 53) as f64
-        };
+        let mut next = uniform(777u64);
         let (mut below, mut above) = (0, 0);
         for i in 0..300 {
             let r = [5.0, 29.5, 31.0, 45.0, 90.0, 400.0][i % 6];

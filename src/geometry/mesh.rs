@@ -891,12 +891,20 @@ impl Mesh {
     /// the exact projection ([`Mesh::project_point`], never more than the local value): a k-d
     /// tree query from far away visits many leaves, the BVH few.
     pub fn local_projection(&self, p: &Point3<f64>) -> MeshProjection {
+        match self.local_vertex(p) {
+            Some(v) => self.projection_around(p, v),
+            None => self.project_point(p),
+        }
+    }
+
+    /// The vertex whose triangles a local projection of `p` searches: the grid's nearest vertex
+    /// in its band, the k-d tree's before the grid is built; `None` off the band (the exact
+    /// projection's case).
+    #[inline]
+    fn local_vertex(&self, p: &Point3<f64>) -> Option<u32> {
         match self.near.get() {
-            Some(grid) => match grid.nearest(&self.vertices, p) {
-                Some((v, _)) => self.projection_around(p, v),
-                None => self.project_point(p),
-            },
-            None => self.projection_around(p, self.nearest_vertex_kd(p).0),
+            Some(grid) => grid.nearest(&self.vertices, p).map(|(v, _)| v),
+            None => Some(self.nearest_vertex_kd(p).0),
         }
     }
 
@@ -906,12 +914,9 @@ impl Mesh {
     /// gains: its exact projection starts the BVH's search at `cap`
     /// ([`Mesh::project_point_below`]).
     pub fn local_projection_below(&self, p: &Point3<f64>, cap: f64) -> Option<MeshProjection> {
-        match self.near.get() {
-            Some(grid) => match grid.nearest(&self.vertices, p) {
-                Some((v, _)) => Some(self.projection_around(p, v)).filter(|q| q.distance < cap || q.distance.is_nan()),
-                None => self.project_point_below(p, cap),
-            },
-            None => Some(self.projection_around(p, self.nearest_vertex_kd(p).0)).filter(|q| q.distance < cap || q.distance.is_nan()),
+        match self.local_vertex(p) {
+            Some(v) => Some(self.projection_around(p, v)).filter(|q| q.distance < cap || q.distance.is_nan()),
+            None => self.project_point_below(p, cap),
         }
     }
 

@@ -180,6 +180,14 @@ impl Indices {
         if n_vertices <= 1 << 16 { Indices::Narrow(ids.iter().map(|&v| v as u16).collect()) } else { Indices::Wide(ids) }
     }
 
+    /// `ids` at this one's width (they fit it: they come from it).
+    fn like(&self, ids: Vec<u32>) -> Indices {
+        match self {
+            Indices::Narrow(_) => Indices::Narrow(ids.iter().map(|&v| v as u16).collect()),
+            Indices::Wide(_) => Indices::Wide(ids),
+        }
+    }
+
     fn len(&self) -> usize {
         match self {
             Indices::Narrow(v) => v.len(),
@@ -370,11 +378,7 @@ impl NearGrid {
                 return None;
             }
         }
-        let vertices = match candidates {
-            Indices::Narrow(_) => Indices::Narrow(vertices.iter().map(|&v| v as u16).collect()),
-            Indices::Wide(_) => Indices::Wide(vertices),
-        };
-        Some(Cells::Shared { blocks, vertices, local })
+        Some(Cells::Shared { blocks, vertices: candidates.like(vertices), local })
     }
 
     /// Each cell's own list ([`Cells::Lists`]): where each cell's candidates start, and the
@@ -399,11 +403,7 @@ impl NearGrid {
                     }
                 }
                 cell_start.push(all.len() as u32);
-                let candidates = match vertices {
-                    Indices::Narrow(_) => Indices::Narrow(all.iter().map(|&v| v as u16).collect()),
-                    Indices::Wide(_) => Indices::Wide(all),
-                };
-                (cell_start, candidates)
+                (cell_start, vertices.like(all))
             }
         }
     }
@@ -686,6 +686,17 @@ mod tests {
     use super::*;
     use rand::{Rng, SeedableRng};
 
+    /// The nearest of `points` to `q` by brute force (the lower index on a tie) and its squared
+    /// distance.
+    fn brute_nearest(points: &[Point3<f64>], q: &Point3<f64>) -> (u32, f64) {
+        points
+            .iter()
+            .enumerate()
+            .map(|(i, p)| (i as u32, (p - q).norm_squared()))
+            .min_by(|a, b| a.1.total_cmp(&b.1).then(a.0.cmp(&b.0)))
+            .expect("points to search")
+    }
+
     fn kd(points: &[Point3<f64>]) -> ImmutableKdTree<f64, 3> {
         let coords: Vec<[f64; 3]> = points.iter().map(|p| [p.x, p.y, p.z]).collect();
         ImmutableKdTree::new_from_slice(&coords).unwrap()
@@ -730,12 +741,7 @@ mod tests {
         for _ in 0..20_000 {
             let dir = nalgebra::Vector3::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0f64));
             let q = Point3::from(dir.normalize() * rng.random_range(14.0..26.0));
-            let brute = points
-                .iter()
-                .enumerate()
-                .map(|(i, p)| (i as u32, (p - q).norm_squared()))
-                .min_by(|a, b| a.1.total_cmp(&b.1).then(a.0.cmp(&b.0)))
-                .unwrap();
+            let brute = brute_nearest(&points, &q);
             match grid.nearest(&points, &q) {
                 Some(got) => {
                     inside += 1;
@@ -805,12 +811,7 @@ mod tests {
         assert_eq!(lists.counts(), grid.counts());
         for _ in 0..2000 {
             let q = Point3::new(rng.random_range(-0.5..40.0), rng.random_range(-0.5..4.5), rng.random_range(-0.5..4.5));
-            let brute = points
-                .iter()
-                .enumerate()
-                .map(|(i, p)| (i as u32, (p - q).norm_squared()))
-                .min_by(|a, b| a.1.total_cmp(&b.1).then(a.0.cmp(&b.0)))
-                .unwrap();
+            let brute = brute_nearest(&points, &q);
             match grid.nearest(&points, &q) {
                 Some(got) => assert_eq!(got, brute, "query {q:?}"),
                 None => assert!(brute.1.sqrt() > 1.0 - 1e-9, "query {q:?} in the band got no vertex"),
