@@ -159,34 +159,29 @@ impl Target {
                     cache::encode(&CACHE_HASH, &table, None).map_err(err)?,
                     cache::encode(&CACHE_HASH, &table, Some(&seed_grid())).map_err(err)?,
                     cache::encode_format_5(&CACHE_HASH, &table, Some(&seed_grid())).map_err(err)?,
+                    cache::encode_format_6(&CACHE_HASH, &table, Some(&seed_grid())).map_err(err)?,
                 ]
             }
             Target::MeshCache => SEED_OBJS
                 .iter()
                 .map(|text| {
                     let (mesh, warnings) = Mesh::from_file_bytes(Path::new("seed.obj"), text.as_bytes()).map_err(|e| err(e.to_string()))?;
-                    Ok(cache::encode_mesh(&CACHE_HASH, &mesh, &warnings))
+                    // This build's format, and format 1 (a SHA-256 checksum) that it upgrades.
+                    Ok([cache::encode_mesh(&CACHE_HASH, &mesh, &warnings), cache::encode_mesh_version(1, &CACHE_HASH, &mesh, &warnings)])
                 })
-                .collect::<Result<_, FuzzError>>()?,
+                .collect::<Result<Vec<_>, FuzzError>>()?
+                .into_iter()
+                .flatten()
+                .collect(),
         })
     }
 
     /// Adjusts a mutated input so it gets past integrity checks that would otherwise stop
-    /// nearly every input at the door (the cache's checksum), half of the time.
+    /// nearly every input at the door (the cache's checksum, by the version in the header),
+    /// half of the time.
     fn fix_up(self, input: &mut [u8], rng: &mut ChaCha8Rng) {
-        let magic = match self {
-            Target::Cache => "tactus-table",
-            Target::MeshCache => "tactus-mesh",
-            _ => return,
-        };
-        if rng.random_bool(0.5) {
-            return;
-        }
-        // The header is a postcard string and a varint; its length is that of the seed's.
-        let header_len = 1 + magic.len() + 1;
-        if input.len() >= header_len + 32 {
-            let digest = Sha256::digest(&input[header_len + 32..]);
-            input[header_len..header_len + 32].copy_from_slice(&digest);
+        if matches!(self, Target::Cache | Target::MeshCache) && rng.random_bool(0.5) {
+            cache::reseal(input);
         }
     }
 }

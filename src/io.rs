@@ -49,9 +49,15 @@ pub fn check_size(path: &Path, max_bytes: u64, what: &str) -> std::io::Result<()
 /// Reads a whole file of at most `max_bytes` (checked before reading, and again while reading
 /// for files that grow or lie about their size, such as pipes).
 pub fn read_capped(path: &Path, max_bytes: u64, what: &str) -> std::io::Result<Vec<u8>> {
-    check_size(path, max_bytes, what)?;
     let file = std::fs::File::open(path)?;
-    let mut bytes = Vec::new();
+    let size = file.metadata()?.len();
+    if size > max_bytes {
+        return Err(too_large(size, max_bytes, what));
+    }
+    // The whole file in one allocation (a `Take` gives `read_to_end` no size, which would grow
+    // the buffer by doubling, copying it each time); one byte more, so that reading the end
+    // does not grow it either.
+    let mut bytes = Vec::with_capacity(size as usize + 1);
     file.take(max_bytes + 1).read_to_end(&mut bytes)?;
     if bytes.len() as u64 > max_bytes {
         return Err(too_large(bytes.len() as u64, max_bytes, what));
@@ -147,6 +153,122 @@ impl Drop for PendingFile {
         if !self.committed {
             let _ = std::fs::remove_file(&self.temp);
         }
+    }
+}
+
+/// Arrays of fixed-width numbers as one serde byte string, little-endian
+/// (`#[serde(with = "crate::io::le_array")]`): postcard then writes a length and the bytes
+/// instead of a varint per number, and reads them back at the speed of a copy (the table
+/// cache's format 7). A byte string whose length is not a whole number of elements is refused.
+pub mod le_array {
+    use serde::de::{Error, SeqAccess, Visitor};
+    use serde::{Deserializer, Serializer};
+
+    /// A number stored in [`le_array`](self).
+    pub trait Element: Copy {
+        /// Its width, bytes.
+        const WIDTH: usize;
+        /// Appends its little-endian bytes.
+        fn put(self, out: &mut Vec<u8>);
+        /// Reads it from exactly [`Element::WIDTH`] bytes.
+        fn get(bytes: &[u8]) -> Self;
+    }
+
+    macro_rules! element {
+        ($($t:ty),*) => {$(
+            impl Element for $t {
+                const WIDTH: usize = std::mem::size_of::<$t>();
+                fn put(self, out: &mut Vec<u8>) {
+                    out.extend_from_slice(&self.to_le_bytes());
+                }
+                fn get(bytes: &[u8]) -> Self {
+                    let mut b = [0u8; std::mem::size_of::<$t>()];
+                    b.copy_from_slice(bytes);
+                    <$t>::from_le_bytes(b)
+                }
+            }
+        )*};
+    }
+    element!(u8, u16, u32, u64, f64);
+
+    /// Serializes `values` as one byte string.
+    pub fn serialize<T: Element, S: Serializer>(values: &[T], s: S) -> Result<S::Ok, S::Error> {
+        let mut bytes = Vec::with_capacity(values.len() * T::WIDTH);
+        for &v in values {
+            v.put(&mut bytes);
+        }
+        s.serialize_bytes(&bytes)
+    }
+
+    /// Reads what [`serialize`] wrote (or, from a format without byte strings, a sequence of
+    /// bytes).
+    pub fn deserialize<'de, T: Element, D: Deserializer<'de>>(d: D) -> Result<Vec<T>, D::Error> {
+        from_bytes(d, |bytes| {
+            if !bytes.len().is_multiple_of(T::WIDTH) {
+                return Err(format!("an array of {} bytes is not a whole number of {}-byte numbers", bytes.len(), T::WIDTH));
+            }
+            Ok(bytes.chunks_exact(T::WIDTH).map(T::get).collect())
+        })
+    }
+
+    /// Reads one serde byte string and turns it into a value with `parse` (whose error becomes
+    /// the format's).
+    pub fn from_bytes<'de, T, D: Deserializer<'de>>(d: D, parse: impl FnOnce(&[u8]) -> Result<T, String>) -> Result<T, D::Error> {
+        struct Bytes<F>(F);
+        impl<'de, T, F: FnOnce(&[u8]) -> Result<T, String>> Visitor<'de> for Bytes<F> {
+            type Value = T;
+            fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+                f.write_str("a byte string")
+            }
+            fn visit_bytes<E: Error>(self, bytes: &[u8]) -> Result<T, E> {
+                (self.0)(bytes).map_err(E::custom)
+            }
+            fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<T, A::Error> {
+                let mut bytes = Vec::with_capacity(seq.size_hint().unwrap_or(0).min(1 << 20));
+                while let Some(b) = seq.next_element::<u8>()? {
+                    bytes.push(b);
+                }
+                (self.0)(&bytes).map_err(A::Error::custom)
+            }
+        }
+        d.deserialize_bytes(Bytes(parse))
+    }
+}
+
+#[cfg(test)]
+mod le_array_tests {
+    use super::le_array;
+
+    #[derive(serde::Serialize, serde::Deserialize, PartialEq, Debug)]
+    struct Arrays {
+        #[serde(with = "le_array")]
+        a: Vec<u16>,
+        #[serde(with = "le_array")]
+        b: Vec<u32>,
+        #[serde(with = "le_array")]
+        c: Vec<f64>,
+    }
+
+    /// Arrays read back bit for bit, in postcard (one byte string each: a length, then the
+    /// bytes) and in JSON (a sequence of bytes); a byte string that is not a whole number of
+    /// elements is refused.
+    #[test]
+    fn little_endian_arrays_read_back_and_a_partial_element_is_refused() {
+        let v = Arrays { a: vec![0, 1, 0xffff], b: vec![7, u32::MAX], c: vec![-0.0, f64::NAN, 1e300] };
+        let bytes = postcard::to_stdvec(&v).unwrap();
+        assert_eq!(bytes.len(), 3 + 6 + 8 + 24, "a length byte and the raw numbers per array");
+        let back: Arrays = postcard::from_bytes(&bytes).unwrap();
+        assert_eq!((back.a.clone(), back.b.clone()), (v.a.clone(), v.b.clone()));
+        assert_eq!(back.c.iter().map(|x| x.to_bits()).collect::<Vec<_>>(), v.c.iter().map(|x| x.to_bits()).collect::<Vec<_>>());
+        let json: Arrays = serde_json::from_str(&serde_json::to_string(&v).unwrap().replace("NaN", "0")).unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(json.a, v.a);
+        let mut odd = bytes.clone();
+        odd[0] = 5;
+        odd.remove(6);
+        assert!(postcard::from_bytes::<Arrays>(&odd).is_err(), "a 5-byte array of u16 was read");
+        let odd_json = r#"{"a":[1,2,3],"b":[],"c":[]}"#;
+        let e = serde_json::from_str::<Arrays>(odd_json).unwrap_err().to_string();
+        assert!(e.contains("an array of 3 bytes is not a whole number of 2-byte numbers"), "{e}");
     }
 }
 

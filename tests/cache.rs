@@ -7,16 +7,19 @@
 use std::path::{Path, PathBuf};
 use std::process::Output;
 
+use nalgebra::{Point3, Vector3};
 use serde::{Deserialize, Serialize};
 use tactus::geometry::near_grid::NearGrid;
 use tactus::recognition::cache::TABLE_FORMAT_VERSION;
-use tactus::recognition::table::LookupTable;
+use tactus::recognition::table::{LookupTable, TableEntry};
+use tactus::trace::Site;
 
 use crate::support::{ball_obj, good_touch_json, scratch, stderr, stdout, tactus_with_cache, write};
 
 /// The cache file's layout (`src/recognition/cache.rs`), to read and craft cache files: a
-/// postcard header (magic, version), the SHA-256 of the payload, the postcard payload (content
-/// hash, table, the mesh's nearest-vertex grid).
+/// postcard header (magic, version), the xxh3-128 of the payload (16 bytes, little-endian), the
+/// postcard payload (content hash, the table's entries as one byte string of 105-byte records,
+/// the mesh's nearest-vertex grid).
 struct CacheFile {
     magic: String,
     version: u32,
@@ -34,8 +37,59 @@ struct Header {
 #[derive(Serialize, Deserialize)]
 struct Payload {
     hash: [u8; 32],
-    table: LookupTable,
+    /// A postcard byte string and a sequence of bytes are the same on the wire.
+    entries: Vec<u8>,
     grid: Option<NearGrid>,
+}
+
+/// The entries of the documented records: a site tag (0: two f64 `u, v`; 1: a u32 vertex and
+/// 12 zero bytes), then the point, the normal, `k1`, `k2` and `dir1`, little-endian f64.
+fn entries_of(records: &[u8]) -> LookupTable {
+    assert_eq!(records.len() % 105, 0);
+    let f = |r: &[u8], at: usize| f64::from_le_bytes(r[at..at + 8].try_into().unwrap());
+    let entries = records
+        .chunks_exact(105)
+        .map(|r| {
+            let site = match r[0] {
+                0 => Site::Uv { u: f(r, 1), v: f(r, 9) },
+                1 => Site::Vertex(u32::from_le_bytes(r[1..5].try_into().unwrap())),
+                t => panic!("site tag {t}"),
+            };
+            let n = |k: usize| f(r, 17 + 8 * k);
+            TableEntry {
+                site,
+                point: Point3::new(n(0), n(1), n(2)),
+                normal: Vector3::new(n(3), n(4), n(5)),
+                k1: n(6),
+                k2: n(7),
+                dir1: Vector3::new(n(8), n(9), n(10)),
+            }
+        })
+        .collect();
+    LookupTable::new(entries)
+}
+
+/// The records of `table` ([`entries_of`]).
+fn records(table: &LookupTable) -> Vec<u8> {
+    let mut out = Vec::new();
+    for e in &table.entries {
+        match e.site {
+            Site::Uv { u, v } => {
+                out.push(0);
+                out.extend_from_slice(&u.to_le_bytes());
+                out.extend_from_slice(&v.to_le_bytes());
+            }
+            Site::Vertex(i) => {
+                out.push(1);
+                out.extend_from_slice(&i.to_le_bytes());
+                out.extend_from_slice(&[0; 12]);
+            }
+        }
+        for x in [e.point.x, e.point.y, e.point.z, e.normal.x, e.normal.y, e.normal.z, e.k1, e.k2, e.dir1.x, e.dir1.y, e.dir1.z] {
+            out.extend_from_slice(&x.to_le_bytes());
+        }
+    }
+    out
 }
 
 /// `tactus tables --models obj` with the cache in `cache`.
@@ -63,21 +117,21 @@ fn cache_files(cache: &Path) -> Vec<PathBuf> {
 }
 
 fn read_cache(path: &Path) -> CacheFile {
-    use sha2::Digest;
     let bytes = std::fs::read(path).unwrap();
     let (header, rest): (Header, &[u8]) = postcard::take_from_bytes(&bytes).expect("the header decodes with the documented layout");
-    let (checksum, payload) = rest.split_at(32);
-    assert_eq!(checksum, sha2::Sha256::digest(payload).as_slice(), "the stored checksum is the payload's SHA-256");
+    let (checksum, payload) = rest.split_at(16);
+    assert_eq!(checksum, xxhash_rust::xxh3::xxh3_128(payload).to_le_bytes(), "the stored checksum is the payload's xxh3-128");
     let p: Payload = postcard::from_bytes(payload).expect("the payload decodes with the documented layout");
-    CacheFile { magic: header.magic, version: header.version, hash: p.hash, table: p.table, grid: p.grid }
+    let table = entries_of(&p.entries);
+    assert_eq!(records(&table), p.entries, "the records read back as written");
+    CacheFile { magic: header.magic, version: header.version, hash: p.hash, table, grid: p.grid }
 }
 
 /// Writes a crafted cache file with a valid checksum, so that only the field changed is wrong.
 fn write_cache(path: &Path, file: &CacheFile) {
-    use sha2::Digest;
-    let payload = postcard::to_stdvec(&Payload { hash: file.hash, table: file.table.clone(), grid: file.grid.clone() }).unwrap();
+    let payload = postcard::to_stdvec(&Payload { hash: file.hash, entries: records(&file.table), grid: file.grid.clone() }).unwrap();
     let mut bytes = postcard::to_stdvec(&Header { magic: file.magic.clone(), version: file.version }).unwrap();
-    bytes.extend_from_slice(&sha2::Sha256::digest(&payload));
+    bytes.extend_from_slice(&xxhash_rust::xxh3::xxh3_128(&payload).to_le_bytes());
     bytes.extend_from_slice(&payload);
     std::fs::write(path, bytes).unwrap();
 }

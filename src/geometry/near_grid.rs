@@ -60,6 +60,7 @@ pub struct NearGrid {
     /// Blocks per axis.
     block_dims: [usize; 3],
     /// Per block: its number among the occupied blocks, or [`EMPTY`].
+    #[serde(with = "crate::io::le_array")]
     block_index: Vec<u32>,
     /// The candidates of the occupied blocks' cells.
     cells: Cells,
@@ -74,6 +75,7 @@ enum Cells {
     Lists {
         /// Per cell, block by block: where its candidates start in `candidates`; one more
         /// entry at the end.
+        #[serde(with = "crate::io::le_array")]
         cell_start: Vec<u32>,
         /// The candidate vertices, cell after cell, each cell's ascending.
         candidates: Indices,
@@ -86,11 +88,13 @@ enum Cells {
         /// start in `local` (two entries, [`DIRECT`] set for a direct block, which has none),
         /// then [`B3`] + 1 offsets: where each cell's candidates start, counted from the
         /// block's start in `local` (in `vertices` for a direct block).
+        #[serde(with = "crate::io::le_array")]
         blocks: Vec<u16>,
         /// Each block's distinct candidate vertices, ascending; a direct block's cells' lists,
         /// cell after cell.
         vertices: Indices,
         /// Each cell's candidates as indices into its block's distinct ones, ascending.
+        #[serde(with = "crate::io::le_array")]
         local: Vec<u8>,
     },
 }
@@ -121,7 +125,7 @@ pub struct NearGridV5 {
     block_dims: [usize; 3],
     block_index: Vec<u32>,
     cell_start: Vec<u32>,
-    candidates: Indices,
+    candidates: VarintIndices,
 }
 
 impl NearGridV5 {
@@ -134,7 +138,7 @@ impl NearGridV5 {
             dims: self.dims,
             block_dims: self.block_dims,
             block_index: self.block_index,
-            cells: Cells::Lists { cell_start: self.cell_start, candidates: self.candidates },
+            cells: Cells::Lists { cell_start: self.cell_start, candidates: self.candidates.into() },
         };
         grid.check_layout()?;
         Ok(grid.shared())
@@ -162,7 +166,7 @@ impl NearGridV5 {
             block_dims: grid.block_dims,
             block_index: grid.block_index.clone(),
             cell_start,
-            candidates,
+            candidates: candidates.into(),
         }
     }
 }
@@ -170,8 +174,90 @@ impl NearGridV5 {
 /// Vertex indices, two bytes each when the mesh has at most 65,536 vertices (the grid's bulk).
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 enum Indices {
+    Narrow(#[serde(with = "crate::io::le_array")] Vec<u16>),
+    Wide(#[serde(with = "crate::io::le_array")] Vec<u32>),
+}
+
+/// [`Indices`] as the table cache's formats 5 and 6 stored them: a postcard varint per index.
+#[derive(serde::Serialize, serde::Deserialize)]
+enum VarintIndices {
     Narrow(Vec<u16>),
     Wide(Vec<u32>),
+}
+
+impl From<VarintIndices> for Indices {
+    fn from(v: VarintIndices) -> Indices {
+        match v {
+            VarintIndices::Narrow(v) => Indices::Narrow(v),
+            VarintIndices::Wide(v) => Indices::Wide(v),
+        }
+    }
+}
+
+impl From<Indices> for VarintIndices {
+    fn from(v: Indices) -> VarintIndices {
+        match v {
+            Indices::Narrow(v) => VarintIndices::Narrow(v),
+            Indices::Wide(v) => VarintIndices::Wide(v),
+        }
+    }
+}
+
+/// The grid as the table cache's format 6 stored it: today's layout, each number a postcard
+/// varint ([`NearGridV6::into_grid`]).
+#[derive(serde::Serialize, serde::Deserialize)]
+pub struct NearGridV6 {
+    origin: [f64; 3],
+    inv_cell: f64,
+    dims: [usize; 3],
+    block_dims: [usize; 3],
+    block_index: Vec<u32>,
+    cells: VarintCells,
+}
+
+/// [`Cells`] in format 6.
+#[derive(serde::Serialize, serde::Deserialize)]
+enum VarintCells {
+    Lists { cell_start: Vec<u32>, candidates: VarintIndices },
+    Shared { blocks: Vec<u16>, vertices: VarintIndices, local: Vec<u8> },
+}
+
+impl NearGridV6 {
+    /// The same grid, if its layout checks (the bound on the vertices is checked when it is
+    /// installed on its mesh: [`NearGrid::check`]).
+    pub fn into_grid(self) -> Result<NearGrid, String> {
+        let cells = match self.cells {
+            VarintCells::Lists { cell_start, candidates } => Cells::Lists { cell_start, candidates: candidates.into() },
+            VarintCells::Shared { blocks, vertices, local } => Cells::Shared { blocks, vertices: vertices.into(), local },
+        };
+        let grid = NearGrid {
+            origin: self.origin,
+            inv_cell: self.inv_cell,
+            dims: self.dims,
+            block_dims: self.block_dims,
+            block_index: self.block_index,
+            cells,
+        };
+        grid.check_layout()?;
+        Ok(grid)
+    }
+
+    /// The format-6 layout of `grid` (to write old cache files in the tests and the fuzzer).
+    #[doc(hidden)]
+    pub fn of(grid: &NearGrid) -> NearGridV6 {
+        let cells = match grid.cells.clone() {
+            Cells::Lists { cell_start, candidates } => VarintCells::Lists { cell_start, candidates: candidates.into() },
+            Cells::Shared { blocks, vertices, local } => VarintCells::Shared { blocks, vertices: vertices.into(), local },
+        };
+        NearGridV6 {
+            origin: grid.origin,
+            inv_cell: grid.inv_cell,
+            dims: grid.dims,
+            block_dims: grid.block_dims,
+            block_index: grid.block_index.clone(),
+            cells,
+        }
+    }
 }
 
 impl Indices {

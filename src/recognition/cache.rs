@@ -1,12 +1,21 @@
 //! Models cached on disk, two files per mesh file, each stored with a format version, a key and
-//! a SHA-256 checksum of its payload; a stale, foreign, old or corrupt file is rebuilt with a
-//! warning that says which.
+//! a checksum of its payload; a stale, foreign, old or corrupt file is rebuilt with a warning
+//! that says which.
 //!
 //! - `STEM-HASH.mesh`: the built mesh ([`Mesh::to_stored`]: arrays, no text), keyed by the
-//!   SHA-256 of the mesh file's bytes, so that opening a database hashes and copies arrays
-//!   instead of parsing text and sorting edges ([`load_mesh`]).
+//!   SHA-256 of the mesh file's bytes, so that opening a database copies arrays instead of
+//!   parsing text and sorting edges ([`load_mesh_file`]).
 //! - `STEM-HASH.table`: the lookup table and the mesh's nearest-vertex grid (postcard), keyed by
 //!   the content hash of the cleaned mesh and the table parameters ([`load_or_build`]).
+//! - `STEM-PATH.stamp`: the key of the mesh file at a path, with the file's size, times, inode
+//!   and device when it was hashed ([`file_key`]): while those are unchanged, a load takes the
+//!   key from the stamp and reads neither the mesh file nor its hash.
+//!
+//! The keys are SHA-256: two different files must never share a cached model. The payload
+//! checksums only catch a damaged file (a bit flipped, a write cut short), so they are xxh3-128
+//! (formats from table 7 and mesh 2 on), which costs a few per cent of SHA-256; a crafted file
+//! that passes its checksum is refused by the checks of its content. Files of the older formats
+//! (SHA-256 checksums) are read and written again in the new one.
 //!
 //! Location: `$TACTUS_CACHE_DIR` if set, else `$HOME/.cache/tactus/tables`.
 
@@ -17,12 +26,15 @@ use sha2::{Digest, Sha256};
 
 use super::table::{LookupTable, TableParams};
 use crate::geometry::mesh::Mesh;
-use crate::geometry::near_grid::{NearGrid, NearGridV5};
+use crate::geometry::mesh_io::MeshFormat;
+use crate::geometry::near_grid::{NearGrid, NearGridV5, NearGridV6};
 
 /// Bumped whenever the file's layout changes (4: payload checksum; 5: the mesh's nearest-vertex
-/// grid stored beside the table; 6: the grid's blocks list their candidates once). A file of
-/// format 5 is read and written again as 6: its table and grid are the same.
-pub const TABLE_FORMAT_VERSION: u32 = 6;
+/// grid stored beside the table; 6: the grid's blocks list their candidates once; 7: an
+/// xxh3-128 checksum instead of SHA-256, and the entries and the grid's arrays as byte strings
+/// instead of a varint per number). A file of format 5 or 6 is read and written again as 7: its
+/// table and grid are the same.
+pub const TABLE_FORMAT_VERSION: u32 = 7;
 /// Bumped whenever what a table holds for a mesh changes: it enters the content hash, so a
 /// table of another content version is stale (a new file name) and built again. It was the
 /// format version up to 5.
@@ -30,20 +42,106 @@ pub const TABLE_CONTENT_VERSION: u32 = 5;
 const MAGIC: &str = "tactus-table";
 
 /// The head of every cache file, read before anything else (postcard, so files of every version
-/// start alike): magic, version, then the SHA-256 of the payload that follows.
+/// start alike): magic, version, then the checksum of the payload that follows ([`Checksum`]).
 #[derive(Serialize, Deserialize)]
 struct CacheHeader {
     magic: String,
     version: u32,
 }
 
-/// The payload: the content hash it was built for, the table and the mesh's nearest-vertex
-/// grid ([`crate::geometry::near_grid`]; absent for tables without a mesh).
+/// The payload: the content hash it was built for, the table's entries and the mesh's
+/// nearest-vertex grid ([`crate::geometry::near_grid`]; absent for tables without a mesh). The
+/// entries and the grid's arrays are byte strings of fixed-width little-endian numbers
+/// ([`raw_entries`], [`crate::io::le_array`]), read back at the speed of a copy.
 #[derive(Serialize, Deserialize)]
-struct CachePayload {
+struct CachePayload<'a> {
+    hash: [u8; 32],
+    /// [`raw_entries`].
+    #[serde(borrow)]
+    entries: &'a [u8],
+    grid: Option<NearGrid>,
+}
+
+/// [`CachePayload`] borrowed, to write.
+#[derive(Serialize)]
+struct CachePayloadRef<'a> {
+    hash: &'a [u8; 32],
+    entries: &'a [u8],
+    grid: Option<&'a NearGrid>,
+}
+
+/// The payload of format 6: the table and the grid with a postcard varint per number.
+#[derive(Serialize, Deserialize)]
+struct CachePayloadV6 {
     hash: [u8; 32],
     table: LookupTable,
-    grid: Option<NearGrid>,
+    grid: Option<NearGridV6>,
+}
+
+/// A table's entries as one byte string of [`raw_entries::SIZE`]-byte records: the site (a tag
+/// byte, 0 for `(u, v)` and 1 for a vertex, then 16 bytes: two f64, or the vertex's u32 and 12
+/// zero bytes), then the point, the normal, `k1`, `k2` and `dir1` (11 f64), all little-endian.
+mod raw_entries {
+    use nalgebra::{Point3, Vector3};
+
+    use crate::recognition::table::TableEntry;
+    use crate::trace::Site;
+
+    /// Bytes per entry.
+    pub const SIZE: usize = 1 + 16 + 11 * 8;
+
+    /// The records of `entries`.
+    pub fn to_bytes(entries: &[TableEntry]) -> Vec<u8> {
+        let mut bytes = Vec::with_capacity(entries.len() * SIZE);
+        for e in entries {
+            match e.site {
+                Site::Uv { u, v } => {
+                    bytes.push(0);
+                    bytes.extend_from_slice(&u.to_le_bytes());
+                    bytes.extend_from_slice(&v.to_le_bytes());
+                }
+                Site::Vertex(i) => {
+                    bytes.push(1);
+                    bytes.extend_from_slice(&i.to_le_bytes());
+                    bytes.extend_from_slice(&[0; 12]);
+                }
+            }
+            let numbers = [e.point.x, e.point.y, e.point.z, e.normal.x, e.normal.y, e.normal.z, e.k1, e.k2, e.dir1.x, e.dir1.y, e.dir1.z];
+            for x in numbers {
+                bytes.extend_from_slice(&x.to_le_bytes());
+            }
+        }
+        bytes
+    }
+
+    /// The entries of records, or which one is wrong and how.
+    pub fn of_bytes(bytes: &[u8]) -> Result<Vec<TableEntry>, String> {
+        if !bytes.len().is_multiple_of(SIZE) {
+            return Err(format!("table entries of {} bytes, not a whole number of {SIZE}-byte entries", bytes.len()));
+        }
+        bytes.chunks_exact(SIZE).enumerate().map(|(i, r)| entry(r).map_err(|e| format!("table entry {i}: {e}"))).collect()
+    }
+
+    fn entry(r: &[u8]) -> Result<TableEntry, String> {
+        let f = |k: usize| f64::from_le_bytes(r[17 + 8 * k..25 + 8 * k].try_into().unwrap_or([0; 8]));
+        let site = match r[0] {
+            0 => Site::Uv {
+                u: f64::from_le_bytes(r[1..9].try_into().unwrap_or([0; 8])),
+                v: f64::from_le_bytes(r[9..17].try_into().unwrap_or([0; 8])),
+            },
+            1 if r[5..17].iter().all(|&b| b == 0) => Site::Vertex(u32::from_le_bytes(r[1..5].try_into().unwrap_or([0; 4]))),
+            1 => return Err("a vertex site with nonzero padding".into()),
+            t => return Err(format!("site tag {t}, not 0 (u, v) or 1 (a vertex)")),
+        };
+        Ok(TableEntry {
+            site,
+            point: Point3::new(f(0), f(1), f(2)),
+            normal: Vector3::new(f(3), f(4), f(5)),
+            k1: f(6),
+            k2: f(7),
+            dir1: Vector3::new(f(8), f(9), f(10)),
+        })
+    }
 }
 
 /// The payload of format 5: the grid with one list per cell.
@@ -54,10 +152,56 @@ struct CachePayloadV5 {
     grid: Option<NearGridV5>,
 }
 
-/// Bumped whenever the stored mesh's layout or what a load derives from a file (the cleaning
-/// of [`Mesh::from_triangles`], the adjacency, the normals, the BVH's order) changes.
-pub const MESH_FORMAT_VERSION: u32 = 1;
+/// Bumped whenever the stored mesh's file layout changes (2: an xxh3-128 checksum instead of
+/// SHA-256). A file of format 1 is read and written again as 2.
+pub const MESH_FORMAT_VERSION: u32 = 2;
+/// Bumped whenever what a load derives from a file (the cleaning of [`Mesh::from_triangles`],
+/// the adjacency, the normals, the BVH's order) changes: it enters the key ([`mesh_key`]), so a
+/// stored mesh of another content version is stale. It was the format version up to 1.
+pub const MESH_CONTENT_VERSION: u32 = 1;
 const MESH_MAGIC: &str = "tactus-mesh";
+const STAMP_MAGIC: &str = "tactus-stamp";
+const STAMP_FORMAT_VERSION: u32 = 1;
+
+/// How a cache file's payload is checked, by its format version.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Checksum {
+    /// SHA-256, 32 bytes (tables up to format 6, meshes of format 1).
+    Sha256,
+    /// xxh3-128, 16 bytes, little-endian.
+    Xxh3,
+}
+
+impl Checksum {
+    fn len(self) -> usize {
+        match self {
+            Checksum::Sha256 => 32,
+            Checksum::Xxh3 => 16,
+        }
+    }
+
+    fn of(self, payload: &[u8]) -> Vec<u8> {
+        match self {
+            Checksum::Sha256 => Sha256::digest(payload).to_vec(),
+            Checksum::Xxh3 => xxhash_rust::xxh3::xxh3_128(payload).to_le_bytes().to_vec(),
+        }
+    }
+
+    fn name(self) -> &'static str {
+        match self {
+            Checksum::Sha256 => "SHA-256",
+            Checksum::Xxh3 => "xxh3-128",
+        }
+    }
+
+    /// The checksum of a file of `magic` in format `version`.
+    fn of_format(magic: &str, version: u32) -> Checksum {
+        match (magic, version) {
+            (MAGIC, ..=6) | (MESH_MAGIC, ..=1) => Checksum::Sha256,
+            _ => Checksum::Xxh3,
+        }
+    }
+}
 
 /// The folder holding cached tables.
 pub fn cache_dir() -> PathBuf {
@@ -73,16 +217,27 @@ pub fn content_hash(mesh: &Mesh, params: &TableParams) -> [u8; 32] {
     let mut h = Sha256::new();
     h.update(MAGIC.as_bytes());
     h.update(TABLE_CONTENT_VERSION.to_le_bytes());
+    // The coordinates and then the indices, little-endian, fed a buffer at a time: the same
+    // bytes as one update per number, without the cost of a call per number.
+    let mut buffer = Vec::with_capacity(1 << 16);
+    let feed = |bytes: &[u8], buffer: &mut Vec<u8>, h: &mut Sha256| {
+        buffer.extend_from_slice(bytes);
+        if buffer.len() >= (1 << 16) - 24 {
+            h.update(&buffer[..]);
+            buffer.clear();
+        }
+    };
     for p in mesh.vertices() {
         for k in 0..3 {
-            h.update(p[k].to_le_bytes());
+            feed(&p[k].to_le_bytes(), &mut buffer, &mut h);
         }
     }
     for t in mesh.triangles() {
         for k in t {
-            h.update(k.to_le_bytes());
+            feed(&k.to_le_bytes(), &mut buffer, &mut h);
         }
     }
+    h.update(&buffer);
     h.update(serde_json::to_string(params).unwrap_or_default().as_bytes());
     h.finalize().into()
 }
@@ -94,13 +249,13 @@ pub fn cache_path(model_path: &Path, hash: &[u8; 32]) -> PathBuf {
     cache_dir().join(format!("{stem}-{hex}.table"))
 }
 
-/// The key of a mesh file's stored mesh: the SHA-256 of the format version, the extension
+/// The key of a mesh file's stored mesh: the SHA-256 of the content version, the extension
 /// (which chooses the parser) and the file's bytes.
 pub fn mesh_key(model_path: &Path, bytes: &[u8]) -> [u8; 32] {
     let ext = model_path.extension().map(|e| e.to_string_lossy().to_ascii_lowercase()).unwrap_or_default();
     let mut h = Sha256::new();
     h.update(MESH_MAGIC.as_bytes());
-    h.update(MESH_FORMAT_VERSION.to_le_bytes());
+    h.update(MESH_CONTENT_VERSION.to_le_bytes());
     h.update((ext.len() as u64).to_le_bytes());
     h.update(ext.as_bytes());
     h.update(bytes);
@@ -122,7 +277,41 @@ pub fn load_mesh(model_path: &Path, bytes: &[u8]) -> Result<(Mesh, Vec<String>, 
     load_mesh_at(&mesh_cache_path(model_path, &key), &key, || Mesh::from_file_bytes(model_path, bytes))
 }
 
-/// [`load_mesh`] with the stored copy's path and key given, and the parse to run on a miss.
+/// [`load_mesh`] of the mesh file at `model_path`, reading it only when its stamp
+/// ([`file_key`]) does not give its key or the stored copy under that key does not load.
+pub fn load_mesh_file(model_path: &Path) -> Result<(Mesh, Vec<String>, bool, Vec<String>), crate::geometry::mesh::MeshError> {
+    let key = match file_key(model_path, stamps_trusted()) {
+        FileKey::Stamped(key) => key,
+        FileKey::Read { key, bytes } => return load_mesh_hashed(model_path, &key, &bytes),
+        FileKey::Unstamped => {
+            let bytes = Mesh::read_file(model_path)?;
+            return load_mesh(model_path, &bytes);
+        }
+    };
+    let stored = mesh_cache_path(model_path, &key);
+    if let Ok(bytes) = crate::io::read_capped(&stored, crate::io::MAX_CACHE_FILE_BYTES, "mesh cache")
+        && let Ok((mesh, warnings, version)) = decode_mesh_any(&bytes, &key)
+        && version == MESH_FORMAT_VERSION
+    {
+        return Ok((mesh, warnings, true, Vec::new()));
+    }
+    // No usable copy under the stamped key (removed, damaged, of an older format): the bytes
+    // decide, as without a stamp, and the warnings say why.
+    let bytes = Mesh::read_file(model_path)?;
+    load_mesh(model_path, &bytes)
+}
+
+/// [`load_mesh`] with the key of `bytes` already computed.
+fn load_mesh_hashed(
+    model_path: &Path,
+    key: &[u8; 32],
+    bytes: &[u8],
+) -> Result<(Mesh, Vec<String>, bool, Vec<String>), crate::geometry::mesh::MeshError> {
+    load_mesh_at(&mesh_cache_path(model_path, key), key, || Mesh::from_file_bytes(model_path, bytes))
+}
+
+/// [`load_mesh`] with the stored copy's path and key given, and the parse to run on a miss. A
+/// copy of an older format is read and written again in this one.
 pub fn load_mesh_at<E>(
     path: &Path,
     key: &[u8; 32],
@@ -131,8 +320,15 @@ pub fn load_mesh_at<E>(
     let mut cache_warnings = Vec::new();
     if path.exists() {
         let read = crate::io::read_capped(path, crate::io::MAX_CACHE_FILE_BYTES, "mesh cache").map_err(|e| e.to_string());
-        match read.and_then(|bytes| decode_mesh(&bytes, key)) {
-            Ok((mesh, warnings)) => return Ok((mesh, warnings, true, cache_warnings)),
+        match read.and_then(|bytes| decode_mesh_any(&bytes, key)) {
+            Ok((mesh, warnings, version)) => {
+                if version != MESH_FORMAT_VERSION
+                    && let Err(e) = crate::io::write_atomic(path, &encode_mesh(key, &mesh, &warnings))
+                {
+                    cache_warnings.push(format!("{}: could not store the mesh cache in format {MESH_FORMAT_VERSION}: {e}", path.display()));
+                }
+                return Ok((mesh, warnings, true, cache_warnings));
+            }
             Err(reason) => cache_warnings.push(format!("{}: cached mesh ignored and rebuilt: {reason}", path.display())),
         }
     }
@@ -143,31 +339,45 @@ pub fn load_mesh_at<E>(
     Ok((mesh, warnings, false, cache_warnings))
 }
 
-/// The bytes of a stored mesh: header, SHA-256 of the payload, payload (the key, then
+/// The bytes of a stored mesh: header, checksum of the payload, payload (the key, then
 /// [`Mesh::to_stored`]).
 pub fn encode_mesh(key: &[u8; 32], mesh: &Mesh, warnings: &[String]) -> Vec<u8> {
+    encode_mesh_version(MESH_FORMAT_VERSION, key, mesh, warnings)
+}
+
+/// [`encode_mesh`] in format `version` (1: with a SHA-256 checksum, as the builds before
+/// format 2 wrote it; for the tests and the fuzzer of the upgrade).
+#[doc(hidden)]
+pub fn encode_mesh_version(version: u32, key: &[u8; 32], mesh: &Mesh, warnings: &[String]) -> Vec<u8> {
     let mut payload = key.to_vec();
     payload.extend_from_slice(&mesh.to_stored(warnings));
-    framed(MESH_MAGIC, MESH_FORMAT_VERSION, &payload)
+    framed(MESH_MAGIC, version, &payload)
 }
 
 /// Reads a stored mesh's bytes: the mesh and its load's warnings if the header, the checksum,
 /// the key and the mesh itself ([`Mesh::from_stored`]) all check, else why not.
 pub fn decode_mesh(bytes: &[u8], key: &[u8; 32]) -> Result<(Mesh, Vec<String>), String> {
-    let payload = unframed(bytes, MESH_MAGIC, MESH_FORMAT_VERSION, "mesh")?;
+    decode_mesh_any(bytes, key).map(|(mesh, warnings, _)| (mesh, warnings))
+}
+
+/// [`decode_mesh`] of this build's format or of format 1, with the version read.
+fn decode_mesh_any(bytes: &[u8], key: &[u8; 32]) -> Result<(Mesh, Vec<String>, u32), String> {
+    let (version, payload) = unframed_of(bytes, MESH_MAGIC, &[MESH_FORMAT_VERSION, 1], "mesh")?;
     let Some((stored_key, mesh)) = payload.split_at_checked(32) else {
         return Err(format!("truncated: a payload of {} bytes, the key alone is 32", payload.len()));
     };
     if stored_key != key {
         return Err("stale: the mesh file changed".into());
     }
-    Mesh::from_stored(mesh).map_err(|e| format!("corrupt mesh: {e}"))
+    let (mesh, warnings) = Mesh::from_stored(mesh).map_err(|e| format!("corrupt mesh: {e}"))?;
+    Ok((mesh, warnings, version))
 }
 
-/// Header (postcard, the same for every version), SHA-256 of `payload`, `payload`.
+/// Header (postcard, the same for every version), checksum of `payload` (by the version),
+/// `payload`.
 fn framed(magic: &str, version: u32, payload: &[u8]) -> Vec<u8> {
     let mut bytes = postcard::to_stdvec(&CacheHeader { magic: magic.into(), version }).unwrap_or_default();
-    bytes.extend_from_slice(&Sha256::digest(payload));
+    bytes.extend_from_slice(&Checksum::of_format(magic, version).of(payload));
     bytes.extend_from_slice(payload);
     bytes
 }
@@ -188,13 +398,151 @@ fn unframed_of<'a>(bytes: &'a [u8], magic: &str, versions: &[u32], what: &str) -
     if !versions.contains(&header.version) {
         return Err(format!("format version {} (this build writes {})", header.version, versions.first().copied().unwrap_or(0)));
     }
-    let Some((checksum, payload)) = rest.split_at_checked(32) else {
-        return Err(format!("truncated: {} bytes after the header, the checksum alone is 32", rest.len()));
+    let checksum = Checksum::of_format(magic, header.version);
+    let Some((stored, payload)) = rest.split_at_checked(checksum.len()) else {
+        return Err(format!("truncated: {} bytes after the header, the checksum alone is {}", rest.len(), checksum.len()));
     };
-    if Sha256::digest(payload).as_slice() != checksum {
-        return Err(format!("payload checksum mismatch (SHA-256 of {} payload bytes differs from the stored one): corrupt", payload.len()));
+    if checksum.of(payload) != stored {
+        return Err(format!(
+            "payload checksum mismatch ({} of {} payload bytes differs from the stored one): corrupt",
+            checksum.name(),
+            payload.len()
+        ));
     }
     Ok((header.version, payload))
+}
+
+/// Rewrites the checksum of framed bytes to that of their payload, whatever the payload holds
+/// and whichever checksum the version in their header names: the fuzzer's way past the door.
+#[doc(hidden)]
+pub fn reseal(bytes: &mut [u8]) {
+    let Ok((header, rest)) = postcard::take_from_bytes::<CacheHeader>(bytes) else {
+        return;
+    };
+    let at = bytes.len() - rest.len();
+    let checksum = Checksum::of_format(&header.magic, header.version);
+    if let Some(payload) = bytes.get(at + checksum.len()..) {
+        let sum = checksum.of(payload);
+        bytes[at..at + checksum.len()].copy_from_slice(&sum);
+    }
+}
+
+/// What [`file_key`] found.
+#[derive(Debug)]
+pub enum FileKey {
+    /// The file's stamp matches it: its key, the file not read.
+    Stamped([u8; 32]),
+    /// The file was read and hashed (no stamp, or one that no longer matches); a stamp was
+    /// written when the file looked settled.
+    Read {
+        /// Its key ([`mesh_key`]).
+        key: [u8; 32],
+        /// Its bytes, for the parse.
+        bytes: Vec<u8>,
+    },
+    /// No stamp can be kept for it (not a Unix file system, or its path does not resolve): the
+    /// caller reads and hashes it.
+    Unstamped,
+}
+
+/// What a stamp records of a mesh file: the canonical path's bytes, the size, the modification
+/// and status-change times (seconds and nanoseconds), the inode and the device.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+struct FileIdentity {
+    path: Vec<u8>,
+    len: u64,
+    modified: (i64, i64),
+    changed: (i64, i64),
+    inode: u64,
+    device: u64,
+}
+
+/// A stamp file's payload.
+#[derive(Serialize, Deserialize)]
+struct Stamp {
+    file: FileIdentity,
+    key: [u8; 32],
+}
+
+/// A file written, renamed or whose times were set within this long of its stamp is not
+/// stamped: two writes within one tick of the file system's clock can leave the same times.
+pub const STAMP_SETTLE_SECONDS: i64 = 2;
+
+/// Whether stamps are read: not when `TACTUS_REHASH` is set to anything but `0` (every mesh
+/// file is then read and hashed, and its stamp written again).
+pub fn stamps_trusted() -> bool {
+    std::env::var_os("TACTUS_REHASH").is_none_or(|v| v == "0")
+}
+
+#[cfg(unix)]
+fn identity(path: &Path) -> Option<(FileIdentity, i64)> {
+    use std::os::unix::ffi::OsStrExt;
+    use std::os::unix::fs::MetadataExt;
+    let canonical = path.canonicalize().ok()?;
+    let m = std::fs::metadata(&canonical).ok()?;
+    let id = FileIdentity {
+        path: canonical.as_os_str().as_bytes().to_vec(),
+        len: m.len(),
+        modified: (m.mtime(), m.mtime_nsec()),
+        changed: (m.ctime(), m.ctime_nsec()),
+        inode: m.ino(),
+        device: m.dev(),
+    };
+    let newest = m.mtime().max(m.ctime());
+    Some((id, newest))
+}
+
+#[cfg(not(unix))]
+fn identity(_path: &Path) -> Option<(FileIdentity, i64)> {
+    None
+}
+
+/// Where the stamp of the mesh file with this canonical path lives, in `dir`.
+fn stamp_path(dir: &Path, model_path: &Path, canonical: &[u8]) -> PathBuf {
+    let digest: [u8; 32] = Sha256::digest(canonical).into();
+    let name = cache_path(model_path, &digest).with_extension("stamp");
+    dir.join(name.file_name().unwrap_or_default())
+}
+
+/// The key of the mesh file at `model_path` ([`mesh_key`]): from its stamp when `trust` and
+/// the stamp's size, times, inode and device are the file's now, so that the file is not read;
+/// else read and hashed, and the stamp written again if the file was the same before and after
+/// the read and neither of its times is within [`STAMP_SETTLE_SECONDS`] of now. A damaged or
+/// foreign stamp counts as none. A read error is left to the caller's own read.
+pub fn file_key(model_path: &Path, trust: bool) -> FileKey {
+    file_key_in(&cache_dir(), model_path, trust, STAMP_SETTLE_SECONDS)
+}
+
+/// [`file_key`] with the stamps' folder and the settling time given (the tests stamp fresh
+/// files).
+pub fn file_key_in(stamp_dir: &Path, model_path: &Path, trust: bool, settle_seconds: i64) -> FileKey {
+    let Some((before, newest)) = identity(model_path) else {
+        return FileKey::Unstamped;
+    };
+    let stamp = stamp_path(stamp_dir, model_path, &before.path);
+    if trust
+        && let Ok(bytes) = crate::io::read_capped(&stamp, 1 << 16, "stamp")
+        && let Ok(payload) = unframed(&bytes, STAMP_MAGIC, STAMP_FORMAT_VERSION, "stamp")
+        && let Ok(recorded) = postcard::from_bytes::<Stamp>(payload)
+        && recorded.file == before
+    {
+        return FileKey::Stamped(recorded.key);
+    }
+    if MeshFormat::from_path(model_path).is_none() {
+        return FileKey::Unstamped;
+    }
+    let Ok(bytes) = crate::io::read_capped(model_path, crate::io::MAX_MESH_FILE_BYTES, "mesh file") else {
+        return FileKey::Unstamped;
+    };
+    let key = mesh_key(model_path, &bytes);
+    let now = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_secs() as i64);
+    let settled = identity(model_path).is_some_and(|(after, _)| after == before) && now - newest >= settle_seconds;
+    if settled {
+        let payload = postcard::to_stdvec(&Stamp { file: before, key }).unwrap_or_default();
+        // A stamp that cannot be written only costs the next load a read.
+        let _ = crate::io::write_atomic(&stamp, &framed(STAMP_MAGIC, STAMP_FORMAT_VERSION, &payload));
+    }
+    FileKey::Read { key, bytes }
 }
 
 /// Loads the cached table if it is present and valid, otherwise builds it and tries to store it;
@@ -262,7 +610,7 @@ pub fn load_or_build_at(
     (table, false, warnings)
 }
 
-/// The bytes of a cache file holding `table` for content hash `hash`: header, SHA-256 of the
+/// The bytes of a cache file holding `table` for content hash `hash`: header, checksum of the
 /// payload, payload (postcard).
 pub fn encode(hash: &[u8; 32], table: &LookupTable, grid: Option<&NearGrid>) -> Result<Vec<u8>, String> {
     encode_version(TABLE_FORMAT_VERSION, hash, table, grid)
@@ -270,8 +618,8 @@ pub fn encode(hash: &[u8; 32], table: &LookupTable, grid: Option<&NearGrid>) -> 
 
 /// [`encode`] with another format version written in the header (to test old files).
 pub fn encode_version(version: u32, hash: &[u8; 32], table: &LookupTable, grid: Option<&NearGrid>) -> Result<Vec<u8>, String> {
-    let payload =
-        postcard::to_stdvec(&CachePayload { hash: *hash, table: table.clone(), grid: grid.cloned() }).map_err(|e| e.to_string())?;
+    let entries = raw_entries::to_bytes(&table.entries);
+    let payload = postcard::to_stdvec(&CachePayloadRef { hash, entries: &entries, grid }).map_err(|e| e.to_string())?;
     Ok(framed(MAGIC, version, &payload))
 }
 
@@ -284,19 +632,32 @@ pub fn encode_format_5(hash: &[u8; 32], table: &LookupTable, grid: Option<&NearG
     Ok(framed(MAGIC, 5, &payload))
 }
 
+/// The bytes of a cache file of format 6 (a varint per number, a SHA-256 checksum), as the
+/// builds before format 7 wrote it: for the tests and the fuzzer of the upgrade.
+#[doc(hidden)]
+pub fn encode_format_6(hash: &[u8; 32], table: &LookupTable, grid: Option<&NearGrid>) -> Result<Vec<u8>, String> {
+    let payload = postcard::to_stdvec(&CachePayloadV6 { hash: *hash, table: table.clone(), grid: grid.map(NearGridV6::of) })
+        .map_err(|e| e.to_string())?;
+    Ok(framed(MAGIC, 6, &payload))
+}
+
 /// Reads a cache file's bytes: the table and the grid stored with it if the header, the
 /// checksum and the content hash all match, else why not (a sentence for the rebuild warning).
 pub fn decode(bytes: &[u8], hash: &[u8; 32]) -> Result<(LookupTable, Option<NearGrid>), String> {
     decode_any(bytes, hash).map(|(table, grid, _)| (table, grid))
 }
 
-/// [`decode`], of this build's format or of format 5 (its grid upgraded), with the version read.
+/// [`decode`], of this build's format, of format 6 (the same table and grid, as varints under a
+/// SHA-256 checksum) or of format 5 (its grid upgraded), with the version read.
 fn decode_any(bytes: &[u8], hash: &[u8; 32]) -> Result<(LookupTable, Option<NearGrid>, u32), String> {
-    let (version, payload) = unframed_of(bytes, MAGIC, &[TABLE_FORMAT_VERSION, 5], "table")?;
+    let (version, payload) = unframed_of(bytes, MAGIC, &[TABLE_FORMAT_VERSION, 6, 5], "table")?;
     let corrupt = |e: postcard::Error| format!("corrupt payload ({e})");
     let (file_hash, table, grid) = if version == TABLE_FORMAT_VERSION {
         let file: CachePayload = postcard::from_bytes(payload).map_err(corrupt)?;
-        (file.hash, file.table, file.grid)
+        (file.hash, LookupTable::new(raw_entries::of_bytes(file.entries).map_err(|e| format!("corrupt payload: {e}"))?), file.grid)
+    } else if version == 6 {
+        let file: CachePayloadV6 = postcard::from_bytes(payload).map_err(corrupt)?;
+        (file.hash, file.table, file.grid.map(NearGridV6::into_grid).transpose()?)
     } else {
         let file: CachePayloadV5 = postcard::from_bytes(payload).map_err(corrupt)?;
         (file.hash, file.table, file.grid.map(NearGridV5::upgrade).transpose()?)
@@ -310,6 +671,7 @@ fn decode_any(bytes: &[u8], hash: &[u8; 32]) -> Result<(LookupTable, Option<Near
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::recognition::table::TableEntry;
     use crate::trace::Site;
     use nalgebra::{Point3, Vector3};
 
@@ -492,6 +854,182 @@ mod tests {
         let path = dir.join("bad.mesh");
         assert!(load_mesh_at(&path, &mesh_key(&obj, &bytes), || Mesh::from_file_bytes(&obj, &bytes)).is_err());
         assert!(!path.exists());
+    }
+
+    /// The content hash fed a buffer at a time is the one of the numbers fed one by one (what
+    /// the builds before named their tables by): no table is built again for it.
+    #[test]
+    fn the_content_hash_is_that_of_the_numbers_fed_one_by_one() {
+        for mesh in [crate::geometry::mesh::test_shapes::icosphere(30.0, 12), crate::geometry::mesh::test_shapes::icosphere(10.0, 1)] {
+            let params = TableParams::default();
+            let mut h = Sha256::new();
+            h.update(MAGIC.as_bytes());
+            h.update(TABLE_CONTENT_VERSION.to_le_bytes());
+            for p in mesh.vertices() {
+                for k in 0..3 {
+                    h.update(p[k].to_le_bytes());
+                }
+            }
+            for t in mesh.triangles() {
+                for k in t {
+                    h.update(k.to_le_bytes());
+                }
+            }
+            h.update(serde_json::to_string(&params).unwrap().as_bytes());
+            let one_by_one: [u8; 32] = h.finalize().into();
+            assert_eq!(content_hash(&mesh, &params), one_by_one);
+        }
+    }
+
+    fn stamps_in(dir: &Path) -> Vec<PathBuf> {
+        let mut v: Vec<PathBuf> = std::fs::read_dir(dir)
+            .map(|rd| rd.filter_map(Result::ok).map(|e| e.path()).filter(|p| p.extension().is_some_and(|e| e == "stamp")).collect())
+            .unwrap_or_default();
+        v.sort();
+        v
+    }
+
+    /// A mesh file is read and hashed until a stamp of its size, times, inode and device is
+    /// kept; then its key comes from the stamp, until any of those changes. A file changed
+    /// within the settling time is not stamped, nor is one whose stamp is not trusted read.
+    #[test]
+    fn a_stamped_mesh_file_is_not_read_again_until_it_changes() {
+        let dir = scratch("stamp").parent().unwrap().to_path_buf();
+        let (obj, bytes) = obj_file(&dir);
+        let stamps = dir.join("stamps");
+        let key = mesh_key(&obj, &bytes);
+        let read = |trust: bool, settle: i64| match file_key_in(&stamps, &obj, trust, settle) {
+            FileKey::Read { key, bytes } => Some((key, bytes)),
+            FileKey::Stamped(key) => {
+                assert!(trust, "a stamp was used without trust");
+                assert_eq!(key, mesh_key(&obj, &std::fs::read(&obj).unwrap()), "a stamp gave a stale key");
+                None
+            }
+            FileKey::Unstamped => panic!("a Unix file could not be stamped"),
+        };
+        // Just written: hashed, and not stamped within the settling time.
+        assert_eq!(read(true, 3600), Some((key, bytes.clone())));
+        assert!(stamps_in(&stamps).is_empty());
+        // Settled: stamped once, then taken from the stamp; not when stamps are not trusted.
+        assert_eq!(read(true, 0), Some((key, bytes.clone())));
+        assert_eq!(stamps_in(&stamps).len(), 1);
+        assert_eq!(read(true, 0), None);
+        assert_eq!(read(false, 0), Some((key, bytes.clone())));
+        assert_eq!(read(true, 0), None);
+
+        // The same length, another byte, and the modification time set back: the change time
+        // still tells (after a tick of the file system's clock, which the settling time covers).
+        std::thread::sleep(std::time::Duration::from_millis(30));
+        let modified = std::fs::metadata(&obj).unwrap().modified().unwrap();
+        let mut edited = bytes.clone();
+        let at = edited.iter().position(|&b| b == b'1').unwrap();
+        edited[at] = b'2';
+        std::fs::write(&obj, &edited).unwrap();
+        std::fs::File::options().write(true).open(&obj).unwrap().set_modified(modified).unwrap();
+        assert_eq!(std::fs::metadata(&obj).unwrap().len(), bytes.len() as u64);
+        let other = mesh_key(&obj, &edited);
+        assert_ne!(other, key);
+        assert_eq!(read(true, 0), Some((other, edited.clone())));
+        assert_eq!(read(true, 0), None);
+
+        // A damaged or foreign stamp counts as none, and is written again.
+        let stamp = stamps_in(&stamps).pop().unwrap();
+        let mut bad = std::fs::read(&stamp).unwrap();
+        let last = bad.len() - 1;
+        bad[last] ^= 1;
+        std::fs::write(&stamp, &bad).unwrap();
+        assert_eq!(read(true, 0), Some((other, edited.clone())));
+        std::fs::write(&stamp, encode(&[0; 32], &table(), None).unwrap()).unwrap();
+        assert_eq!(read(true, 0), Some((other, edited.clone())));
+        assert_eq!(read(true, 0), None);
+
+        // A copy elsewhere is another file with its own stamp.
+        let copy = dir.join("copy.obj");
+        std::fs::copy(&obj, &copy).unwrap();
+        assert!(matches!(file_key_in(&stamps, &copy, true, 0), FileKey::Read { key, .. } if key == other));
+        assert!(matches!(file_key_in(&stamps, &copy, true, 0), FileKey::Stamped(key) if key == other));
+        assert_eq!(stamps_in(&stamps).len(), 2);
+        // A file that is not there is left to the caller's read, which names the error.
+        assert!(matches!(file_key_in(&stamps, &dir.join("gone.obj"), true, 0), FileKey::Unstamped));
+    }
+
+    /// Files of the formats before the xxh3 checksums (table 6, mesh 1) are read as they are
+    /// and written again in this build's format, with no warning and no rebuild.
+    #[test]
+    fn sha_256_files_of_the_older_formats_are_read_and_written_again() {
+        let path = scratch("format-6");
+        let mesh = crate::geometry::mesh::test_shapes::icosphere(30.0, 12);
+        let hash = content_hash(&mesh, &TableParams::default());
+        let grid = mesh.prepare_near_grid().clone();
+        let old = encode_format_6(&hash, &table(), Some(&grid)).unwrap();
+        std::fs::write(&path, &old).unwrap();
+        let fresh = crate::geometry::mesh::test_shapes::icosphere(30.0, 12);
+        let (t, cached, w) = load_or_build_at(&path, &hash, Some(&fresh), || panic!("rebuilt"));
+        assert!(cached && w.is_empty(), "{w:?}");
+        assert_eq!(t, table());
+        assert_eq!(fresh.near_grid(), Some(&grid));
+        let bytes = std::fs::read(&path).unwrap();
+        assert_eq!(unframed_of(&bytes, MAGIC, &[TABLE_FORMAT_VERSION], "table").unwrap().0, TABLE_FORMAT_VERSION);
+        assert_eq!(decode(&bytes, &hash).unwrap(), (table(), Some(grid)));
+        let mut flipped = old.clone();
+        let last = flipped.len() - 1;
+        flipped[last] ^= 1;
+        assert!(decode(&flipped, &hash).unwrap_err().contains("SHA-256 of"), "an old file's checksum is still checked");
+
+        let dir = path.parent().unwrap();
+        let (obj, obj_bytes) = obj_file(dir);
+        let key = mesh_key(&obj, &obj_bytes);
+        let (mesh, warnings) = Mesh::from_file_bytes(&obj, &obj_bytes).unwrap();
+        let stored = dir.join("ball.mesh");
+        let old = encode_mesh_version(1, &key, &mesh, &warnings);
+        std::fs::write(&stored, &old).unwrap();
+        let (again, warnings_again, cached, w) = load_mesh_at(&stored, &key, || -> Result<_, String> { panic!("parsed") }).unwrap();
+        assert!(cached && w.is_empty() && warnings_again == warnings, "{w:?}");
+        assert_eq!(again.vertices(), mesh.vertices());
+        let bytes = std::fs::read(&stored).unwrap();
+        assert_eq!(bytes, encode_mesh(&key, &mesh, &warnings));
+        assert_eq!(bytes.len() + 16, old.len());
+    }
+
+    /// The entries' byte records keep every bit of every number (NaN payloads, -0.0, both
+    /// kinds of site), and a record with an unknown tag, nonzero padding or a partial length
+    /// is refused with its number.
+    #[test]
+    fn table_entries_read_back_bit_for_bit_and_a_bad_record_is_named() {
+        let mut entries = table().entries;
+        entries[3].site = Site::Uv { u: -0.0, v: f64::from_bits(0x7ff8_0000_dead_beef) };
+        entries[4].k1 = f64::NEG_INFINITY;
+        entries[5].site = Site::Vertex(u32::MAX);
+        let bits = |es: &[TableEntry]| -> Vec<u64> {
+            es.iter()
+                .flat_map(|e| {
+                    let site = match e.site {
+                        Site::Uv { u, v } => [0, u.to_bits(), v.to_bits()],
+                        Site::Vertex(i) => [1, u64::from(i), 0],
+                    };
+                    site.into_iter().chain([e.point.x, e.normal.y, e.k1, e.k2, e.dir1.z].map(f64::to_bits))
+                })
+                .collect()
+        };
+        let bytes = encode(&[1; 32], &LookupTable::new(entries.clone()), None).unwrap();
+        let (back, _) = decode(&bytes, &[1; 32]).unwrap();
+        assert_eq!(bits(&back.entries), bits(&entries));
+
+        let raw = |records: &[u8]| postcard::to_stdvec(&CachePayloadRef { hash: &[1; 32], entries: records, grid: None }).unwrap();
+        let good = raw_entries::to_bytes(&entries);
+        let mut tag = good.clone();
+        tag[2 * raw_entries::SIZE] = 7;
+        let mut padding = good.clone();
+        padding[5 * raw_entries::SIZE + 9] = 1;
+        let cut = good[..good.len() - 2].to_vec();
+        for (bad, reason) in [
+            (tag, "table entry 2: site tag 7"),
+            (padding, "table entry 5: a vertex site with nonzero padding"),
+            (cut, "not a whole number of 105-byte entries"),
+        ] {
+            let e = decode(&framed(MAGIC, TABLE_FORMAT_VERSION, &raw(&bad)), &[1; 32]).unwrap_err();
+            assert!(e.contains(reason), "{e}");
+        }
     }
 
     #[test]

@@ -193,9 +193,7 @@ impl Model {
                 })
             }
             Some("obj" | "ply" | "stl") => {
-                let bytes = Mesh::read_file(path)?;
-                let (mesh, mut warnings, mesh_from_cache, mesh_cache_warnings) = cache::load_mesh(path, &bytes)?;
-                drop(bytes);
+                let (mesh, mut warnings, mesh_from_cache, mesh_cache_warnings) = cache::load_mesh_file(path)?;
                 warnings.extend(mesh_cache_warnings);
                 let start = Instant::now();
                 let (table, from_cache, cache_warnings) = cache::load_or_build(path, &mesh, params, || mesh_table(&mesh, params));
