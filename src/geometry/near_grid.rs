@@ -663,7 +663,7 @@ impl NearGrid {
                     if !direct && n > 256 {
                         return bad(&format!("a block indexing {n} candidates with one byte"));
                     }
-                    if local[lb..le].iter().any(|&l| l as usize >= n) {
+                    if local[lb..le].iter().copied().max().is_some_and(|l| l as usize >= n) {
                         return bad(&format!("a cell index beyond its block's {n} candidates"));
                     }
                 }

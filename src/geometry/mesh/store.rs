@@ -77,8 +77,41 @@ impl<'a> Reader<'a> {
         let b = self.take(n.checked_mul(4).ok_or_else(|| format!("{what}: {n} indices overflow"))?, what)?;
         Ok(b.chunks_exact(4).map(|c| u32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect())
     }
+    /// `n` triples of finite f64, read straight into `T` (a point or a vector: no array of
+    /// loose numbers first).
+    fn finite_triples<T>(&mut self, n: usize, what: &str, make: impl Fn(f64, f64, f64) -> T) -> Result<Vec<T>, String> {
+        let b = self.take(n.checked_mul(24).ok_or_else(|| format!("{what}: {n} triples overflow"))?, what)?;
+        let f =
+            |c: &[u8], at: usize| f64::from_le_bytes([c[at], c[at + 1], c[at + 2], c[at + 3], c[at + 4], c[at + 5], c[at + 6], c[at + 7]]);
+        let mut any_bad = false;
+        let out = b
+            .chunks_exact(24)
+            .map(|c| {
+                let (x, y, z) = (f(c, 0), f(c, 8), f(c, 16));
+                any_bad |= !(x.is_finite() & y.is_finite() & z.is_finite());
+                make(x, y, z)
+            })
+            .collect();
+        if any_bad {
+            // The first bad number, named as the loose numbers would name it.
+            let at = self.at - b.len();
+            let mut again = Reader { bytes: self.bytes, at };
+            again.finite_f64s(3 * n, what)?;
+        }
+        Ok(out)
+    }
+    /// `n` triples of u32, read straight into arrays.
+    fn u32_triples(&mut self, n: usize, what: &str) -> Result<Vec<[u32; 3]>, String> {
+        let b = self.take(n.checked_mul(12).ok_or_else(|| format!("{what}: {n} triples overflow"))?, what)?;
+        let u = |c: &[u8], at: usize| u32::from_le_bytes([c[at], c[at + 1], c[at + 2], c[at + 3]]);
+        Ok(b.chunks_exact(12).map(|c| [u(c, 0), u(c, 4), u(c, 8)]).collect())
+    }
     fn finite_f64s(&mut self, n: usize, what: &str) -> Result<Vec<f64>, String> {
         let xs = self.f64s(n, what)?;
+        // Every number finite unless some exponent is all ones: one pass without an exit first.
+        if xs.iter().fold(0u64, |any, x| any | u64::from(!x.is_finite())) == 0 {
+            return Ok(xs);
+        }
         match xs.iter().position(|x| !x.is_finite()) {
             Some(i) => Err(format!("{what}: number {i} is {}, not finite", xs[i])),
             None => Ok(xs),
@@ -88,6 +121,11 @@ impl<'a> Reader<'a> {
 
 /// Checks that `values` are all below `bound`.
 fn in_range(values: &[u32], bound: usize, what: &str) -> Result<(), String> {
+    // The maximum first (a loop without an exit, which the compiler vectorizes), the place
+    // only when it is out of range.
+    if values.iter().copied().max().is_none_or(|m| (m as usize) < bound) {
+        return Ok(());
+    }
     match values.iter().position(|&v| v as usize >= bound) {
         Some(i) => Err(format!("{what}: entry {i} is {}, at most {} allowed", values[i], bound.saturating_sub(1))),
         None => Ok(()),
@@ -103,14 +141,6 @@ fn offsets(table: &[u32], n: usize, len: usize, what: &str) -> Result<(), String
         Some(i) => Err(format!("{what}: offset {} ({}) is below offset {i} ({})", i + 1, table[i + 1], table[i])),
         None => Ok(()),
     }
-}
-
-fn points(xs: Vec<f64>) -> Vec<Point3<f64>> {
-    xs.chunks_exact(3).map(|c| Point3::new(c[0], c[1], c[2])).collect()
-}
-
-fn triples(xs: Vec<u32>) -> Vec<[u32; 3]> {
-    xs.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect()
 }
 
 impl Mesh {
@@ -153,12 +183,10 @@ impl Mesh {
         if nv == 0 || nf == 0 || nv >= u32::MAX as usize || nf >= u32::MAX as usize {
             return Err(format!("{nv} vertices and {nf} triangles: a mesh has at least one of each and fewer than 2^32 - 1"));
         }
-        let vertices = points(r.finite_f64s(3 * nv, "the vertices")?);
-        let triangles_flat = r.u32s(3 * nf, "the triangles")?;
-        in_range(&triangles_flat, nv, "the triangles")?;
-        let triangles = triples(triangles_flat);
-        let normals_flat = r.finite_f64s(3 * nv, "the vertex normals")?;
-        let vertex_normals: Vec<Vector3<f64>> = normals_flat.chunks_exact(3).map(|c| Vector3::new(c[0], c[1], c[2])).collect();
+        let vertices = r.finite_triples(nv, "the vertices", Point3::new)?;
+        let triangles = r.u32_triples(nf, "the triangles")?;
+        in_range(triangles.as_flattened(), nv, "the triangles")?;
+        let vertex_normals = r.finite_triples(nv, "the vertex normals", Vector3::new)?;
         let vertex_face_offsets = r.u32s(nv + 1, "the vertex-face offsets")?;
         offsets(&vertex_face_offsets, nv, 3 * nf, "the vertex-face offsets")?;
         let vertex_faces = r.u32s(3 * nf, "the vertex faces")?;
