@@ -272,7 +272,7 @@ fn mesh_parse(b: divan::Bencher) {
     b.bench_local(|| tactus::geometry::mesh::Mesh::from_file_bytes(&f.path, divan::black_box(&bytes)).map(|(m, _)| m.n_vertices()));
 }
 
-/// The same mesh from its stored copy in the model cache (checksum, arrays, k-d tree and BVH).
+/// The same mesh from its stored copy in the model cache (checksum, arrays and BVH).
 #[divan::bench(sample_count = 20)]
 fn cached_mesh_load(b: divan::Bencher) {
     let f = fixture();
@@ -282,8 +282,8 @@ fn cached_mesh_load(b: divan::Bencher) {
     b.bench_local(|| cache::decode_mesh(divan::black_box(&stored), &key).map(|(m, _)| m.n_vertices()));
 }
 
-/// A whole model load with both cache files in place: reading and hashing the mesh file, the
-/// stored mesh, the table and the grid.
+/// A whole model load with both cache files in place: the mesh file's key from its stamp
+/// (the file is not read), the stored mesh, the table and the grid.
 #[divan::bench(sample_count = 20)]
 fn model_load(b: divan::Bencher) {
     let f = fixture();
