@@ -1,5 +1,5 @@
-//! Models cached on disk, two files per mesh file, each stored with a format version, a key and
-//! a checksum of its payload; a stale, foreign, old or corrupt file is rebuilt with a warning
+//! Models cached on disk, three files per mesh file, each stored with a format version and a
+//! checksum of its payload; a stale, foreign, old or corrupt file is rebuilt with a warning
 //! that says which.
 //!
 //! - `STEM-HASH.mesh`: the built mesh ([`Mesh::to_stored`]: arrays, no text), keyed by the
@@ -249,10 +249,15 @@ pub fn cache_path(model_path: &Path, hash: &[u8; 32]) -> PathBuf {
     cache_dir().join(format!("{stem}-{hex}.table"))
 }
 
+/// The extension of a mesh file as its key takes it (it chooses the parser): lower case.
+fn key_extension(model_path: &Path) -> String {
+    model_path.extension().map(|e| e.to_string_lossy().to_ascii_lowercase()).unwrap_or_default()
+}
+
 /// The key of a mesh file's stored mesh: the SHA-256 of the content version, the extension
 /// (which chooses the parser) and the file's bytes.
 pub fn mesh_key(model_path: &Path, bytes: &[u8]) -> [u8; 32] {
-    let ext = model_path.extension().map(|e| e.to_string_lossy().to_ascii_lowercase()).unwrap_or_default();
+    let ext = key_extension(model_path);
     let mut h = Sha256::new();
     h.update(MESH_MAGIC.as_bytes());
     h.update(MESH_CONTENT_VERSION.to_le_bytes());
@@ -440,8 +445,9 @@ pub enum FileKey {
         /// Its bytes, for the parse.
         bytes: Vec<u8>,
     },
-    /// No stamp can be kept for it (not a Unix file system, or its path does not resolve): the
-    /// caller reads and hashes it.
+    /// No stamp can be kept for it (not a Unix file system, a path that does not resolve, an
+    /// extension that names no mesh format, or a file that cannot be read or is too large):
+    /// the caller reads it, and names the error if there is one.
     Unstamped,
 }
 
@@ -457,15 +463,20 @@ struct FileIdentity {
     device: u64,
 }
 
-/// A stamp file's payload.
+/// A stamp file's payload: the file, and the key with everything else it was computed from
+/// (the content version and the extension), so that a build of another content version, or
+/// another name of the same file, does not take it.
 #[derive(Serialize, Deserialize)]
 struct Stamp {
     file: FileIdentity,
+    content_version: u32,
+    extension: String,
     key: [u8; 32],
 }
 
-/// A file written, renamed or whose times were set within this long of its stamp is not
-/// stamped: two writes within one tick of the file system's clock can leave the same times.
+/// A file written, renamed or whose times were set within this long before it is looked at
+/// is not stamped: two writes within one tick of the file system's clock can leave the same
+/// times.
 pub const STAMP_SETTLE_SECONDS: i64 = 2;
 
 /// Whether stamps are read: not when `TACTUS_REHASH` is set to anything but `0` (every mesh
@@ -474,8 +485,9 @@ pub fn stamps_trusted() -> bool {
     std::env::var_os("TACTUS_REHASH").is_none_or(|v| v == "0")
 }
 
+/// The file's identity, and its newest time (modification or status change), ns.
 #[cfg(unix)]
-fn identity(path: &Path) -> Option<(FileIdentity, i64)> {
+fn identity(path: &Path) -> Option<(FileIdentity, i128)> {
     use std::os::unix::ffi::OsStrExt;
     use std::os::unix::fs::MetadataExt;
     let canonical = path.canonicalize().ok()?;
@@ -488,27 +500,34 @@ fn identity(path: &Path) -> Option<(FileIdentity, i64)> {
         inode: m.ino(),
         device: m.dev(),
     };
-    let newest = m.mtime().max(m.ctime());
+    let ns = |s: i64, n: i64| i128::from(s) * 1_000_000_000 + i128::from(n);
+    let newest = ns(m.mtime(), m.mtime_nsec()).max(ns(m.ctime(), m.ctime_nsec()));
     Some((id, newest))
 }
 
 #[cfg(not(unix))]
-fn identity(_path: &Path) -> Option<(FileIdentity, i64)> {
+fn identity(_path: &Path) -> Option<(FileIdentity, i128)> {
     None
 }
 
-/// Where the stamp of the mesh file with this canonical path lives, in `dir`.
-fn stamp_path(dir: &Path, model_path: &Path, canonical: &[u8]) -> PathBuf {
-    let digest: [u8; 32] = Sha256::digest(canonical).into();
+/// Where the stamp of the mesh file with this canonical path and key extension lives, in `dir`.
+fn stamp_path(dir: &Path, model_path: &Path, canonical: &[u8], extension: &str) -> PathBuf {
+    let mut h = Sha256::new();
+    h.update((canonical.len() as u64).to_le_bytes());
+    h.update(canonical);
+    h.update(extension.as_bytes());
+    let digest: [u8; 32] = h.finalize().into();
     let name = cache_path(model_path, &digest).with_extension("stamp");
     dir.join(name.file_name().unwrap_or_default())
 }
 
 /// The key of the mesh file at `model_path` ([`mesh_key`]): from its stamp when `trust` and
-/// the stamp's size, times, inode and device are the file's now, so that the file is not read;
-/// else read and hashed, and the stamp written again if the file was the same before and after
-/// the read and neither of its times is within [`STAMP_SETTLE_SECONDS`] of now. A damaged or
-/// foreign stamp counts as none. A read error is left to the caller's own read.
+/// the stamp's size, times, inode and device are the file's now (and its content version and
+/// extension the key's), so that the file is not read; else read and hashed, and the stamp
+/// written again if the file was the same before and after the read and neither of its times
+/// was within [`STAMP_SETTLE_SECONDS`] of the moment before the read (a later write would then
+/// leave a newer time). A damaged or foreign stamp counts as none. A read error is left to the
+/// caller's own read.
 pub fn file_key(model_path: &Path, trust: bool) -> FileKey {
     file_key_in(&cache_dir(), model_path, trust, STAMP_SETTLE_SECONDS)
 }
@@ -516,29 +535,35 @@ pub fn file_key(model_path: &Path, trust: bool) -> FileKey {
 /// [`file_key`] with the stamps' folder and the settling time given (the tests stamp fresh
 /// files).
 pub fn file_key_in(stamp_dir: &Path, model_path: &Path, trust: bool, settle_seconds: i64) -> FileKey {
+    if MeshFormat::from_path(model_path).is_none() {
+        return FileKey::Unstamped;
+    }
     let Some((before, newest)) = identity(model_path) else {
         return FileKey::Unstamped;
     };
-    let stamp = stamp_path(stamp_dir, model_path, &before.path);
+    // Before the read: a write after this moment leaves a time newer than it.
+    let looked_at = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_nanos() as i128);
+    let extension = key_extension(model_path);
+    let stamp = stamp_path(stamp_dir, model_path, &before.path, &extension);
     if trust
         && let Ok(bytes) = crate::io::read_capped(&stamp, 1 << 16, "stamp")
         && let Ok(payload) = unframed(&bytes, STAMP_MAGIC, STAMP_FORMAT_VERSION, "stamp")
         && let Ok(recorded) = postcard::from_bytes::<Stamp>(payload)
         && recorded.file == before
+        && recorded.content_version == MESH_CONTENT_VERSION
+        && recorded.extension == extension
     {
         return FileKey::Stamped(recorded.key);
-    }
-    if MeshFormat::from_path(model_path).is_none() {
-        return FileKey::Unstamped;
     }
     let Ok(bytes) = crate::io::read_capped(model_path, crate::io::MAX_MESH_FILE_BYTES, "mesh file") else {
         return FileKey::Unstamped;
     };
     let key = mesh_key(model_path, &bytes);
-    let now = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_secs() as i64);
-    let settled = identity(model_path).is_some_and(|(after, _)| after == before) && now - newest >= settle_seconds;
+    let settled =
+        identity(model_path).is_some_and(|(after, _)| after == before) && looked_at - newest >= i128::from(settle_seconds) * 1_000_000_000;
     if settled {
-        let payload = postcard::to_stdvec(&Stamp { file: before, key }).unwrap_or_default();
+        let payload =
+            postcard::to_stdvec(&Stamp { file: before, content_version: MESH_CONTENT_VERSION, extension, key }).unwrap_or_default();
         // A stamp that cannot be written only costs the next load a read.
         let _ = crate::io::write_atomic(&stamp, &framed(STAMP_MAGIC, STAMP_FORMAT_VERSION, &payload));
     }
@@ -949,8 +974,39 @@ mod tests {
         assert!(matches!(file_key_in(&stamps, &copy, true, 0), FileKey::Read { key, .. } if key == other));
         assert!(matches!(file_key_in(&stamps, &copy, true, 0), FileKey::Stamped(key) if key == other));
         assert_eq!(stamps_in(&stamps).len(), 2);
-        // A file that is not there is left to the caller's read, which names the error.
+        // A file that is not there, or whose extension names no mesh format, is left to the
+        // caller's read, which names the error.
         assert!(matches!(file_key_in(&stamps, &dir.join("gone.obj"), true, 0), FileKey::Unstamped));
+        std::os::unix::fs::symlink(&copy, dir.join("copy.txt")).unwrap();
+        assert!(matches!(file_key_in(&stamps, &dir.join("copy.txt"), true, 0), FileKey::Unstamped));
+        // Another name of the same file with another extension is another key (another
+        // parser), with its own stamp; the first one's stamp is not taken for it.
+        let as_stl = dir.join("copy.stl");
+        std::os::unix::fs::symlink(&copy, &as_stl).unwrap();
+        let stl_key = mesh_key(&as_stl, &edited);
+        assert_ne!(stl_key, other);
+        assert!(matches!(file_key_in(&stamps, &as_stl, true, 0), FileKey::Read { key, .. } if key == stl_key));
+        assert!(matches!(file_key_in(&stamps, &as_stl, true, 0), FileKey::Stamped(key) if key == stl_key));
+        assert!(matches!(file_key_in(&stamps, &copy, true, 0), FileKey::Stamped(key) if key == other));
+        assert_eq!(stamps_in(&stamps).len(), 3);
+
+        // A stamp written by a build of another content version is not taken: its key was
+        // computed by other rules.
+        use std::os::unix::ffi::OsStrExt;
+        let canonical = copy.canonicalize().unwrap().as_os_str().as_bytes().to_vec();
+        let stamp = stamps_in(&stamps).into_iter().find(|p| {
+            let bytes = std::fs::read(p).unwrap();
+            let recorded: Stamp = postcard::from_bytes(unframed(&bytes, STAMP_MAGIC, STAMP_FORMAT_VERSION, "stamp").unwrap()).unwrap();
+            recorded.file.path == canonical && recorded.extension == "obj"
+        });
+        let stamp = stamp.expect("the copy's stamp");
+        let bytes = std::fs::read(&stamp).unwrap();
+        let mut recorded: Stamp = postcard::from_bytes(unframed(&bytes, STAMP_MAGIC, STAMP_FORMAT_VERSION, "stamp").unwrap()).unwrap();
+        recorded.content_version = MESH_CONTENT_VERSION + 1;
+        recorded.key = [9; 32];
+        std::fs::write(&stamp, framed(STAMP_MAGIC, STAMP_FORMAT_VERSION, &postcard::to_stdvec(&recorded).unwrap())).unwrap();
+        assert!(matches!(file_key_in(&stamps, &copy, true, 0), FileKey::Read { key, .. } if key == other));
+        assert!(matches!(file_key_in(&stamps, &copy, true, 0), FileKey::Stamped(key) if key == other));
     }
 
     /// Files of the formats before the xxh3 checksums (table 6, mesh 1) are read as they are

@@ -97,6 +97,7 @@ impl<'a> Reader<'a> {
             let at = self.at - b.len();
             let mut again = Reader { bytes: self.bytes, at };
             again.finite_f64s(3 * n, what)?;
+            return Err(format!("{what}: a number that is not finite"));
         }
         Ok(out)
     }
