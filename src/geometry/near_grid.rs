@@ -119,29 +119,54 @@ fn block_head(blocks: &[u16], b: usize) -> (usize, usize, bool, &[u16]) {
 /// older cache file and turned into today's ([`NearGridV5::upgrade`]).
 #[derive(serde::Deserialize, serde::Serialize)]
 pub struct NearGridV5 {
+    head: VarintHead,
+    cell_start: Vec<u32>,
+    candidates: VarintIndices,
+}
+
+/// The fields that the grids of formats 5 and 6 start with. postcard writes a nested struct's
+/// fields in place, so the bytes are those of the flat structs those formats were written from.
+#[derive(serde::Deserialize, serde::Serialize)]
+struct VarintHead {
     origin: [f64; 3],
     inv_cell: f64,
     dims: [usize; 3],
     block_dims: [usize; 3],
     block_index: Vec<u32>,
-    cell_start: Vec<u32>,
-    candidates: VarintIndices,
 }
 
-impl NearGridV5 {
-    /// Today's grid of the same cells and candidates, if its layout checks (the bound on the
-    /// vertices is checked when it is installed on its mesh: [`NearGrid::check`]).
-    pub fn upgrade(self) -> Result<NearGrid, String> {
+impl VarintHead {
+    fn of(grid: &NearGrid) -> VarintHead {
+        VarintHead {
+            origin: grid.origin,
+            inv_cell: grid.inv_cell,
+            dims: grid.dims,
+            block_dims: grid.block_dims,
+            block_index: grid.block_index.clone(),
+        }
+    }
+
+    /// The grid of these fields and `cells`, if its layout checks (the bound on the vertices
+    /// is checked when it is installed on its mesh: [`NearGrid::check`]).
+    fn with(self, cells: Cells) -> Result<NearGrid, String> {
         let grid = NearGrid {
             origin: self.origin,
             inv_cell: self.inv_cell,
             dims: self.dims,
             block_dims: self.block_dims,
             block_index: self.block_index,
-            cells: Cells::Lists { cell_start: self.cell_start, candidates: self.candidates.into() },
+            cells,
         };
         grid.check_layout()?;
-        Ok(grid.shared())
+        Ok(grid)
+    }
+}
+
+impl NearGridV5 {
+    /// Today's grid of the same cells and candidates, if its layout checks (the bound on the
+    /// vertices is checked when it is installed on its mesh: [`NearGrid::check`]).
+    pub fn upgrade(self) -> Result<NearGrid, String> {
+        Ok(self.head.with(Cells::Lists { cell_start: self.cell_start, candidates: self.candidates.into() })?.shared())
     }
 
     /// Puts the last cell's start before the first's (for the tests of damaged old files).
@@ -159,15 +184,7 @@ impl NearGridV5 {
     #[doc(hidden)]
     pub fn of(grid: &NearGrid) -> NearGridV5 {
         let (cell_start, candidates) = grid.lists();
-        NearGridV5 {
-            origin: grid.origin,
-            inv_cell: grid.inv_cell,
-            dims: grid.dims,
-            block_dims: grid.block_dims,
-            block_index: grid.block_index.clone(),
-            cell_start,
-            candidates: candidates.into(),
-        }
+        NearGridV5 { head: VarintHead::of(grid), cell_start, candidates: candidates.into() }
     }
 }
 
@@ -207,11 +224,7 @@ impl From<Indices> for VarintIndices {
 /// varint ([`NearGridV6::into_grid`]).
 #[derive(serde::Serialize, serde::Deserialize)]
 pub struct NearGridV6 {
-    origin: [f64; 3],
-    inv_cell: f64,
-    dims: [usize; 3],
-    block_dims: [usize; 3],
-    block_index: Vec<u32>,
+    head: VarintHead,
     cells: VarintCells,
 }
 
@@ -230,16 +243,7 @@ impl NearGridV6 {
             VarintCells::Lists { cell_start, candidates } => Cells::Lists { cell_start, candidates: candidates.into() },
             VarintCells::Shared { blocks, vertices, local } => Cells::Shared { blocks, vertices: vertices.into(), local },
         };
-        let grid = NearGrid {
-            origin: self.origin,
-            inv_cell: self.inv_cell,
-            dims: self.dims,
-            block_dims: self.block_dims,
-            block_index: self.block_index,
-            cells,
-        };
-        grid.check_layout()?;
-        Ok(grid)
+        self.head.with(cells)
     }
 
     /// The format-6 layout of `grid` (to write old cache files in the tests and the fuzzer).
@@ -249,14 +253,7 @@ impl NearGridV6 {
             Cells::Lists { cell_start, candidates } => VarintCells::Lists { cell_start, candidates: candidates.into() },
             Cells::Shared { blocks, vertices, local } => VarintCells::Shared { blocks, vertices: vertices.into(), local },
         };
-        NearGridV6 {
-            origin: grid.origin,
-            inv_cell: grid.inv_cell,
-            dims: grid.dims,
-            block_dims: grid.block_dims,
-            block_index: grid.block_index.clone(),
-            cells,
-        }
+        NearGridV6 { head: VarintHead::of(grid), cells }
     }
 }
 
