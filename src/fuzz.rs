@@ -572,12 +572,12 @@ impl Drop for QuietPanics {
 /// Vertices of the mesh the seed grid indexes (a grid read from a cache is checked against it).
 const SEED_GRID_VERTICES: usize = 12;
 
-/// A small nearest-vertex grid for the cache seeds: twelve vertices on a bent line.
-/// The vertices the seed grid indexes.
+/// The vertices the seed grid indexes: twelve on a bent line.
 fn seed_grid_points() -> Vec<nalgebra::Point3<f64>> {
     (0..SEED_GRID_VERTICES).map(|i| nalgebra::Point3::new(i as f64, (i % 3) as f64, 0.0)).collect()
 }
 
+/// A small nearest-vertex grid for the cache seeds, over [`seed_grid_points`].
 fn seed_grid() -> crate::geometry::near_grid::NearGrid {
     use crate::geometry::near_grid::{NearGrid, NearGridParams};
     let points = seed_grid_points();

@@ -278,8 +278,7 @@ pub fn mesh_cache_path(model_path: &Path, key: &[u8; 32]) -> PathBuf {
 /// from the cache, and the cache's own warnings (a copy ignored, or not stored). A file that
 /// does not parse is an error and stores nothing.
 pub fn load_mesh(model_path: &Path, bytes: &[u8]) -> Result<(Mesh, Vec<String>, bool, Vec<String>), crate::geometry::mesh::MeshError> {
-    let key = mesh_key(model_path, bytes);
-    load_mesh_at(&mesh_cache_path(model_path, &key), &key, || Mesh::from_file_bytes(model_path, bytes))
+    load_mesh_hashed(model_path, &mesh_key(model_path, bytes), bytes)
 }
 
 /// [`load_mesh`] of the mesh file at `model_path`, reading it only when its stamp
@@ -605,17 +604,7 @@ pub fn load_or_build_at(
                 // A file of an older layout is written again in this one (the same table and
                 // grid), so that the next load reads it as it is.
                 if version != TABLE_FORMAT_VERSION {
-                    match encode(hash, &table, grid.as_ref()) {
-                        Ok(bytes) => {
-                            if let Err(e) = crate::io::write_atomic(path, &bytes) {
-                                warnings.push(format!(
-                                    "{}: could not store the table cache in format {TABLE_FORMAT_VERSION}: {e}",
-                                    path.display()
-                                ));
-                            }
-                        }
-                        Err(e) => warnings.push(format!("could not encode the table cache: {e}")),
-                    }
+                    warnings.extend(store_table(path, hash, &table, grid.as_ref()));
                 }
                 return (table, true, warnings);
             }
@@ -624,15 +613,19 @@ pub fn load_or_build_at(
     }
     let table = build();
     let grid = mesh.map(Mesh::prepare_near_grid);
-    match encode(hash, &table, grid) {
-        Ok(bytes) => {
-            if let Err(e) = crate::io::write_atomic(path, &bytes) {
-                warnings.push(format!("{}: could not store the table cache: {e}", path.display()));
-            }
-        }
-        Err(e) => warnings.push(format!("could not encode the table cache: {e}")),
-    }
+    warnings.extend(store_table(path, hash, &table, grid));
     (table, false, warnings)
+}
+
+/// Writes the cache file of `table` and `grid` at `path` in this build's format; the warning
+/// if it could not.
+fn store_table(path: &Path, hash: &[u8; 32], table: &LookupTable, grid: Option<&NearGrid>) -> Option<String> {
+    match encode(hash, table, grid) {
+        Ok(bytes) => crate::io::write_atomic(path, &bytes)
+            .err()
+            .map(|e| format!("{}: could not store the table cache in format {TABLE_FORMAT_VERSION}: {e}", path.display())),
+        Err(e) => Some(format!("could not encode the table cache: {e}")),
+    }
 }
 
 /// The bytes of a cache file holding `table` for content hash `hash`: header, checksum of the
