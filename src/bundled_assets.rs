@@ -1743,7 +1743,7 @@ mod tests {
             vertices: vec![p3(0.0, 0.0, 0.0), p3(1.0, 0.0, 0.0), p3(0.0, 1.0, 0.0), p3(0.0, 0.0, 1.0)],
             triangles: vec![[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]],
         };
-        let dir = std::env::temp_dir().join(format!("tactus-generate-test-{}", std::process::id()));
+        let dir = crate::io::test_scratch("generate");
         std::fs::create_dir_all(&dir).unwrap_or_else(|e| panic!("temp dir: {e}"));
         let path = dir.join("tetra.obj");
         write_obj(&mesh, &path).unwrap_or_else(|e| panic!("write_obj: {e}"));

@@ -235,6 +235,32 @@ pub mod le_array {
     }
 }
 
+/// A scratch folder for a unit test: `tactus-unit/PID/name` in the temporary folder, created if
+/// missing (a test that needs it empty removes what it holds). The first call of a run removes
+/// the folders of earlier runs whose process is gone (where `/proc` tells), so that the unit
+/// tests' files do not pile up.
+#[cfg(test)]
+pub(crate) fn test_scratch(name: &str) -> PathBuf {
+    static CLEANED: std::sync::Once = std::sync::Once::new();
+    let root = std::env::temp_dir().join("tactus-unit");
+    CLEANED.call_once(|| {
+        let Ok(runs) = std::fs::read_dir(&root) else { return };
+        if !Path::new("/proc/self").exists() {
+            return;
+        }
+        for run in runs.flatten() {
+            let pid = run.file_name().to_string_lossy().into_owned();
+            let gone = pid.parse::<u32>().is_ok_and(|p| p != std::process::id() && !Path::new(&format!("/proc/{p}")).exists());
+            if gone {
+                let _ = std::fs::remove_dir_all(run.path());
+            }
+        }
+    });
+    let dir = root.join(std::process::id().to_string()).join(name);
+    std::fs::create_dir_all(&dir).expect("scratch folder");
+    dir
+}
+
 #[cfg(test)]
 mod le_array_tests {
     use super::le_array;
@@ -287,7 +313,7 @@ mod tests {
 
     #[test]
     fn a_failed_writer_leaves_neither_target_nor_temporary() {
-        let dir = std::env::temp_dir().join(format!("tactus-io-{}", std::process::id()));
+        let dir = test_scratch("io");
         let target = dir.join("t.txt");
         let err = write_atomic_with(&target, |w| {
             w.write_all(b"half")?;

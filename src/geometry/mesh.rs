@@ -1273,7 +1273,7 @@ mod tests {
     use super::*;
 
     fn tmp_path(name: &str) -> PathBuf {
-        std::env::temp_dir().join(format!("tactus-mesh-test-{}-{name}", std::process::id()))
+        crate::io::test_scratch("mesh").join(name)
     }
 
     fn tetrahedron() -> (Vec<Point3<f64>>, Vec<[u32; 3]>) {
