@@ -351,3 +351,59 @@ fn the_built_mesh_is_stored_beside_its_table_and_recognizes_as_the_parsed_one() 
     assert_eq!(row(&o, "ball").1, "cache");
     assert_eq!(files_with(&cache, "mesh").len(), 2);
 }
+
+#[test]
+fn cache_prune_keeps_what_the_databases_in_use_read_and_removes_the_rest() {
+    let dir = scratch("cache-prune");
+    let cache = dir.join("cache");
+    let _ = std::fs::remove_dir_all(&cache);
+    let a = ball_obj(&dir, "a.obj", 33.0);
+    let b = ball_obj(&dir, "b.obj", 30.0);
+    tables(&a, &cache);
+    tables(&b, &cache);
+    let of = |stem: &str| -> Vec<PathBuf> {
+        let mut v: Vec<PathBuf> = ["table", "mesh", "stamp"].iter().flat_map(|ext| files_with(&cache, ext)).collect();
+        v.retain(|p| p.file_name().unwrap().to_string_lossy().starts_with(&format!("{stem}-")));
+        v
+    };
+    // A table and a stored mesh each, and a stamp where the file had settled before its load.
+    let (a_files, b_files) = (of("a"), of("b"));
+    assert!([a_files.len(), b_files.len()].iter().all(|n| (2..=3).contains(n)), "{a_files:?} {b_files:?}");
+    // A table of format 4, which no load of this build opens.
+    let old = cache.join("old-0123456789abcdef.table");
+    let mut bytes = postcard::to_stdvec(&Header { magic: "tactus-table".into(), version: 4 }).unwrap();
+    bytes.extend_from_slice(&[0; 40]);
+    std::fs::write(&old, bytes).unwrap();
+
+    let o = tactus_with_cache(&["cache", "prune", "--dry-run"], &cache);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let out = stdout(&o);
+    assert!(out.contains("would remove") && out.contains("old-0123456789abcdef.table: format 4, which this build does not read"), "{out}");
+    assert!(out.contains("would remove 1 file ("), "{out}");
+    assert!(old.exists(), "a dry run removes nothing");
+
+    // A kept path that does not exist, or a kept mesh that does not parse: exit 2, the file
+    // named, nothing removed.
+    let missing = dir.join("missing.obj");
+    let o = tactus_with_cache(&["cache", "prune", "--keep", missing.to_str().unwrap()], &cache);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("missing.obj"), "{}", stderr(&o));
+    let bad = write(&dir, "bad.obj", "v 0 0\nf 1 2 3\n");
+    let o = tactus_with_cache(&["cache", "prune", "--keep", bad.to_str().unwrap()], &cache);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("bad.obj") && stderr(&o).contains("nothing was removed"), "{}", stderr(&o));
+    assert!(old.exists() && b_files.iter().all(|p| p.exists()));
+
+    // Keeping a: b's files and the old one go, a's stay and still load.
+    let o = tactus_with_cache(&["cache", "prune", "--keep", a.to_str().unwrap(), "--json"], &cache);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let report: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let removed: Vec<&str> = report["removed"].as_array().unwrap().iter().map(|f| f["path"].as_str().unwrap()).collect();
+    assert_eq!(removed.len(), b_files.len() + 1, "{report:#}");
+    assert!(b_files.iter().chain([&old]).all(|p| !p.exists() && removed.contains(&p.to_str().unwrap())), "{report:#}");
+    assert!(a_files.iter().all(|p| p.exists()));
+    assert_eq!(report["kept"], a_files.len());
+    let o = tables(&a, &cache);
+    assert_eq!(row(&o, "a").1, "cache");
+    assert_eq!(mesh_source(&o, "a"), "stored");
+}

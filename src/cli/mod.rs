@@ -5,6 +5,7 @@
 
 pub mod assets;
 pub mod bench;
+pub mod cache;
 pub mod curvature;
 pub mod estimate;
 pub mod experiment;
@@ -52,6 +53,8 @@ pub enum Command {
     Curvature(curvature::CurvatureArgs),
     /// Build (and cache) the lookup tables of a database.
     Tables(tables::TablesArgs),
+    /// The model cache: remove what no load reads again (`cache prune`).
+    Cache(cache::CacheArgs),
     /// Regenerate the bundled models.
     Assets(assets::AssetsArgs),
     /// Open the interactive workbench.
@@ -105,6 +108,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Touch(a) => touch_import::run(a),
         Command::Curvature(a) => curvature::run(a),
         Command::Tables(a) => tables::run(a),
+        Command::Cache(a) => cache::run(a),
         Command::Assets(a) => assets::run(a),
         Command::Gui(a) => gui::run(a),
         Command::Screenshot(a) => screenshot::run(a),

@@ -17,7 +17,8 @@
 //! that passes its checksum is refused by the checks of its content. Files of the older formats
 //! (SHA-256 checksums) are read and written again in the new one.
 //!
-//! Location: `$TACTUS_CACHE_DIR` if set, else `$HOME/.cache/tactus/tables`.
+//! Location: `$TACTUS_CACHE_DIR` if set, else `$HOME/.cache/tactus/tables`. What it holds that
+//! no load reads again is removed by [`prune`] (`tactus cache prune`).
 
 use std::path::{Path, PathBuf};
 
@@ -29,6 +30,8 @@ use crate::geometry::mesh::Mesh;
 use crate::geometry::mesh_io::MeshFormat;
 use crate::geometry::near_grid::{NearGrid, NearGridV5, NearGridV6};
 
+pub mod prune;
+
 /// Bumped whenever the file's layout changes (4: payload checksum; 5: the mesh's nearest-vertex
 /// grid stored beside the table; 6: the grid's blocks list their candidates once; 7: an
 /// xxh3-128 checksum instead of SHA-256, and the entries and the grid's arrays as byte strings
@@ -39,6 +42,8 @@ pub const TABLE_FORMAT_VERSION: u32 = 7;
 /// table of another content version is stale (a new file name) and built again. It was the
 /// format version up to 5.
 pub const TABLE_CONTENT_VERSION: u32 = 5;
+/// The table formats this build reads, the one it writes first.
+const TABLE_FORMATS_READ: [u32; 3] = [TABLE_FORMAT_VERSION, 6, 5];
 const MAGIC: &str = "tactus-table";
 
 /// The head of every cache file, read before anything else (postcard, so files of every version
@@ -159,6 +164,8 @@ pub const MESH_FORMAT_VERSION: u32 = 2;
 /// the adjacency, the normals, the BVH's order) changes: it enters the key ([`mesh_key`]), so a
 /// stored mesh of another content version is stale. It was the format version up to 1.
 pub const MESH_CONTENT_VERSION: u32 = 1;
+/// The stored-mesh formats this build reads, the one it writes first.
+const MESH_FORMATS_READ: [u32; 2] = [MESH_FORMAT_VERSION, 1];
 const MESH_MAGIC: &str = "tactus-mesh";
 const STAMP_MAGIC: &str = "tactus-stamp";
 const STAMP_FORMAT_VERSION: u32 = 1;
@@ -366,7 +373,7 @@ pub fn decode_mesh(bytes: &[u8], key: &[u8; 32]) -> Result<(Mesh, Vec<String>), 
 
 /// [`decode_mesh`] of this build's format or of format 1, with the version read.
 fn decode_mesh_any(bytes: &[u8], key: &[u8; 32]) -> Result<(Mesh, Vec<String>, u32), String> {
-    let (version, payload) = unframed_of(bytes, MESH_MAGIC, &[MESH_FORMAT_VERSION, 1], "mesh")?;
+    let (version, payload) = unframed_of(bytes, MESH_MAGIC, &MESH_FORMATS_READ, "mesh")?;
     let Some((stored_key, mesh)) = payload.split_at_checked(32) else {
         return Err(format!("truncated: a payload of {} bytes, the key alone is 32", payload.len()));
     };
@@ -544,15 +551,8 @@ pub fn file_key_in(stamp_dir: &Path, model_path: &Path, trust: bool, settle_seco
     let looked_at = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_nanos() as i128);
     let extension = key_extension(model_path);
     let stamp = stamp_path(stamp_dir, model_path, &before.path, &extension);
-    if trust
-        && let Ok(bytes) = crate::io::read_capped(&stamp, 1 << 16, "stamp")
-        && let Ok(payload) = unframed(&bytes, STAMP_MAGIC, STAMP_FORMAT_VERSION, "stamp")
-        && let Ok(recorded) = postcard::from_bytes::<Stamp>(payload)
-        && recorded.file == before
-        && recorded.content_version == MESH_CONTENT_VERSION
-        && recorded.extension == extension
-    {
-        return FileKey::Stamped(recorded.key);
+    if trust && let Some(key) = stamped_key(&stamp, &before, &extension) {
+        return FileKey::Stamped(key);
     }
     let Ok(bytes) = crate::io::read_capped(model_path, crate::io::MAX_MESH_FILE_BYTES, "mesh file") else {
         return FileKey::Unstamped;
@@ -567,6 +567,20 @@ pub fn file_key_in(stamp_dir: &Path, model_path: &Path, trust: bool, settle_seco
         let _ = crate::io::write_atomic(&stamp, &framed(STAMP_MAGIC, STAMP_FORMAT_VERSION, &payload));
     }
     FileKey::Read { key, bytes }
+}
+
+/// The stamp at `stamp`, if it reads and its content version and extension are this build's.
+fn read_stamp(stamp: &Path) -> Option<Stamp> {
+    let bytes = crate::io::read_capped(stamp, 1 << 16, "stamp").ok()?;
+    let payload = unframed(&bytes, STAMP_MAGIC, STAMP_FORMAT_VERSION, "stamp").ok()?;
+    postcard::from_bytes::<Stamp>(payload).ok()
+}
+
+/// The key the stamp at `stamp` gives a file of identity `now` and key extension `extension`:
+/// only if it records that very identity, this build's content version and that extension.
+fn stamped_key(stamp: &Path, now: &FileIdentity, extension: &str) -> Option<[u8; 32]> {
+    let recorded = read_stamp(stamp)?;
+    (recorded.file == *now && recorded.content_version == MESH_CONTENT_VERSION && recorded.extension == extension).then_some(recorded.key)
 }
 
 /// Loads the cached table if it is present and valid, otherwise builds it and tries to store it;
@@ -668,7 +682,7 @@ pub fn decode(bytes: &[u8], hash: &[u8; 32]) -> Result<(LookupTable, Option<Near
 /// [`decode`], of this build's format, of format 6 (the same table and grid, as varints under a
 /// SHA-256 checksum) or of format 5 (its grid upgraded), with the version read.
 fn decode_any(bytes: &[u8], hash: &[u8; 32]) -> Result<(LookupTable, Option<NearGrid>, u32), String> {
-    let (version, payload) = unframed_of(bytes, MAGIC, &[TABLE_FORMAT_VERSION, 6, 5], "table")?;
+    let (version, payload) = unframed_of(bytes, MAGIC, &TABLE_FORMATS_READ, "table")?;
     let corrupt = |e: postcard::Error| format!("corrupt payload ({e})");
     let (file_hash, table, grid) = if version == TABLE_FORMAT_VERSION {
         let file: CachePayload = postcard::from_bytes(payload).map_err(corrupt)?;
@@ -706,7 +720,7 @@ mod tests {
     }
 
     fn scratch(name: &str) -> PathBuf {
-        let dir = std::env::temp_dir().join(format!("tactus-cache-{}-{name}", std::process::id()));
+        let dir = crate::io::test_scratch(&format!("cache-{name}"));
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir).unwrap();
         dir.join("m-0123.table")
