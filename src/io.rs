@@ -235,6 +235,52 @@ pub mod le_array {
     }
 }
 
+/// Numbers where ∞ is a value (no fit, a sum stopped at its bound), in JSON, which has no
+/// infinity: a non-finite number is written as `null` (as serde_json writes it anyway) and
+/// `null` is read back as ∞, so that a file holding one reads back instead of being refused.
+/// For one `f64`; [`infinite_as_null_seq`] and [`infinite_as_null_pairs`] for sequences.
+pub mod infinite_as_null {
+    use serde::{Deserialize, Deserializer, Serializer};
+
+    pub fn serialize<S: Serializer>(v: &f64, s: S) -> Result<S::Ok, S::Error> {
+        if v.is_finite() { s.serialize_f64(*v) } else { s.serialize_none() }
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+        Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::INFINITY))
+    }
+}
+
+/// [`infinite_as_null`] for a sequence of numbers.
+pub mod infinite_as_null_seq {
+    use serde::{Deserialize, Deserializer, Serializer};
+
+    pub fn serialize<S: Serializer>(v: &[f64], s: S) -> Result<S::Ok, S::Error> {
+        s.collect_seq(v.iter().map(|x| x.is_finite().then_some(*x)))
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<f64>, D::Error> {
+        let v: Vec<Option<f64>> = Deserialize::deserialize(d)?;
+        Ok(v.into_iter().map(|x| x.unwrap_or(f64::INFINITY)).collect())
+    }
+}
+
+/// [`infinite_as_null`] for a sequence of pairs (a rotation profile's `(θ, ε)`): either number
+/// may be ∞.
+pub mod infinite_as_null_pairs {
+    use serde::{Deserialize, Deserializer, Serializer};
+
+    pub fn serialize<S: Serializer>(v: &[(f64, f64)], s: S) -> Result<S::Ok, S::Error> {
+        let finite = |x: f64| x.is_finite().then_some(x);
+        s.collect_seq(v.iter().map(|&(a, b)| (finite(a), finite(b))))
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<(f64, f64)>, D::Error> {
+        let v: Vec<(Option<f64>, Option<f64>)> = Deserialize::deserialize(d)?;
+        Ok(v.into_iter().map(|(a, b)| (a.unwrap_or(f64::INFINITY), b.unwrap_or(f64::INFINITY))).collect())
+    }
+}
+
 /// A scratch folder for a unit test: `tactus-unit/PID/name` in the temporary folder, created if
 /// missing (a test that needs it empty removes what it holds). The first call of a run removes
 /// the folders of earlier runs whose process is gone (where `/proc` tells), so that the unit

@@ -71,12 +71,14 @@ pub struct SearchStep {
     pub point_model: Point3<f64>,
     /// Rotation about the model normal, radians, relative to the site's reference tangent.
     pub theta: f64,
-    /// Superposition error `ε`, mm.
+    /// Superposition error `ε`, mm (∞ where no placement had one: `null` in JSON).
+    #[serde(with = "crate::io::infinite_as_null")]
     pub error: f64,
     /// The pose placing the data on the model at this step.
     pub model_from_data: Isometry3<f64>,
     /// `(θ, ε)` samples of the rotation search at this step (full sweep at the start, the
-    /// local bracket afterwards).
+    /// local bracket afterwards; an `ε` of ∞ is `null` in JSON).
+    #[serde(with = "crate::io::infinite_as_null_pairs")]
     pub theta_profile: Vec<(f64, f64)>,
     /// Distance queries spent up to and including this step.
     pub evaluations: u64,
@@ -85,7 +87,9 @@ pub struct SearchStep {
 /// A finished registration of a touch onto one model.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Registration {
-    /// Registration error, mm (mean distance of the registered data points to the model).
+    /// Registration error, mm (mean distance of the registered data points to the model; ∞
+    /// where no placement had one, `null` in JSON).
+    #[serde(with = "crate::io::infinite_as_null")]
     pub error: f64,
     /// Estimated contact point, model frame.
     pub contact_model: Point3<f64>,
@@ -141,5 +145,48 @@ mod tests {
         assert!(!c.same_as(&Candidate { site: Site::Vertex(7), ..c }));
         let v = Candidate { site: Site::Vertex(3), k1: 0.2, ..c };
         assert!(v.same_as(&v) && !v.same_as(&Candidate { site: Site::Vertex(4), ..v }));
+    }
+
+    /// A search with no finite error (a closed form whose closest point was not found, a
+    /// rotation whose sum stopped at its bound) is written with `null` for its ∞ and reads back
+    /// as written: a session holding it is not refused.
+    #[test]
+    fn a_search_with_infinite_errors_reads_back_from_json() {
+        let pose = Isometry3::translation(1.0, 2.0, 3.0);
+        let candidate = Candidate {
+            entry: 0,
+            site: Site::Vertex(2),
+            point_model: Point3::origin(),
+            k1: 0.1,
+            k2: 0.05,
+            curvature_distance: 0.0,
+            side: 0,
+        };
+        let step = SearchStep {
+            kind: StepKind::Start,
+            site: Site::Vertex(2),
+            point_model: Point3::origin(),
+            theta: 0.25,
+            error: f64::INFINITY,
+            model_from_data: pose,
+            theta_profile: vec![(0.0, 0.125), (0.5, f64::INFINITY), (1.0, 0.5)],
+            evaluations: 9,
+        };
+        let trace = SearchTrace {
+            candidate_rank: 0,
+            candidate,
+            steps: vec![step.clone(), SearchStep { error: 0.25, ..step }],
+            registration: Registration {
+                error: f64::INFINITY,
+                contact_model: Point3::origin(),
+                model_from_data: pose,
+                site: Site::Vertex(2),
+            },
+            interrupted: false,
+        };
+        let text = serde_json::to_string(&trace).unwrap();
+        assert!(text.contains(r#""error":null"#) && text.contains("[0.5,null]") && text.contains(r#""error":0.25"#), "{text}");
+        let back: SearchTrace = serde_json::from_str(&text).unwrap_or_else(|e| panic!("{e}: {text}"));
+        assert_eq!(back, trace);
     }
 }

@@ -345,7 +345,7 @@ pub struct ModelResult {
     /// candidate order; empty when screening is off. ∞ where a candidate was not scored to the
     /// end (no frame at its site, or cut by the scan's shared bound); a session stores it as
     /// `null`, since JSON has no infinity.
-    #[serde(with = "infinite_as_null")]
+    #[serde(with = "crate::io::infinite_as_null_seq")]
     pub screening: Vec<f64>,
     /// Distance queries spent on the screening.
     pub screening_evaluations: u64,
@@ -1111,21 +1111,6 @@ fn map_cores<T: Sync, R: Send>(items: &[T], par: bool, f: impl Fn(&T) -> R + Syn
     if par { items.par_iter().map(f).collect() } else { items.iter().map(f).collect() }
 }
 
-/// Scores where ∞ means "not scored to the end", in JSON (which has no infinity): a non-finite
-/// score is written as `null` and `null` read back as ∞.
-mod infinite_as_null {
-    use serde::{Deserialize, Deserializer, Serializer};
-
-    pub fn serialize<S: Serializer>(v: &[f64], s: S) -> Result<S::Ok, S::Error> {
-        s.collect_seq(v.iter().map(|x| x.is_finite().then_some(*x)))
-    }
-
-    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<f64>, D::Error> {
-        let v: Vec<Option<f64>> = Deserialize::deserialize(d)?;
-        Ok(v.into_iter().map(|x| x.unwrap_or(f64::INFINITY)).collect())
-    }
-}
-
 /// An `f64` ordered by `total_cmp` (for a heap of scores).
 #[derive(Clone, Copy, PartialEq)]
 struct TotalF64(f64);
@@ -1718,7 +1703,7 @@ mod tests {
     fn screening_scores_not_scored_to_the_end_survive_a_json_round_trip() {
         #[derive(Serialize, Deserialize)]
         struct Scores {
-            #[serde(with = "super::infinite_as_null")]
+            #[serde(with = "crate::io::infinite_as_null_seq")]
             v: Vec<f64>,
         }
         let text = serde_json::to_string(&Scores { v: vec![0.5, f64::INFINITY, 2.25] }).unwrap();
