@@ -138,11 +138,13 @@ fn the_scan_searches_only_the_models_that_fitted_within_its_factor_of_the_best()
 #[test]
 fn a_lifted_budget_screens_only_what_it_left_out_and_ends_as_a_pass_from_scratch() {
     let db = meshes(&["mug", "teddy_bear", "bowl"]);
-    for seed in [23u64, 24] {
+    // Straight to the full lookups, and growing to them step by step.
+    for (seed, growth) in [(23u64, 0usize), (24, 0), (23, 2)] {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let (touch, _) = simulate_on_model(&db[1], ContactSpec::Random, &SimulateParams::default(), seed, &mut rng).unwrap();
         // A small budget and a trigger every fit exceeds: the budget is always lifted.
         let mut reuse = RecognizeParams::default();
+        reuse.screen.lift_growth = growth;
         reuse.screen.budget = 40;
         reuse.widen.ratio = 1e-6;
         reuse.widen.scan_ratio = 0.0;
@@ -164,6 +166,69 @@ fn a_lifted_budget_screens_only_what_it_left_out_and_ends_as_a_pass_from_scratch
         let queries = |r: &tactus::recognition::Recognition| r.models.iter().map(|m| m.evaluations()).sum::<u64>();
         assert!(queries(&a) < queries(&b), "seed {seed}: {} against {}", queries(&a), queries(&b));
     }
+}
+
+#[test]
+fn a_lifted_budget_grows_until_the_answer_is_clear_or_stops_improving_and_ends_in_full_otherwise() {
+    let db = meshes(&["mug", "teddy_bear", "bowl"]);
+    let queries = |r: &tactus::recognition::Recognition| r.models.iter().map(|m| m.evaluations()).sum::<u64>();
+    let mut stopped_early = 0;
+    for seed in 60u64..68 {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let truth = (seed % 3) as usize;
+        let (touch, _) = simulate_on_model(&db[truth], ContactSpec::Random, &SimulateParams::default(), seed, &mut rng).unwrap();
+        let mut grow = RecognizeParams::default();
+        grow.screen.budget = 30;
+        grow.screen.lift_growth = 2;
+        grow.widen.scan_ratio = 0.0;
+        let mut straight = grow;
+        straight.screen.lift_growth = 0;
+        let a = recognize(&db, &touch, &grow).unwrap();
+        let b = recognize(&db, &touch, &straight).unwrap();
+        assert_eq!(a.budget_lifted, b.budget_lifted, "seed {seed}: the same first pass decides");
+        assert_eq!(b.lift_budget, 0, "seed {seed}: straight to every lookup in full");
+        if !a.budget_lifted {
+            continue;
+        }
+        if a.lift_budget > 0 {
+            // Stopped short of the full lookups at a budget of 30 × 2^k, some model still over
+            // it: where the answer was clear (the best fit at the floor, a named model of
+            // probability 0.9 or more), or where a step found no better fit.
+            stopped_early += 1;
+            assert!(a.lift_budget >= 60 && (a.lift_budget / 30).is_power_of_two(), "seed {seed}: {}", a.lift_budget);
+            assert!(a.models.iter().any(|m| m.over_budget > 0), "seed {seed}");
+            let clear = a.fit_ratio().unwrap() <= grow.widen.ratio
+                && a.models.iter().map(|m| m.confidence).fold(0.0, f64::max) >= grow.screen.budget_confidence;
+            assert!(clear != a.lift_unchanged, "seed {seed}: clear {clear}, unchanged {}", a.lift_unchanged);
+            // A step that found no better fit stops the growth only at the floor.
+            assert!(!a.lift_unchanged || a.fit_ratio().unwrap() <= grow.widen.ratio, "seed {seed}: {:?}", a.fit_ratio());
+            assert!(queries(&a) < queries(&b), "seed {seed}: {} against {}", queries(&a), queries(&b));
+            let why = if a.lift_unchanged { "whose step found no better fit" } else { "where the answer was clear" };
+            let line = format!("the budget grew to the nearest {}, {why}", a.lift_budget);
+            assert!(a.verdict().iter().any(|l| l.contains(&line)), "{:?}", a.verdict());
+            assert_eq!(a.recognized, b.recognized, "seed {seed}");
+        } else {
+            // Grown past every lookup: each model has seen the full pass, and its fit is at
+            // least as good as straight to it.
+            assert!(a.models.iter().all(|m| m.over_budget == 0), "seed {seed}");
+            for m in &a.models {
+                let straight = b.model(&m.name).unwrap().error().unwrap_or(f64::INFINITY);
+                assert!(m.error().unwrap_or(f64::INFINITY) <= straight, "{} seed {seed}", m.name);
+            }
+        }
+    }
+    assert!(stopped_early > 0, "no touch stopped before the full lookup");
+    // A trigger no fit meets: the growth runs to the full lookup.
+    let mut rng = ChaCha8Rng::seed_from_u64(23);
+    let (touch, _) = simulate_on_model(&db[1], ContactSpec::Random, &SimulateParams::default(), 23, &mut rng).unwrap();
+    let mut never = RecognizeParams::default();
+    never.screen.budget = 30;
+    never.screen.lift_growth = 2;
+    never.widen.ratio = 1e-6;
+    never.widen.scan_ratio = 0.0;
+    let r = recognize(&db, &touch, &never).unwrap();
+    assert!(r.budget_lifted && r.lift_budget == 0 && r.models.iter().all(|m| m.over_budget == 0));
+    assert!(r.verdict().iter().any(|l| l.contains("every lookup was screened in full")), "{:?}", r.verdict());
 }
 
 #[test]

@@ -208,6 +208,8 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
                 "seconds": r.seconds,
                 "scanned": r.scanned,
                 "budget_lifted": r.budget_lifted,
+                "lift_budget": r.lift_budget,
+                "lift_unchanged": r.lift_unchanged,
                 "widened": r.widened,
                 "stages": split,
             }));

@@ -97,6 +97,10 @@ pub struct ParamArgs {
     /// own lookup).
     #[arg(long)]
     pub screen_budget: Option<usize>,
+    /// A lifted budget grows by this factor at a time until the answer fits to the noise and
+    /// is clear (`0` = straight to every model's whole lookup).
+    #[arg(long)]
+    pub lift_growth: Option<usize>,
     /// Run the last-resort scan when even the widened pass leaves the best fit above this
     /// multiple of the touch's noise floor (`0` = never).
     #[arg(long)]
@@ -195,6 +199,10 @@ impl ParamArgs {
         }
         if let Some(b) = self.screen_budget {
             p.screen.budget = b;
+        }
+        if let Some(g) = self.lift_growth {
+            anyhow::ensure!(g != 1, "--lift-growth must be 0 (straight to every lookup in full) or at least 2, got 1");
+            p.screen.lift_growth = g;
         }
         if let Some(r) = self.scan_ratio {
             anyhow::ensure!(r >= 0.0 && r.is_finite(), "--scan-ratio must be zero or positive, got {r}");

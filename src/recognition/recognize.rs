@@ -252,6 +252,14 @@ pub struct ScreenParams {
     /// this probability ([`ConfidenceParams`]).
     #[serde(default = "default_budget_confidence")]
     pub budget_confidence: f64,
+    /// A budget that is lifted grows by this factor at a time, each step screening only the
+    /// candidates it adds, and stops at the first step whose answer fits to the floor and is
+    /// clear, as the budget's own is judged, or that finds no better fit than the step before
+    /// (the same model best, at the same error) while the best fit is at the floor; `0` or
+    /// `1` (the default, and what sessions saved before it read back): straight to every
+    /// model's whole lookup (EXPERIMENTS.md, "A lifted budget that grows").
+    #[serde(default)]
+    pub lift_growth: usize,
 }
 
 fn default_budget_confidence() -> f64 {
@@ -261,6 +269,11 @@ fn default_budget_confidence() -> f64 {
 /// The first pass's screening budget over the whole database ([`ScreenParams::budget`]):
 /// about a quarter of what 18 models' lookups hold (EXPERIMENTS.md, "The screening budget").
 pub const DEFAULT_SCREEN_BUDGET: usize = 800;
+
+/// How fast a lifted budget grows ([`ScreenParams::lift_growth`]): not at all, straight to
+/// every lookup in full. A growth of 2 halves the lifted touches' time on 18 models and more
+/// on 1,000, but at the cost of some answers (EXPERIMENTS.md, "A lifted budget that grows").
+pub const DEFAULT_LIFT_GROWTH: usize = 0;
 
 impl Default for ScreenParams {
     fn default() -> Self {
@@ -282,6 +295,7 @@ impl Default for ScreenParams {
             rescore: 0,
             budget: DEFAULT_SCREEN_BUDGET,
             budget_confidence: default_budget_confidence(),
+            lift_growth: DEFAULT_LIFT_GROWTH,
         }
     }
 }
@@ -479,6 +493,14 @@ pub struct Recognition {
     /// or named no model clearly, and was run again over every model's whole lookup.
     #[serde(default)]
     pub budget_lifted: bool,
+    /// The budget the lift stopped at ([`ScreenParams::lift_growth`]): `0` when every lookup
+    /// was screened in full (or nothing was lifted).
+    #[serde(default)]
+    pub lift_budget: usize,
+    /// Whether the lift stopped short of the full lookups because its last step found no
+    /// better fit (rather than because the answer was clear).
+    #[serde(default)]
+    pub lift_unchanged: bool,
     /// Why no model is named, in words, when the answer is unknown (nothing fits the touch
     /// within its noise, every lookup came back empty, or the recognition was cancelled).
     #[serde(default)]
@@ -572,7 +594,13 @@ impl Recognition {
             ));
         }
         let over: Vec<&ModelResult> = self.models.iter().filter(|m| m.over_budget > 0).collect();
-        if self.budget_lifted {
+        if self.budget_lifted && self.lift_budget > 0 {
+            out.push(format!(
+                "budget: the nearest candidates over the database fitted nothing to the floor or named no model clearly, so the budget grew to the nearest {}, {}",
+                self.lift_budget,
+                if self.lift_unchanged { "whose step found no better fit" } else { "where the answer was clear" }
+            ));
+        } else if self.budget_lifted {
             out.push(
                 "budget: the nearest candidates over the database fitted nothing to the floor or named no model clearly, so every lookup was screened in full"
                     .to_string(),
@@ -692,35 +720,69 @@ pub fn recognize_with<M: Borrow<Model> + Sync>(
         }
     };
     let mut results = search_pass(models, &estimates, params, &first, progress);
-    let best_ratio = fit_ratios(&results, &floors).into_iter().flatten().fold(f64::INFINITY, f64::min);
     let w = &params.widen;
-    // A budgeted first pass that fitted nothing to the floor is run again over every model's
-    // whole lookup before any wider pass: the budget then costs no fit the full pass finds.
-    // So is one whose answer is not clear: a wrong model can fit to the floor where the
-    // budget left out the touched one's candidates, but then it rarely stands alone.
+    // A budgeted first pass that fitted nothing to the floor is run again over more of every
+    // model's lookup before any wider pass, and so is one whose answer is not clear: a wrong
+    // model can fit to the floor where the budget left out the touched one's candidates, but
+    // then it rarely stands alone. The budget grows by `lift_growth` until the answer is
+    // clear, a step finds no better fit, or every lookup is screened in full (straight there
+    // without a growth: the budget then costs no fit the full pass finds).
     let lift_ratio = if w.scan_ratio > 0.0 { w.scan_ratio } else { w.ratio };
-    let clear = || {
-        let (posterior, _) = params.confidence.posterior(&fit_ratios(&results, &floors));
-        posterior.iter().copied().fold(0.0, f64::max) >= params.screen.budget_confidence
+    let best_ratio_of = |results: &[ModelResult]| fit_ratios(results, &floors).into_iter().flatten().fold(f64::INFINITY, f64::min);
+    let unclear = |results: &[ModelResult]| {
+        let (posterior, _) = params.confidence.posterior(&fit_ratios(results, &floors));
+        best_ratio_of(results) > lift_ratio || posterior.iter().copied().fold(0.0, f64::max) < params.screen.budget_confidence
     };
-    let budget_lifted = params.screen.budget > 0
-        && results.iter().any(|m| m.over_budget > 0)
-        && lift_ratio > 0.0
-        && !progress.cancel.load(Ordering::Relaxed)
-        && (best_ratio > lift_ratio || !clear());
-    if budget_lifted {
-        let mut full = *params;
-        full.screen.budget = 0;
+    let lift = |results: &[ModelResult]| {
+        params.screen.budget > 0
+            && results.iter().any(|m| m.over_budget > 0)
+            && lift_ratio > 0.0
+            && !progress.cancel.load(Ordering::Relaxed)
+            && unclear(results)
+    };
+    let budget_lifted = lift(&results);
+    let mut lift_budget = params.screen.budget;
+    let mut lift_unchanged = false;
+    // Each model's last screening, from which the next step goes on (the first pass's to
+    // begin with).
+    let mut last: Vec<Option<ModelResult>> = vec![None; models.len()];
+    while budget_lifted && lift_budget > 0 {
+        // A budget at least as large as every lookup together cuts nothing: no model is then
+        // over it, and the loop ends.
+        let growth = params.screen.lift_growth;
+        lift_budget = if growth >= 2 { lift_budget.saturating_mul(growth) } else { 0 };
+        let best_before = best_fit(&results);
+        let mut step = *params;
+        step.screen.budget = lift_budget;
         if params.lift_from_scratch {
-            let again = search_pass(models, &estimates, &full, &first, progress);
+            let again = search_pass(models, &estimates, &step, &first, progress);
+            let over: Vec<usize> = again.iter().map(|m| m.over_budget).collect();
             keep_better(&mut results, again, false);
+            for (r, o) in results.iter_mut().zip(over) {
+                r.over_budget = o;
+            }
         } else {
-            lift_pass(models, &estimates, &full, &first, progress, &mut results);
+            lift_pass(models, &estimates, &step, &first, progress, &mut results, &mut last);
         }
-        // Every candidate has now been screened.
-        for r in &mut results {
-            r.over_budget = 0;
+        if lift_budget == 0 {
+            // Every candidate has now been screened.
+            for r in &mut results {
+                r.over_budget = 0;
+            }
+        } else if !lift(&results) {
+            break;
+        } else if best_fit(&results) == best_before && best_ratio_of(&results) <= lift_ratio {
+            // At the floor but unclear, and growing found no better fit: another step would
+            // screen more of the same ambiguity. Above the floor the growth goes on, since a
+            // better fit there can spare the wider passes.
+            lift_unchanged = true;
+            break;
         }
+    }
+    if results.iter().all(|m| m.over_budget == 0) {
+        // Grown past every lookup: screened in full.
+        lift_budget = 0;
+        lift_unchanged = false;
     }
     let best_ratio = fit_ratios(&results, &floors).into_iter().flatten().fold(f64::INFINITY, f64::min);
     let widened = w.ratio > 0.0 && !progress.cancel.load(Ordering::Relaxed) && best_ratio > w.ratio;
@@ -791,6 +853,8 @@ pub fn recognize_with<M: Borrow<Model> + Sync>(
         widened,
         scanned,
         budget_lifted,
+        lift_budget: if budget_lifted { lift_budget } else { 0 },
+        lift_unchanged,
         unknown: None,
         confidence: 0.0,
         p_unknown: 0.0,
@@ -869,6 +933,11 @@ fn keep_better_of(r: &mut ModelResult, mut s: ModelResult, widened: bool, shared
     }
 }
 
+/// The model with the lowest error so far and that error (the first of equal ones).
+fn best_fit(results: &[ModelResult]) -> Option<(usize, f64)> {
+    results.iter().enumerate().filter_map(|(i, r)| Some((i, r.error()?))).min_by(|a, b| a.1.total_cmp(&b.1))
+}
+
 /// Each model's error over its floor so far (`None` where it has no registration).
 fn fit_ratios(results: &[ModelResult], floors: &[f64]) -> Vec<Option<f64>> {
     results.iter().zip(floors).map(|(r, f)| Some(r.error()? / f.max(1e-300))).collect()
@@ -884,14 +953,7 @@ fn search_pass<M: Borrow<Model> + Sync>(
     progress: &Progress,
 ) -> Vec<ModelResult> {
     use rayon::prelude::*;
-    let (lookups, over_budget) = match budgeted_lookups(models, estimates, params, lookup_for) {
-        Some(cut) => cut,
-        None => {
-            let lookups: Vec<(Vec<Candidate>, f64)> =
-                models.par_iter().map(|m| lookup_candidates(m.borrow(), estimates, params, lookup_for)).collect();
-            within_budget(models, lookups, params)
-        }
-    };
+    let (lookups, over_budget) = pass_lookups(models, estimates, params, lookup_for);
     let planned = |m: &Model, n: usize| if screened(m, params) { n.min(params.screen.keep) } else { n };
     progress.total.fetch_add(models.iter().zip(&lookups).map(|(m, l)| planned(m.borrow(), l.0.len())).sum(), Ordering::Relaxed);
     models
@@ -907,6 +969,24 @@ fn search_pass<M: Borrow<Model> + Sync>(
             pass_result(model, candidates, screening, searched, [lookup_secs, screening_secs, t.elapsed().as_secs_f64()], over_budget)
         })
         .collect()
+}
+
+/// The lookups of a pass, cut to its budget, and how many sides each model lost to it.
+fn pass_lookups<M: Borrow<Model> + Sync>(
+    models: &[M],
+    estimates: &[ContactEstimate],
+    params: &RecognizeParams,
+    lookup_for: &(dyn Fn(&Model, &ContactEstimate) -> LookupParams + Sync),
+) -> (Lookups, Vec<usize>) {
+    use rayon::prelude::*;
+    match budgeted_lookups(models, estimates, params, lookup_for) {
+        Some(cut) => cut,
+        None => {
+            let lookups: Vec<(Vec<Candidate>, f64)> =
+                models.par_iter().map(|m| lookup_candidates(m.borrow(), estimates, params, lookup_for)).collect();
+            within_budget(models, lookups, params)
+        }
+    }
 }
 
 /// A model's result after one pass: its candidates, their screening and the searches run,
@@ -1038,12 +1118,14 @@ fn status_of(cancelled: bool, candidates: &[Candidate]) -> ModelStatus {
     }
 }
 
-/// The budgeted first pass completed without its budget ([`ScreenParams::budget`]), `params`
-/// being those of the full pass: only the models that lost candidates to the budget are
-/// looked up again; their prefix's screening is kept and only the candidates left out are
-/// screened ([`screen_with`]); of the searches the full pass chooses, those run already are
-/// reused. Each model then keeps the better of its two results, as after a pass from scratch
-/// ([`keep_better`]), with the same registrations.
+/// One step of a lifted budget ([`ScreenParams::lift_growth`]), `params` being those of the
+/// step (its budget larger, or `0` for every lookup in full): only the models that lost
+/// candidates to the budget so far are looked up again; the candidates their last screening
+/// (`last`, else the first pass's result) already scored keep their scores and only the ones
+/// added are screened ([`screen_with`]); of the searches this step chooses, those run already
+/// are reused. Each model then keeps the better of its two results, as after a pass from
+/// scratch ([`keep_better`]), with the same registrations, and is over the new budget or not;
+/// `last` takes this step's screening.
 fn lift_pass<M: Borrow<Model> + Sync>(
     models: &[M],
     estimates: &[ContactEstimate],
@@ -1051,20 +1133,24 @@ fn lift_pass<M: Borrow<Model> + Sync>(
     lookup_for: &(dyn Fn(&Model, &ContactEstimate) -> LookupParams + Sync),
     progress: &Progress,
     results: &mut [ModelResult],
+    last: &mut [Option<ModelResult>],
 ) {
     use rayon::prelude::*;
+    let (lookups, over_budget) = pass_lookups(models, estimates, params, lookup_for);
     let lifted: Vec<Option<(ModelResult, u64)>> = models
         .par_iter()
-        .zip(results.par_iter())
-        .map(|(model, r)| {
+        .zip(results.par_iter().zip(last.par_iter()))
+        .zip(lookups.into_par_iter().zip(over_budget))
+        .map(|((model, (r, prior)), ((candidates, lookup_secs), over_budget))| {
             let model: &Model = model.borrow();
             if r.over_budget == 0 || r.status == ModelStatus::Cancelled {
                 return None;
             }
-            let (candidates, lookup_secs) = lookup_candidates(model, estimates, params, lookup_for);
-            let prefix_holds = candidates.len() >= r.candidates.len() && candidates.iter().zip(&r.candidates).all(|(a, b)| a.same_as(b));
-            let known = (prefix_holds && r.screening.len() == r.candidates.len())
-                .then_some(Known { scores: &r.screening, poses: &r.screened_poses });
+            let prior = prior.as_ref().unwrap_or(r);
+            let prefix_holds =
+                candidates.len() >= prior.candidates.len() && candidates.iter().zip(&prior.candidates).all(|(a, b)| a.same_as(b));
+            let known = (prefix_holds && prior.screening.len() == prior.candidates.len())
+                .then_some(Known { scores: &prior.screening, poses: &prior.screened_poses });
             let t = Instant::now();
             progress.total.fetch_add(
                 if screened(model, params) { candidates.len().min(params.screen.keep) } else { candidates.len() },
@@ -1076,16 +1162,21 @@ fn lift_pass<M: Borrow<Model> + Sync>(
             // A search depends on its candidate alone, or on its screened pose too when it
             // starts from there (the same pose only when the prefix's screening was kept).
             let reusable = prefix_holds && (!params.screen.start_from_screened || known.is_some());
-            let done: &[SearchTrace] = if reusable { &r.searches } else { &[] };
+            let done: &[SearchTrace] = if reusable { &prior.searches } else { &[] };
             let searched = run_searches(model, estimates, &candidates, &sc, done, params, progress);
             // Each query counted once: those of reused searches are the earlier result's.
             let reused = searched.reused_evaluations;
-            Some((pass_result(model, candidates, sc, searched, [lookup_secs, screening_secs, t.elapsed().as_secs_f64()], 0), reused))
+            let secs = [lookup_secs, screening_secs, t.elapsed().as_secs_f64()];
+            Some((pass_result(model, candidates, sc, searched, secs, over_budget), reused))
         })
         .collect();
-    for (r, s) in results.iter_mut().zip(lifted) {
+    for ((r, prior), s) in results.iter_mut().zip(last.iter_mut()).zip(lifted) {
         if let Some((s, reused)) = s {
+            let over_budget = s.over_budget;
+            // The next step goes on from this one's screening, whichever result is kept.
+            *prior = Some(s.clone());
             keep_better_of(r, s, false, reused);
+            r.over_budget = over_budget;
         }
     }
 }
