@@ -281,14 +281,15 @@ pub mod infinite_as_null_pairs {
     }
 }
 
-/// A scratch folder for a unit test: `tactus-unit/PID/name` in the temporary folder, created if
-/// missing (a test that needs it empty removes what it holds). The first call of a run removes
-/// the folders of earlier runs whose process is gone (where `/proc` tells), so that the unit
-/// tests' files do not pile up.
-#[cfg(test)]
-pub(crate) fn test_scratch(name: &str) -> PathBuf {
+/// A scratch folder for a test: `root/PID/name` in the temporary folder, created if missing (a
+/// test that needs it empty removes what it holds). The first call of a process removes the
+/// folders under `root` of earlier runs whose process is gone (where `/proc` tells), so that
+/// the tests' files do not pile up. The unit tests use `tactus-unit` ([`test_scratch`]), the
+/// integration tests `tactus-tests`.
+#[doc(hidden)]
+pub fn test_scratch_in(root: &str, name: &str) -> PathBuf {
     static CLEANED: std::sync::Once = std::sync::Once::new();
-    let root = std::env::temp_dir().join("tactus-unit");
+    let root = std::env::temp_dir().join(root);
     CLEANED.call_once(|| {
         let Ok(runs) = std::fs::read_dir(&root) else { return };
         if !Path::new("/proc/self").exists() {
@@ -305,6 +306,12 @@ pub(crate) fn test_scratch(name: &str) -> PathBuf {
     let dir = root.join(std::process::id().to_string()).join(name);
     std::fs::create_dir_all(&dir).expect("scratch folder");
     dir
+}
+
+/// A unit test's scratch folder ([`test_scratch_in`] under `tactus-unit`).
+#[cfg(test)]
+pub(crate) fn test_scratch(name: &str) -> PathBuf {
+    test_scratch_in("tactus-unit", name)
 }
 
 #[cfg(test)]

@@ -31,28 +31,11 @@ pub fn tactus_with_cache(args: &[&str], cache: &Path) -> Output {
     Command::new(env!("CARGO_BIN_EXE_tactus")).args(args).env("TACTUS_CACHE_DIR", cache).output().expect("binary runs")
 }
 
-/// A fresh scratch folder for one test: `tactus-tests/PID/name` in the temporary folder. The
-/// first call of a run removes the folders of earlier runs whose process is gone (where
-/// `/proc` tells), so that runs do not pile up thousands of folders.
+/// A scratch folder for one test: `tactus-tests/PID/name` in the temporary folder; the first
+/// call of a run removes the folders of earlier runs whose process is gone
+/// ([`tactus::io::test_scratch_in`]).
 pub fn scratch(name: &str) -> PathBuf {
-    static CLEANED: std::sync::Once = std::sync::Once::new();
-    let root = std::env::temp_dir().join("tactus-tests");
-    CLEANED.call_once(|| {
-        let Ok(runs) = std::fs::read_dir(&root) else { return };
-        if !Path::new("/proc/self").exists() {
-            return;
-        }
-        for run in runs.flatten() {
-            let pid = run.file_name().to_string_lossy().into_owned();
-            let gone = pid.parse::<u32>().is_ok_and(|p| p != std::process::id() && !Path::new(&format!("/proc/{p}")).exists());
-            if gone {
-                let _ = std::fs::remove_dir_all(run.path());
-            }
-        }
-    });
-    let dir = root.join(std::process::id().to_string()).join(name);
-    std::fs::create_dir_all(&dir).expect("scratch dir");
-    dir
+    tactus::io::test_scratch_in("tactus-tests", name)
 }
 
 /// Writes `text` to `dir/name` and returns the path.
