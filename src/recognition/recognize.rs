@@ -254,8 +254,8 @@ pub struct ScreenParams {
     pub budget_confidence: f64,
     /// A budget that is lifted grows by this factor at a time, each step screening only the
     /// candidates it adds, and stops at the first step whose answer fits to the floor and is
-    /// clear, as the budget's own is judged, or that finds no better fit than the step before
-    /// (the same model best, at the same error) while the best fit is at the floor; `0` or
+    /// clear, as the budget's own is judged, or that lowers no model's error below the best
+    /// before it while the best fit is at the floor; `0` or
     /// `1` (the default, and what sessions saved before it read back): straight to every
     /// model's whole lookup (EXPERIMENTS.md, "A lifted budget that grows").
     #[serde(default)]
@@ -751,7 +751,7 @@ pub fn recognize_with<M: Borrow<Model> + Sync>(
         // over it, and the loop ends.
         let growth = params.screen.lift_growth;
         lift_budget = if growth >= 2 { lift_budget.saturating_mul(growth) } else { 0 };
-        let best_before = best_fit(&results);
+        let best_before = best_error(&results);
         let mut step = *params;
         step.screen.budget = lift_budget;
         if params.lift_from_scratch {
@@ -771,7 +771,7 @@ pub fn recognize_with<M: Borrow<Model> + Sync>(
             }
         } else if !lift(&results) {
             break;
-        } else if best_fit(&results) == best_before && best_ratio_of(&results) <= lift_ratio {
+        } else if best_error(&results) >= best_before && best_ratio_of(&results) <= lift_ratio {
             // At the floor but unclear, and growing found no better fit: another step would
             // screen more of the same ambiguity. Above the floor the growth goes on, since a
             // better fit there can spare the wider passes.
@@ -933,9 +933,9 @@ fn keep_better_of(r: &mut ModelResult, mut s: ModelResult, widened: bool, shared
     }
 }
 
-/// The model with the lowest error so far and that error (the first of equal ones).
-fn best_fit(results: &[ModelResult]) -> Option<(usize, f64)> {
-    results.iter().enumerate().filter_map(|(i, r)| Some((i, r.error()?))).min_by(|a, b| a.1.total_cmp(&b.1))
+/// The lowest error of any model so far, mm (∞ with none).
+fn best_error(results: &[ModelResult]) -> f64 {
+    results.iter().filter_map(ModelResult::error).fold(f64::INFINITY, f64::min)
 }
 
 /// Each model's error over its floor so far (`None` where it has no registration).
@@ -1136,16 +1136,26 @@ fn lift_pass<M: Borrow<Model> + Sync>(
     last: &mut [Option<ModelResult>],
 ) {
     use rayon::prelude::*;
-    let (lookups, over_budget) = pass_lookups(models, estimates, params, lookup_for);
+    // A step under a budget needs the lookup across the models, which cuts it; the last step,
+    // in full, looks up only the models it lifts, each on its own.
+    let final_step = params.screen.budget == 0;
+    let cut: Vec<Option<((Vec<Candidate>, f64), usize)>> = if final_step {
+        vec![None; models.len()]
+    } else {
+        let (lookups, over_budget) = pass_lookups(models, estimates, params, lookup_for);
+        lookups.into_iter().zip(over_budget).map(Some).collect()
+    };
     let lifted: Vec<Option<(ModelResult, u64)>> = models
         .par_iter()
         .zip(results.par_iter().zip(last.par_iter()))
-        .zip(lookups.into_par_iter().zip(over_budget))
-        .map(|((model, (r, prior)), ((candidates, lookup_secs), over_budget))| {
+        .zip(cut.into_par_iter())
+        .map(|((model, (r, prior)), cut)| {
             let model: &Model = model.borrow();
             if r.over_budget == 0 || r.status == ModelStatus::Cancelled {
                 return None;
             }
+            let ((candidates, lookup_secs), over_budget) =
+                cut.unwrap_or_else(|| (lookup_candidates(model, estimates, params, lookup_for), 0));
             let prior = prior.as_ref().unwrap_or(r);
             let prefix_holds =
                 candidates.len() >= prior.candidates.len() && candidates.iter().zip(&prior.candidates).all(|(a, b)| a.same_as(b));
@@ -1173,8 +1183,10 @@ fn lift_pass<M: Borrow<Model> + Sync>(
     for ((r, prior), s) in results.iter_mut().zip(last.iter_mut()).zip(lifted) {
         if let Some((s, reused)) = s {
             let over_budget = s.over_budget;
-            // The next step goes on from this one's screening, whichever result is kept.
-            *prior = Some(s.clone());
+            // A next step goes on from this one's screening, whichever result is kept.
+            if !final_step {
+                *prior = Some(s.clone());
+            }
             keep_better_of(r, s, false, reused);
             r.over_budget = over_budget;
         }

@@ -245,7 +245,12 @@ fn header(path: &Path) -> Option<CacheHeader> {
     use std::io::Read;
     let mut head = Vec::with_capacity(64);
     std::fs::File::open(path).ok()?.take(64).read_to_end(&mut head).ok()?;
-    postcard::take_from_bytes::<CacheHeader>(&head).ok().map(|(h, _)| h)
+    header_of(&head)
+}
+
+/// The header at the start of `bytes`, if they start with one.
+fn header_of(bytes: &[u8]) -> Option<CacheHeader> {
+    postcard::take_from_bytes::<CacheHeader>(bytes).ok().map(|(h, _)| h)
 }
 
 /// A header's verdict where it decides one: another program's file, a newer build's, a format
@@ -275,13 +280,14 @@ fn judge_stored(path: &Path, kind: &str, unused: bool) -> Verdict {
     if unused { Verdict::Remove("not used by the kept databases".into()) } else { Verdict::Keep }
 }
 
-/// A stamp's verdict.
+/// A stamp's verdict (a stamp is small: it is read whole, once).
 fn judge_stamp(path: &Path, unused: bool) -> Verdict {
-    if let Some(v) = judge_header(header(path), "stamp", STAMP_MAGIC, &[STAMP_FORMAT_VERSION]) {
+    let bytes = crate::io::read_capped(path, 1 << 16, "stamp");
+    let head = bytes.as_deref().ok().and_then(header_of);
+    if let Some(v) = judge_header(head, "stamp", STAMP_MAGIC, &[STAMP_FORMAT_VERSION]) {
         return v;
     }
-    let read = crate::io::read_capped(path, 1 << 16, "stamp").map_err(|e| e.to_string());
-    let stamp = read.and_then(|bytes| {
+    let stamp = bytes.map_err(|e| e.to_string()).and_then(|bytes| {
         let payload = unframed(&bytes, STAMP_MAGIC, STAMP_FORMAT_VERSION, "stamp")?;
         postcard::from_bytes::<Stamp>(payload).map_err(|e| format!("corrupt payload ({e})"))
     });
