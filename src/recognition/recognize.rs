@@ -1139,7 +1139,7 @@ fn lift_pass<M: Borrow<Model> + Sync>(
     // A step under a budget needs the lookup across the models, which cuts it; the last step,
     // in full, looks up only the models it lifts, each on its own.
     let final_step = params.screen.budget == 0;
-    let cut: Vec<Option<((Vec<Candidate>, f64), usize)>> = if final_step {
+    let cut: Vec<Option<CutLookup>> = if final_step {
         vec![None; models.len()]
     } else {
         let (lookups, over_budget) = pass_lookups(models, estimates, params, lookup_for);
@@ -1272,6 +1272,9 @@ fn within_budget<M: Borrow<Model>>(
 
 /// Each model's candidates and the seconds its lookup took.
 type Lookups = Vec<(Vec<Candidate>, f64)>;
+
+/// One model's candidates cut to a budget, the seconds of its lookup, and the sides it lost.
+type CutLookup = ((Vec<Candidate>, f64), usize);
 
 /// The lookups of a pass under a screening budget, read nearest first across the screened
 /// models ([`lookup_nearest_first`]): the candidates [`within_budget`] keeps of every model's
