@@ -6,7 +6,7 @@
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use tactus::recognition::simulate_on_model;
-use tactus::recognition::{ModelStatus, RecognizeParams, recognize};
+use tactus::recognition::{ModelGeometry, ModelStatus, RecognizeParams, recognize};
 use tactus::touch::simulate::{ContactSpec, SimulateParams};
 
 use crate::support::meshes;
@@ -92,6 +92,12 @@ fn the_scan_searches_only_the_models_that_fitted_within_its_factor_of_the_best()
     let db = meshes(&["hammer", "teddy_bear", "bowl"]);
     let mut rng = ChaCha8Rng::seed_from_u64(41);
     let (touch, _) = simulate_on_model(&db[0], ContactSpec::Random, &SimulateParams::default(), 41, &mut rng).unwrap();
+    // A loaded model keeps no k-d tree; a patch normal, as the scan takes them, builds one.
+    // The touched model's tree is built before the scans, which keep it (a pass lets go only
+    // of the trees it built).
+    let has_tree = |m: &tactus::recognition::Model| matches!(&m.geometry, ModelGeometry::Mesh(mesh) if mesh.has_kd_tree());
+    assert!(db.iter().all(|m| !has_tree(m)));
+    assert!(db[0].patch_frame_at(db[0].table.entries[0].site, 5.0).is_some() && has_tree(&db[0]));
     // A trigger every fit exceeds, so that the scan always runs.
     let mut every = RecognizeParams::default();
     every.widen.scan_ratio = 1e-6;
@@ -106,6 +112,13 @@ fn the_scan_searches_only_the_models_that_fitted_within_its_factor_of_the_best()
     let some = recognize(&db, &touch, &within).unwrap();
     assert!(all.scanned && some.scanned && !before.scanned);
     assert!(all.models.iter().all(|m| m.scanned), "{:?}", all.verdict());
+    // The scan's patch normals built each model's k-d tree and let go of it once the model
+    // was scanned; the next scan builds them again and finds the same.
+    assert!(has_tree(&db[0]) && !has_tree(&db[1]) && !has_tree(&db[2]), "the scan kept a k-d tree it built");
+    let again = recognize(&db, &touch, &every).unwrap();
+    for m in &all.models {
+        assert_eq!(m.error(), again.model(&m.name).unwrap().error(), "{}", m.name);
+    }
     // Which models the factor keeps, from the fits before the scan.
     let ratio = |r: &tactus::recognition::Recognition, name: &str| r.model(name).and_then(|m| m.fit_ratio());
     let best = before.fit_ratio().unwrap();

@@ -307,8 +307,9 @@ pub struct Mesh {
     aabb: (Point3<f64>, Point3<f64>),
     /// Built on the first query that needs it ([`Mesh::kd_tree`]): a recognition's distances
     /// go through the nearest-vertex grid and the BVH, so only the table's sampling, a
-    /// simulation and the scan's patch normals ask. Shared by clones.
-    kdtree: Arc<std::sync::OnceLock<Option<ImmutableKdTree<f64, 3>>>>,
+    /// simulation and the scan's patch normals ask; the scan lets go of the trees it built
+    /// ([`Mesh::release_kd_tree`]). Shared by clones.
+    kdtree: Arc<KdCell>,
     faces: Arc<FaceBvh>,
     /// The nearest-vertex grid, built on request ([`Mesh::prepare_near_grid`]); shared by clones.
     near: Arc<std::sync::OnceLock<NearGrid>>,
@@ -322,6 +323,37 @@ impl fmt::Debug for Mesh {
             .field("mean_edge_length", &self.mean_edge_length)
             .field("aabb", &self.aabb)
             .finish_non_exhaustive()
+    }
+}
+
+/// The vertices' k-d tree.
+type KdTree = ImmutableKdTree<f64, 3>;
+
+/// A mesh's k-d tree, built on demand and shared by the mesh's clones, that can be let go of
+/// ([`Mesh::release_kd_tree`]) and is then built again on the next demand. A query holds the
+/// tree it started with, so a release never pulls it from under a running query.
+#[derive(Default)]
+struct KdCell(std::sync::Mutex<Option<Arc<Option<KdTree>>>>);
+
+impl KdCell {
+    /// The slot, whether or not a build panicked in another thread (it then holds nothing).
+    fn slot(&self) -> std::sync::MutexGuard<'_, Option<Arc<Option<KdTree>>>> {
+        self.0.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
+    }
+
+    /// The tree, built by `build` if there is none (under the lock: one build at a time).
+    fn get_or_build(&self, build: impl FnOnce() -> Option<KdTree>) -> Arc<Option<KdTree>> {
+        self.slot().get_or_insert_with(|| Arc::new(build())).clone()
+    }
+
+    /// The tree, if built.
+    fn built(&self) -> Option<Arc<Option<KdTree>>> {
+        self.slot().clone()
+    }
+
+    /// Lets go of the tree; whether there was one.
+    fn release(&self) -> bool {
+        self.slot().take().is_some()
     }
 }
 
@@ -509,22 +541,35 @@ impl Mesh {
             face_neighbours: Arc::new(std::sync::OnceLock::new()),
             mean_edge_length,
             aabb,
-            kdtree: Arc::new(std::sync::OnceLock::new()),
+            kdtree: Arc::new(KdCell::default()),
             faces: Arc::new(faces),
             near: Arc::new(std::sync::OnceLock::new()),
         }
     }
 
-    /// The k-d tree over the vertices, built on the first call (every later call and every
-    /// clone shares it). `None` only if kiddo refuses the points, which its immutable tree
-    /// never does for fewer than 2⁶⁴ of them; the queries then scan every vertex.
-    fn kd_tree(&self) -> Option<&ImmutableKdTree<f64, 3>> {
-        self.kdtree
-            .get_or_init(|| {
-                let points: Vec<[f64; 3]> = self.vertices.iter().map(|p| [p.x, p.y, p.z]).collect();
-                ImmutableKdTree::<f64, 3>::new_from_slice(&points).ok()
-            })
-            .as_ref()
+    /// The k-d tree over the vertices, built on the first call after the mesh was made or the
+    /// tree released (every later call and every clone shares it). Holds `None` only if kiddo
+    /// refuses the points, which its immutable tree never does for fewer than 2⁶⁴ of them; the
+    /// queries then scan every vertex.
+    fn kd_tree(&self) -> Arc<Option<KdTree>> {
+        self.kdtree.get_or_build(|| {
+            let points: Vec<[f64; 3]> = self.vertices.iter().map(|p| [p.x, p.y, p.z]).collect();
+            ImmutableKdTree::<f64, 3>::new_from_slice(&points).ok()
+        })
+    }
+
+    /// Whether the k-d tree is built now.
+    pub fn has_kd_tree(&self) -> bool {
+        self.kdtree.built().is_some()
+    }
+
+    /// Lets go of the k-d tree (for this mesh and its clones; a query running meanwhile keeps
+    /// its own until it ends): the next query that needs one builds it again, the same tree,
+    /// so every answer stays the same. The scan builds one per model for its patch normals
+    /// and releases it once the model is scanned, so that a database does not keep 1 MB per
+    /// model of trees after it. Whether there was one.
+    pub fn release_kd_tree(&self) -> bool {
+        self.kdtree.release()
     }
 
     /// Every vertex by squared distance from `p` (ties by index), nearest first, while `keep`
@@ -809,7 +854,7 @@ impl Mesh {
         let Some(k) = NonZeroUsize::new(k) else {
             return Vec::new();
         };
-        match self.kd_tree() {
+        match self.kd_tree().as_ref() {
             Some(kd) => kd.query(&[p.x, p.y, p.z]).nearest_n::<SquaredEuclidean<f64>>(k).execute().into_iter().map(|r| r.item).collect(),
             None => self.vertices_by_distance(p, |_| true).into_iter().take(k.get()).map(|(v, _)| v).collect(),
         }
@@ -827,7 +872,7 @@ impl Mesh {
 
     /// [`Mesh::nearest_vertex`] from the k-d tree alone.
     pub fn nearest_vertex_kd(&self, p: &Point3<f64>) -> (u32, f64) {
-        match self.kd_tree() {
+        match self.kd_tree().as_ref() {
             Some(kd) => {
                 let nn = kd.query(&[p.x, p.y, p.z]).nearest_one::<SquaredEuclidean<f64>>().execute();
                 (nn.item, nn.distance.max(0.0).sqrt())
@@ -840,7 +885,7 @@ impl Mesh {
     /// of four cells) if it is not built yet, and returns it. Until then every nearest-vertex
     /// query goes to the k-d tree; the answers are the same either way.
     pub fn prepare_near_grid(&self) -> &NearGrid {
-        self.near.get_or_init(|| match self.kd_tree() {
+        self.near.get_or_init(|| match self.kd_tree().as_ref() {
             Some(kd) => NearGrid::build(&self.vertices, kd, NearGridParams::for_edge_length(self.mean_edge_length)),
             None => NearGrid::empty(),
         })
@@ -873,9 +918,9 @@ impl Mesh {
             adjacency: bytes(&self.vertex_face_offsets) + bytes(&self.vertex_faces) + self.face_neighbours.get().map_or(0, |n| bytes(n)),
             kd_tree: self
                 .kdtree
-                .get()
-                .and_then(Option::as_ref)
-                .map_or(0, |kd| kd.size() * (3 * std::mem::size_of::<f64>() + std::mem::size_of::<u64>())),
+                .built()
+                .and_then(|kd| kd.as_ref().as_ref().map(|kd| kd.size() * (3 * std::mem::size_of::<f64>() + std::mem::size_of::<u64>())))
+                .unwrap_or(0),
             bvh: self.faces.heap_bytes(),
             near_grid: self.near.get().map_or(0, NearGrid::heap_bytes),
         }
@@ -952,7 +997,7 @@ impl Mesh {
         if radius.is_nan() || radius < 0.0 {
             return Vec::new();
         }
-        match self.kd_tree() {
+        match self.kd_tree().as_ref() {
             Some(kd) => {
                 kd.query(&[p.x, p.y, p.z]).within::<SquaredEuclidean<f64>>(radius * radius).execute().into_iter().map(|r| r.item).collect()
             }
@@ -1412,6 +1457,14 @@ mod tests {
         assert!(within.windows(2).all(|w| (mesh.vertex(w[0]) - p).norm() <= (mesh.vertex(w[1]) - p).norm()));
         assert!(mesh.nearest_vertices(&p, 0).is_empty());
         assert!(mesh.vertices_within(&p, -1.0).is_empty());
+        // A released tree is built again on the next query, the same one, for every clone.
+        let clone = mesh.clone();
+        assert!(mesh.has_kd_tree() && mesh.memory().kd_tree > 0);
+        assert!(clone.release_kd_tree() && !clone.release_kd_tree());
+        assert!(!mesh.has_kd_tree() && mesh.memory().kd_tree == 0);
+        assert_eq!(mesh.vertices_within(&p, radius), within);
+        assert!(clone.has_kd_tree());
+        assert_eq!(clone.nearest_vertices(&p, 10), nearest);
     }
 
     #[test]

@@ -152,6 +152,8 @@ impl Model {
         let t = Instant::now();
         let table = mesh_table(&mesh, params);
         mesh.prepare_near_grid();
+        // The table's sampling and the grid were the tree's users: the next is a scan, if any.
+        mesh.release_kd_tree();
         Model {
             name: name.to_string(),
             path: PathBuf::from(name),
@@ -197,6 +199,9 @@ impl Model {
                 warnings.extend(mesh_cache_warnings);
                 let start = Instant::now();
                 let (table, from_cache, cache_warnings) = cache::load_or_build(path, &mesh, params, || mesh_table(&mesh, params));
+                // A table and grid just built leave the k-d tree behind, which a recognition
+                // asks for only in the scan (which builds it again, and lets go of it).
+                mesh.release_kd_tree();
                 warnings.extend(cache_warnings);
                 if table.entries.is_empty() {
                     return Err(ModelError::EmptyTable {

@@ -961,12 +961,22 @@ fn search_pass<M: Borrow<Model> + Sync>(
         .zip(lookups.into_par_iter().zip(over_budget))
         .map(|(model, ((candidates, lookup_secs), over_budget))| {
             let model: &Model = model.borrow();
+            // A k-d tree this pass builds for a mesh whose distances go through its grid serves
+            // only the scan's patch normals: it is let go of once the model is done.
+            let mesh = match &model.geometry {
+                ModelGeometry::Mesh(m) if m.near_grid().is_some() && !m.has_kd_tree() => Some(m),
+                _ => None,
+            };
             let t = Instant::now();
             let screening = screen(model, estimates, &candidates, params);
             let screening_secs = t.elapsed().as_secs_f64();
             let t = Instant::now();
             let searched = run_searches(model, estimates, &candidates, &screening, &[], params, progress);
-            pass_result(model, candidates, screening, searched, [lookup_secs, screening_secs, t.elapsed().as_secs_f64()], over_budget)
+            let secs = [lookup_secs, screening_secs, t.elapsed().as_secs_f64()];
+            if let Some(m) = mesh {
+                m.release_kd_tree();
+            }
+            pass_result(model, candidates, screening, searched, secs, over_budget)
         })
         .collect()
 }
