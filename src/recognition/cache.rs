@@ -9,7 +9,9 @@
 //!   the content hash of the cleaned mesh and the table parameters ([`load_or_build`]).
 //! - `STEM-PATH.stamp`: the key of the mesh file at a path, with the file's size, times, inode
 //!   and device when it was hashed ([`file_key`]): while those are unchanged, a load takes the
-//!   key from the stamp and reads neither the mesh file nor its hash.
+//!   key from the stamp and reads neither the mesh file nor its hash. After it, the content
+//!   hashes its mesh's tables were found under ([`TableKeys`]), so that a load does not hash
+//!   the mesh either.
 //!
 //! The keys are SHA-256: two different files must never share a cached model. The payload
 //! checksums only catch a damaged file (a bit flipped, a write cut short), so they are xxh3-128
@@ -288,15 +290,33 @@ pub fn load_mesh(model_path: &Path, bytes: &[u8]) -> Result<(Mesh, Vec<String>, 
     load_mesh_hashed(model_path, &mesh_key(model_path, bytes), bytes)
 }
 
+/// A mesh file's mesh as [`load_mesh_file`] loaded it.
+#[derive(Debug)]
+pub struct LoadedMesh {
+    /// The mesh.
+    pub mesh: Mesh,
+    /// The warnings of its load (the same whether parsed or read from the cache).
+    pub warnings: Vec<String>,
+    /// Whether it was read from its stored copy.
+    pub from_cache: bool,
+    /// The cache's own warnings (a copy ignored, or not stored).
+    pub cache_warnings: Vec<String>,
+    /// Where the content hashes of its tables are remembered ([`TableKeys`]), when its file is
+    /// stamped and the mesh is that of the stamp's key.
+    pub memo: Option<KeyMemo>,
+}
+
 /// [`load_mesh`] of the mesh file at `model_path`, reading it only when its stamp
 /// ([`file_key`]) does not give its key or the stored copy under that key does not load.
-pub fn load_mesh_file(model_path: &Path) -> Result<(Mesh, Vec<String>, bool, Vec<String>), crate::geometry::mesh::MeshError> {
-    let key = match file_key(model_path, stamps_trusted()) {
-        FileKey::Stamped(key) => key,
-        FileKey::Read { key, bytes } => return load_mesh_hashed(model_path, &key, &bytes),
-        FileKey::Unstamped => {
+pub fn load_mesh_file(model_path: &Path) -> Result<LoadedMesh, crate::geometry::mesh::MeshError> {
+    let loaded = |(mesh, warnings, from_cache, cache_warnings), memo| LoadedMesh { mesh, warnings, from_cache, cache_warnings, memo };
+    let (key, memo) = match file_key_memo_in(&cache_dir(), model_path, stamps_trusted(), STAMP_SETTLE_SECONDS) {
+        (FileKey::Stamped(key), memo) => (key, memo),
+        // The stamp just written, if any, is of these bytes' key, and so of the mesh they give.
+        (FileKey::Read { key, bytes }, memo) => return Ok(loaded(load_mesh_hashed(model_path, &key, &bytes)?, memo)),
+        (FileKey::Unstamped, _) => {
             let bytes = Mesh::read_file(model_path)?;
-            return load_mesh(model_path, &bytes);
+            return Ok(loaded(load_mesh(model_path, &bytes)?, None));
         }
     };
     let stored = mesh_cache_path(model_path, &key);
@@ -304,12 +324,13 @@ pub fn load_mesh_file(model_path: &Path) -> Result<(Mesh, Vec<String>, bool, Vec
         && let Ok((mesh, warnings, version)) = decode_mesh_any(&bytes, &key)
         && version == MESH_FORMAT_VERSION
     {
-        return Ok((mesh, warnings, true, Vec::new()));
+        return Ok(loaded((mesh, warnings, true, Vec::new()), memo));
     }
     // No usable copy under the stamped key (removed, damaged, of an older format): the bytes
-    // decide, as without a stamp, and the warnings say why.
+    // decide, as without a stamp, and the warnings say why. Their key may no longer be the
+    // stamp's, so nothing is remembered for it.
     let bytes = Mesh::read_file(model_path)?;
-    load_mesh(model_path, &bytes)
+    Ok(loaded(load_mesh(model_path, &bytes)?, None))
 }
 
 /// [`load_mesh`] with the key of `bytes` already computed.
@@ -472,12 +493,83 @@ struct FileIdentity {
 /// A stamp file's payload: the file, and the key with everything else it was computed from
 /// (the content version and the extension), so that a build of another content version, or
 /// another name of the same file, does not take it.
-#[derive(Serialize, Deserialize)]
+#[derive(Clone, Debug, Serialize, Deserialize)]
 struct Stamp {
     file: FileIdentity,
     content_version: u32,
     extension: String,
     key: [u8; 32],
+}
+
+/// The content hashes ([`content_hash`]) that the tables of a stamped file's mesh were found
+/// under, by table parameters ([`params_digest`]), so that a load of the file does not hash its
+/// mesh again: written after a stamp's own payload, where builds that do not read them ignore
+/// them (postcard stops at the end of a value). They belong to the stamp's key: the content
+/// hash is a function of the mesh, which is one of the key (the file's bytes and the content
+/// version), and of the parameters, so they are as sure as the key itself.
+#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct TableKeys(Vec<([u8; 32], [u8; 32])>);
+
+/// The most table keys a stamp keeps (the latest): one per set of table parameters in use.
+const TABLE_KEYS_KEPT: usize = 8;
+
+impl TableKeys {
+    /// The content hash remembered for `params`.
+    fn get(&self, params: &TableParams) -> Option<[u8; 32]> {
+        let digest = params_digest(params);
+        self.0.iter().find(|(p, _)| *p == digest).map(|(_, h)| *h)
+    }
+
+    /// Remembers `hash` for `params` (the latest first).
+    fn insert(&mut self, params: &TableParams, hash: [u8; 32]) {
+        let digest = params_digest(params);
+        self.0.retain(|(p, _)| *p != digest);
+        self.0.insert(0, (digest, hash));
+        self.0.truncate(TABLE_KEYS_KEPT);
+    }
+}
+
+/// What enters a table's content hash besides the mesh: the table format's magic, its content
+/// version and the parameters, as [`content_hash`] feeds them.
+fn params_digest(params: &TableParams) -> [u8; 32] {
+    let mut h = Sha256::new();
+    h.update(MAGIC.as_bytes());
+    h.update(TABLE_CONTENT_VERSION.to_le_bytes());
+    h.update(serde_json::to_string(params).unwrap_or_default().as_bytes());
+    h.finalize().into()
+}
+
+/// Where a loaded mesh's table keys are remembered ([`TableKeys`]): the stamp of its file, as
+/// recorded, when the mesh is that of the stamp's key. [`load_mesh_file`] gives one.
+#[derive(Debug)]
+pub struct KeyMemo {
+    path: PathBuf,
+    stamp: Stamp,
+    keys: TableKeys,
+}
+
+impl KeyMemo {
+    /// The content hash of `mesh`'s table under `params`: the remembered one, else computed and
+    /// remembered (the stamp written again; a stamp that cannot be written only costs the next
+    /// load the hash).
+    pub fn content_hash(&mut self, mesh: &Mesh, params: &TableParams) -> [u8; 32] {
+        if let Some(hash) = self.keys.get(params) {
+            return hash;
+        }
+        let hash = content_hash(mesh, params);
+        self.keys.insert(params, hash);
+        let _ = crate::io::write_atomic(&self.path, &stamp_bytes(&self.stamp, &self.keys));
+        hash
+    }
+}
+
+/// A stamp file's bytes: the stamp, then its table keys.
+fn stamp_bytes(stamp: &Stamp, keys: &TableKeys) -> Vec<u8> {
+    let mut payload = postcard::to_stdvec(stamp).unwrap_or_default();
+    if !keys.0.is_empty() {
+        payload.extend(postcard::to_stdvec(keys).unwrap_or_default());
+    }
+    framed(STAMP_MAGIC, STAMP_FORMAT_VERSION, &payload)
 }
 
 /// A file written, renamed or whose times were set within this long before it is looked at
@@ -541,46 +633,58 @@ pub fn file_key(model_path: &Path, trust: bool) -> FileKey {
 /// [`file_key`] with the stamps' folder and the settling time given (the tests stamp fresh
 /// files).
 pub fn file_key_in(stamp_dir: &Path, model_path: &Path, trust: bool, settle_seconds: i64) -> FileKey {
+    file_key_memo_in(stamp_dir, model_path, trust, settle_seconds).0
+}
+
+/// [`file_key_in`], and where the tables' content hashes of the file's mesh are remembered: its
+/// stamp, when the key came from it or it was just written.
+fn file_key_memo_in(stamp_dir: &Path, model_path: &Path, trust: bool, settle_seconds: i64) -> (FileKey, Option<KeyMemo>) {
     if MeshFormat::from_path(model_path).is_none() {
-        return FileKey::Unstamped;
+        return (FileKey::Unstamped, None);
     }
     let Some((before, newest)) = identity(model_path) else {
-        return FileKey::Unstamped;
+        return (FileKey::Unstamped, None);
     };
     // Before the read: a write after this moment leaves a time newer than it.
     let looked_at = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_nanos() as i128);
     let extension = key_extension(model_path);
     let stamp = stamp_path(stamp_dir, model_path, &before.path, &extension);
-    if trust && let Some(key) = stamped_key(&stamp, &before, &extension) {
-        return FileKey::Stamped(key);
+    if trust && let Some((recorded, keys)) = stamped(&stamp, &before, &extension) {
+        let key = recorded.key;
+        return (FileKey::Stamped(key), Some(KeyMemo { path: stamp, stamp: recorded, keys }));
     }
     let Ok(bytes) = crate::io::read_capped(model_path, crate::io::MAX_MESH_FILE_BYTES, "mesh file") else {
-        return FileKey::Unstamped;
+        return (FileKey::Unstamped, None);
     };
     let key = mesh_key(model_path, &bytes);
     let settled =
         identity(model_path).is_some_and(|(after, _)| after == before) && looked_at - newest >= i128::from(settle_seconds) * 1_000_000_000;
+    let mut memo = None;
     if settled {
-        let payload =
-            postcard::to_stdvec(&Stamp { file: before, content_version: MESH_CONTENT_VERSION, extension, key }).unwrap_or_default();
+        let recorded = Stamp { file: before, content_version: MESH_CONTENT_VERSION, extension, key };
         // A stamp that cannot be written only costs the next load a read.
-        let _ = crate::io::write_atomic(&stamp, &framed(STAMP_MAGIC, STAMP_FORMAT_VERSION, &payload));
+        if crate::io::write_atomic(&stamp, &stamp_bytes(&recorded, &TableKeys::default())).is_ok() {
+            memo = Some(KeyMemo { path: stamp, stamp: recorded, keys: TableKeys::default() });
+        }
     }
-    FileKey::Read { key, bytes }
+    (FileKey::Read { key, bytes }, memo)
 }
 
-/// The stamp at `stamp`, if it reads and its content version and extension are this build's.
-fn read_stamp(stamp: &Path) -> Option<Stamp> {
+/// The stamp at `stamp` and the table keys after it (none where they do not read), if it reads.
+fn read_stamp(stamp: &Path) -> Option<(Stamp, TableKeys)> {
     let bytes = crate::io::read_capped(stamp, 1 << 16, "stamp").ok()?;
     let payload = unframed(&bytes, STAMP_MAGIC, STAMP_FORMAT_VERSION, "stamp").ok()?;
-    postcard::from_bytes::<Stamp>(payload).ok()
+    let (recorded, rest) = postcard::take_from_bytes::<Stamp>(payload).ok()?;
+    let keys = if rest.is_empty() { TableKeys::default() } else { postcard::from_bytes(rest).unwrap_or_default() };
+    Some((recorded, keys))
 }
 
-/// The key the stamp at `stamp` gives a file of identity `now` and key extension `extension`:
-/// only if it records that very identity, this build's content version and that extension.
-fn stamped_key(stamp: &Path, now: &FileIdentity, extension: &str) -> Option<[u8; 32]> {
-    let recorded = read_stamp(stamp)?;
-    (recorded.file == *now && recorded.content_version == MESH_CONTENT_VERSION && recorded.extension == extension).then_some(recorded.key)
+/// The stamp at `stamp` and its table keys, if it records a file of identity `now` and key
+/// extension `extension` with this build's content version.
+fn stamped(stamp: &Path, now: &FileIdentity, extension: &str) -> Option<(Stamp, TableKeys)> {
+    let (recorded, keys) = read_stamp(stamp)?;
+    (recorded.file == *now && recorded.content_version == MESH_CONTENT_VERSION && recorded.extension == extension)
+        .then_some((recorded, keys))
 }
 
 /// Loads the cached table if it is present and valid, otherwise builds it and tries to store it;
@@ -591,9 +695,13 @@ pub fn load_or_build(
     model_path: &Path,
     mesh: &Mesh,
     params: &TableParams,
+    memo: Option<&mut KeyMemo>,
     build: impl FnOnce() -> LookupTable,
 ) -> (LookupTable, bool, Vec<String>) {
-    let hash = content_hash(mesh, params);
+    let hash = match memo {
+        Some(memo) => memo.content_hash(mesh, params),
+        None => content_hash(mesh, params),
+    };
     load_or_build_at(&cache_path(model_path, &hash), &hash, Some(mesh), build)
 }
 
@@ -820,6 +928,51 @@ mod tests {
         bytes.extend_from_slice(b"f 1 1 2\n");
         std::fs::write(&path, &bytes).unwrap();
         (path, bytes)
+    }
+
+    #[test]
+    fn a_stamp_remembers_its_tables_content_hashes_and_a_load_takes_them_from_there() {
+        let dir = scratch("memo").parent().unwrap().to_path_buf();
+        let (obj, bytes) = obj_file(&dir);
+        let stamps = dir.join("stamps");
+        let (mesh, _) = Mesh::from_file_bytes(&obj, &bytes).unwrap();
+        let params = TableParams::default();
+        let hash = content_hash(&mesh, &params);
+        // Hashed and stamped: the stamp knows no table yet, and learns this one's.
+        let (FileKey::Read { .. }, Some(mut memo)) = file_key_memo_in(&stamps, &obj, true, 0) else { panic!("not stamped") };
+        assert_eq!(memo.keys, TableKeys::default());
+        assert_eq!(memo.content_hash(&mesh, &params), hash);
+        // Stamped: the hash is the remembered one, not computed again (another mesh gets it).
+        let (FileKey::Stamped(_), Some(mut memo)) = file_key_memo_in(&stamps, &obj, true, 0) else { panic!("not stamped") };
+        assert_eq!(memo.keys.get(&params), Some(hash));
+        let other = crate::geometry::mesh::test_shapes::icosphere(12.0, 2);
+        assert_eq!(memo.content_hash(&other, &params), hash);
+        // Other parameters are hashed and remembered beside them, the latest first, up to a few.
+        let mut more = params.clone();
+        more.spacing_mm += 1.0;
+        assert_eq!(memo.content_hash(&mesh, &more), content_hash(&mesh, &more));
+        let (_, Some(memo)) = file_key_memo_in(&stamps, &obj, true, 0) else { panic!("not stamped") };
+        assert_eq!((memo.keys.get(&params), memo.keys.get(&more)), (Some(hash), Some(content_hash(&mesh, &more))));
+        let mut keys = memo.keys.clone();
+        for k in 0..2 * TABLE_KEYS_KEPT {
+            let mut p = params.clone();
+            p.spacing_mm += 10.0 + k as f64;
+            keys.insert(&p, [k as u8; 32]);
+        }
+        assert_eq!(keys.0.len(), TABLE_KEYS_KEPT);
+        assert!(keys.get(&params).is_none());
+        // The stamp reads as before for a build that knows no table keys (postcard stops at the
+        // end of the stamp), and damaged table keys count as none.
+        let stamp = stamps_in(&stamps).pop().unwrap();
+        let bytes = std::fs::read(&stamp).unwrap();
+        let payload = unframed(&bytes, STAMP_MAGIC, STAMP_FORMAT_VERSION, "stamp").unwrap();
+        let recorded: Stamp = postcard::from_bytes(payload).unwrap();
+        assert_eq!(recorded.key, memo.stamp.key);
+        let mut damaged = postcard::to_stdvec(&recorded).unwrap();
+        damaged.extend_from_slice(&[0xff; 5]);
+        std::fs::write(&stamp, framed(STAMP_MAGIC, STAMP_FORMAT_VERSION, &damaged)).unwrap();
+        let (FileKey::Stamped(_), Some(memo)) = file_key_memo_in(&stamps, &obj, true, 0) else { panic!("not stamped") };
+        assert_eq!(memo.keys, TableKeys::default());
     }
 
     #[test]

@@ -195,10 +195,12 @@ impl Model {
                 })
             }
             Some("obj" | "ply" | "stl") => {
-                let (mesh, mut warnings, mesh_from_cache, mesh_cache_warnings) = cache::load_mesh_file(path)?;
+                let cache::LoadedMesh { mesh, mut warnings, from_cache: mesh_from_cache, cache_warnings: mesh_cache_warnings, mut memo } =
+                    cache::load_mesh_file(path)?;
                 warnings.extend(mesh_cache_warnings);
                 let start = Instant::now();
-                let (table, from_cache, cache_warnings) = cache::load_or_build(path, &mesh, params, || mesh_table(&mesh, params));
+                let (table, from_cache, cache_warnings) =
+                    cache::load_or_build(path, &mesh, params, memo.as_mut(), || mesh_table(&mesh, params));
                 // A table and grid just built leave the k-d tree behind, which a recognition
                 // asks for only in the scan (which builds it again, and lets go of it).
                 mesh.release_kd_tree();

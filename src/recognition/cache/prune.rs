@@ -28,7 +28,7 @@ use serde::Serialize;
 
 use super::{
     CacheHeader, MAGIC, MESH_CONTENT_VERSION, MESH_FORMATS_READ, MESH_MAGIC, STAMP_FORMAT_VERSION, STAMP_MAGIC, Stamp, TABLE_FORMATS_READ,
-    content_hash, decode_mesh_any, identity, key_extension, mesh_key, stamp_path, stamped_key, unframed,
+    content_hash, decode_mesh_any, identity, key_extension, mesh_key, stamp_path, stamped, unframed,
 };
 use crate::geometry::mesh::{Mesh, MeshError};
 use crate::geometry::mesh_io::MeshFormat;
@@ -91,7 +91,7 @@ pub fn files_in_use(dir: &Path, model_path: &Path, params: &[TableParams]) -> Re
     let mut key = None;
     if let Some((now, _)) = identity(model_path) {
         let stamp = stamp_path(dir, model_path, &now.path, &extension);
-        key = stamped_key(&stamp, &now, &extension);
+        key = stamped(&stamp, &now, &extension).map(|(recorded, _)| recorded.key);
         // Kept even when stale: the next load writes it again under this name.
         files.push(stamp);
     }
