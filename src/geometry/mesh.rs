@@ -307,7 +307,8 @@ pub struct Mesh {
     aabb: (Point3<f64>, Point3<f64>),
     /// Built on the first query that needs it ([`Mesh::kd_tree`]): a recognition's distances
     /// go through the nearest-vertex grid and the BVH, so only the table's sampling, a
-    /// simulation and the scan's patch normals ask; the scan lets go of the trees it built
+    /// simulation and the scan's patch normals ask (and every distance of the grid's ablation,
+    /// `MeshDistance::LocalKdTree`); a pass lets go of the trees it built for the patch normals
     /// ([`Mesh::release_kd_tree`]). Shared by clones.
     kdtree: Arc<KdCell>,
     faces: Arc<FaceBvh>,

@@ -689,8 +689,9 @@ fn stamped(stamp: &Path, now: &FileIdentity, extension: &str) -> Option<(Stamp, 
 
 /// Loads the cached table if it is present and valid, otherwise builds it and tries to store it;
 /// either way `mesh` ends up with its nearest-vertex grid, read from the same file or built
-/// and stored with the table. Returns the table, whether it came from the cache, and any
-/// warnings.
+/// and stored with the table. The table's content hash comes from `memo` where it remembers it
+/// (else it is computed, and remembered there; [`LoadedMesh::memo`] is the mesh's). Returns the
+/// table, whether it came from the cache, and any warnings.
 pub fn load_or_build(
     model_path: &Path,
     mesh: &Mesh,

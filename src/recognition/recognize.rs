@@ -14,7 +14,7 @@ use serde::{Deserialize, Serialize};
 use super::confidence::{ConfidenceParams, model_precision_mm};
 use super::model::{Model, ModelGeometry};
 use super::search::{LocalSearch, SearchParams, refine_pose_subset};
-use super::superposition::{Placement, subset_error_below};
+use super::superposition::{MeshDistance, Placement, subset_error_below};
 use super::table::{LookupParams, LookupSpeed, LookupTable, SideQuery, lookup_nearest_first};
 use crate::touch::{ContactEstimate, EstimateError, EstimateParams, Touch, estimate_contact, noise_sigma};
 use crate::trace::{Candidate, Registration, SearchTrace, Site};
@@ -956,15 +956,17 @@ fn search_pass<M: Borrow<Model> + Sync>(
     let (lookups, over_budget) = pass_lookups(models, estimates, params, lookup_for);
     let planned = |m: &Model, n: usize| if screened(m, params) { n.min(params.screen.keep) } else { n };
     progress.total.fetch_add(models.iter().zip(&lookups).map(|(m, l)| planned(m.borrow(), l.0.len())).sum(), Ordering::Relaxed);
+    let grid_distances = params.search.mesh_distance != MeshDistance::LocalKdTree;
     models
         .par_iter()
         .zip(lookups.into_par_iter().zip(over_budget))
         .map(|(model, ((candidates, lookup_secs), over_budget))| {
             let model: &Model = model.borrow();
             // A k-d tree this pass builds for a mesh whose distances go through its grid serves
-            // only the scan's patch normals: it is let go of once the model is done.
+            // only the scan's patch normals: it is let go of once the model is done (not when
+            // the distances ask the tree, as the grid's ablation has them do).
             let mesh = match &model.geometry {
-                ModelGeometry::Mesh(m) if m.near_grid().is_some() && !m.has_kd_tree() => Some(m),
+                ModelGeometry::Mesh(m) if grid_distances && m.near_grid().is_some() && !m.has_kd_tree() => Some(m),
                 _ => None,
             };
             let t = Instant::now();
