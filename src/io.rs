@@ -240,44 +240,55 @@ pub mod le_array {
 /// `null` is read back as ∞, so that a file holding one reads back instead of being refused.
 /// For one `f64`; [`infinite_as_null_seq`] and [`infinite_as_null_pairs`] for sequences.
 pub mod infinite_as_null {
-    use serde::{Deserialize, Deserializer, Serializer};
+    use serde::{Deserialize, Deserializer, Serialize, Serializer};
+
+    /// `x` as written: `None` (`null`) when not finite.
+    pub(super) fn written(x: f64) -> Option<f64> {
+        x.is_finite().then_some(x)
+    }
+
+    /// A number as read: ∞ for `null`.
+    pub(super) fn read(x: Option<f64>) -> f64 {
+        x.unwrap_or(f64::INFINITY)
+    }
 
     pub fn serialize<S: Serializer>(v: &f64, s: S) -> Result<S::Ok, S::Error> {
-        if v.is_finite() { s.serialize_f64(*v) } else { s.serialize_none() }
+        written(*v).serialize(s)
     }
 
     pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
-        Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::INFINITY))
+        Ok(read(Option::<f64>::deserialize(d)?))
     }
 }
 
 /// [`infinite_as_null`] for a sequence of numbers.
 pub mod infinite_as_null_seq {
+    use super::infinite_as_null::{read, written};
     use serde::{Deserialize, Deserializer, Serializer};
 
     pub fn serialize<S: Serializer>(v: &[f64], s: S) -> Result<S::Ok, S::Error> {
-        s.collect_seq(v.iter().map(|x| x.is_finite().then_some(*x)))
+        s.collect_seq(v.iter().map(|&x| written(x)))
     }
 
     pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<f64>, D::Error> {
         let v: Vec<Option<f64>> = Deserialize::deserialize(d)?;
-        Ok(v.into_iter().map(|x| x.unwrap_or(f64::INFINITY)).collect())
+        Ok(v.into_iter().map(read).collect())
     }
 }
 
 /// [`infinite_as_null`] for a sequence of pairs (a rotation profile's `(θ, ε)`): either number
 /// may be ∞.
 pub mod infinite_as_null_pairs {
+    use super::infinite_as_null::{read, written};
     use serde::{Deserialize, Deserializer, Serializer};
 
     pub fn serialize<S: Serializer>(v: &[(f64, f64)], s: S) -> Result<S::Ok, S::Error> {
-        let finite = |x: f64| x.is_finite().then_some(x);
-        s.collect_seq(v.iter().map(|&(a, b)| (finite(a), finite(b))))
+        s.collect_seq(v.iter().map(|&(a, b)| (written(a), written(b))))
     }
 
     pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<(f64, f64)>, D::Error> {
         let v: Vec<(Option<f64>, Option<f64>)> = Deserialize::deserialize(d)?;
-        Ok(v.into_iter().map(|(a, b)| (a.unwrap_or(f64::INFINITY), b.unwrap_or(f64::INFINITY))).collect())
+        Ok(v.into_iter().map(|(a, b)| (read(a), read(b))).collect())
     }
 }
 

@@ -784,7 +784,7 @@ pub fn recognize_with<M: Borrow<Model> + Sync>(
         lift_budget = 0;
         lift_unchanged = false;
     }
-    let best_ratio = fit_ratios(&results, &floors).into_iter().flatten().fold(f64::INFINITY, f64::min);
+    let best_ratio = best_ratio_of(&results);
     let widened = w.ratio > 0.0 && !progress.cancel.load(Ordering::Relaxed) && best_ratio > w.ratio;
     if widened {
         let wide = |m: &Model, _: &ContactEstimate| LookupParams {
@@ -799,7 +799,7 @@ pub fn recognize_with<M: Borrow<Model> + Sync>(
         let second = search_pass(models, &estimates, &wide_params, &wide, progress);
         keep_better(&mut results, second, true);
     }
-    let best_ratio = fit_ratios(&results, &floors).into_iter().flatten().fold(f64::INFINITY, f64::min);
+    let best_ratio = best_ratio_of(&results);
     let scanned = w.scan_ratio > 0.0 && !progress.cancel.load(Ordering::Relaxed) && best_ratio > w.scan_ratio;
     if scanned {
         let scan = |m: &Model, _: &ContactEstimate| LookupParams {
