@@ -64,6 +64,9 @@ pub struct ParamArgs {
     /// Rotation bracket, degrees.
     #[arg(long)]
     pub theta_step: Option<f64>,
+    /// Tolerance of the rotation search's golden section, degrees (ours; default 0.05).
+    #[arg(long)]
+    pub theta_tol: Option<f64>,
     /// Distance on meshes.
     #[arg(long, value_enum)]
     pub mesh_distance: Option<MeshDistanceArg>,
@@ -160,6 +163,10 @@ impl ParamArgs {
         if let Some(t) = self.theta_step {
             anyhow::ensure!(t > 0.0 && t <= 90.0, "--theta-step must be in (0, 90] degrees, got {t}");
             p.search.theta_step_deg = t;
+        }
+        if let Some(t) = self.theta_tol {
+            anyhow::ensure!((1e-3..=90.0).contains(&t), "--theta-tol must be in [0.001, 90] degrees, got {t}");
+            p.search.theta_tol_deg = t;
         }
         if let Some(d) = self.mesh_distance {
             p.search.mesh_distance = match d {
