@@ -383,6 +383,10 @@ struct Variant {
     params: RecognizeParams,
 }
 
+/// The rotation search's tolerance before issue 11's eleventh round, degrees: the ablation's
+/// variant that measures the coarser default.
+const FINE_THETA_TOL_DEG: f64 = 0.05;
+
 /// `tactus bench --ablate`: every touch recognized under each variant in turn (the order
 /// rotates from touch to touch, so that drift in the machine's speed spreads over all).
 fn run_ablation(files: &[PathBuf], models: &[Model], base: &RecognizeParams, load_secs: f64, only: &[String]) -> anyhow::Result<()> {
@@ -428,6 +432,7 @@ fn run_ablation(files: &[PathBuf], models: &[Model], base: &RecognizeParams, loa
     };
     let unbudgeted = |p: &mut RecognizeParams| p.screen.budget = 0;
     let scan_all = |p: &mut RecognizeParams| p.widen.scan_within = 0.0;
+    let fine_theta = |p: &mut RecognizeParams| p.search.theta_tol_deg = FINE_THETA_TOL_DEG;
     let mut variants = vec![
         Variant { name: "all on", params: *base },
         Variant { name: "without the nearest-vertex grid", params: off(&no_grid) },
@@ -451,6 +456,10 @@ fn run_ablation(files: &[PathBuf], models: &[Model], base: &RecognizeParams, loa
     }
     if base.widen.scan_within > 0.0 {
         variants.push(Variant { name: "the scan over every model (changes answers)", params: off(&scan_all) });
+    }
+    if base.search.theta_tol_deg > FINE_THETA_TOL_DEG {
+        variants
+            .push(Variant { name: "the rotation search to 0.05°, not its default tolerance (changes answers)", params: off(&fine_theta) });
     }
     if !only.is_empty() {
         variants.retain(|v| v.name == "all on" || only.iter().any(|o| v.name.contains(o.as_str())));

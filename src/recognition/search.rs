@@ -28,7 +28,11 @@ use crate::trace::{Candidate, Registration, SearchStep, SearchTrace, Site, StepK
 pub struct SearchParams {
     /// Bracket width of the full rotation search, degrees (method §V: δ = 10°).
     pub theta_step_deg: f64,
-    /// Golden-section tolerance, degrees.
+    /// Golden-section tolerance, degrees (ours; the method leaves it open). The default, 1°,
+    /// only places the rigid refinement's start, which then moves the rotation freely: 0.05°
+    /// (the default before issue 11's eleventh round) spent about 30% more of a search's
+    /// distance queries for the same answers (EXPERIMENTS.md, "The rotation search's
+    /// tolerance").
     pub theta_tol_deg: f64,
     /// Half-width of the local rotation search after each move, degrees.
     pub theta_local_deg: f64,
@@ -94,7 +98,7 @@ impl Default for SearchParams {
     fn default() -> Self {
         SearchParams {
             theta_step_deg: 10.0,
-            theta_tol_deg: 0.05,
+            theta_tol_deg: 1.0,
             theta_local_deg: 6.0,
             max_steps: 200,
             mesh_descent: false,
@@ -666,6 +670,47 @@ mod tests {
         assert!(a.evaluations() * 2 < b.evaluations(), "seeded {} vs full {} evaluations", a.evaluations(), b.evaluations());
         assert_eq!(a.steps().len(), 1);
         assert_eq!(a.steps()[0].kind, StepKind::Start);
+    }
+
+    /// The rotation search's tolerance only places the refinement's start: from the default
+    /// 1° and from the former 0.05°, the searches at the candidates nearest an ellipsoid touch's
+    /// true contact end at the same fit (errors within 0.5%, contacts closer than the touch's ±0.1 mm noise), the
+    /// coarse one for fewer distance queries. (On a torus, whose placement along its axial
+    /// symmetry is not determined, the refinement's slow slide along it ends elsewhere.)
+    #[test]
+    fn a_coarse_rotation_tolerance_ends_at_the_fine_ones_fit_for_fewer_queries() {
+        use crate::geometry::mesh::test_shapes::ellipsoid;
+        let model = Model::from_mesh("ellipsoid", ellipsoid(45.0, 30.0, 20.0, 5), &TableParams::default());
+        let coarse = SearchParams::default();
+        let fine = SearchParams { theta_tol_deg: 0.05, ..coarse };
+        assert_eq!(coarse.theta_tol_deg, 1.0);
+        let mut compared = 0;
+        for seed in [5u64, 6, 7, 8] {
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+            let sim = SimulateParams { noise_mm: 0.1, ..SimulateParams::default() };
+            let (touch, truth) = simulate_on_model(&model, ContactSpec::Random, &sim, seed, &mut rng).unwrap();
+            let est = estimate_contact(&touch, &EstimateParams::default()).unwrap();
+            let mut near: Vec<(usize, &crate::recognition::table::TableEntry)> = model.table.entries.iter().enumerate().collect();
+            near.sort_by(|a, b| (a.1.point - truth.contact()).norm().total_cmp(&(b.1.point - truth.contact()).norm()));
+            for &(entry, e) in near.iter().take(3) {
+                let candidate =
+                    Candidate { entry, site: e.site, point_model: e.point, k1: e.k1, k2: e.k2, curvature_distance: 0.0, side: 0 };
+                let run = |p: &SearchParams| LocalSearch::new(&model, &est, candidate, 0, p).unwrap().run(&|| false);
+                let (a, b) = (run(&coarse), run(&fine));
+                let (ra, rb) = (&a.registration, &b.registration);
+                assert!((ra.error - rb.error).abs() <= 5e-3 * rb.error, "seed {seed}: error {} against {}", ra.error, rb.error);
+                assert!(
+                    (ra.contact_model - rb.contact_model).norm() < 0.1,
+                    "seed {seed}: contacts {} mm apart, errors {} and {}",
+                    (ra.contact_model - rb.contact_model).norm(),
+                    ra.error,
+                    rb.error
+                );
+                assert!(a.evaluations() < b.evaluations(), "seed {seed}: {} queries against {}", a.evaluations(), b.evaluations());
+                compared += 1;
+            }
+        }
+        assert_eq!(compared, 12);
     }
 
     #[test]
