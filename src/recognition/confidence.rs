@@ -116,17 +116,8 @@ pub fn model_precision_mm(model: &Model, params: &ConfidenceParams) -> f64 {
     let resolution = params.relative_precision.max(0.0) * model.size_mm();
     match &model.geometry {
         ModelGeometry::ClosedForm(_) => resolution,
-        ModelGeometry::Mesh(mesh) => {
-            let edge = mesh.mean_edge_length();
-            let mut sag: Vec<f64> =
-                model.table.entries.iter().map(|e| e.k1.abs().max(e.k2.abs()) * edge * edge / 8.0).filter(|s| s.is_finite()).collect();
-            if sag.is_empty() {
-                return resolution;
-            }
-            let mid = sag.len() / 2;
-            let (_, median, _) = sag.select_nth_unstable_by(mid, f64::total_cmp);
-            median.max(resolution)
-        }
+        // The median is the table's, computed once per model (`LookupTable::median_chord_error`).
+        ModelGeometry::Mesh(mesh) => model.table.median_chord_error(mesh.mean_edge_length()).map_or(resolution, |m| m.max(resolution)),
     }
 }
 

@@ -77,6 +77,10 @@ pub struct LookupTable {
     /// only the entries whose `k1` is inside its box.
     #[serde(skip)]
     by_k1: std::sync::OnceLock<K1Order>,
+    /// [`LookupTable::median_chord_error`] for the edge length (its bits) it was first asked
+    /// with (computed on the first ask; never stored).
+    #[serde(skip)]
+    chord: std::sync::OnceLock<(u64, Option<f64>)>,
 }
 
 impl PartialEq for LookupTable {
@@ -125,7 +129,27 @@ impl LookupParams {
 impl LookupTable {
     /// A table of these entries.
     pub fn new(entries: Vec<TableEntry>) -> LookupTable {
-        LookupTable { entries, by_k1: std::sync::OnceLock::new() }
+        LookupTable { entries, by_k1: std::sync::OnceLock::new(), chord: std::sync::OnceLock::new() }
+    }
+
+    /// The median over the entries of the chord error `max(|k1|, |k2|) ℓ² / 8` of an edge of
+    /// length `edge` (mm; the finite ones only, `None` without any): a mesh model's precision
+    /// ([`crate::recognition::confidence::model_precision_mm`]), which every recognition asks
+    /// for every model. Computed once, for the first `edge` asked (a model's mesh has one), and
+    /// again for any other.
+    pub fn median_chord_error(&self, edge: f64) -> Option<f64> {
+        let compute = || {
+            let mut sag: Vec<f64> =
+                self.entries.iter().map(|e| e.k1.abs().max(e.k2.abs()) * edge * edge / 8.0).filter(|s| s.is_finite()).collect();
+            if sag.is_empty() {
+                return None;
+            }
+            let mid = sag.len() / 2;
+            let (_, median, _) = sag.select_nth_unstable_by(mid, f64::total_cmp);
+            Some(*median)
+        };
+        let &(bits, median) = self.chord.get_or_init(|| (edge.to_bits(), compute()));
+        if bits == edge.to_bits() { median } else { compute() }
     }
 
     /// Bytes this table holds: its entries, and the order by `k1` once built.
@@ -642,6 +666,43 @@ mod tests {
             kept.truncate(params.max_candidates);
         }
         kept.into_iter().map(|(d, i)| (i, d.to_bits())).collect()
+    }
+
+    /// The median chord error, kept after its first computation, is the median of its
+    /// definition (the middle of the sorted finite values: non-finite curvatures left out); asked
+    /// with another edge length it is that edge's; a table of no finite curvature has none.
+    #[test]
+    fn the_median_chord_error_is_kept_and_is_that_of_its_definition() {
+        let entry = |i: u32, k1: f64, k2: f64| TableEntry {
+            site: Site::Vertex(i),
+            point: Point3::origin(),
+            normal: Vector3::z(),
+            k1,
+            k2,
+            dir1: Vector3::x(),
+        };
+        // max(|k1|, |k2|): 0.5, 0.2, 0.3, 0.1, 0.4, then ∞ and NaN, which do not count (a NaN
+        // beside a number is the number's: `f64::max`).
+        let table = LookupTable::new(vec![
+            entry(0, 0.5, 0.1),
+            entry(1, 0.1, -0.2),
+            entry(2, 0.3, 0.0),
+            entry(3, -0.05, -0.1),
+            entry(4, 0.4, 0.4),
+            entry(5, f64::INFINITY, 0.0),
+            entry(6, f64::NAN, f64::NAN),
+        ]);
+        let by_definition = |edge: f64| {
+            let mut s: Vec<f64> = [0.5f64, 0.2, 0.3, 0.1, 0.4].iter().map(|k| k * edge * edge / 8.0).collect();
+            s.sort_by(f64::total_cmp);
+            s[s.len() / 2]
+        };
+        assert_eq!(table.median_chord_error(2.0), Some(by_definition(2.0)));
+        assert_eq!(table.median_chord_error(2.0), Some(0.3 * 4.0 / 8.0));
+        assert_eq!(table.median_chord_error(3.0), Some(by_definition(3.0)));
+        assert_eq!(table.median_chord_error(2.0), Some(by_definition(2.0)));
+        assert_eq!(LookupTable::new(vec![entry(0, f64::NAN, f64::NAN)]).median_chord_error(2.0), None);
+        assert_eq!(LookupTable::new(Vec::new()).median_chord_error(2.0), None);
     }
 
     #[test]
