@@ -64,7 +64,8 @@ pub struct ParamArgs {
     /// Rotation bracket, degrees.
     #[arg(long)]
     pub theta_step: Option<f64>,
-    /// Tolerance of the rotation search's golden section, degrees (ours; default 0.05).
+    /// Tolerance of the rotation search's golden section, degrees (ours; default 1, 0.05 before
+    /// issue 11's eleventh round).
     #[arg(long)]
     pub theta_tol: Option<f64>,
     /// Distance on meshes.

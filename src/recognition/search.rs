@@ -30,9 +30,10 @@ pub struct SearchParams {
     pub theta_step_deg: f64,
     /// Golden-section tolerance, degrees (ours; the method leaves it open). The default, 1°,
     /// only places the rigid refinement's start, which then moves the rotation freely: 0.05°
-    /// (the default before issue 11's eleventh round) spent about 30% more of a search's
-    /// distance queries for the same answers (EXPERIMENTS.md, "The rotation search's
-    /// tolerance").
+    /// (the default before issue 11's eleventh round) spent about 40% more of the full
+    /// searches' distance queries and named the same models on our own simulated touches; some
+    /// fits and placements move slightly (EXPERIMENTS.md, "The rotation search's tolerance";
+    /// BENCHMARKS.md, "Eleventh round").
     pub theta_tol_deg: f64,
     /// Half-width of the local rotation search after each move, degrees.
     pub theta_local_deg: f64,
@@ -673,10 +674,11 @@ mod tests {
     }
 
     /// The rotation search's tolerance only places the refinement's start: from the default
-    /// 1° and from the former 0.05°, the searches at the candidates nearest an ellipsoid touch's
-    /// true contact end at the same fit (errors within 0.5%, contacts closer than the touch's ±0.1 mm noise), the
-    /// coarse one for fewer distance queries. (On a torus, whose placement along its axial
-    /// symmetry is not determined, the refinement's slow slide along it ends elsewhere.)
+    /// 1° and from the former 0.05°, the searches at the candidates nearest an ellipsoid
+    /// touch's true contact end at the same fit (errors within 0.5%, contacts closer than the
+    /// touch's ±0.1 mm noise), the coarse one for fewer distance queries. (On a torus, whose
+    /// placement along its axial symmetry is not determined, the refinement's slow slide along
+    /// it ends elsewhere.)
     #[test]
     fn a_coarse_rotation_tolerance_ends_at_the_fine_ones_fit_for_fewer_queries() {
         use crate::geometry::mesh::test_shapes::ellipsoid;
