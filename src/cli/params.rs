@@ -113,6 +113,10 @@ pub struct ParamArgs {
     /// (`0` = every model).
     #[arg(long)]
     pub scan_within: Option<f64>,
+    /// The scan's screened placements per model that get the short rigid refinement, best
+    /// first (`0` = every one; at least the 64 rescored otherwise).
+    #[arg(long)]
+    pub scan_prefilter: Option<usize>,
     /// Start from the method as published (its table sampling, fixed box, full rotation sweep,
     /// greedy descent, no screening or refinement) instead of our defaults; other flags apply
     /// on top.
@@ -215,6 +219,14 @@ impl ParamArgs {
         if let Some(r) = self.scan_ratio {
             anyhow::ensure!(r >= 0.0 && r.is_finite(), "--scan-ratio must be zero or positive, got {r}");
             p.widen.scan_ratio = r;
+        }
+        if let Some(n) = self.scan_prefilter {
+            let rescored = p.widen.scan_rescore.max(p.widen.scan_keep);
+            anyhow::ensure!(
+                n == 0 || n >= rescored,
+                "--scan-prefilter must be 0 (every placement) or at least the {rescored} rescored, got {n}"
+            );
+            p.widen.scan_prefilter = n;
         }
         if let Some(f) = self.scan_within {
             anyhow::ensure!(f == 0.0 || (f >= 1.0 && f.is_finite()), "--scan-within must be 0 (every model) or at least 1, got {f}");
