@@ -53,8 +53,8 @@ pub struct BenchArgs {
     /// Instead of scoring: recognize every touch once per speed-up switched off on its own
     /// (the nearest-vertex grid, the bounded distance sums, the k1-ordered lookup, its grid
     /// thinning, its order in growing prefixes, the budgeted lookup nearest first across the
-    /// models, the refinement's reused projections, the farthest-first bounded sums, the
-    /// scan's shared bound, the candidates spread over the cores, a lifted budget continuing
+    /// models, the refinement's reused projections, the farthest-first bounded sums, the capped
+    /// far queries, the screening's nearest-vertex lower bounds, the scan's shared bound, the candidates spread over the cores, a lifted budget continuing
     /// from the budgeted pass), once with all off and once with all on, in one run, and print
     /// each variant's time per touch, distance queries, the ratio to all-on and whether the
     /// answers stayed the same.
@@ -409,6 +409,7 @@ fn run_ablation(files: &[PathBuf], models: &[Model], base: &RecognizeParams, loa
     let no_reuse = |p: &mut RecognizeParams| p.search.reuse_projections = false;
     let index_order = |p: &mut RecognizeParams| p.search.far_first = false;
     let uncapped = |p: &mut RecognizeParams| p.search.capped_queries = false;
+    let unfloored = |p: &mut RecognizeParams| p.search.local_floors = false;
     let unshared = |p: &mut RecognizeParams| p.unshared_scan_bound = true;
     let models_only = |p: &mut RecognizeParams| p.models_in_parallel_only = true;
     let from_scratch = |p: &mut RecognizeParams| p.lift_from_scratch = true;
@@ -423,6 +424,7 @@ fn run_ablation(files: &[PathBuf], models: &[Model], base: &RecognizeParams, loa
             &no_reuse,
             &index_order,
             &uncapped,
+            &unfloored,
             &unshared,
             &models_only,
             &from_scratch,
@@ -444,6 +446,7 @@ fn run_ablation(files: &[PathBuf], models: &[Model], base: &RecognizeParams, loa
         Variant { name: "without the refinement's reused projections", params: off(&no_reuse) },
         Variant { name: "bounded sums in index order, not farthest point first", params: off(&index_order) },
         Variant { name: "far queries not capped by what is left of their sum", params: off(&uncapped) },
+        Variant { name: "the screening's sums without their nearest-vertex lower bounds first", params: off(&unfloored) },
         Variant { name: "without the scan's shared bound", params: off(&unshared) },
         Variant { name: "models in parallel, not their candidates", params: off(&models_only) },
         Variant { name: "a lifted budget's pass from scratch, not from the budgeted one", params: off(&from_scratch) },

@@ -125,12 +125,14 @@ pub struct MeshMemory {
     pub bvh: usize,
     /// The nearest-vertex grid.
     pub near_grid: usize,
+    /// The per-vertex bounds of the local distance ([`Mesh::local_floor`]), once asked for.
+    pub local_bounds: usize,
 }
 
 impl MeshMemory {
     /// All parts.
     pub fn total(&self) -> usize {
-        self.geometry + self.adjacency + self.kd_tree + self.bvh + self.near_grid
+        self.geometry + self.adjacency + self.kd_tree + self.bvh + self.near_grid + self.local_bounds
     }
 }
 
@@ -141,6 +143,7 @@ impl std::ops::AddAssign for MeshMemory {
         self.kd_tree += o.kd_tree;
         self.bvh += o.bvh;
         self.near_grid += o.near_grid;
+        self.local_bounds += o.local_bounds;
     }
 }
 
@@ -314,6 +317,52 @@ pub struct Mesh {
     faces: Arc<FaceBvh>,
     /// The nearest-vertex grid, built on request ([`Mesh::prepare_near_grid`]); shared by clones.
     near: Arc<std::sync::OnceLock<NearGrid>>,
+    /// What bounds the local distance from below around each vertex ([`Mesh::local_floor`]),
+    /// built on the first screening that asks; shared by clones.
+    local_bounds: Arc<std::sync::OnceLock<LocalBounds>>,
+}
+
+/// Per vertex `v`, what bounds from below the distance from a point `p` whose nearest vertex
+/// is `v` to the triangles around `v` (the local distance, [`Mesh::local_projection`]): with
+/// `a = p − v`, every point `q` of a triangle `T` around `v` is within `reach` of `v`, so
+/// `|p − q| ≥ |a| − reach`; and `|p − q| ≥ |a · n_T| ≥ |a · n_v| − |a| |n_T ∓ n_v|`, so with
+/// `tilt` the largest `min(|n_T − n_v|, |n_T + n_v|)` over those triangles, `|p − q| ≥ |a · n_v|
+/// − |a| tilt` (no bound from the planes, `tilt = 2`, around a triangle without a plane).
+/// Rounded up to f32: a bound only gets looser.
+#[derive(Clone, Debug, Default)]
+struct LocalBounds {
+    reach: Vec<f32>,
+    tilt: Vec<f32>,
+}
+
+impl LocalBounds {
+    fn of(mesh: &Mesh) -> LocalBounds {
+        /// The smallest f32 at least `x`.
+        fn up(x: f64) -> f32 {
+            let f = x as f32;
+            if f64::from(f) < x { f.next_up() } else { f }
+        }
+        let n = mesh.vertices.len();
+        let (mut reach, mut tilt) = (Vec::with_capacity(n), Vec::with_capacity(n));
+        for v in 0..n as u32 {
+            let (p, nv) = (mesh.vertices[v as usize], mesh.vertex_normals[v as usize]);
+            let (mut r, mut t) = (0.0f64, 0.0f64);
+            for &f in mesh.vertex_faces(v) {
+                let [a, b, c] = mesh.triangle_points(f);
+                r = r.max((a - p).norm()).max((b - p).norm()).max((c - p).norm());
+                let cross = (b - a).cross(&(c - a));
+                let longest = (b - a).norm_squared().max((c - a).norm_squared()).max((c - b).norm_squared());
+                // A sliver's computed plane is not one its points lie in: no bound from it.
+                t = match cross.try_normalize(0.0) {
+                    Some(nt) if cross.norm() > 1e-6 * longest => t.max((nt - nv).norm().min((nt + nv).norm())),
+                    _ => 2.0,
+                };
+            }
+            reach.push(up(r));
+            tilt.push(up(t.min(2.0)));
+        }
+        LocalBounds { reach, tilt }
+    }
 }
 
 impl fmt::Debug for Mesh {
@@ -545,6 +594,7 @@ impl Mesh {
             kdtree: Arc::new(KdCell::default()),
             faces: Arc::new(faces),
             near: Arc::new(std::sync::OnceLock::new()),
+            local_bounds: Arc::new(std::sync::OnceLock::new()),
         }
     }
 
@@ -924,6 +974,7 @@ impl Mesh {
                 .unwrap_or(0),
             bvh: self.faces.heap_bytes(),
             near_grid: self.near.get().map_or(0, NearGrid::heap_bytes),
+            local_bounds: self.local_bounds.get().map_or(0, |b| bytes(&b.reach) + bytes(&b.tilt)),
         }
     }
 
@@ -963,6 +1014,37 @@ impl Mesh {
         match self.local_vertex(p) {
             Some(v) => Some(self.projection_around(p, v)).filter(|q| q.distance < cap || q.distance.is_nan()),
             None => self.project_point_below(p, cap),
+        }
+    }
+
+    /// A lower bound of [`Mesh::local_projection`]'s distance of `p` that costs only the nearest
+    /// vertex (see [`LocalBounds`]), and that vertex, for [`Mesh::local_projection_from`] to
+    /// finish the query without looking it up again. Off the grid's band, `0` and no vertex
+    /// (the exact projection's case). The bound is lowered by a relative `1e-9` and `1e-9` mm,
+    /// far above the rounding of either side, so that it stays below the computed distance.
+    pub fn local_floor(&self, p: &Point3<f64>) -> (Option<u32>, f64) {
+        let found = match self.near.get() {
+            Some(grid) => grid.nearest(&self.vertices, p),
+            None => {
+                let (v, d) = self.nearest_vertex_kd(p);
+                Some((v, d * d))
+            }
+        };
+        let Some((v, d2)) = found else { return (None, 0.0) };
+        let b = self.local_bounds.get_or_init(|| LocalBounds::of(self));
+        let (i, a) = (v as usize, p - self.vertices[v as usize]);
+        let d = d2.max(0.0).sqrt();
+        let lb = (d - f64::from(b.reach[i])).max(a.dot(&self.vertex_normals[i]).abs() - d * f64::from(b.tilt[i]));
+        (Some(v), (lb * (1.0 - 1e-9) - 1e-9).max(0.0))
+    }
+
+    /// [`Mesh::local_projection_below`] (or, with an infinite `cap`, [`Mesh::local_projection`])
+    /// of a point whose nearest vertex [`Mesh::local_floor`] gave: the same answer.
+    pub fn local_projection_from(&self, p: &Point3<f64>, vertex: Option<u32>, cap: f64) -> Option<MeshProjection> {
+        match vertex {
+            Some(v) => Some(self.projection_around(p, v)).filter(|q| q.distance < cap || q.distance.is_nan()),
+            None if cap.is_finite() => self.project_point_below(p, cap),
+            None => Some(self.project_point(p)),
         }
     }
 
@@ -1488,6 +1570,54 @@ mod tests {
             let [a, b, c] = mesh.triangle_points(proj.face);
             assert!((closest_point_on_triangle(&proj.point, &a, &b, &c) - proj.point).norm() < 1e-12);
         }
+    }
+
+    /// The nearest-vertex lower bound of the local distance is never above it, in the band and
+    /// before the grid is built, on a smooth surface and on a tetrahedron's sharp edges and
+    /// corners; it gives the same vertex the local projection searches around, nothing off
+    /// the band, and close to the distance itself for points well off a smooth surface.
+    #[test]
+    fn the_local_floor_stays_below_the_local_distance_and_near_it_off_a_smooth_surface() {
+        use rand::{Rng, SeedableRng};
+        let (v, t) = tetrahedron();
+        let sharp = Mesh::from_triangles(v.into_iter().map(|p| p * 20.0).collect(), t).unwrap().0;
+        let smooth = torus(40.0, 15.0, 180, 70);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(8);
+        for (mesh, lo, hi) in [(&sharp, -5.0, 25.0), (&smooth, -60.0, 60.0)] {
+            for with_grid in [false, true] {
+                if with_grid {
+                    mesh.prepare_near_grid();
+                }
+                let (mut checked, mut off_band) = (0, 0);
+                for _ in 0..4000 {
+                    let q = Point3::new(rng.random_range(lo..hi), rng.random_range(lo..hi), rng.random_range(lo / 3.0..hi / 3.0));
+                    let (vertex, lb) = mesh.local_floor(&q);
+                    let exact = mesh.local_projection(&q);
+                    assert!(lb >= 0.0 && lb <= exact.distance, "{q:?}: bound {lb} above {}", exact.distance);
+                    assert_eq!(mesh.local_projection_from(&q, vertex, f64::INFINITY), Some(exact));
+                    match vertex {
+                        Some(v) => assert_eq!(v, mesh.nearest_vertex(&q).0),
+                        None => {
+                            assert!(with_grid && lb == 0.0);
+                            off_band += 1;
+                        }
+                    }
+                    checked += 1;
+                }
+                assert_eq!(checked, 4000);
+                // The tetrahedron's band (four cells of 1.5 of its 20 mm edges) holds the box.
+                assert_eq!(off_band > 0, with_grid && std::ptr::eq(mesh, &smooth), "{off_band} off the band");
+            }
+        }
+        // Off the torus along its normal, the bound is most of the distance.
+        for k in 0..200 {
+            let v = (k * 61) as u32 % smooth.n_vertices() as u32;
+            let q = smooth.vertex(v) + smooth.vertex_normal(v) * 2.0;
+            let (_, lb) = smooth.local_floor(&q);
+            let d = smooth.local_projection(&q).distance;
+            assert!(lb > 0.9 * d && d > 1.9, "vertex {v}: bound {lb}, distance {d}");
+        }
+        assert!(smooth.memory().local_bounds >= 8 * smooth.n_vertices());
     }
 
     #[test]

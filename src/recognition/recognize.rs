@@ -1651,6 +1651,7 @@ mod tests {
         slow.search.reuse_projections = false;
         slow.search.far_first = false;
         slow.search.capped_queries = false;
+        slow.search.local_floors = false;
         slow.unshared_scan_bound = true;
         slow.models_in_parallel_only = true;
         let sim = SimulateParams::default();
@@ -1706,6 +1707,45 @@ mod tests {
     /// it cannot be among the best `prefilter`) chooses the same candidates with the same
     /// scores and poses as without, and its first `prefilter` candidates in score order are
     /// the same, for fewer distance queries; the candidates it cut carry an infinite score.
+    /// The screening's nearest-vertex lower bounds change what a sum costs, not what it gives:
+    /// every swept placement of the scan's candidates on a noisy torus touch has bit for bit
+    /// the same bounded subset error with them as without, against bounds from the best
+    /// placements' scores to far above them; some sums stop on the bounds alone, and the whole
+    /// screening keeps the same scores, poses and choice.
+    #[test]
+    fn the_local_floors_keep_every_bounded_sum_and_the_screening_bit_for_bit() {
+        use crate::recognition::superposition::{Placement, subset_error};
+        let (exact, candidates, est, model) = scan_screening(16);
+        let mut off = RecognizeParams::default().search;
+        off.local_floors = false;
+        let on = RecognizeParams::default().search;
+        let (mut compared, mut floored) = (0, 0);
+        for c in candidates.iter().step_by(7).take(60) {
+            let Some(frame) = model.frame_at(c.site) else { continue };
+            for k in 0..8 {
+                let pl = Placement::at(&frame, k as f64 * std::f64::consts::TAU / 8.0);
+                let full = subset_error(&mut off.superposer(&model, &est), &pl, 4);
+                for bound in [0.05, 0.3, 1.0, full, full.next_up(), 2.0 * full, f64::INFINITY] {
+                    let mut a = on.superposer(&model, &est);
+                    let mut b = off.superposer(&model, &est);
+                    assert_eq!(subset_error_below(&mut a, &pl, 4, bound).to_bits(), subset_error_below(&mut b, &pl, 4, bound).to_bits());
+                    floored += a.floored;
+                    compared += 1;
+                }
+            }
+        }
+        assert!(compared > 2000 && floored > 100, "{compared} sums, {floored} stopped on the bounds");
+        let mut params = scan_params(16);
+        params.search.local_floors = false;
+        let without = screen_with(&model, std::slice::from_ref(&est), &candidates, &params, false, None);
+        assert_eq!(without.chosen, exact.chosen);
+        assert_eq!(without.poses, exact.poses);
+        assert_eq!(
+            without.scores.iter().map(|s| s.to_bits()).collect::<Vec<_>>(),
+            exact.scores.iter().map(|s| s.to_bits()).collect::<Vec<_>>()
+        );
+    }
+
     #[test]
     fn the_shared_bound_keeps_the_prefiltered_candidates_and_the_choice_exact() {
         let (exact, candidates, est, model) = scan_screening(16);

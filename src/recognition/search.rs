@@ -89,6 +89,14 @@ pub struct SearchParams {
     /// query count; `false` measures the saving).
     #[serde(default = "default_on")]
     pub capped_queries: bool,
+    /// A screening's bounded sum on a mesh first looks up every point's nearest vertex and a
+    /// lower bound of its distance from it alone ([`crate::geometry::mesh::Mesh::local_floor`]),
+    /// farthest first: a placement whose bounds already reach the limit stops without a
+    /// projection, and the others ask each distance with the bounds of the points still to come
+    /// taken off its cap ([`crate::recognition::superposition::subset_error_below`]; ours,
+    /// exact: bit for bit the same values; `false` measures the saving).
+    #[serde(default = "default_on")]
+    pub local_floors: bool,
 }
 
 fn default_on() -> bool {
@@ -117,6 +125,7 @@ impl Default for SearchParams {
             reuse_projections: true,
             far_first: true,
             capped_queries: true,
+            local_floors: true,
         }
     }
 }
@@ -154,6 +163,8 @@ impl SearchParams {
             far_first: self.far_first,
             far_order: None,
             capped_queries: self.capped_queries,
+            local_floors: self.local_floors,
+            floored: 0,
         }
     }
 

@@ -114,6 +114,11 @@ pub struct Superposer<'a> {
     /// Whether a bounded sum's terms tell the mesh how much of the sum is left
     /// ([`Superposer::point_distance_below`]; [`crate::recognition::SearchParams::capped_queries`]).
     pub capped_queries: bool,
+    /// Whether a screening's bounded sums take the points' lower bounds first
+    /// ([`crate::recognition::SearchParams::local_floors`]).
+    pub local_floors: bool,
+    /// Sums stopped by those lower bounds alone, without a projection (a diagnostic).
+    pub floored: u64,
 }
 
 impl<'a> Superposer<'a> {
@@ -422,10 +427,20 @@ pub fn subset_error_below(sp: &mut Superposer, pl: &Placement, stride: usize, bo
     let limit = sp.sum_limit(bound, n);
     let order = if limit.is_finite() && sp.far_first { sp.farthest_first(stride) } else { Vec::new() };
     let est = sp.estimate;
-    let sum = bounded_sum(count, &order, limit, |k, cap| {
-        let q = est.local_points[k * stride];
-        sp.point_distance_below(&(pl.point + m * Vector3::new(q[0], q[1], q[2])), cap)
-    });
+    let sum = match &sp.model.geometry {
+        ModelGeometry::Mesh(mesh) if sp.local_floors && sp.mesh_distance == MeshDistance::Local && order.len() == count && count <= 64 => {
+            let mut points = [Point3::origin(); 64];
+            for (k, p) in points[..count].iter_mut().enumerate() {
+                let q = est.local_points[k * stride];
+                *p = pl.point + m * Vector3::new(q[0], q[1], q[2]);
+            }
+            floored_sum(sp, mesh, &points[..count], &order, limit)
+        }
+        _ => bounded_sum(count, &order, limit, |k, cap| {
+            let q = est.local_points[k * stride];
+            sp.point_distance_below(&(pl.point + m * Vector3::new(q[0], q[1], q[2])), cap)
+        }),
+    };
     if !order.is_empty() {
         sp.far_order = Some((stride, order));
     }
@@ -480,6 +495,52 @@ pub fn bounded_sum(n: usize, order: &[usize], limit: f64, mut term: impl FnMut(u
         }
     }
     let sum = terms.iter().fold(0.0, |a, &t| a + t);
+    if sum >= limit { f64::INFINITY } else { sum }
+}
+
+/// [`bounded_sum`] of the local distances of `points` on `mesh` (at most 64, `order` a
+/// permutation of them), with each point's lower bound looked up first
+/// ([`crate::geometry::mesh::Mesh::local_floor`], which also gives its nearest vertex): in
+/// `order`, the bounds are added up and the sum stops as soon as they reach the limit; then
+/// the distances are asked in `order`, each with the bounds of the points still to come taken
+/// off its cap, and the sum stops as soon as the distances so far and those bounds reach it.
+/// Exact: every bound is below its distance, so a sum that stops here would have reached the
+/// limit in [`bounded_sum`] too (the bounds' relative slack of `1e-9` is far above the
+/// rounding of sums taken in other orders), and a sum that does not stop is the same sum of
+/// the same distances in index order. One distance query per point whose bound is looked up.
+fn floored_sum(sp: &mut Superposer, mesh: &crate::geometry::mesh::Mesh, points: &[Point3<f64>], order: &[usize], limit: f64) -> f64 {
+    let n = points.len();
+    let stop = limit * (1.0 + 1e-12f64.max(4.0 * n as f64 * f64::EPSILON));
+    let (mut vertices, mut floors) = ([None; 64], [0.0f64; 64]);
+    let mut partial = 0.0;
+    for &i in order {
+        let (v, lb) = mesh.local_floor(&points[i]);
+        sp.evaluations += 1;
+        (vertices[i], floors[i]) = (v, lb);
+        partial += lb;
+        if partial >= stop {
+            sp.floored += 1;
+            return f64::INFINITY;
+        }
+    }
+    // What the bounds of the points after each one in `order` add up to.
+    let mut after = [0.0f64; 64];
+    for k in (0..n.saturating_sub(1)).rev() {
+        after[k] = after[k + 1] + floors[order[k + 1]];
+    }
+    let capped = sp.capped_queries;
+    let mut terms = [0.0f64; 64];
+    let mut partial = 0.0;
+    for (k, &i) in order.iter().enumerate() {
+        let cap = if capped { cap_before(stop, partial + after[k]) } else { f64::INFINITY };
+        let t = mesh.local_projection_from(&points[i], vertices[i], cap).map_or(f64::INFINITY, |q| q.distance);
+        terms[i] = t;
+        partial += t;
+        if partial + after[k] >= stop {
+            return f64::INFINITY;
+        }
+    }
+    let sum = terms[..n].iter().fold(0.0, |a, &t| a + t);
     if sum >= limit { f64::INFINITY } else { sum }
 }
 
