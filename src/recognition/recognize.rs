@@ -1421,8 +1421,13 @@ fn screen_with(
         if sc.always_sweep {
             thetas.extend(sweep());
         }
+        // The nearest-vertex lower bounds pay on swept rotations, most of them far from
+        // fitting; around a trusted seed most placements nearly fit and their bounds rarely stop
+        // a sum (the budgeted touches ran 4% slower with them: BENCHMARKS.md, twelfth round).
+        let trusted = seeded.is_some() && sp_params.seed_trusted(c.k1, c.k2, e.k1, e.k2, e.curvature_sigma);
+        sp.local_floors &= sc.always_sweep || !trusted;
         match seeded {
-            Some(d) if sp_params.seed_trusted(c.k1, c.k2, e.k1, e.k2, e.curvature_sigma) => {
+            Some(d) if trusted => {
                 let t2 = base.normal.cross(&base.t1);
                 let theta0 = d.dot(&t2).atan2(d.dot(&base.t1));
                 let step = sc.seed_step_deg.max(0.1).to_radians();

@@ -89,12 +89,13 @@ pub struct SearchParams {
     /// query count; `false` measures the saving).
     #[serde(default = "default_on")]
     pub capped_queries: bool,
-    /// A screening's bounded sum on a mesh first looks up every point's nearest vertex and a
-    /// lower bound of its distance from it alone ([`crate::geometry::mesh::Mesh::local_floor`]),
-    /// farthest first: a placement whose bounds already reach the limit stops without a
-    /// projection, and the others ask each distance with the bounds of the points still to come
-    /// taken off its cap ([`crate::recognition::superposition::subset_error_below`]; ours,
-    /// exact: bit for bit the same values; `false` measures the saving).
+    /// A screening's bounded sum over swept rotations on a mesh (the scan's, and where the
+    /// seed is not trusted) first looks up every point's nearest vertex and a lower bound of
+    /// its distance from it alone ([`crate::geometry::mesh::Mesh::local_floor`]), farthest
+    /// first: a placement whose bounds already reach the limit stops without a projection, and
+    /// the others ask each distance with the bounds of the points still to come taken off its
+    /// cap ([`crate::recognition::superposition::subset_error_below`]; ours, exact: bit for bit
+    /// the same values; `false` measures the saving).
     #[serde(default = "default_on")]
     pub local_floors: bool,
 }
