@@ -535,6 +535,7 @@ fn memory_mb(models: &[Model]) -> serde_json::Value {
         "kd_tree": mb(m.kd_tree),
         "bvh": mb(m.bvh),
         "near_grid": mb(m.near_grid),
+        "local_bounds": mb(m.local_bounds),
         "table": mb(sum.table),
         "total": mb(sum.total()),
         "per_model": mb(sum.total()) / models.len().max(1) as f64,
