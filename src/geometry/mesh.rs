@@ -342,25 +342,25 @@ impl LocalBounds {
             let f = x as f32;
             if f64::from(f) < x { f.next_up() } else { f }
         }
+        // One pass over the triangles: each one's edges and unit normal once (none for a sliver:
+        // its computed plane is not one its points lie in, so it gives no bound), and at each
+        // corner the larger of its two edges (the farthest other corner) and the normal's squared
+        // difference; then one root per vertex.
         let n = mesh.vertices.len();
-        let (mut reach, mut tilt) = (Vec::with_capacity(n), Vec::with_capacity(n));
-        for v in 0..n as u32 {
-            let (p, nv) = (mesh.vertices[v as usize], mesh.vertex_normals[v as usize]);
-            let (mut r, mut t) = (0.0f64, 0.0f64);
-            for &f in mesh.vertex_faces(v) {
-                let [a, b, c] = mesh.triangle_points(f);
-                r = r.max((a - p).norm()).max((b - p).norm()).max((c - p).norm());
-                let cross = (b - a).cross(&(c - a));
-                let longest = (b - a).norm_squared().max((c - a).norm_squared()).max((c - b).norm_squared());
-                // A sliver's computed plane is not one its points lie in: no bound from it.
-                t = match cross.try_normalize(0.0) {
-                    Some(nt) if cross.norm() > 1e-6 * longest => t.max((nt - nv).norm().min((nt + nv).norm())),
-                    _ => 2.0,
-                };
+        let (mut r2, mut t2) = (vec![0.0f64; n], vec![0.0f64; n]);
+        for &[i, j, k] in &mesh.triangles {
+            let (a, b, c) = (mesh.vertices[i as usize], mesh.vertices[j as usize], mesh.vertices[k as usize]);
+            let (ab, ac, bc) = ((b - a).norm_squared(), (c - a).norm_squared(), (c - b).norm_squared());
+            let cross = (b - a).cross(&(c - a));
+            let nt = cross.try_normalize(0.0).filter(|_| cross.norm() > 1e-6 * ab.max(ac).max(bc));
+            for (v, far) in [(i, ab.max(ac)), (j, ab.max(bc)), (k, ac.max(bc))] {
+                let (v, nv) = (v as usize, mesh.vertex_normals[v as usize]);
+                r2[v] = r2[v].max(far);
+                t2[v] = t2[v].max(nt.map_or(4.0, |nt| (nt - nv).norm_squared().min((nt + nv).norm_squared())));
             }
-            reach.push(up(r));
-            tilt.push(up(t.min(2.0)));
         }
+        let reach = r2.into_iter().map(|r2| up(r2.sqrt())).collect();
+        let tilt = t2.into_iter().map(|t2| up(t2.sqrt().min(2.0))).collect();
         LocalBounds { reach, tilt }
     }
 }
@@ -1618,6 +1618,26 @@ mod tests {
             assert!(lb > 0.9 * d && d > 1.9, "vertex {v}: bound {lb}, distance {d}");
         }
         assert!(smooth.memory().local_bounds >= 8 * smooth.n_vertices());
+        // The one pass over the triangles gives each vertex, rounded up to f32, the farthest
+        // corner of its triangles and the largest angle to their normals, as asked vertex by
+        // vertex: on closed surfaces and on an open one, whose corners have a single triangle.
+        let flat = grid(30.0, 6);
+        let jittered = (0..flat.n_vertices() as u32)
+            .map(|v| flat.vertex(v) + Vector3::new(rng.random_range(-1.5..1.5), rng.random_range(-1.5..1.5), rng.random_range(-2.0..2.0)));
+        let open = Mesh::from_triangles(jittered.collect(), flat.triangles.clone()).unwrap().0;
+        for mesh in [&smooth, &sharp, &open] {
+            mesh.local_floor(&Point3::new(1.0, 2.0, 3.0));
+            let b = mesh.local_bounds.get().unwrap();
+            for v in 0..mesh.n_vertices() as u32 {
+                let (p, nv) = (mesh.vertex(v), mesh.vertex_normal(v));
+                let faces = mesh.vertex_faces(v);
+                let reach = faces.iter().flat_map(|&f| mesh.triangle_points(f)).map(|q| (q - p).norm()).fold(0.0, f64::max);
+                let tilt = faces.iter().map(|&f| mesh.face_normal(f)).map(|n| (n - nv).norm().min((n + nv).norm())).fold(0.0, f64::max);
+                let (r, t) = (f64::from(b.reach[v as usize]), f64::from(b.tilt[v as usize]));
+                assert!(r >= reach && r <= reach * (1.0 + 1e-6), "vertex {v}: reach {r} against {reach}");
+                assert!(t >= tilt - 1e-12 && t <= tilt * (1.0 + 1e-6) + 1e-9, "vertex {v}: tilt {t} against {tilt}");
+            }
+        }
     }
 
     #[test]
