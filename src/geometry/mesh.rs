@@ -352,7 +352,8 @@ impl LocalBounds {
             let (a, b, c) = (mesh.vertices[i as usize], mesh.vertices[j as usize], mesh.vertices[k as usize]);
             let (ab, ac, bc) = ((b - a).norm_squared(), (c - a).norm_squared(), (c - b).norm_squared());
             let cross = (b - a).cross(&(c - a));
-            let nt = cross.try_normalize(0.0).filter(|_| cross.norm() > 1e-6 * ab.max(ac).max(bc));
+            let len = cross.norm();
+            let nt = (len > 1e-6 * ab.max(ac).max(bc)).then(|| cross / len);
             for (v, far) in [(i, ab.max(ac)), (j, ab.max(bc)), (k, ac.max(bc))] {
                 let (v, nv) = (v as usize, mesh.vertex_normals[v as usize]);
                 r2[v] = r2[v].max(far);
