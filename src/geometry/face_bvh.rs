@@ -9,8 +9,16 @@
 //! on the mesh's own vertices, so the answer is the closest triangle in f64 arithmetic; the
 //! boxes only prune, with their distances rounded down and the best so far rounded up, so no
 //! triangle that could be closer is ever pruned.
+//!
+//! The BVH itself is built on the first query that needs it ([`FaceBvh::tree`]), not when the
+//! index is made or read back from the model cache: building it (parry3d's binned build over
+//! the clusters' boxes) was about 40% of opening a database, and a model that no query reaches
+//! (a touch whose budget screens none of its candidates, or whose points all stay within the
+//! nearest-vertex grid's band) never needs it. The tree is the same whenever it is built: the
+//! same boxes in the same order.
 
 use std::cell::Cell;
+use std::sync::OnceLock;
 
 use nalgebra::{Point3, Vector3};
 use parry3d::bounding_volume::Aabb;
@@ -26,7 +34,8 @@ pub const CLUSTER: usize = 8;
 /// A BVH over clusters of a mesh's triangles (see the module docs).
 #[derive(Debug)]
 pub struct FaceBvh {
-    bvh: Bvh,
+    /// Built on the first query ([`FaceBvh::tree`]).
+    bvh: OnceLock<Bvh>,
     /// The triangles in cluster order: cluster `c` holds `order[c * CLUSTER..]`, at most
     /// [`CLUSTER`] of them.
     order: Vec<u32>,
@@ -109,21 +118,21 @@ fn ray_triangle(origin: &Point3<f64>, dir: &Vector3<f64>, a: &Point3<f64>, b: &P
 }
 
 impl FaceBvh {
-    /// Builds the index of `triangles` over `vertices` (indices in range, at least one
-    /// triangle).
+    /// Orders the clusters of `triangles` over `vertices` (indices in range, at least one
+    /// triangle); the BVH over them is built on the first query.
     pub fn build(vertices: &[Point3<f64>], triangles: &[[u32; 3]]) -> FaceBvh {
         let corner = |f: usize, k: usize| vertices[triangles[f][k] as usize];
         let centroids: Vec<Point3<f64>> =
             (0..triangles.len()).map(|f| Point3::from((corner(f, 0).coords + corner(f, 1).coords + corner(f, 2).coords) / 3.0)).collect();
         let mut order: Vec<u32> = (0..triangles.len() as u32).collect();
         split(&mut order, &centroids);
-        FaceBvh::from_valid_order(vertices, triangles, order)
+        FaceBvh::from_valid_order(order)
     }
 
     /// The index of `triangles` with its clusters already ordered (`order`, a permutation of
-    /// the triangles, as [`FaceBvh::order`] gave it, read back from the model cache): the
-    /// clusters' boxes and the BVH over them, without the median split. `None` if `order` is
-    /// not a permutation of the triangles.
+    /// the triangles, as [`FaceBvh::order`] gave it, read back from the model cache), without
+    /// the median split; the BVH over the clusters is built on the first query. `None` if
+    /// `order` is not a permutation of the triangles or a triangle has a vertex out of range.
     pub fn from_order(vertices: &[Point3<f64>], triangles: &[[u32; 3]], order: Vec<u32>) -> Option<FaceBvh> {
         if order.len() != triangles.len() || triangles.is_empty() {
             return None;
@@ -137,13 +146,31 @@ impl FaceBvh {
         if triangles.iter().flatten().any(|&v| v as usize >= vertices.len()) {
             return None;
         }
-        Some(FaceBvh::from_valid_order(vertices, triangles, order))
+        Some(FaceBvh::from_valid_order(order))
     }
 
-    /// [`FaceBvh::from_order`] of an order known to be a permutation of in-range triangles.
-    fn from_valid_order(vertices: &[Point3<f64>], triangles: &[[u32; 3]], order: Vec<u32>) -> FaceBvh {
+    /// [`FaceBvh::from_order`] of an order known to be a permutation of in-range triangles:
+    /// the tree is left to the first query.
+    fn from_valid_order(order: Vec<u32>) -> FaceBvh {
+        FaceBvh { bvh: OnceLock::new(), order }
+    }
+
+    /// The BVH over the clusters' boxes, built on the first call (the clusters' boxes of
+    /// `vertices` and `triangles`, the mesh this index was made for, and parry3d's binned build
+    /// over them); concurrent first callers wait for one build.
+    fn tree(&self, vertices: &[Point3<f64>], triangles: &[[u32; 3]]) -> &Bvh {
+        self.bvh.get_or_init(|| Bvh::from_leaves(BvhBuildStrategy::Binned, &self.boxes(vertices, triangles)))
+    }
+
+    /// Whether the BVH has been built ([`FaceBvh::tree`]).
+    pub fn is_built(&self) -> bool {
+        self.bvh.get().is_some()
+    }
+
+    /// The clusters' boxes, f32 rounded outwards.
+    fn boxes(&self, vertices: &[Point3<f64>], triangles: &[[u32; 3]]) -> Vec<Aabb> {
         let corner = |f: usize, k: usize| vertices[triangles[f][k] as usize];
-        let boxes: Vec<Aabb> = order
+        self.order
             .chunks(CLUSTER)
             .map(|faces| {
                 let (mut l, mut h) = (Point3::from([f64::INFINITY; 3]), Point3::from([f64::NEG_INFINITY; 3]));
@@ -156,8 +183,7 @@ impl FaceBvh {
                 }
                 Aabb::new(Vector::new(down(l.x), down(l.y), down(l.z)), Vector::new(up(h.x), up(h.y), up(h.z)))
             })
-            .collect();
-        FaceBvh { bvh: Bvh::from_leaves(BvhBuildStrategy::Binned, &boxes), order }
+            .collect()
     }
 
     /// The triangles in cluster order (what [`FaceBvh::from_order`] takes back).
@@ -210,7 +236,7 @@ impl FaceBvh {
         let best: Cell<Option<(u32, Point3<f64>, f64)>> = Cell::new(None);
         let p32 = Vector::new(p.x as f32, p.y as f32, p.z as f32);
         let slack = 4.0 * f32::EPSILON * p.coords.amax().max(1.0) as f32;
-        self.bvh.find_best(
+        self.tree(vertices, triangles).find_best(
             start,
             |node: &BvhNode, _| box_distance_sq(node, p32, slack),
             |leaf, _| {
@@ -257,7 +283,7 @@ impl FaceBvh {
             Vector::new(dir.x as f32, dir.y as f32, dir.z as f32),
         );
         let best: Cell<Option<(u32, f64)>> = Cell::new(None);
-        self.bvh.find_best(
+        self.tree(vertices, triangles).find_best(
             f32::MAX,
             // The f32 slab test can miss a box the ray grazes; widen every box by a margin
             // of its own size before the test.
@@ -288,9 +314,9 @@ impl FaceBvh {
         best.get()
     }
 
-    /// Bytes held: the BVH and the triangle order.
+    /// Bytes held: the BVH once built and the triangle order.
     pub fn heap_bytes(&self) -> usize {
-        self.bvh.total_memory_size() + std::mem::size_of_val(self.order.as_slice())
+        self.bvh.get().map_or(0, Bvh::total_memory_size) + std::mem::size_of_val(self.order.as_slice())
     }
 }
 

@@ -256,6 +256,34 @@ mod tests {
     }
 
     #[test]
+    fn a_stored_mesh_builds_its_bvh_on_the_first_exact_query_and_the_same_tree() {
+        let mesh = icosphere(20.0, 3);
+        let order_bytes = std::mem::size_of_val(mesh.faces.order());
+        let (back, _) = Mesh::from_stored(&mesh.to_stored(&[])).unwrap();
+        assert_eq!(back.memory().bvh, order_bytes, "reading a mesh builds no BVH");
+        back.prepare_near_grid();
+        let near = Point3::new(20.4, 0.2, -0.1);
+        assert_eq!(back.local_projection(&near), mesh.local_projection(&near));
+        assert_eq!(back.memory().bvh, order_bytes, "a query in the grid's band needs no BVH");
+        // The exact projection goes through the BVH, built then.
+        let far = Point3::new(70.0, -4.0, 9.0);
+        let (a, b) = (mesh.project_point(&far), back.project_point(&far));
+        assert_eq!((a.face, a.point, a.distance.to_bits()), (b.face, b.point, b.distance.to_bits()));
+        assert!(back.memory().bvh > order_bytes, "an exact query builds the BVH");
+        assert_eq!(back.memory().bvh, mesh.memory().bvh, "the same tree as the mesh it was stored from");
+        // A ray builds it too; both trees answer alike, vertices and edges (ties) included.
+        let (fresh, _) = Mesh::from_stored(&mesh.to_stored(&[])).unwrap();
+        let origin = Point3::new(0.0, 0.0, -100.0);
+        assert_eq!(fresh.cast_ray(&origin, &Vector3::z()), mesh.cast_ray(&origin, &Vector3::z()));
+        assert!(fresh.memory().bvh > order_bytes);
+        for &v in &[0u32, 7, 50, 91] {
+            let p = mesh.vertices[v as usize] * 1.5;
+            let (a, b) = (mesh.project_point(&p), fresh.project_point(&p));
+            assert_eq!((a.face, a.point, a.distance.to_bits()), (b.face, b.point, b.distance.to_bits()));
+        }
+    }
+
+    #[test]
     fn every_truncation_and_every_extra_byte_is_refused_with_its_reason() {
         let bytes = icosphere(5.0, 2).to_stored(&["one".to_string()]);
         for n in 0..bytes.len() {
