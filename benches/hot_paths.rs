@@ -17,7 +17,10 @@
 //! - `near_grid_build`: building the mug's nearest-vertex grid;
 //! - `full_search`: one local search from the best screened candidate;
 //! - `recognize_one_model`: a whole recognition against this one model;
-//! - `cached_table_load`: decoding the model's table-cache file (with its grid).
+//! - `cached_table_load`: decoding the model's table-cache file (with its grid);
+//! - `mesh_parse`, `cached_mesh_load`, `cached_mesh_load_and_bvh` and `model_load`: the mug's
+//!   OBJ parsed and built, its stored copy read back, the same with the BVH its first exact
+//!   query builds, and a whole model load from both cache files.
 //!
 //! Run: `cargo bench --bench hot_paths` (the `bench` profile: thin LTO, one codegen unit), or
 //! `cargo bench --no-default-features --bench hot_paths` to skip egui and rerun in the build.
@@ -272,14 +275,30 @@ fn mesh_parse(b: divan::Bencher) {
     b.bench_local(|| tactus::geometry::mesh::Mesh::from_file_bytes(&f.path, divan::black_box(&bytes)).map(|(m, _)| m.n_vertices()));
 }
 
-/// The same mesh from its stored copy in the model cache (checksum, arrays and BVH).
+/// The same mesh from its stored copy in the model cache (checksum, arrays and the BVH's
+/// order; the BVH itself waits for the first exact query).
 #[divan::bench(sample_count = 20)]
 fn cached_mesh_load(b: divan::Bencher) {
+    let (key, stored) = stored_mesh();
+    b.bench_local(|| cache::decode_mesh(divan::black_box(&stored), &key).map(|(m, _)| m.n_vertices()));
+}
+
+/// [`cached_mesh_load`] and one exact projection, which builds the BVH: what reading a mesh
+/// back cost when the BVH was built there.
+#[divan::bench(sample_count = 20)]
+fn cached_mesh_load_and_bvh(b: divan::Bencher) {
+    let (key, stored) = stored_mesh();
+    let p = Point3::new(0.0, 0.0, 500.0);
+    b.bench_local(|| cache::decode_mesh(divan::black_box(&stored), &key).map(|(m, _)| m.project_point(&p).distance));
+}
+
+/// The fixture's mesh key and its stored mesh file's bytes.
+fn stored_mesh() -> ([u8; 32], Vec<u8>) {
     let f = fixture();
     let bytes = std::fs::read(&f.path).expect("the bundled mug reads");
     let key = cache::mesh_key(&f.path, &bytes);
     let stored = std::fs::read(cache::mesh_cache_path(&f.path, &key)).expect("the fixture's load stored the mesh");
-    b.bench_local(|| cache::decode_mesh(divan::black_box(&stored), &key).map(|(m, _)| m.n_vertices()));
+    (key, stored)
 }
 
 /// A whole model load with both cache files in place: the mesh file's key from its stamp
