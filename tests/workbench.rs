@@ -72,6 +72,17 @@ fn the_workbench_places_a_touch_recognizes_steps_and_round_trips_a_session() {
     h.key_press(egui::Key::ArrowLeft);
     h.run_steps(1);
     assert_eq!(h.state().wb.step, 0);
+    // The last step is the rigid refinement, which searches no rotation: the rotation plot
+    // says so rather than showing an empty plot.
+    h.get_by_label(">|").click();
+    h.run_steps(1);
+    assert_eq!(h.state().wb.step, n_steps - 1);
+    let last = h.state().wb.current_step().unwrap().clone();
+    assert_eq!(last.kind, tactus::trace::StepKind::Refine);
+    assert!(last.theta_profile.is_empty());
+    h.get_by_label(tactus::app::panels_ui::no_rotation_search(last.kind));
+    h.get_by_label("|<").click();
+    h.run_steps(1);
 
     // Save the session, reopen it in a fresh app.
     let dir = scratch("session");

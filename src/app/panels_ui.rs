@@ -6,6 +6,7 @@ use egui_plot::{Line, Plot, PlotPoints, Points};
 
 use super::state::{ColourBy, Workbench};
 use crate::recognition::ModelStatus;
+use crate::trace::StepKind;
 
 /// Text fields kept between frames.
 #[derive(Default)]
@@ -482,12 +483,25 @@ pub fn right_panel_ui(ui: &mut egui::Ui, wb: &mut Workbench, render_ms: f64) {
         }
         ui.label("error against the rotation at this step");
         if let Some(st) = wb.current_step() {
-            let pts: Vec<[f64; 2]> = st.theta_profile.iter().map(|(t, e)| [t.to_degrees(), *e]).collect();
-            Plot::new("theta-plot").height(140.0).allow_scroll(false).show(ui, |p| {
-                p.points(Points::new("ε(θ)", pts).radius(2.0));
-            });
+            if st.theta_profile.is_empty() {
+                // An empty plot would read as a search that found nothing.
+                ui.label(no_rotation_search(st.kind));
+            } else {
+                let pts: Vec<[f64; 2]> = st.theta_profile.iter().map(|(t, e)| [t.to_degrees(), *e]).collect();
+                Plot::new("theta-plot").height(140.0).allow_scroll(false).show(ui, |p| {
+                    p.points(Points::new("ε(θ)", pts).radius(2.0));
+                });
+            }
         }
         ui.separator();
         ui.label(format!("viewport render: {render_ms:.1} ms"));
     });
+}
+
+/// What the rotation plot says at a step that searched no rotation.
+pub fn no_rotation_search(kind: StepKind) -> &'static str {
+    match kind {
+        StepKind::Refine => "none: the rigid refinement moves the whole pose at once, without a rotation search",
+        StepKind::Start | StepKind::Descent => "none: this step searched no rotation",
+    }
 }
