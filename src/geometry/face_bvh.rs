@@ -349,6 +349,7 @@ mod tests {
         let mesh = icosphere(30.0, 12);
         let (v, t) = (mesh.vertices(), mesh.triangles());
         let bvh = FaceBvh::build(v, t);
+        assert!(!bvh.is_built(), "the tree waits for the first query");
         let mut next = uniform(12345u64);
         for i in 0..400 {
             // Radii from inside the sphere to far outside it.
@@ -359,6 +360,7 @@ mod tests {
             assert_eq!(c.distance, brute(v, t, &p), "point {p:?}");
             assert!((c.point - p).norm() == c.distance);
         }
+        assert!(bvh.is_built());
         assert!(bvh.project(v, t, &Point3::new(f64::NAN, 0.0, 0.0)).distance.is_nan());
     }
 
