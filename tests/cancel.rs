@@ -124,7 +124,10 @@ fn a_cancel_during_the_widened_pass_stops_it_and_names_no_winner() {
     let touch = sphere_touch(&db);
     let mut params = many_searches();
     params.lookup.tolerance = 0.01;
-    params.lookup.max_candidates = 4;
+    // 200 candidates per side, not 4: each pass then runs hundreds of searches (about 0.2 s),
+    // so the watcher's cancel lands inside the widened pass even when the other tests' threads
+    // keep it off the cores for a while (with 4, the pass could end within a few ms, before it).
+    params.lookup.max_candidates = 200;
     params.widen.ratio = 1e-9; // always widen
     params.widen.tolerance = 0.04;
     // Closed forms are not screened: the first pass plans one search per candidate, and the
