@@ -116,7 +116,9 @@ impl Target {
                 Session::parse(Path::new("fuzz.session.json"), text).map(|_| ()).map_err(|e| e.to_string())
             }
             Target::Cache => {
-                let (_, grid) = cache::decode(input, &CACHE_HASH)?;
+                let (table, grid) = cache::decode(input, &CACHE_HASH)?;
+                // The load's check of the entries never panics either, whatever they hold.
+                table.check(None)?;
                 if let Some(g) = grid {
                     g.check(SEED_GRID_VERTICES)?;
                     // A grid that checks answers every query without reading out of bounds.

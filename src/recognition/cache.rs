@@ -717,11 +717,16 @@ pub fn load_or_build_at(
     let mut warnings = Vec::new();
     if path.exists() {
         let read = crate::io::read_capped(path, crate::io::MAX_CACHE_FILE_BYTES, "table cache").map_err(|e| e.to_string());
-        let usable = read.and_then(|bytes| decode_any(&bytes, hash)).and_then(|(table, grid, version)| match (mesh, grid) {
-            (None, grid) => Ok((table, grid, version)),
-            (Some(mesh), Some(grid)) => mesh.install_near_grid(grid).map(|()| (table, mesh.near_grid().cloned(), version)),
-            (Some(_), None) => Err("no nearest-vertex grid stored with the table".to_string()),
-        });
+        let checked = |(table, grid, version): (LookupTable, Option<NearGrid>, u32)| match table.check(mesh.map(Mesh::vertices)) {
+            Ok(()) => Ok((table, grid, version)),
+            Err(e) => Err(format!("its content does not check: {e}")),
+        };
+        let usable =
+            read.and_then(|bytes| decode_any(&bytes, hash)).and_then(checked).and_then(|(table, grid, version)| match (mesh, grid) {
+                (None, grid) => Ok((table, grid, version)),
+                (Some(mesh), Some(grid)) => mesh.install_near_grid(grid).map(|()| (table, mesh.near_grid().cloned(), version)),
+                (Some(_), None) => Err("no nearest-vertex grid stored with the table".to_string()),
+            });
         match usable {
             Ok((table, grid, version)) => {
                 // A file of an older layout is written again in this one (the same table and
@@ -814,12 +819,15 @@ mod tests {
     use super::*;
     use crate::recognition::table::TableEntry;
     use crate::trace::Site;
-    use nalgebra::{Point3, Vector3};
+    use nalgebra::Vector3;
 
+    /// A table of 20 of the vertices of the icosphere the tests store grids of (so that it
+    /// checks against that mesh, [`LookupTable::check`]).
     fn table() -> LookupTable {
+        let ball = crate::geometry::mesh::test_shapes::icosphere(30.0, 12);
         let e = |i: u32| super::super::table::TableEntry {
             site: Site::Vertex(i),
-            point: Point3::new(i as f64, 0.0, 1.0),
+            point: ball.vertices()[i as usize],
             normal: Vector3::z(),
             k1: 0.1,
             k2: 0.05 * i as f64,
@@ -865,6 +873,41 @@ mod tests {
         assert!(w[0].contains("checksum mismatch") && w[0].contains("rebuilt"), "{w:?}");
         // The rebuilt file replaced the corrupt one.
         assert!(decode(&std::fs::read(&path).unwrap(), &hash).is_ok());
+    }
+
+    /// A file that passes its checksum but whose entries no build writes (crafted, or from a
+    /// faulty build) is not trusted: it is rebuilt with a warning naming the entry, and the
+    /// rebuilt file replaces it.
+    #[test]
+    fn a_table_whose_entries_do_not_check_against_the_mesh_is_rebuilt() {
+        let path = scratch("entries");
+        let mesh = crate::geometry::mesh::test_shapes::icosphere(30.0, 12);
+        let hash = content_hash(&mesh, &TableParams::default());
+        let grid = mesh.prepare_near_grid().clone();
+        type Tamper<'a> = &'a dyn Fn(&mut TableEntry);
+        let cases: [(Tamper, &str); 3] = [
+            (&|e| e.k1 = f64::NAN, "table entry 7: a number that is not finite"),
+            (&|e| e.point.z += 1.0, "table entry 7: the point of vertex 7 is not that vertex's"),
+            (&|e| e.site = Site::Vertex(1_000_000), "table entry 7: vertex 1000000, but the mesh has 1442 vertices"),
+        ];
+        for (tamper, reason) in cases {
+            let mut entries = table().entries;
+            tamper(&mut entries[7]);
+            std::fs::write(&path, encode(&hash, &LookupTable::new(entries), Some(&grid)).unwrap()).unwrap();
+            let fresh = crate::geometry::mesh::test_shapes::icosphere(30.0, 12);
+            let mut rebuilt = false;
+            let (t, cached, w) = load_or_build_at(&path, &hash, Some(&fresh), || {
+                rebuilt = true;
+                table()
+            });
+            assert!(rebuilt && !cached && t == table(), "{reason}");
+            assert!(
+                w.len() == 1 && w[0].contains("cached table ignored and rebuilt: its content does not check") && w[0].contains(reason),
+                "{w:?}"
+            );
+            let (again, cached, w) = load_or_build_at(&path, &hash, Some(&fresh), || panic!("the rebuilt file must read back"));
+            assert!(cached && w.is_empty() && again == table(), "{w:?}");
+        }
     }
 
     #[test]

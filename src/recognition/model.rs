@@ -392,6 +392,12 @@ pub fn mesh_table(mesh: &Mesh, params: &TableParams) -> LookupTable {
         .par_iter()
         .filter_map(|&v| {
             let c = mesh_curvature::curvature_at_vertex(mesh, v, &params.curvature)?;
+            // As the closed-form table: a fit that is not finite is no sample (and a cached
+            // table holding one would not pass its check, [`LookupTable::check`]).
+            let finite = [c.k1, c.k2].into_iter().chain(c.normal.iter().copied()).chain(c.dir1.iter().copied()).all(f64::is_finite);
+            if !finite {
+                return None;
+            }
             Some(TableEntry {
                 site: Site::Vertex(v),
                 point: mesh.vertices()[v as usize],

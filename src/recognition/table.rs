@@ -68,6 +68,10 @@ pub struct TableEntry {
     pub dir1: Vector3<f64>,
 }
 
+/// How far from 1 the length of a table entry's normal or principal direction may be
+/// ([`LookupTable::check`]): a build normalizes them, so only rounding is left.
+const UNIT_TOLERANCE: f64 = 1e-6;
+
 /// A model's lookup table.
 #[derive(Clone, Debug, Default, Serialize, Deserialize)]
 pub struct LookupTable {
@@ -130,6 +134,43 @@ impl LookupTable {
     /// A table of these entries.
     pub fn new(entries: Vec<TableEntry>) -> LookupTable {
         LookupTable { entries, by_k1: std::sync::OnceLock::new(), chord: std::sync::OnceLock::new() }
+    }
+
+    /// Whether every entry is one a table build writes ([`crate::recognition::model::mesh_table`],
+    /// [`crate::recognition::model::closed_form_table`]), else the first that is not and why:
+    /// every number finite, the normal and the principal direction of unit length; with the
+    /// mesh's `vertices`, each site one of them and its point that vertex's own, bit for bit.
+    /// A cached table is checked so when it is read: a file that passes its checksum but not
+    /// this (crafted, or written by a faulty build) is rebuilt, not trusted.
+    pub fn check(&self, vertices: Option<&[Point3<f64>]>) -> Result<(), String> {
+        let unit = |v: &Vector3<f64>| (v.norm() - 1.0).abs() <= UNIT_TOLERANCE;
+        for (i, e) in self.entries.iter().enumerate() {
+            let problem = if !e.point.coords.iter().chain(e.normal.iter()).chain(e.dir1.iter()).chain([&e.k1, &e.k2]).all(|x| x.is_finite())
+            {
+                Some("a number that is not finite".to_string())
+            } else if !unit(&e.normal) {
+                Some(format!("a normal of length {}, not 1", e.normal.norm()))
+            } else if !unit(&e.dir1) {
+                Some(format!("a principal direction of length {}, not 1", e.dir1.norm()))
+            } else {
+                match (e.site, vertices) {
+                    (Site::Vertex(v), Some(vs)) => match vs.get(v as usize) {
+                        None => Some(format!("vertex {v}, but the mesh has {} vertices", vs.len())),
+                        Some(p) if p.coords.iter().zip(e.point.coords.iter()).any(|(a, b)| a.to_bits() != b.to_bits()) => {
+                            Some(format!("the point of vertex {v} is not that vertex's"))
+                        }
+                        Some(_) => None,
+                    },
+                    (Site::Uv { .. }, Some(_)) => Some("a (u, v) site in a mesh's table".to_string()),
+                    (Site::Uv { u, v }, None) if !(u.is_finite() && v.is_finite()) => Some("a (u, v) site that is not finite".to_string()),
+                    _ => None,
+                }
+            };
+            if let Some(p) = problem {
+                return Err(format!("table entry {i}: {p}"));
+            }
+        }
+        Ok(())
     }
 
     /// The median over the entries of the chord error `max(|k1|, |k2|) ℓ² / 8` of an edge of
@@ -666,6 +707,53 @@ mod tests {
             kept.truncate(params.max_candidates);
         }
         kept.into_iter().map(|(d, i)| (i, d.to_bits())).collect()
+    }
+
+    /// A table checks against the vertices it was sampled at; each way an entry can differ
+    /// from what a build writes is refused with the entry's index and the problem.
+    #[test]
+    fn a_table_checks_against_its_mesh_and_each_kind_of_bad_entry_is_named() {
+        let vertices: Vec<Point3<f64>> = (0..6).map(|i| Point3::new(i as f64, 0.5, -1.0)).collect();
+        let good: Vec<TableEntry> = (0..6u32)
+            .map(|i| TableEntry {
+                site: Site::Vertex(i),
+                point: vertices[i as usize],
+                normal: Vector3::new(0.6, 0.0, 0.8),
+                k1: 0.2,
+                k2: -0.1,
+                dir1: Vector3::new(0.8, 0.0, -0.6),
+            })
+            .collect();
+        assert_eq!(LookupTable::new(good.clone()).check(Some(&vertices)), Ok(()));
+        assert_eq!(LookupTable::new(good.clone()).check(None), Ok(()));
+        let bad = |f: &dyn Fn(&mut TableEntry), vs: Option<&[Point3<f64>]>| {
+            let mut entries = good.clone();
+            f(&mut entries[4]);
+            LookupTable::new(entries).check(vs).unwrap_err()
+        };
+        let mesh = Some(vertices.as_slice());
+        assert_eq!(bad(&|e| e.k1 = f64::NAN, None), "table entry 4: a number that is not finite");
+        assert_eq!(bad(&|e| e.k2 = f64::NEG_INFINITY, mesh), "table entry 4: a number that is not finite");
+        assert_eq!(bad(&|e| e.point.x = f64::INFINITY, None), "table entry 4: a number that is not finite");
+        assert_eq!(bad(&|e| e.dir1.y = f64::NAN, mesh), "table entry 4: a number that is not finite");
+        assert_eq!(bad(&|e| e.normal *= 2.0, None), "table entry 4: a normal of length 2, not 1");
+        assert_eq!(bad(&|e| e.dir1 = Vector3::zeros(), None), "table entry 4: a principal direction of length 0, not 1");
+        assert_eq!(bad(&|e| e.site = Site::Vertex(6), mesh), "table entry 4: vertex 6, but the mesh has 6 vertices");
+        assert_eq!(
+            bad(&|e| e.site = Site::Vertex(u32::MAX), mesh),
+            format!("table entry 4: vertex {}, but the mesh has 6 vertices", u32::MAX)
+        );
+        // The point must be the vertex's own, to the bit: the next float up is refused.
+        assert_eq!(
+            bad(&|e| e.point.y = f64::from_bits(0.5f64.to_bits() + 1), mesh),
+            "table entry 4: the point of vertex 4 is not that vertex's"
+        );
+        assert_eq!(bad(&|e| e.site = Site::Vertex(3), mesh), "table entry 4: the point of vertex 3 is not that vertex's");
+        assert_eq!(bad(&|e| e.site = Site::Uv { u: 0.1, v: 0.2 }, mesh), "table entry 4: a (u, v) site in a mesh's table");
+        assert_eq!(bad(&|e| e.site = Site::Uv { u: 0.1, v: f64::NAN }, None), "table entry 4: a (u, v) site that is not finite");
+        // Without the mesh a vertex site is not checked, and a finite (u, v) site is fine.
+        assert_eq!(LookupTable::new(vec![TableEntry { site: Site::Vertex(99), ..good[0] }]).check(None), Ok(()));
+        assert_eq!(LookupTable::new(vec![TableEntry { site: Site::Uv { u: 1.0, v: 2.0 }, ..good[0] }]).check(None), Ok(()));
     }
 
     /// The median chord error, kept after its first computation, is the median of its
