@@ -255,4 +255,14 @@ fn bench_json_summarizes_counts_stages_memory_and_every_touch() {
     }
     let summed: u64 = per.iter().map(|t| t["stages"]["search_queries"].as_u64().unwrap()).sum();
     assert_eq!(summed, stages["search_queries"].as_u64().unwrap(), "the summary is the sum of the touches");
+    // What each touch's results hold: their parts add up, closed forms hold no screening, and
+    // the summary's largest is the largest touch's.
+    for t in per {
+        let m = &t["result_mb"];
+        assert!(num(m, "candidates") > 0.0 && num(m, "searches") > 0.0, "{m}");
+        assert_eq!(num(m, "screening"), 0.0, "{m}");
+        assert!((num(m, "candidates") + num(m, "screening") + num(m, "searches") - num(m, "total")).abs() < 1e-12, "{m}");
+    }
+    let largest = per.iter().map(|t| num(&t["result_mb"], "total")).fold(0.0, f64::max);
+    assert_eq!(num(&v["largest_result_mb"], "total"), largest, "{v}");
 }

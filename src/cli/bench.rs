@@ -8,7 +8,7 @@ use clap::Args;
 
 use super::params::ParamArgs;
 use crate::experiment::median_p90;
-use crate::recognition::{Model, Progress, RecognizeParams, recognize_with};
+use crate::recognition::{Model, Progress, RecognizeParams, ResultMemory, recognize_with};
 use crate::touch::{Touch, Truth};
 
 /// Arguments of `tactus bench`.
@@ -169,6 +169,8 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
     let mut named_answers: Vec<(f64, bool)> = Vec::new();
     let mut records = String::new();
     let mut stages = StageSplit::default();
+    // The most a recognition's results held at once (the touch of the largest), by part.
+    let mut largest_result = ResultMemory::default();
     let mut per_touch: Vec<serde_json::Value> = Vec::new();
     for f in &files {
         let touch = Touch::read(f)?;
@@ -184,6 +186,10 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
         secs.push(r.seconds);
         let split = StageSplit::of(&r);
         stages.add(&split);
+        let held = r.memory();
+        if held.total() > largest_result.total() {
+            largest_result = held;
+        }
         let correct = if args.leave_one_out { r.recognized.is_none() } else { r.recognized.as_deref() == Some(truth.model.as_str()) };
         match &r.recognized {
             None => unknown += 1,
@@ -212,6 +218,7 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
                 "lift_unchanged": r.lift_unchanged,
                 "widened": r.widened,
                 "stages": split,
+                "result_mb": result_mb(&held),
             }));
         }
         let is_tied = !r.tied_with().is_empty();
@@ -314,6 +321,7 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
             "load_seconds": load_secs,
             "peak_resident_mb": peak_resident_mb(),
             "model_memory_mb": memory_mb(&models),
+            "largest_result_mb": result_mb(&largest_result),
             "stages": stages,
             "per_touch": per_touch,
         });
@@ -348,6 +356,15 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
     println!(
         "memory of the models, by part (MB): {}",
         mem.as_object().map_or(String::new(), |o| o
+            .iter()
+            .map(|(k, v)| format!("{k} {:.1}", v.as_f64().unwrap_or(0.0)))
+            .collect::<Vec<_>>()
+            .join(", "))
+    );
+    let held = result_mb(&largest_result);
+    println!(
+        "largest recognition result of one touch, by part (MB): {}",
+        held.as_object().map_or(String::new(), |o| o
             .iter()
             .map(|(k, v)| format!("{k} {:.1}", v.as_f64().unwrap_or(0.0)))
             .collect::<Vec<_>>()
@@ -539,6 +556,17 @@ fn memory_mb(models: &[Model]) -> serde_json::Value {
         "table": mb(sum.table),
         "total": mb(sum.total()),
         "per_model": mb(sum.total()) / models.len().max(1) as f64,
+    })
+}
+
+/// A recognition's [`ResultMemory`] in MB, by part.
+fn result_mb(m: &ResultMemory) -> serde_json::Value {
+    let mb = |b: usize| b as f64 / (1024.0 * 1024.0);
+    serde_json::json!({
+        "candidates": mb(m.candidates),
+        "screening": mb(m.screening),
+        "searches": mb(m.searches),
+        "total": mb(m.total()),
     })
 }
 

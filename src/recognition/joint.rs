@@ -526,8 +526,8 @@ fn hypotheses(model: &Model, r: &Recognition, joint: &JointParams) -> Vec<Hypoth
         order.sort_by(|&a, &b| m.screening[a].total_cmp(&m.screening[b]).then(a.cmp(&b)));
         order.truncate(joint.per_touch);
         for i in order {
-            if let (Some(Some(pose)), Some(c)) = (m.screened_poses.get(i), m.candidates.get(i)) {
-                out.extend(make(*pose, c.side, m.screening[i]));
+            if let (Some(pose), Some(c)) = (m.screened_poses.get(i), m.candidates.get(i)) {
+                out.extend(make(pose, c.side, m.screening[i]));
             }
         }
     }

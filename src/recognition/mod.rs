@@ -15,8 +15,8 @@ pub use confidence::ConfidenceParams;
 pub use joint::{JointParams, JointRecognition, combine, extend, recognize_sequence};
 pub use model::{Model, ModelError, ModelGeometry, TableParams, simulate_on_model};
 pub use recognize::{
-    ModelResult, ModelStatus, Progress, Recognition, RecognizeParams, Recognizer, ScreenParams, Sides, WidenParams, noise_floor_mm,
-    recognize, recognize_with,
+    ModelResult, ModelStatus, Progress, Recognition, RecognizeParams, Recognizer, ResultMemory, ScreenParams, ScreenedPoses, Sides,
+    WidenParams, noise_floor_mm, recognize, recognize_with,
 };
 pub use search::{LocalSearch, SearchParams};
 pub use table::{LookupParams, LookupTable, TableEntry};

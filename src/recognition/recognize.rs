@@ -17,7 +17,7 @@ use super::search::{LocalSearch, SearchParams, refine_pose_subset};
 use super::superposition::{MeshDistance, Placement, subset_error_below};
 use super::table::{LookupParams, LookupSpeed, LookupTable, SideQuery, lookup_nearest_first};
 use crate::touch::{ContactEstimate, EstimateError, EstimateParams, Touch, estimate_contact, noise_sigma};
-use crate::trace::{Candidate, Registration, SearchTrace, Site};
+use crate::trace::{Candidate, Registration, SearchStep, SearchTrace, Site};
 
 /// Every knob of a recognition, with the method's defaults (see each field's type).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, Default)]
@@ -405,7 +405,67 @@ pub struct ModelResult {
     /// screening was off. Not kept in sessions: joint recognition of several touches
     /// ([`crate::recognition::joint`]) draws its hypotheses from them.
     #[serde(skip)]
-    pub screened_poses: Vec<Option<Isometry3<f64>>>,
+    pub screened_poses: ScreenedPoses,
+}
+
+/// Each candidate's best screened pose, where it has one ([`ModelResult::screened_poses`]):
+/// only those poses are stored, with their candidates' indices. The last-resort scan screens
+/// to the end only the best few hundred of a model's thousands of candidates, so most have
+/// none, and a pose of every candidate (`Option<Isometry3<f64>>`, 64 bytes) made the largest
+/// part of a scanned touch's results.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct ScreenedPoses {
+    /// How many candidates (with a pose or not).
+    len: usize,
+    /// The candidates with a pose, ascending.
+    at: Vec<u32>,
+    /// Their poses, in the same order.
+    poses: Vec<Isometry3<f64>>,
+}
+
+impl ScreenedPoses {
+    /// The poses of `dense`, one per candidate in candidate order.
+    pub fn of(dense: &[Option<Isometry3<f64>>]) -> ScreenedPoses {
+        let n = dense.iter().filter(|p| p.is_some()).count();
+        let (mut at, mut poses) = (Vec::with_capacity(n), Vec::with_capacity(n));
+        for (i, p) in dense.iter().enumerate() {
+            if let Some(p) = p {
+                at.push(i as u32);
+                poses.push(*p);
+            }
+        }
+        ScreenedPoses { len: dense.len(), at, poses }
+    }
+
+    /// Candidate `i`'s pose: `None` where it has none or there is no candidate `i`.
+    pub fn get(&self, i: usize) -> Option<Isometry3<f64>> {
+        let k = self.at.binary_search(&u32::try_from(i).ok()?).ok()?;
+        Some(self.poses[k])
+    }
+
+    /// How many candidates there are, with a pose or not (0 when the screening was off).
+    pub fn len(&self) -> usize {
+        self.len
+    }
+
+    /// Whether there is no candidate (the screening was off).
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+
+    /// One entry per candidate, in candidate order.
+    pub fn dense(&self) -> Vec<Option<Isometry3<f64>>> {
+        let mut v = vec![None; self.len];
+        for (&i, p) in self.at.iter().zip(&self.poses) {
+            v[i as usize] = Some(*p);
+        }
+        v
+    }
+
+    /// The bytes it holds on the heap.
+    pub fn heap_bytes(&self) -> usize {
+        self.at.capacity() * std::mem::size_of::<u32>() + self.poses.capacity() * std::mem::size_of::<Isometry3<f64>>()
+    }
 }
 
 impl ModelResult {
@@ -465,6 +525,50 @@ impl ModelResult {
     pub fn all_screening_evaluations(&self) -> u64 {
         self.screening_evaluations + self.other_screening_evaluations
     }
+
+    /// The bytes this result holds on the heap, by what holds them (the lists' capacities).
+    pub fn memory(&self) -> ResultMemory {
+        use std::mem::size_of;
+        let steps = |t: &SearchTrace| {
+            t.steps.capacity() * size_of::<SearchStep>()
+                + t.steps.iter().map(|s| s.theta_profile.capacity() * size_of::<(f64, f64)>()).sum::<usize>()
+        };
+        ResultMemory {
+            candidates: self.candidates.capacity() * size_of::<Candidate>() + self.name.capacity(),
+            screening: self.screening.capacity() * size_of::<f64>() + self.screened_poses.heap_bytes(),
+            searches: self.searches.capacity() * size_of::<SearchTrace>() + self.searches.iter().map(steps).sum::<usize>(),
+        }
+    }
+}
+
+/// What a recognition's results hold on the heap ([`ModelResult::memory`],
+/// [`Recognition::memory`]), bytes: what a touch costs in memory beyond the models.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct ResultMemory {
+    /// The lookup's candidates (and the model's name).
+    pub candidates: usize,
+    /// The screening's scores and screened poses, one of each per candidate.
+    pub screening: usize,
+    /// The local searches' traces: their steps and rotation profiles.
+    pub searches: usize,
+}
+
+impl ResultMemory {
+    /// Every part together.
+    pub fn total(&self) -> usize {
+        self.candidates + self.screening + self.searches
+    }
+}
+
+impl std::ops::Add for ResultMemory {
+    type Output = ResultMemory;
+    fn add(self, o: ResultMemory) -> ResultMemory {
+        ResultMemory {
+            candidates: self.candidates + o.candidates,
+            screening: self.screening + o.screening,
+            searches: self.searches + o.searches,
+        }
+    }
 }
 
 /// Recognition of one touch against a database.
@@ -515,6 +619,11 @@ pub struct Recognition {
 }
 
 impl Recognition {
+    /// What the results of every model hold on the heap ([`ModelResult::memory`]).
+    pub fn memory(&self) -> ResultMemory {
+        self.models.iter().map(ModelResult::memory).fold(ResultMemory::default(), |a, b| a + b)
+    }
+
     /// The result for a model by name.
     pub fn model(&self, name: &str) -> Option<&ModelResult> {
         self.models.iter().find(|m| m.name == name)
@@ -1029,7 +1138,7 @@ fn pass_result(
         over_budget,
         floor_mm: None,
         confidence: 0.0,
-        screened_poses: sc.poses,
+        screened_poses: ScreenedPoses::of(&sc.poses),
     }
 }
 
@@ -1360,7 +1469,7 @@ pub fn screen(model: &Model, estimates: &[ContactEstimate], candidates: &[Candid
 #[derive(Clone, Copy)]
 struct Known<'a> {
     scores: &'a [f64],
-    poses: &'a [Option<Isometry3<f64>>],
+    poses: &'a ScreenedPoses,
 }
 
 /// Candidates screened at a time when stage 1 shares a bound across them: the bound for a
@@ -1513,7 +1622,7 @@ fn screen_with(
     }
     if let Some(k) = known {
         scores.splice(0..0, k.scores.iter().copied());
-        poses.splice(0..0, k.poses.iter().copied());
+        poses.splice(0..0, k.poses.dense());
     }
     let mut order: Vec<usize> = (0..candidates.len()).collect();
     order.sort_by(|&a, &b| scores[a].total_cmp(&scores[b]).then(a.cmp(&b)));
@@ -1601,6 +1710,29 @@ mod tests {
     use crate::touch::simulate::{ContactSpec, SimulateParams};
     use nalgebra::Point3;
     use rand::SeedableRng;
+
+    /// The sparse screened poses give back every candidate's pose as the dense list had it,
+    /// `None` past the end, and hold only the poses there are.
+    #[test]
+    fn screened_poses_keep_each_candidates_pose_and_only_those_there_are() {
+        let pose = |k: f64| Some(Isometry3::new(nalgebra::Vector3::new(k, -k, 0.5), nalgebra::Vector3::new(0.0, 0.1 * k, 0.0)));
+        let dense: Vec<Option<Isometry3<f64>>> = (0..1000).map(|i| if i % 7 == 3 { pose(i as f64) } else { None }).collect();
+        let sparse = ScreenedPoses::of(&dense);
+        assert_eq!((sparse.len(), sparse.is_empty()), (1000, false));
+        for (i, p) in dense.iter().enumerate() {
+            assert_eq!(sparse.get(i), *p, "candidate {i}");
+        }
+        assert_eq!(sparse.get(1000), None);
+        assert_eq!(sparse.get(usize::MAX), None);
+        assert_eq!(sparse.dense(), dense);
+        // 143 poses and their indices, against 64 bytes per candidate densely.
+        assert_eq!(sparse.heap_bytes(), 143 * (std::mem::size_of::<Isometry3<f64>>() + 4));
+        assert!(sparse.heap_bytes() < dense.len() * std::mem::size_of::<Option<Isometry3<f64>>>() / 7);
+        let empty = ScreenedPoses::of(&[]);
+        assert!(empty.is_empty() && empty.get(0).is_none() && empty == ScreenedPoses::default());
+        let full: Vec<Option<Isometry3<f64>>> = (0..5).map(|i| pose(i as f64)).collect();
+        assert_eq!(ScreenedPoses::of(&full).dense(), full);
+    }
 
     /// Screens a noisy torus touch the way the scan does (every table entry, swept rotations)
     /// with `rescore` candidates refined again on every point; returns the screening, the
