@@ -352,24 +352,8 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
         stages.search_queries,
         peak_resident_mb().map_or("unknown".into(), |m| format!("{m:.0} MB"))
     );
-    let mem = memory_mb(&models);
-    println!(
-        "memory of the models, by part (MB): {}",
-        mem.as_object().map_or(String::new(), |o| o
-            .iter()
-            .map(|(k, v)| format!("{k} {:.1}", v.as_f64().unwrap_or(0.0)))
-            .collect::<Vec<_>>()
-            .join(", "))
-    );
-    let held = result_mb(&largest_result);
-    println!(
-        "largest recognition result of one touch, by part (MB): {}",
-        held.as_object().map_or(String::new(), |o| o
-            .iter()
-            .map(|(k, v)| format!("{k} {:.1}", v.as_f64().unwrap_or(0.0)))
-            .collect::<Vec<_>>()
-            .join(", "))
-    );
+    println!("memory of the models, by part (MB): {}", mb_parts_text(&memory_mb(&models)));
+    println!("largest recognition result of one touch, by part (MB): {}", mb_parts_text(&result_mb(&largest_result)));
     let (um, up) = median_p90(&unflagged_locs).unwrap_or((f64::NAN, f64::NAN));
     println!(
         "\nlocation flagged as not determined: {flagged}/{} right answers; the others: localization median / p90 {um:.2} / {up:.2} mm",
@@ -557,6 +541,13 @@ fn memory_mb(models: &[Model]) -> serde_json::Value {
         "total": mb(sum.total()),
         "per_model": mb(sum.total()) / models.len().max(1) as f64,
     })
+}
+
+/// Parts in MB, `{"part": MB, …}`, as one line: `part 1.2, other 3.4`.
+fn mb_parts_text(parts: &serde_json::Value) -> String {
+    parts
+        .as_object()
+        .map_or(String::new(), |o| o.iter().map(|(k, v)| format!("{k} {:.1}", v.as_f64().unwrap_or(0.0))).collect::<Vec<_>>().join(", "))
 }
 
 /// A recognition's [`ResultMemory`] in MB, by part.
