@@ -24,7 +24,7 @@
 //! | `models/{name}/registered`               | `LineStrips3D`   | model | touch, step  | the data curves under the model's best registration                      |
 //! | `models/{name}/contact`                  | `Points3D` + `Arrows3D` | model | touch, step | the registered contact point and the model normal there          |
 //! | `models/{name}/error`                    | `Scalars`        | –     | touch, step  | the model's registration error, mm (absent when rejected)                 |
-//! | `models/{name}/timing`                   | `TextDocument`   | –     | touch, step  | status, candidates, searches, distance queries, lookup and search seconds |
+//! | `models/{name}/timing`                   | `TextDocument`   | –     | touch, step  | status, candidates, searches, distance queries, lookup and search seconds, the bytes its results hold |
 //! | `ranking`                                | `TextDocument`   | –     | touch, step  | the ranking of the models as a Markdown table                             |
 //! | `log`                                    | `TextLog`        | –     | touch, step  | one line per touch (the decision), and the models' load warnings          |
 //!
@@ -531,7 +531,7 @@ impl Logger {
         let status = status_text(m.status);
         let best = m.best_search.and_then(|i| m.searches.get(i));
         let doc = format!(
-            "# {name}\n\n| | |\n|---|---|\n| status | {status} |\n| candidates | {} |\n| searches | {} |\n| best search | {} |\n| distance queries | {} |\n| lookup | {:.4} s |\n| screening | {:.4} s |\n| local searches | {:.4} s |\n",
+            "# {name}\n\n| | |\n|---|---|\n| status | {status} |\n| candidates | {} |\n| searches | {} |\n| best search | {} |\n| distance queries | {} |\n| lookup | {:.4} s |\n| screening | {:.4} s |\n| local searches | {:.4} s |\n| results held | {:.1} kB |\n",
             m.candidates.len(),
             m.searches.len(),
             best.map_or("–".into(), |s| format!("#{} ({} steps)", s.candidate_rank, s.steps.len())),
@@ -539,6 +539,7 @@ impl Logger {
             m.lookup_secs,
             m.screening_secs,
             m.search_secs,
+            m.memory().total() as f64 / 1024.0,
         );
         self.check(rec.log(entity_path!("models", name, "timing"), &rerun::TextDocument::from_markdown(doc)));
     }

@@ -84,6 +84,16 @@ fn scalars(chunks: &[Chunk]) -> Vec<(i64, f64)> {
     rows.into_iter().map(|(t, _, v)| (t, v)).collect()
 }
 
+/// The texts of a text-document entity, in logging order.
+fn texts(chunks: &[Chunk]) -> Vec<String> {
+    let component = rerun::TextDocument::descriptor_text().component;
+    chunks
+        .iter()
+        .flat_map(|c| c.iter_component::<rerun::components::Text>(component))
+        .flat_map(|v| v.iter().map(|t| t.as_str().to_string()).collect::<Vec<_>>())
+        .collect()
+}
+
 fn rows(chunks: &[Chunk]) -> usize {
     chunks.iter().map(Chunk::num_rows).sum()
 }
@@ -128,6 +138,13 @@ fn rerun_recording_holds_every_search_step_and_the_pipelines_errors() {
             assert_eq!(errors.iter().map(|e| e.0).collect::<Vec<_>>(), (0..s.steps.len() as i64).collect::<Vec<_>>());
             assert_eq!(*logged.last().unwrap(), s.registration.error);
         }
+        // The costs beside the traces: the queries and the bytes the results hold, as the
+        // recognition counted them.
+        let timing = texts(&chunks[&format!("models/{name}/timing")]);
+        assert_eq!(timing.len(), 1);
+        assert!(timing[0].contains(&format!("| distance queries | {} |", m.evaluations())), "{}", timing[0]);
+        assert!(m.memory().total() > 0);
+        assert!(timing[0].contains(&format!("| results held | {:.1} kB |", m.memory().total() as f64 / 1024.0)), "{}", timing[0]);
         let final_error = scalars(&chunks[&format!("models/{name}/error")]);
         assert_eq!(final_error.len(), 1);
         assert_eq!(Some(final_error[0].1), m.error(), "models/{name}/error is the pipeline's");

@@ -298,11 +298,12 @@ fn answer_ui(ui: &mut egui::Ui, wb: &mut Workbench) {
                     "candidates looked up and screened"
                 });
                 ui.label(format!("{:.2}", m.lookup_secs + m.screening_secs + m.search_secs)).on_hover_text(format!(
-                    "lookup {:.3} s, screening {:.3} s, local searches {:.3} s; {} distance queries",
+                    "lookup {:.3} s, screening {:.3} s, local searches {:.3} s; {} distance queries; its results hold {:.1} kB",
                     m.lookup_secs,
                     m.screening_secs,
                     m.search_secs,
-                    m.evaluations()
+                    m.evaluations(),
+                    m.memory().total() as f64 / 1024.0
                 ));
                 ui.end_row();
             }
