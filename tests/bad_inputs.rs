@@ -46,6 +46,26 @@ fn a_touch_with_nan_is_rejected() {
     assert_rejected("nan-string.json", &v2.to_string(), "curve 1, point 4: coordinate 2 is not a finite number");
 }
 
+/// A coordinate beyond a kilometre is a unit or file error, refused before the fits: at 1e50
+/// their sums overflowed the window's width (a panic), at 1e308 they gave NaN curvatures and an
+/// "unknown" at confidence 1.
+#[test]
+fn a_touch_with_a_coordinate_beyond_a_kilometre_is_rejected() {
+    for (value, shown) in [(1e50, "1e50"), (1e308, "1e308"), (-2e6, "-2e6")] {
+        let mut v: serde_json::Value = serde_json::from_str(&good_touch_json()).unwrap();
+        v["curves"][0][3][1] = serde_json::json!(value);
+        let name = format!("far-{shown}.json");
+        assert_rejected(&name, &v.to_string(), &format!("curve 0, point 3: coordinate 1 is {shown} mm, beyond ±1e6 mm"));
+    }
+    let dir = scratch("bad-touch-far-recognize");
+    let mut v: serde_json::Value = serde_json::from_str(&good_touch_json()).unwrap();
+    v["curves"][2][5][0] = serde_json::json!(1e50);
+    let p = write(&dir, "far.json", &v.to_string());
+    let o = tactus(&["recognize", "--models", "assets/models/sphere_r33.toml", "--touch", p.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("curve 2, point 5: coordinate 0 is 1e50 mm"), "{}", stderr(&o));
+}
+
 #[test]
 fn a_curve_of_two_points_is_rejected() {
     let mut v: serde_json::Value = serde_json::from_str(&good_touch_json()).unwrap();

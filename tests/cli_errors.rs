@@ -340,6 +340,12 @@ fn gui_and_screenshot_exit_2_naming_the_file_or_flag_on_each_bad_input() {
         wb.save_session(&session).unwrap();
     }
     write(&f.dir, "corrupt-session.json", "{\"format\": \"tactus.session\", \"version\": 1, \"models\": [");
+    // The same session over a database that does not load: a missing model, a broken one.
+    let mut v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&session).unwrap()).unwrap();
+    v["models"] = serde_json::json!([f.p("gone.toml")]);
+    write(&f.dir, "session-missing-model.json", &v.to_string());
+    v["models"] = serde_json::json!([f.p("broken.toml")]);
+    write(&f.dir, "session-broken-model.json", &v.to_string());
     let shot = f.p("shot.png");
     let ses = s(&session);
     assert_each_exits_2(vec![
@@ -388,6 +394,21 @@ fn gui_and_screenshot_exit_2_naming_the_file_or_flag_on_each_bad_input() {
             "screenshot: corrupt session",
             &["screenshot", "--session", &f.p("corrupt-session.json"), "--out", &shot],
             &["corrupt-session.json", "not a tactus session"],
+        ),
+        case(
+            "screenshot: a session whose model is missing",
+            &["screenshot", "--session", &f.p("session-missing-model.json"), "--out", &shot],
+            &["session-missing-model.json", "its database does not load", "gone.toml", "no such model file or folder"],
+        ),
+        case(
+            "screenshot: a session whose model is broken",
+            &["screenshot", "--session", &f.p("session-broken-model.json"), "--out", &shot],
+            &["session-broken-model.json", "its database does not load", "broken.toml", "not valid TOML"],
+        ),
+        case(
+            "gui: a session whose model is missing",
+            &["gui", "--headless", "--session", &f.p("session-missing-model.json"), "--screenshot", &shot],
+            &["session-missing-model.json", "its database does not load", "gone.toml"],
         ),
         case(
             "screenshot: unknown view",

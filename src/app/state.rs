@@ -93,6 +93,9 @@ pub struct Workbench {
     pub playing: bool,
     /// Last message for the status line.
     pub status: String,
+    /// Why the last database load failed, until a load succeeds (the headless screenshot of
+    /// a session refuses to render without its database).
+    pub load_error: Option<String>,
     /// Set when the camera should frame the shown model on the next frame.
     pub fit_pending: bool,
     /// Where the session was last loaded from or saved to.
@@ -137,6 +140,7 @@ impl Workbench {
             step: 0,
             playing: false,
             status: String::new(),
+            load_error: None,
             fit_pending: true,
             session_path: None,
             record_rerun: false,
@@ -228,6 +232,7 @@ impl Workbench {
         self.loading = None;
         match r {
             Ok(Ok(models)) => {
+                self.load_error = None;
                 self.status = format!("{} models loaded", models.len());
                 for m in &models {
                     for w in &m.warnings {
@@ -249,8 +254,14 @@ impl Workbench {
                     self.status = format!("error: {e}");
                 }
             }
-            Ok(Err(e)) => self.status = format!("error: {e}"),
-            Err(_) => self.status = "error: loading the models failed unexpectedly".into(),
+            Ok(Err(e)) => {
+                self.status = format!("error: {e}");
+                self.load_error = Some(e);
+            }
+            Err(_) => {
+                self.status = "error: loading the models failed unexpectedly".into();
+                self.load_error = Some("loading the models failed unexpectedly".into());
+            }
         }
     }
 
@@ -573,6 +584,9 @@ impl Workbench {
         self.apply_session(path, session.clone())?;
         let (search, step) = (self.search, self.step);
         self.wait_idle();
+        if let Some(e) = &self.load_error {
+            return Err(SessionError::Invalid { path: path.to_owned(), reason: format!("its database does not load: {e}") });
+        }
         if !self.models.is_empty() {
             session.validate_against(path, &self.models)?;
         }

@@ -39,7 +39,12 @@ impl EstimateParams {
         match sigma_mm {
             Some(sigma) if self.half_window > 0 && self.noise_ref_mm > 0.0 && sigma > self.noise_ref_mm => {
                 let grown = (self.half_window as f64 * (sigma / self.noise_ref_mm).sqrt()).ceil();
-                if grown.is_finite() { (grown as usize).max(self.half_window) } else { 0 }
+                // Never wider than a whole curve can be (a window past both ends is all of it).
+                if grown.is_finite() {
+                    (grown.min(crate::touch::format::MAX_POINTS_PER_CURVE as f64) as usize).max(self.half_window)
+                } else {
+                    0
+                }
             }
             _ => self.half_window,
         }
@@ -334,7 +339,7 @@ fn fit_curve(ci: usize, curve: &[Point3<f64>], center: usize, p: &Point3<f64>, p
     let (lo, hi) = if params.half_window == 0 {
         (0, curve.len() - 1)
     } else {
-        (center.saturating_sub(params.half_window), (center + params.half_window).min(curve.len() - 1))
+        (center.saturating_sub(params.half_window), center.saturating_add(params.half_window).min(curve.len() - 1))
     };
     let window = &curve[lo..=hi];
     let needed = params.degree + 2;
@@ -383,5 +388,26 @@ pub fn rotation_about(axis: &Vector3<f64>, angle: f64) -> Matrix3<f64> {
     match nalgebra::Unit::try_new(*axis, 1e-300) {
         Some(u) => *Rotation3::from_axis_angle(&u, angle).matrix(),
         None => Matrix3::identity(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The window grows with the noise as `⌈h √(σ / σ_ref)⌉`, and never past the longest curve
+    /// a touch may have, however large the measured noise (a window of `usize::MAX` overflowed
+    /// its end's index).
+    #[test]
+    fn the_half_window_grows_with_the_noise_and_stays_within_a_curve() {
+        let p = EstimateParams::default();
+        assert_eq!(p.half_window_for(None), 6);
+        assert_eq!(p.half_window_for(Some(0.01)), 6, "below the reference noise it is the default");
+        assert_eq!(p.half_window_for(Some(0.24)), 12, "4× the reference noise doubles it");
+        assert_eq!(p.half_window_for(Some(1e300)), crate::touch::format::MAX_POINTS_PER_CURVE);
+        assert_eq!(p.half_window_for(Some(f64::INFINITY)), 0, "a noise that is not finite falls back to the whole curve");
+        let curve: Vec<Point3<f64>> = (0..9).map(|i| Point3::new(i as f64, 0.01 * (i * i) as f64, 0.0)).collect();
+        let wide = EstimateParams { half_window: usize::MAX, ..p };
+        assert!(fit_curve(0, &curve, 4, &curve[4], &wide).is_ok(), "a window past both ends is the whole curve");
     }
 }

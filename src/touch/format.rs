@@ -22,6 +22,10 @@ pub const MIN_POINTS_PER_CURVE: usize = 5;
 /// Most samples a curve may have: the crossing search is quadratic in it, and a real tactile
 /// sweep has hundreds, not millions.
 pub const MAX_POINTS_PER_CURVE: usize = 10_000;
+/// The largest coordinate a touch may have, mm (a kilometre): a touch is a few centimetres in a
+/// robot's workspace, and a value beyond this is a unit or file error whose squares and sums
+/// would overflow the fits.
+pub const MAX_COORDINATE_MM: f64 = 1e6;
 
 /// Three data curves through one contact point, in the data (sensor) frame.
 #[derive(Clone, Debug, PartialEq)]
@@ -56,6 +60,11 @@ pub enum TouchError {
     /// NaN or infinity.
     #[error("{path}: curve {curve}, point {point}: coordinate {coord} is not a finite number")]
     NonFinite { path: PathBuf, curve: usize, point: usize, coord: usize },
+    /// A coordinate too large to be one of a touch in millimetres.
+    #[error(
+        "{path}: curve {curve}, point {point}: coordinate {coord} is {value:e} mm, beyond ±{MAX_COORDINATE_MM:e} mm (a kilometre): not a touch in millimetres"
+    )]
+    OutOfRange { path: PathBuf, curve: usize, point: usize, coord: usize, value: f64 },
     /// The curves do not pass through one point.
     #[error(
         "{path}: the curves do not cross: their closest samples are {distance_mm:.3} mm apart (allowed {tolerance_mm:.3} mm, 3 sample spacings)"
@@ -143,6 +152,9 @@ impl Touch {
             for (pi, q) in c.iter().enumerate() {
                 if let Some(coord) = (0..3).find(|&k| !q[k].is_finite()) {
                     return Err(TouchError::NonFinite { path: path.to_owned(), curve: ci, point: pi, coord });
+                }
+                if let Some(coord) = (0..3).find(|&k| q[k].abs() > MAX_COORDINATE_MM) {
+                    return Err(TouchError::OutOfRange { path: path.to_owned(), curve: ci, point: pi, coord, value: q[coord] });
                 }
             }
         }
