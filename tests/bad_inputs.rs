@@ -119,7 +119,27 @@ fn a_model_missing_a_parameter_is_rejected() {
 
 #[test]
 fn a_model_with_broken_toml_is_rejected() {
-    model_rejected("broken.toml", "family = \"sphere\nradius = 3\n", "not valid TOML");
+    model_rejected(
+        "broken.toml",
+        "family = \"sphere\nradius = 3\n",
+        "not valid TOML: invalid basic string, expected `\"` (line 1, column 17)",
+    );
+}
+
+/// A typo inside `[table]` or `[domain]` is refused as one at the top level is (it used to be
+/// ignored: `nuu = 500` built the default 100 × 100 table).
+#[test]
+fn a_model_with_an_unknown_key_in_its_table_or_domain_is_rejected() {
+    model_rejected(
+        "table-typo.toml",
+        "family = \"sphere\"\nradius = 30.0\n[table]\nnuu = 500\n",
+        "unknown key `table.nuu` for family `sphere` (expected: table.nu, table.nv)",
+    );
+    model_rejected(
+        "domain-typo.toml",
+        "family = \"sphere\"\nradius = 30.0\n[domain]\nu = [0.0, 1.0]\nw = [0.0, 1.0]\n",
+        "unknown key `domain.w` for family `sphere` (expected: domain.u, domain.v)",
+    );
 }
 
 #[test]

@@ -393,6 +393,14 @@ fn cache_prune_keeps_what_the_databases_in_use_read_and_removes_the_rest() {
     assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("bad.obj") && stderr(&o).contains("nothing was removed"), "{}", stderr(&o));
     assert!(old.exists() && b_files.iter().all(|p| p.exists()));
+    // A kept closed form uses no cache file, but one that does not load stops the prune too
+    // (it used to count as a model of no files, and everything else was removed).
+    let bad = write(&dir, "twice.toml", "family = \"sphere\"\nradius = 33.0\nradius = 34.0\n");
+    let o = tactus_with_cache(&["cache", "prune", "--keep", bad.to_str().unwrap()], &cache);
+    assert_eq!(o.status.code(), Some(2));
+    let err = stderr(&o);
+    assert!(err.contains("twice.toml") && err.contains("duplicate key (line 3, column 1)") && err.contains("nothing was removed"), "{err}");
+    assert!(old.exists() && b_files.iter().all(|p| p.exists()));
 
     // Keeping a: b's files and the old one go, a's stay and still load.
     let o = tactus_with_cache(&["cache", "prune", "--keep", a.to_str().unwrap(), "--json"], &cache);

@@ -7,6 +7,8 @@ use std::path::PathBuf;
 use anyhow::Context;
 use clap::{Args, Subcommand};
 
+use crate::geometry::mesh_io::MeshFormat;
+use crate::geometry::surfaces::read_model_file;
 use crate::io::human_bytes;
 use crate::recognition::TableParams;
 use crate::recognition::cache::{cache_dir, prune};
@@ -64,7 +66,15 @@ fn run_prune(args: PruneArgs) -> anyhow::Result<()> {
         let params = [TableParams::default(), TableParams::method()];
         let used: Vec<Vec<PathBuf>> = files
             .par_iter()
-            .map(|f| prune::files_in_use(&dir, f, &params).context("the files a kept model uses are not known, so nothing was removed"))
+            .map(|f| {
+                if MeshFormat::from_path(f).is_none() {
+                    // A closed form uses no cache file, but one that does not load is still a
+                    // database that does not load.
+                    read_model_file(f).context("a kept model does not load, so nothing was removed")?;
+                    return Ok(Vec::new());
+                }
+                prune::files_in_use(&dir, f, &params).context("the files a kept model uses are not known, so nothing was removed")
+            })
             .collect::<anyhow::Result<_>>()?;
         Some(used.iter().flatten().filter_map(|p| p.file_name().map(OsString::from)).collect())
     };

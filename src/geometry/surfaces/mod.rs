@@ -122,7 +122,8 @@ pub fn parse_model_text(path: &Path, text: &str) -> Result<ClosedFormSpec, Model
     let p = || path.to_owned();
     let table: toml::Table = text.parse().map_err(|e: toml::de::Error| ModelFileError::Syntax {
         path: p(),
-        message: e.to_string().lines().next().unwrap_or("").to_string() + &location_suffix(text, e.span()),
+        // The problem itself (the error's display starts with only its place, then a snippet).
+        message: e.message().trim().to_string() + &location_suffix(text, e.span()),
     })?;
     let family = match table.get("family") {
         Some(toml::Value::String(s)) => s.clone(),
@@ -169,6 +170,14 @@ pub fn parse_model_text(path: &Path, text: &str) -> Result<ClosedFormSpec, Model
         let toml::Value::Table(d) = d else {
             return Err(ModelFileError::BadValue { path: p(), key: "domain".into(), reason: "must be a table with `u` and `v`".into() });
         };
+        if let Some(key) = d.keys().find(|k| !["u", "v"].contains(&k.as_str())) {
+            return Err(ModelFileError::UnknownKey {
+                path: p(),
+                key: format!("domain.{key}"),
+                family,
+                expected: "domain.u, domain.v".into(),
+            });
+        }
         for (key, slot) in [("u", &mut domain.u), ("v", &mut domain.v)] {
             if let Some(v) = d.get(key) {
                 let full = format!("domain.{key}");
@@ -194,6 +203,14 @@ pub fn parse_model_text(path: &Path, text: &str) -> Result<ClosedFormSpec, Model
         let toml::Value::Table(t) = t else {
             return Err(ModelFileError::BadValue { path: p(), key: "table".into(), reason: "must be a table with `nu` and `nv`".into() });
         };
+        if let Some(key) = t.keys().find(|k| !["nu", "nv"].contains(&k.as_str())) {
+            return Err(ModelFileError::UnknownKey {
+                path: p(),
+                key: format!("table.{key}"),
+                family,
+                expected: "table.nu, table.nv".into(),
+            });
+        }
         for (key, slot) in [("nu", &mut grid.0), ("nv", &mut grid.1)] {
             if let Some(v) = t.get(key) {
                 match v {
