@@ -28,6 +28,12 @@ fn a_well_formed_touch_is_accepted() {
 }
 
 #[test]
+fn a_touch_with_a_byte_order_mark_is_accepted() {
+    let (code, err) = estimate("bom.json", &format!("\u{feff}{}", good_touch_json()));
+    assert_eq!(code, 0, "{err}");
+}
+
+#[test]
 fn a_touch_with_two_curves_is_rejected() {
     let text = good_touch_json();
     let v: serde_json::Value = serde_json::from_str(&text).unwrap();

@@ -693,6 +693,9 @@ impl Mesh {
     /// Reads an OBJ file's bytes through tobj (positions as `f64`).
     fn parse_obj(path: &Path, bytes: &[u8]) -> Result<(Mesh, Vec<String>), MeshError> {
         let text = std::str::from_utf8(bytes).map_err(|_| MeshError::Obj { reason: "read error (is it a text OBJ file?)".into() })?;
+        // A byte-order mark would glue itself to the first keyword, and that line (a vertex,
+        // most often) would be skipped and every index after it shifted.
+        let text = text.strip_prefix('\u{feff}').unwrap_or(text);
         let mut reader = BufReader::new(std::io::Cursor::new(positions_and_faces_only(text)));
         let options = tobj::LoadOptions { triangulate: true, single_index: true, ignore_points: true, ignore_lines: true };
         // Materials are irrelevant here; refusing them keeps tobj from opening other files.
@@ -703,6 +706,7 @@ impl Mesh {
                     tobj::LoadError::FaceVertexOutOfBounds | tobj::LoadError::FaceParseError => {
                         locate_bad_face(path).unwrap_or_else(|| e.to_string())
                     }
+                    tobj::LoadError::PositionParseError => locate_bad_position(text).unwrap_or_else(|| e.to_string()),
                     other => other.to_string(),
                 },
             })?;
@@ -1170,6 +1174,23 @@ fn positions_and_faces_only(text: &str) -> String {
 
 /// Finds the first `f` line of an OBJ file with an unparsable or out-of-range vertex index and
 /// describes it, to sharpen tobj's bare message.
+/// The first vertex line of an OBJ text that is not `v x y z` (optionally `w`, or a colour):
+/// its line number and what it holds.
+fn locate_bad_position(text: &str) -> Option<String> {
+    for (line_no, line) in text.lines().enumerate() {
+        let mut words = line.split_whitespace();
+        if words.next() != Some("v") {
+            continue;
+        }
+        let rest: Vec<&str> = words.collect();
+        let numbers = rest.iter().all(|w| w.parse::<f64>().is_ok());
+        if !numbers || !matches!(rest.len(), 3 | 4 | 6 | 7) {
+            return Some(format!("line {}: a vertex is `v x y z` (3 numbers), this one is '{}'", line_no + 1, line.trim()));
+        }
+    }
+    None
+}
+
 fn locate_bad_face(path: &Path) -> Option<String> {
     let text = std::fs::read_to_string(path).ok()?;
     let mut n_vertices: i64 = 0;
@@ -1818,5 +1839,20 @@ mod tests {
         }
         let e = Mesh::load(Path::new("/nonexistent/x.obj")).unwrap_err().to_string();
         assert!(e.contains("/nonexistent/x.obj") && e.contains("cannot read the file"), "{e}");
+    }
+
+    /// An OBJ file that starts with a UTF-8 byte-order mark is the same mesh as without it (the
+    /// mark used to hide the first vertex and shift every index); a vertex line without three
+    /// numbers is refused with its line.
+    #[test]
+    fn an_obj_with_a_byte_order_mark_reads_as_without_and_a_bad_vertex_line_is_located() {
+        let text = "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\nf 1 2 3\nf 1 2 4\nf 1 3 4\nf 2 3 4\n";
+        let plain = Mesh::from_file_bytes(Path::new("t.obj"), text.as_bytes()).unwrap().0;
+        let marked = Mesh::from_file_bytes(Path::new("t.obj"), format!("\u{feff}{text}").as_bytes()).unwrap().0;
+        assert_eq!(marked.vertices(), plain.vertices());
+        assert_eq!(marked.triangles(), plain.triangles());
+        assert_eq!(plain.vertices().len(), 4);
+        let e = Mesh::from_file_bytes(Path::new("t.obj"), b"v 0 0 0\nv 1 0 0\nv 0 1\nf 1 2 3\n").unwrap_err().to_string();
+        assert!(e.contains("line 3: a vertex is `v x y z` (3 numbers), this one is 'v 0 1'"), "{e}");
     }
 }

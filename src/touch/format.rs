@@ -101,6 +101,8 @@ impl Touch {
     /// Parses and validates the text of a touch file; `path` names it in errors.
     pub fn parse(path: &Path, text: &str) -> Result<Touch, TouchError> {
         let p = || path.to_owned();
+        // A byte-order mark, as some editors and exporters write, is not part of the JSON.
+        let text = text.strip_prefix('\u{feff}').unwrap_or(text);
         let value: serde_json::Value = serde_json::from_str(text).map_err(|e| TouchError::Json { path: p(), message: e.to_string() })?;
         let shape = |message: String| TouchError::Shape { path: p(), message };
         let obj = value.as_object().ok_or_else(|| shape("the top level must be a JSON object".into()))?;
