@@ -92,13 +92,45 @@ pub fn temp_path_beside(path: &Path) -> PathBuf {
 
 /// Writes `bytes` to `path` atomically: a uniquely named temporary file in the same folder,
 /// synced, then renamed over the target, so a crash leaves either the old file or the new one.
-/// The folder is created when missing.
+/// The folder is created when missing. A symbolic link is written through (the file it names
+/// is replaced, the link stays), and a target that is not a regular file (`/dev/null`, a
+/// pipe) is written into as it is, not replaced by a file.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
     write_atomic_with(path, |w| w.write_all(bytes))
 }
 
+/// The most symbolic links [`write_atomic`] follows from one path to the file it writes.
+const MAX_LINKS_FOLLOWED: usize = 40;
+
+/// Where [`write_atomic`] writes for `path`: the path itself, or, through symbolic links, the
+/// path they name (which may not exist yet).
+fn write_target(path: &Path) -> std::io::Result<PathBuf> {
+    let mut at = path.to_owned();
+    for _ in 0..MAX_LINKS_FOLLOWED {
+        match std::fs::symlink_metadata(&at) {
+            Ok(m) if m.file_type().is_symlink() => {
+                let to = std::fs::read_link(&at)?;
+                at = if to.is_absolute() { to } else { at.parent().unwrap_or(Path::new("")).join(to) };
+            }
+            _ => return Ok(at),
+        }
+    }
+    Err(std::io::Error::other(format!("more than {MAX_LINKS_FOLLOWED} symbolic links from here to a file (a loop?)")))
+}
+
 /// Like [`write_atomic`], with the content streamed by `fill` into a buffered writer.
 pub fn write_atomic_with(path: &Path, fill: impl FnOnce(&mut dyn Write) -> std::io::Result<()>) -> std::io::Result<()> {
+    let target = write_target(path)?;
+    let path = target.as_path();
+    if let Ok(m) = std::fs::metadata(path)
+        && !m.is_file()
+        && !m.is_dir()
+    {
+        // A device or a pipe: nothing to replace atomically, and replacing it would remove it.
+        let mut w = std::io::BufWriter::new(std::fs::OpenOptions::new().write(true).open(path)?);
+        fill(&mut w)?;
+        return w.flush();
+    }
     if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir)?;
     }
@@ -365,6 +397,43 @@ mod le_array_tests {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// An atomic write through a symbolic link replaces the file it names and keeps the link,
+    /// a dangling link gets its file, a loop of links is an error, and a device is written
+    /// into, not replaced by a regular file (as root, `--out /dev/null` replaced the device).
+    #[cfg(unix)]
+    #[test]
+    fn an_atomic_write_goes_through_links_and_into_devices() {
+        use std::os::unix::fs::{FileTypeExt, symlink};
+        let dir = test_scratch("write-through-links");
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(dir.join("sub")).unwrap();
+        let file = dir.join("sub/real.csv");
+        std::fs::write(&file, "old").unwrap();
+        let link = dir.join("link.csv");
+        symlink("sub/real.csv", &link).unwrap();
+        write_atomic(&link, b"new").unwrap();
+        assert!(std::fs::symlink_metadata(&link).unwrap().file_type().is_symlink(), "the link stays a link");
+        assert_eq!(std::fs::read_to_string(&file).unwrap(), "new");
+        let chained = dir.join("chained.csv");
+        symlink(&link, &chained).unwrap();
+        write_atomic(&chained, b"newer").unwrap();
+        assert_eq!(std::fs::read_to_string(&file).unwrap(), "newer");
+        let dangling = dir.join("dangling.csv");
+        symlink("sub/later.csv", &dangling).unwrap();
+        write_atomic(&dangling, b"born").unwrap();
+        assert_eq!(std::fs::read_to_string(dir.join("sub/later.csv")).unwrap(), "born");
+        let (a, b) = (dir.join("a"), dir.join("b"));
+        symlink(&b, &a).unwrap();
+        symlink(&a, &b).unwrap();
+        let e = write_atomic(&a, b"x").unwrap_err().to_string();
+        assert!(e.contains("symbolic links") && e.contains("loop"), "{e}");
+        write_atomic(Path::new("/dev/null"), b"discarded").unwrap();
+        assert!(std::fs::metadata("/dev/null").unwrap().file_type().is_char_device(), "/dev/null is still the device");
+        let left: Vec<_> =
+            std::fs::read_dir(&dir).unwrap().chain(std::fs::read_dir(dir.join("sub")).unwrap()).flatten().map(|e| e.file_name()).collect();
+        assert!(left.iter().all(|n| !n.to_string_lossy().ends_with(".tmp")), "no temporary file left: {left:?}");
+    }
 
     #[test]
     fn temporary_names_are_unique_and_beside_the_target() {
