@@ -265,6 +265,34 @@ fn experiment_and_bench_exit_2_naming_the_file_or_flag_on_each_bad_input() {
     let bad_touch = f.dir.join("bad-touch");
     std::fs::create_dir_all(&bad_touch).unwrap();
     write(&bad_touch, "a.json", "[1, 2");
+    // Truths that are no pose: a rotation that scales, one that mirrors.
+    let truth = |rotation: &str| {
+        format!("{{\"model\": \"sphere_r33\", \"contact_model\": [0, 0, 33], \"rotation\": {rotation}, \"translation\": [1, 2, 3]}}")
+    };
+    let scaled = f.dir.join("scaled-truth");
+    std::fs::create_dir_all(&scaled).unwrap();
+    write(&scaled, "a.json", &good_touch_json());
+    write(&scaled, "a.truth.json", &truth("[[2, 0, 0], [0, 2, 0], [0, 0, 2]]"));
+    let mirrored = f.dir.join("mirrored-truth");
+    std::fs::create_dir_all(&mirrored).unwrap();
+    write(&mirrored, "a.json", &good_touch_json());
+    write(&mirrored, "a.truth.json", &truth("[[-1, 0, 0], [0, 1, 0], [0, 0, 1]]"));
+    // Sets: one with t0 and t2 but no t1, one with two true contacts for one touch.
+    let set_truth = |contacts: &str| {
+        format!(
+            "{{\"model\": \"sphere_r33\", \"rotation\": [[1, 0, 0], [0, 1, 0], [0, 0, 1]], \"translation\": [0, 0, 0], \"contacts_model\": {contacts}}}"
+        )
+    };
+    let gap = f.dir.join("gap-sets/s");
+    std::fs::create_dir_all(&gap).unwrap();
+    write(&gap, "t0.json", &good_touch_json());
+    write(&gap, "t2.json", &good_touch_json());
+    write(&gap, "truth.json", &set_truth("[[0, 0, 33], [0, 0, 33]]"));
+    let extra_contact = f.dir.join("extra-sets/s");
+    std::fs::create_dir_all(&extra_contact).unwrap();
+    write(&extra_contact, "t0.json", &good_touch_json());
+    write(&extra_contact, "truth.json", &set_truth("[[0, 0, 33], [0, 0, 33]]"));
+    let sets = |dir: &str| vec!["bench".to_string(), "--models".into(), sph.clone(), "--sets".into(), f.p(dir)];
     let bench = |touches: &Path, extra: &[&str]| -> Vec<String> {
         let mut v: Vec<String> = vec!["bench".into(), "--models".into(), sph.clone(), "--touches".into(), s(touches)];
         v.extend(extra.iter().map(|s| s.to_string()));
@@ -314,6 +342,13 @@ fn experiment_and_bench_exit_2_naming_the_file_or_flag_on_each_bad_input() {
         with("bench: a touch without truth", &no_truth, &[], &["a.json", "no truth file"]),
         with("bench: a broken truth file", &bad_truth, &[], &["a.truth.json", "not valid JSON"]),
         with("bench: a broken touch file", &bad_touch, &[], &["a.json", "not valid JSON"]),
+        with("bench: a truth whose rotation scales", &scaled, &[], &["a.truth.json", "`rotation` is not a rotation"]),
+        with("bench: a truth whose rotation mirrors", &mirrored, &[], &["a.truth.json", "`rotation` is a reflection"]),
+        Case { args: sets("gap-sets"), ..case("bench --sets: a gap in the touches", &[], &["t2.json follows no t1.json"]) },
+        Case {
+            args: sets("extra-sets"),
+            ..case("bench --sets: more true contacts than touches", &[], &["truth.json", "1 touches but 2 true contacts"])
+        },
         with("bench: zero tolerance", &no_truth, &["--tolerance", "0"], &["--tolerance must be positive"]),
         with("bench: rrd below a regular file", &no_truth, &["--rrd", &f.p("blocker/b.rrd")], &["blocker/b.rrd", "cannot create"]),
         case(

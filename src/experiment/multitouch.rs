@@ -42,6 +42,12 @@ pub fn read_set(dir: &Path) -> anyhow::Result<(Vec<Touch>, SetTruth)> {
         .with_context(|| format!("{}: cannot read", truth_path.display()))?;
     let truth: SetTruth =
         serde_json::from_str(&text).map_err(|e| anyhow::anyhow!("{}: not a set truth file: {e}", truth_path.display()))?;
+    let bad = |m: String| anyhow::anyhow!("{}: {m}", truth_path.display());
+    crate::touch::format::check_rotation(&truth.rotation).map_err(bad)?;
+    let numbers = truth.translation.iter().chain(truth.contacts_model.iter().flatten());
+    if let Some(x) = numbers.clone().find(|x| !x.is_finite() || x.abs() > crate::touch::format::MAX_COORDINATE_MM) {
+        return Err(bad(format!("a translation or contact coordinate of {x:e} mm (finite, within ±1e6 mm expected)")));
+    }
     let mut touches = Vec::new();
     for k in 0.. {
         let p = dir.join(format!("t{k}.json"));
@@ -51,9 +57,19 @@ pub fn read_set(dir: &Path) -> anyhow::Result<(Vec<Touch>, SetTruth)> {
         touches.push(Touch::read(&p)?);
     }
     anyhow::ensure!(!touches.is_empty(), "{}: no touch files t0.json, t1.json, …", dir.display());
+    // A touch file past a missing one would be left out without a word.
+    let listed = std::fs::read_dir(dir).with_context(|| format!("{}: cannot list the folder", dir.display()))?;
+    let stray = listed.flatten().filter_map(|e| {
+        let name = e.file_name().to_string_lossy().into_owned();
+        let k: usize = name.strip_prefix('t')?.strip_suffix(".json")?.parse().ok()?;
+        (k >= touches.len()).then_some(name)
+    });
+    if let Some(name) = stray.min() {
+        anyhow::bail!("{}: {name} follows no t{}.json (the touches are t0.json, t1.json, … with no gap)", dir.display(), touches.len());
+    }
     anyhow::ensure!(
-        truth.contacts_model.len() >= touches.len(),
-        "{}: {} touches but {} true contacts",
+        truth.contacts_model.len() == touches.len(),
+        "{}: {} touches but {} true contacts (one per touch)",
         truth_path.display(),
         touches.len(),
         truth.contacts_model.len()

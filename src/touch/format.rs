@@ -354,12 +354,54 @@ pub struct Truth {
     pub seed: u64,
 }
 
+/// Whether a truth's `rotation` (row-major) is a rotation: orthonormal to 1e-3, as one
+/// written with six decimals is, and of determinant +1 (no scaling, no mirror). Else why not.
+pub fn check_rotation(rotation: &[[f64; 3]; 3]) -> Result<(), String> {
+    let r = Matrix3::from_row_slice(&rotation.concat());
+    if r.iter().any(|x| !x.is_finite()) {
+        return Err("`rotation` has a number that is not finite".into());
+    }
+    let off = (r * r.transpose() - Matrix3::identity()).norm();
+    if off > 1e-3 {
+        return Err(format!("`rotation` is not a rotation: R Rᵀ is {off:.3e} from the identity"));
+    }
+    if r.determinant() < 0.0 {
+        return Err("`rotation` is a reflection (determinant −1), not a rotation".into());
+    }
+    Ok(())
+}
+
 impl Truth {
     /// Reads a truth file.
     pub fn read(path: &Path) -> Result<Truth, TouchError> {
         let text = crate::io::read_text_capped(path, crate::io::MAX_TRUTH_FILE_BYTES, "truth file")
             .map_err(|source| TouchError::Io { path: path.to_owned(), source })?;
-        serde_json::from_str(&text).map_err(|e| TouchError::Json { path: path.to_owned(), message: e.to_string() })
+        let text = text.strip_prefix('\u{feff}').unwrap_or(&text);
+        let truth: Truth = serde_json::from_str(text).map_err(|e| TouchError::Json { path: path.to_owned(), message: e.to_string() })?;
+        truth.check().map_err(|message| TouchError::Shape { path: path.to_owned(), message })?;
+        Ok(truth)
+    }
+
+    /// Whether the truth is a pose and a place: the rotation a rotation (orthonormal to 1e-3,
+    /// as a rotation written with six decimals is; determinant +1: no scaling, no mirror), every number finite and within
+    /// [`MAX_COORDINATE_MM`], the normal, if given, of unit length (to 1e-3). Else what is wrong.
+    pub fn check(&self) -> Result<(), String> {
+        let numbers =
+            self.rotation.iter().flatten().chain(&self.translation).chain(&self.contact_model).chain(self.normal_model.iter().flatten());
+        if numbers.clone().any(|x| !x.is_finite()) {
+            return Err("the truth has a number that is not finite".into());
+        }
+        if let Some(x) = self.translation.iter().chain(&self.contact_model).find(|x| x.abs() > MAX_COORDINATE_MM) {
+            return Err(format!("the truth has a coordinate of {x:e} mm, beyond ±{MAX_COORDINATE_MM:e} mm"));
+        }
+        check_rotation(&self.rotation)?;
+        if let Some(n) = self.normal_model {
+            let len = nalgebra::Vector3::from(n).norm();
+            if (len - 1.0).abs() > 1e-3 {
+                return Err(format!("`normal_model` has length {len}, not 1"));
+            }
+        }
+        Ok(())
     }
 
     /// Writes it atomically.
