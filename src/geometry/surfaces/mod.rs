@@ -165,19 +165,22 @@ pub fn parse_model_text(path: &Path, text: &str) -> Result<ClosedFormSpec, Model
         }
     }
     let surface = build_surface(&family, &params).map_err(|reason| ModelFileError::BadValue { path: p(), key: family.clone(), reason })?;
+    // A typo inside a section is refused as one at the top level is.
+    let only_keys = |section: &toml::Table, name: &str, allowed: &[&str]| match section.keys().find(|k| !allowed.contains(&k.as_str())) {
+        Some(key) => Err(ModelFileError::UnknownKey {
+            path: p(),
+            key: format!("{name}.{key}"),
+            family: family.clone(),
+            expected: allowed.iter().map(|a| format!("{name}.{a}")).collect::<Vec<_>>().join(", "),
+        }),
+        None => Ok(()),
+    };
     let mut domain = surface.default_domain();
     if let Some(d) = table.get("domain") {
         let toml::Value::Table(d) = d else {
             return Err(ModelFileError::BadValue { path: p(), key: "domain".into(), reason: "must be a table with `u` and `v`".into() });
         };
-        if let Some(key) = d.keys().find(|k| !["u", "v"].contains(&k.as_str())) {
-            return Err(ModelFileError::UnknownKey {
-                path: p(),
-                key: format!("domain.{key}"),
-                family,
-                expected: "domain.u, domain.v".into(),
-            });
-        }
+        only_keys(d, "domain", &["u", "v"])?;
         for (key, slot) in [("u", &mut domain.u), ("v", &mut domain.v)] {
             if let Some(v) = d.get(key) {
                 let full = format!("domain.{key}");
@@ -203,14 +206,7 @@ pub fn parse_model_text(path: &Path, text: &str) -> Result<ClosedFormSpec, Model
         let toml::Value::Table(t) = t else {
             return Err(ModelFileError::BadValue { path: p(), key: "table".into(), reason: "must be a table with `nu` and `nv`".into() });
         };
-        if let Some(key) = t.keys().find(|k| !["nu", "nv"].contains(&k.as_str())) {
-            return Err(ModelFileError::UnknownKey {
-                path: p(),
-                key: format!("table.{key}"),
-                family,
-                expected: "table.nu, table.nv".into(),
-            });
-        }
+        only_keys(t, "table", &["nu", "nv"])?;
         for (key, slot) in [("nu", &mut grid.0), ("nv", &mut grid.1)] {
             if let Some(v) = t.get(key) {
                 match v {
