@@ -135,6 +135,16 @@ pub enum FormatError {
         /// Where that entry starts.
         place: Place,
     },
+    /// Data after the last entry the header declares: a header whose counts are short.
+    #[error(
+        "{place}: data after the last element the header declares ({bytes} more bytes): the header's counts are short of the file's, or the file holds something else"
+    )]
+    TrailingData {
+        /// Where the data after the declared entries starts.
+        place: Place,
+        /// How many bytes follow (whitespace after an ascii file's last line is not counted).
+        bytes: usize,
+    },
     /// One entry could not be parsed.
     #[error("`{element}` {index} ({place}): {reason}")]
     BadEntry {
@@ -438,6 +448,26 @@ impl Payload<'_> {
         Ok(def.count.min(available / min_bytes.max(1)))
     }
 
+    /// After the last element: nothing but whitespace may follow an ascii file's entries, and
+    /// nothing but a line end or two a binary file's, or the header's counts are short of what the file holds
+    /// (whose entries would otherwise be dropped without a word).
+    fn finish(&self) -> Result<(), FormatError> {
+        let rest = &self.bytes[self.pos.min(self.bytes.len())..];
+        match self.encoding {
+            Encoding::Ascii => match rest.iter().position(|b| !b.is_ascii_whitespace()) {
+                None => Ok(()),
+                Some(at) => {
+                    let line = self.line + 1 + rest[..at].iter().filter(|&&b| b == b'\n').count();
+                    let bytes = rest.trim_ascii().len();
+                    Err(FormatError::TrailingData { place: Place::Line(line), bytes })
+                }
+            },
+            // A line end or two some writers leave after the binary data.
+            _ if rest.len() <= 16 && rest.iter().all(u8::is_ascii_whitespace) => Ok(()),
+            _ => Err(FormatError::TrailingData { place: Place::Byte(self.pos), bytes: rest.len() }),
+        }
+    }
+
     /// Reads every entry of `def`, handing each with its index and place to `each`.
     fn read<E: PropertyAccess>(
         &mut self,
@@ -538,6 +568,7 @@ pub fn read_ply(bytes: &[u8]) -> Result<Buffers, FormatError> {
             _ => payload.read(def, |_, _, PlySkip| Ok(()))?,
         }
     }
+    payload.finish()?;
     Ok((vertices, triangles))
 }
 
@@ -733,7 +764,12 @@ mod tests {
                 "`face.vertex_indices` is a List(UChar, Float); expected a list of integers",
             ),
             (good.replace("property float x", "property list uchar float x"), "`vertex.x` is a List"),
-            (good.replace("element face 1", "element face 0"), "the file has no faces (the PLY `face` element has 0 entries)"),
+            (
+                good.replace("element face 1", "element face 0").replace("3 0 1 2\n", ""),
+                "the file has no faces (the PLY `face` element has 0 entries)",
+            ),
+            // Counts short of the file's: the entries past them are not dropped without a word.
+            (good.clone() + "\n3 2 1 0\n", "line 16: data after the last element the header declares (7 more bytes)"),
             (
                 good.replace("element vertex 3", "element vertex 3000000000"),
                 "truncated: the file ends inside `vertex` 4 of 3000000000 (line 15)",
@@ -746,6 +782,22 @@ mod tests {
             assert!(e.contains(needle), "expected `{needle}` in: {e}");
             assert!(!e.contains('\n'), "one line: {e}");
         }
+        // Blank lines after the last entry are fine, and so is a line end after binary data;
+        // anything else after binary data is not.
+        assert!(read_ply((good.clone() + "\n  \n").as_bytes()).is_ok());
+        let mut binary = ply_head("binary_little_endian", XYZ, 3, FACE, 1).into_bytes();
+        for x in [0f32, 0., 0., 1., 0., 0., 0., 1., 0.] {
+            binary.extend(x.to_le_bytes());
+        }
+        binary.push(3);
+        for i in [0i32, 1, 2] {
+            binary.extend(i.to_le_bytes());
+        }
+        assert!(read_ply(&binary).is_ok());
+        assert!(read_ply(&[&binary[..], b"\n"].concat()).is_ok());
+        let at = binary.len();
+        let e = err(read_ply(&[&binary[..], &[3, 0, 0, 0, 0]].concat()));
+        assert!(e.contains(&format!("byte {at}: data after the last element the header declares (5 more bytes)")), "{e}");
         let points = ply_head("ascii", XYZ, 1, "", 0).replace("element face 0\n", "") + "0 0 0\n";
         assert!(err(read_ply(points.as_bytes())).contains("declares no `face` element, only vertex: a point cloud"));
         assert_eq!(err(read_ply(b"")), "the file is empty");
