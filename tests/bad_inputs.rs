@@ -72,6 +72,23 @@ fn a_touch_with_a_coordinate_beyond_a_kilometre_is_rejected() {
     assert!(stderr(&o).contains("curve 2, point 5: coordinate 0 is 1e50 mm"), "{}", stderr(&o));
 }
 
+/// A sample far off its curve (a spike) or a jump inside a curve is refused: the curve fits
+/// would run across it, and the answer changed silently.
+#[test]
+fn a_touch_with_a_stray_sample_or_a_jump_is_rejected() {
+    let mut v: serde_json::Value = serde_json::from_str(&good_touch_json()).unwrap();
+    let z = v["curves"][1][6][2].as_f64().unwrap();
+    v["curves"][1][6][2] = serde_json::json!(z + 1000.0);
+    assert_rejected("spike.json", &v.to_string(), "curve 1, points 5 to 6: a step of");
+    let mut v: serde_json::Value = serde_json::from_str(&good_touch_json()).unwrap();
+    let curve = v["curves"][0].as_array_mut().unwrap();
+    let n = curve.len();
+    for p in curve[n - 3..].iter_mut() {
+        p[0] = serde_json::json!(p[0].as_f64().unwrap() + 500.0);
+    }
+    assert_rejected("jump.json", &v.to_string(), &format!("curve 0, points {} to {}: a step of", n - 4, n - 3));
+}
+
 #[test]
 fn a_curve_of_two_points_is_rejected() {
     let mut v: serde_json::Value = serde_json::from_str(&good_touch_json()).unwrap();

@@ -26,6 +26,11 @@ pub const MAX_POINTS_PER_CURVE: usize = 10_000;
 /// robot's workspace, and a value beyond this is a unit or file error whose squares and sums
 /// would overflow the fits.
 pub const MAX_COORDINATE_MM: f64 = 1e6;
+/// The largest step between two consecutive samples of a curve, in median sample spacings of
+/// the touch: a finger dragged across a surface samples it about evenly (the public benchmark's
+/// touches stay within 1.6 spacings), and a step beyond this is a gap, a stray sample or two
+/// drags in one curve, across which the curve fits would be wrong.
+pub const MAX_STEP_SPACINGS: f64 = 10.0;
 
 /// Three data curves through one contact point, in the data (sensor) frame.
 #[derive(Clone, Debug, PartialEq)]
@@ -65,6 +70,12 @@ pub enum TouchError {
         "{path}: curve {curve}, point {point}: coordinate {coord} is {value:e} mm, beyond ±{MAX_COORDINATE_MM:e} mm (a kilometre): not a touch in millimetres"
     )]
     OutOfRange { path: PathBuf, curve: usize, point: usize, coord: usize, value: f64 },
+    /// Two consecutive samples much farther apart than the touch's sample spacing.
+    #[error(
+        "{path}: curve {curve}, points {point} to {next}: a step of {step_mm:.3} mm, {ratio:.0} times the touch's median sample spacing of {spacing_mm:.4} mm (at most {MAX_STEP_SPACINGS}): a gap, a stray sample or two drags in one curve",
+        next = point + 1
+    )]
+    Jump { path: PathBuf, curve: usize, point: usize, step_mm: f64, spacing_mm: f64, ratio: f64 },
     /// The curves do not pass through one point.
     #[error(
         "{path}: the curves do not cross: their closest samples are {distance_mm:.3} mm apart (allowed {tolerance_mm:.3} mm, 3 sample spacings)"
@@ -161,6 +172,22 @@ impl Touch {
             }
         }
         let spacing = self.median_spacing();
+        if spacing > 0.0 {
+            for (ci, c) in self.curves.iter().enumerate() {
+                if let Some((pi, step)) =
+                    c.windows(2).map(|w| (w[1] - w[0]).norm()).enumerate().find(|&(_, d)| d > MAX_STEP_SPACINGS * spacing)
+                {
+                    return Err(TouchError::Jump {
+                        path: path.to_owned(),
+                        curve: ci,
+                        point: pi,
+                        step_mm: step,
+                        spacing_mm: spacing,
+                        ratio: step / spacing,
+                    });
+                }
+            }
+        }
         let tolerance = 3.0 * spacing;
         let crossing = self.crossing();
         if crossing.spread > tolerance {
