@@ -165,6 +165,22 @@ fn a_model_with_an_unknown_key_in_its_table_or_domain_is_rejected() {
     );
 }
 
+/// A model path that is a loop of symbolic links says so, not "no such file".
+#[cfg(unix)]
+#[test]
+fn a_model_path_that_loops_says_so() {
+    let dir = scratch("bad-model-loop");
+    let (a, b) = (dir.join("a.toml"), dir.join("b.toml"));
+    let _ = (std::fs::remove_file(&a), std::fs::remove_file(&b));
+    std::os::unix::fs::symlink(&b, &a).unwrap();
+    std::os::unix::fs::symlink(&a, &b).unwrap();
+    let touch = write(&dir, "t.json", &good_touch_json());
+    let o = tactus(&["recognize", "--models", a.to_str().unwrap(), "--touch", touch.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    let err = stderr(&o);
+    assert!(err.contains("a.toml") && err.contains("symbolic links") && !err.contains("no such model"), "{err}");
+}
+
 #[test]
 fn a_model_with_a_negative_radius_is_rejected() {
     model_rejected("neg.toml", "family = \"sphere\"\nradius = -3\n", "must be positive");

@@ -110,8 +110,13 @@ pub fn model_files(paths: &[PathBuf]) -> Result<Vec<PathBuf>, ModelError> {
                 return Err(ModelError::Empty { path: path.clone() });
             }
             out.extend(files);
-        } else if !path.exists() {
-            return Err(ModelError::Missing { path: path.clone() });
+        } else if let Err(source) = std::fs::metadata(path) {
+            // Missing, or there but not reachable (a loop of links, no permission): say which.
+            return Err(if source.kind() == std::io::ErrorKind::NotFound {
+                ModelError::Missing { path: path.clone() }
+            } else {
+                ModelError::Read { path: path.clone(), source }
+            });
         } else if is_model_file(path) {
             out.push(path.clone());
         } else {
