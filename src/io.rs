@@ -99,6 +99,18 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
     write_atomic_with(path, |w| w.write_all(bytes))
 }
 
+/// Refuses an output path that is one of the command's input files (the same file, through
+/// any links), before any work: the write would replace the input.
+pub fn refuse_overwriting_input(out: &Path, inputs: &[&Path]) -> anyhow::Result<()> {
+    let Ok(target) = std::fs::canonicalize(out) else { return Ok(()) };
+    for input in inputs {
+        if std::fs::canonicalize(input).is_ok_and(|i| i == target) {
+            anyhow::bail!("{}: the output is the input file {}; give another output path", out.display(), input.display());
+        }
+    }
+    Ok(())
+}
+
 /// The most symbolic links [`write_atomic`] follows from one path to the file it writes.
 const MAX_LINKS_FOLLOWED: usize = 40;
 

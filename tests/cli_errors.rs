@@ -100,6 +100,11 @@ fn simulate_exits_2_naming_the_file_or_flag_on_each_bad_input() {
         case("broken model", &["simulate", "--model", &f.p("broken.toml"), "--out", &out], &["broken.toml", "not valid TOML"]),
         case("unknown family", &["simulate", "--model", &f.p("blob.toml"), "--out", &out], &["blob.toml", "unknown family `blob`"]),
         case("not a model file", &["simulate", "--model", &f.p("touch.json"), "--out", &out], &["touch.json", "not a model file"]),
+        case(
+            "the output is the model",
+            &["simulate", "--model", &f.p("tetra.obj"), "--out", &f.p("tetra.obj")],
+            &["tetra.obj: the output is the input file"],
+        ),
         case("bad mesh", &["simulate", "--model", &f.p("empty.obj"), "--out", &out], &["empty.obj", "no faces"]),
         with("even point count", &["--points", "4"], &["points per curve must be odd", "got 4"]),
         with("zero spacing", &["--spacing", "0"], &["spacing must be positive", "got 0"]),
@@ -223,6 +228,7 @@ fn touch_import_exits_2_naming_the_file_on_each_bad_input() {
         with("a word for a number", &f.p("word.csv"), &out, &["word.csv: line 2: not a number"]),
         with("curves that do not cross", &f.p("far.csv"), &out, &["the curves do not cross"]),
         with("output below a regular file", &csv[1], &f.p("blocker/t.json"), &["blocker/t.json"]),
+        with("the output is a curve file", &csv[1], &csv[2], &["c2.csv: the output is the input file"]),
         case("two curve files", &["touch", "import", &csv[0], &csv[1], "--out", &out], &["3 values required"]),
     ]);
     assert!(!f.dir.join("t.json").exists(), "a touch was written for bad input");
@@ -235,6 +241,11 @@ fn curvature_and_tables_exit_2_naming_the_file_on_each_bad_input() {
     assert_each_exits_2(vec![
         case("curvature: missing mesh", &["curvature", "--mesh", &f.p("missing.obj"), "--out", &k], &["missing.obj", "no such file"]),
         case("curvature: empty mesh", &["curvature", "--mesh", &f.p("empty.obj"), "--out", &k], &["empty.obj", "no faces"]),
+        case(
+            "curvature: the output is the input mesh",
+            &["curvature", "--mesh", &f.p("tetra.obj"), "--out", &f.p("tetra.obj")],
+            &["tetra.obj: the output is the input file"],
+        ),
         case(
             "curvature: output below a regular file",
             &["curvature", "--mesh", &f.p("tetra.obj"), "--out", &f.p("blocker/k.csv")],

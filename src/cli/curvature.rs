@@ -25,6 +25,7 @@ pub struct CurvatureArgs {
 
 /// Runs `tactus curvature`.
 pub fn run(args: CurvatureArgs) -> anyhow::Result<()> {
+    crate::io::refuse_overwriting_input(&args.out, &[&args.mesh])?;
     crate::io::check_size(&args.mesh, crate::io::MAX_MESH_FILE_BYTES, "mesh file")
         .map_err(|e| anyhow::anyhow!("{}: {e}", args.mesh.display()))?;
     let (mesh, warnings) = Mesh::load(&args.mesh)?;

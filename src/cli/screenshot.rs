@@ -35,6 +35,7 @@ pub fn run(args: ScreenshotArgs) -> anyhow::Result<()> {
         .and_then(|(w, h)| Some((w.parse::<u32>().ok()?, h.parse::<u32>().ok()?)))
         .filter(|(w, h)| (200..=8000).contains(w) && (200..=8000).contains(h))
         .ok_or_else(|| anyhow::anyhow!("--size must be WxH with each side from 200 to 8000 pixels, got `{}`", args.size))?;
+    crate::io::refuse_overwriting_input(&args.out, &[&args.session])?;
     render(&args, [w, h])
 }
 

@@ -84,6 +84,7 @@ pub fn run(args: SimulateArgs) -> anyhow::Result<()> {
     };
     params.validate()?;
     anyhow::ensure!((1..=MAX_COUNT).contains(&args.count), "--count must be from 1 to {MAX_COUNT}, got {}", args.count);
+    crate::io::refuse_overwriting_input(&args.out, &[&args.model])?;
     let model = Model::load(&args.model, &TableParams::default())?;
     let contact = match (args.uv, args.near) {
         (Some((u, v)), None) => ContactSpec::Uv(u, v),

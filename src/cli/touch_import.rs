@@ -33,6 +33,7 @@ pub fn run(args: TouchArgs) -> anyhow::Result<()> {
     match args.command {
         TouchCommand::Import { curves, out } => {
             let paths: [PathBuf; 3] = [curves[0].clone(), curves[1].clone(), curves[2].clone()];
+            crate::io::refuse_overwriting_input(&out, &[&paths[0], &paths[1], &paths[2]])?;
             let touch = Touch::from_csv(&paths)?;
             touch.write(&out)?;
             println!("{}: {} points in 3 curves", out.display(), touch.n_points());
