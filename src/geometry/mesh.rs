@@ -36,6 +36,21 @@ pub enum MeshError {
         /// What was missing.
         what: String,
     },
+    /// A vertex too far out to be one of a mesh in millimetres.
+    #[error(
+        "vertex {vertex} is at ({x:e}, {y:e}, {z:e}), beyond ±{max:e} mm (a kilometre): not a mesh in millimetres",
+        max = super::MAX_COORDINATE_MM
+    )]
+    FarVertex {
+        /// Index of the offending vertex in the input buffer.
+        vertex: usize,
+        /// Its x coordinate.
+        x: f64,
+        /// Its y coordinate.
+        y: f64,
+        /// Its z coordinate.
+        z: f64,
+    },
     /// A vertex coordinate is NaN or infinite.
     #[error("vertex {vertex} has a non-finite coordinate ({x}, {y}, {z})")]
     NonFiniteVertex {
@@ -432,6 +447,9 @@ impl Mesh {
         }
         if let Some((i, p)) = vertices.iter().enumerate().find(|(_, p)| !(p.x.is_finite() && p.y.is_finite() && p.z.is_finite())) {
             return Err(MeshError::NonFiniteVertex { vertex: i, x: p.x, y: p.y, z: p.z });
+        }
+        if let Some((i, p)) = vertices.iter().enumerate().find(|(_, p)| p.coords.iter().any(|c| c.abs() > super::MAX_COORDINATE_MM)) {
+            return Err(MeshError::FarVertex { vertex: i, x: p.x, y: p.y, z: p.z });
         }
         for (f, t) in triangles.iter().enumerate() {
             if let Some(&v) = t.iter().find(|&&v| v as usize >= vertices.len()) {
@@ -1839,6 +1857,19 @@ mod tests {
         }
         let e = Mesh::load(Path::new("/nonexistent/x.obj")).unwrap_err().to_string();
         assert!(e.contains("/nonexistent/x.obj") && e.contains("cannot read the file"), "{e}");
+    }
+
+    /// A mesh with a vertex beyond a kilometre is refused by name (at 1e160 every face came
+    /// out degenerate, and that was the message).
+    #[test]
+    fn a_mesh_with_a_vertex_beyond_a_kilometre_is_refused() {
+        let tri = vec![[0, 1, 2], [0, 2, 3], [0, 3, 1], [1, 3, 2]];
+        let at =
+            |x: f64| vec![Point3::new(0.0, 0.0, 0.0), Point3::new(x, 0.0, 0.0), Point3::new(0.0, 1.0, 0.0), Point3::new(0.0, 0.0, 1.0)];
+        assert!(Mesh::from_triangles(at(1.0), tri.clone()).is_ok());
+        assert!(Mesh::from_triangles(at(9.9e5), tri.clone()).is_ok());
+        let e = Mesh::from_triangles(at(-1e160), tri).unwrap_err().to_string();
+        assert_eq!(e, "vertex 1 is at (-1e160, 0e0, 0e0), beyond ±1e6 mm (a kilometre): not a mesh in millimetres");
     }
 
     /// An OBJ file that starts with a UTF-8 byte-order mark is the same mesh as without it (the

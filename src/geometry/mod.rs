@@ -15,6 +15,12 @@ pub mod surface;
 pub mod surfaces;
 pub mod tessellate;
 
+/// The largest coordinate a touch or a mesh may have, mm (a kilometre): objects are a few
+/// centimetres in a robot's workspace, and a value beyond this is a unit or file error whose
+/// squares and sums would overflow the fits (a touch's) or make every face degenerate (a
+/// mesh's).
+pub const MAX_COORDINATE_MM: f64 = 1e6;
+
 use nalgebra::{Matrix2, Vector3};
 use serde::{Deserialize, Serialize};
 

@@ -22,10 +22,7 @@ pub const MIN_POINTS_PER_CURVE: usize = 5;
 /// Most samples a curve may have: the crossing search is quadratic in it, and a real tactile
 /// sweep has hundreds, not millions.
 pub const MAX_POINTS_PER_CURVE: usize = 10_000;
-/// The largest coordinate a touch may have, mm (a kilometre): a touch is a few centimetres in a
-/// robot's workspace, and a value beyond this is a unit or file error whose squares and sums
-/// would overflow the fits.
-pub const MAX_COORDINATE_MM: f64 = 1e6;
+pub use crate::geometry::MAX_COORDINATE_MM;
 /// The largest step between two consecutive samples of a curve, in median sample spacings of
 /// the touch: a finger dragged across a surface samples it about evenly (the public benchmark's
 /// touches stay within 1.6 spacings), and a step beyond this is a gap, a stray sample or two
