@@ -133,6 +133,12 @@ impl Logger {
         let check_url = |url: &str| -> Result<rerun::external::re_uri::ProxyUri, RerunLogError> {
             url.parse().map_err(|e: rerun::external::re_uri::Error| RerunLogError::BadUrl { url: url.to_string(), reason: e.to_string() })
         };
+        // A folder can never be renamed over: say so before the work, not after it.
+        if let Some(path) = rrd
+            && path.is_dir()
+        {
+            return Err(file_error(path, "it is a folder; give a file path such as run.rrd".into()).into());
+        }
         // The recording goes to a temporary file beside the target until `finish` renames it.
         let mut pending: Option<crate::io::PendingFile> = None;
         let (rec, target) = match (rrd, url.as_deref()) {

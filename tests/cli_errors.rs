@@ -194,6 +194,7 @@ fn recognize_exits_2_naming_the_file_or_flag_on_each_bad_input() {
             &["--rrd", &f.p("blocker/run.rrd")],
             &["blocker/run.rrd", "cannot create the Rerun recording file"],
         ),
+        with("rrd is a folder", &["--rrd", &f.p("empty-folder")], &["empty-folder", "it is a folder; give a file path"]),
         with("bad viewer address", &["--connect", "not a url"], &["not a url", "not a Rerun viewer address"]),
         with("touch that cannot be estimated", &["--half-window", "1", "--degree", "4"], &["touch.json", "fitting window"]),
         required("no --touch", &["recognize", "--models", &sph], "--touch <TOUCH>..."),
