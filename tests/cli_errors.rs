@@ -281,29 +281,27 @@ fn experiment_and_bench_exit_2_naming_the_file_or_flag_on_each_bad_input() {
     let truth = |rotation: &str| {
         format!("{{\"model\": \"sphere_r33\", \"contact_model\": [0, 0, 33], \"rotation\": {rotation}, \"translation\": [1, 2, 3]}}")
     };
-    let scaled = f.dir.join("scaled-truth");
-    std::fs::create_dir_all(&scaled).unwrap();
-    write(&scaled, "a.json", &good_touch_json());
-    write(&scaled, "a.truth.json", &truth("[[2, 0, 0], [0, 2, 0], [0, 0, 2]]"));
-    let mirrored = f.dir.join("mirrored-truth");
-    std::fs::create_dir_all(&mirrored).unwrap();
-    write(&mirrored, "a.json", &good_touch_json());
-    write(&mirrored, "a.truth.json", &truth("[[-1, 0, 0], [0, 1, 0], [0, 0, 1]]"));
+    // A folder holding these files (name, text).
+    let folder = |name: &str, files: &[(&str, &str)]| -> std::path::PathBuf {
+        let dir = f.dir.join(name);
+        std::fs::create_dir_all(&dir).unwrap();
+        for (file, text) in files {
+            write(&dir, file, text);
+        }
+        dir
+    };
+    let touch = good_touch_json();
+    let scaled = folder("scaled-truth", &[("a.json", &touch), ("a.truth.json", &truth("[[2, 0, 0], [0, 2, 0], [0, 0, 2]]"))]);
+    let mirrored = folder("mirrored-truth", &[("a.json", &touch), ("a.truth.json", &truth("[[-1, 0, 0], [0, 1, 0], [0, 0, 1]]"))]);
     // Sets: one with t0 and t2 but no t1, one with two true contacts for one touch.
     let set_truth = |contacts: &str| {
         format!(
             "{{\"model\": \"sphere_r33\", \"rotation\": [[1, 0, 0], [0, 1, 0], [0, 0, 1]], \"translation\": [0, 0, 0], \"contacts_model\": {contacts}}}"
         )
     };
-    let gap = f.dir.join("gap-sets/s");
-    std::fs::create_dir_all(&gap).unwrap();
-    write(&gap, "t0.json", &good_touch_json());
-    write(&gap, "t2.json", &good_touch_json());
-    write(&gap, "truth.json", &set_truth("[[0, 0, 33], [0, 0, 33]]"));
-    let extra_contact = f.dir.join("extra-sets/s");
-    std::fs::create_dir_all(&extra_contact).unwrap();
-    write(&extra_contact, "t0.json", &good_touch_json());
-    write(&extra_contact, "truth.json", &set_truth("[[0, 0, 33], [0, 0, 33]]"));
+    let two = set_truth("[[0, 0, 33], [0, 0, 33]]");
+    folder("gap-sets/s", &[("t0.json", &touch), ("t2.json", &touch), ("truth.json", &two)]);
+    folder("extra-sets/s", &[("t0.json", &touch), ("truth.json", &two)]);
     let sets = |dir: &str| vec!["bench".to_string(), "--models".into(), sph.clone(), "--sets".into(), f.p(dir)];
     let bench = |touches: &Path, extra: &[&str]| -> Vec<String> {
         let mut v: Vec<String> = vec!["bench".into(), "--models".into(), sph.clone(), "--touches".into(), s(touches)];

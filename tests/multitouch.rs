@@ -244,7 +244,9 @@ fn a_session_sequence_is_validated_before_use() {
     });
     assert!(e.contains("sequence.truth.contacts_model has 2 contacts but the sequence has 3 touches"), "{e}");
     let e = broken(&|v| v["sequence"]["truth"]["rotation"] = serde_json::json!([[2, 0, 0], [0, 1, 0], [0, 0, 1]]));
-    assert!(e.contains("sequence.truth.rotation is not a rotation"), "{e}");
+    assert!(e.contains("sequence.truth: `rotation` is not a rotation"), "{e}");
+    let e = broken(&|v| v["sequence"]["truth"]["rotation"] = serde_json::json!([[-1, 0, 0], [0, 1, 0], [0, 0, 1]]));
+    assert!(e.contains("sequence.truth: `rotation` is a reflection"), "{e}");
     let e = broken(&|v| {
         v["sequence"]["touches"][1]["curves"].as_array_mut().unwrap().pop();
     });

@@ -178,10 +178,7 @@ impl Session {
             }
         }
         if let Some(t) = &self.truth {
-            let numbers = t.contact_model.iter().chain(t.rotation.iter().flatten()).chain(&t.translation);
-            if numbers.chain(t.normal_model.iter().flatten()).any(|x| !x.is_finite()) {
-                return Err("truth has a non-finite number".into());
-            }
+            t.check().map_err(|e| format!("truth: {e}"))?;
         }
         let max = super::sequence::MAX_SEQUENCE_TOUCHES;
         if self.sequence.touches.len() > max {
@@ -200,14 +197,7 @@ impl Session {
                     self.sequence.touches.len()
                 ));
             }
-            let numbers = t.rotation.iter().flatten().chain(&t.translation).chain(t.contacts_model.iter().flatten());
-            if numbers.copied().any(|x: f64| !x.is_finite()) {
-                return Err("sequence.truth has a non-finite number".into());
-            }
-            let r = nalgebra::Matrix3::from_row_slice(&t.rotation.concat());
-            if ((r * r.transpose()) - nalgebra::Matrix3::identity()).norm() > 1e-6 || r.determinant() < 0.0 {
-                return Err("sequence.truth.rotation is not a rotation".into());
-            }
+            crate::touch::format::check_pose(&t.rotation, &t.translation, &t.contacts_model).map_err(|e| format!("sequence.truth: {e}"))?;
         }
         self.simulate.validate().map_err(|e| format!("simulate: {e}"))?;
         check_params(&self.params)?;

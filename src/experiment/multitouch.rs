@@ -43,11 +43,7 @@ pub fn read_set(dir: &Path) -> anyhow::Result<(Vec<Touch>, SetTruth)> {
     let truth: SetTruth =
         serde_json::from_str(&text).map_err(|e| anyhow::anyhow!("{}: not a set truth file: {e}", truth_path.display()))?;
     let bad = |m: String| anyhow::anyhow!("{}: {m}", truth_path.display());
-    crate::touch::format::check_rotation(&truth.rotation).map_err(bad)?;
-    let numbers = truth.translation.iter().chain(truth.contacts_model.iter().flatten());
-    if let Some(x) = numbers.clone().find(|x| !x.is_finite() || x.abs() > crate::touch::format::MAX_COORDINATE_MM) {
-        return Err(bad(format!("a translation or contact coordinate of {x:e} mm (finite, within ±1e6 mm expected)")));
-    }
+    crate::touch::format::check_pose(&truth.rotation, &truth.translation, &truth.contacts_model).map_err(bad)?;
     let mut touches = Vec::new();
     for k in 0.. {
         let p = dir.join(format!("t{k}.json"));

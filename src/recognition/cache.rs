@@ -821,10 +821,21 @@ mod tests {
     use crate::trace::Site;
     use nalgebra::Vector3;
 
-    /// A table of 20 of the vertices of the icosphere the tests store grids of (so that it
-    /// checks against that mesh, [`LookupTable::check`]).
+    /// The icosphere the tests store tables and grids of, as a load gets it (no grid yet).
+    fn ball() -> Mesh {
+        crate::geometry::mesh::test_shapes::icosphere(30.0, 12)
+    }
+
+    /// The content hash of [`ball`]'s table under the default parameters, and its grid.
+    fn ball_hash_and_grid() -> ([u8; 32], NearGrid) {
+        let mesh = ball();
+        (content_hash(&mesh, &TableParams::default()), mesh.prepare_near_grid().clone())
+    }
+
+    /// A table of 20 of [`ball`]'s vertices (so that it checks against that mesh,
+    /// [`LookupTable::check`]).
     fn table() -> LookupTable {
-        let ball = crate::geometry::mesh::test_shapes::icosphere(30.0, 12);
+        let ball = ball();
         let e = |i: u32| super::super::table::TableEntry {
             site: Site::Vertex(i),
             point: ball.vertices()[i as usize],
@@ -881,9 +892,7 @@ mod tests {
     #[test]
     fn a_table_whose_entries_do_not_check_against_the_mesh_is_rebuilt() {
         let path = scratch("entries");
-        let mesh = crate::geometry::mesh::test_shapes::icosphere(30.0, 12);
-        let hash = content_hash(&mesh, &TableParams::default());
-        let grid = mesh.prepare_near_grid().clone();
+        let (hash, grid) = ball_hash_and_grid();
         type Tamper<'a> = &'a dyn Fn(&mut TableEntry);
         let cases: [(Tamper, &str); 3] = [
             (&|e| e.k1 = f64::NAN, "table entry 7: a number that is not finite"),
@@ -894,7 +903,7 @@ mod tests {
             let mut entries = table().entries;
             tamper(&mut entries[7]);
             std::fs::write(&path, encode(&hash, &LookupTable::new(entries), Some(&grid)).unwrap()).unwrap();
-            let fresh = crate::geometry::mesh::test_shapes::icosphere(30.0, 12);
+            let fresh = ball();
             let mut rebuilt = false;
             let (t, cached, w) = load_or_build_at(&path, &hash, Some(&fresh), || {
                 rebuilt = true;
@@ -936,14 +945,11 @@ mod tests {
     #[test]
     fn a_format_5_file_is_read_and_written_again_in_this_format() {
         let path = scratch("format-5");
-        let mesh = crate::geometry::mesh::test_shapes::icosphere(30.0, 12);
-        let params = TableParams::default();
-        let hash = content_hash(&mesh, &params);
-        let grid = mesh.prepare_near_grid().clone();
+        let (hash, grid) = ball_hash_and_grid();
         assert!(grid.is_shared());
         let old = encode_format_5(&hash, &table(), Some(&grid)).unwrap();
         std::fs::write(&path, &old).unwrap();
-        let fresh = crate::geometry::mesh::test_shapes::icosphere(30.0, 12);
+        let fresh = ball();
         let (t, cached, w) = load_or_build_at(&path, &hash, Some(&fresh), || panic!("rebuilt"));
         assert!(cached && w.is_empty(), "{w:?}");
         assert_eq!(t.entries.len(), table().entries.len());
@@ -958,7 +964,7 @@ mod tests {
         broken.corrupt_cell_start_for_tests();
         let old = postcard::to_stdvec(&CachePayloadV5 { hash, table: table(), grid: Some(broken) }).unwrap();
         std::fs::write(&path, framed(MAGIC, 5, &old)).unwrap();
-        let fresh = crate::geometry::mesh::test_shapes::icosphere(30.0, 12);
+        let fresh = ball();
         let (_, cached, w) = load_or_build_at(&path, &hash, Some(&fresh), table);
         assert!(!cached && w.len() == 1 && w[0].contains("nearest-vertex grid: cell ranges out of order"), "{w:?}");
     }
@@ -1089,7 +1095,7 @@ mod tests {
     /// the builds before named their tables by): no table is built again for it.
     #[test]
     fn the_content_hash_is_that_of_the_numbers_fed_one_by_one() {
-        for mesh in [crate::geometry::mesh::test_shapes::icosphere(30.0, 12), crate::geometry::mesh::test_shapes::icosphere(10.0, 1)] {
+        for mesh in [ball(), crate::geometry::mesh::test_shapes::icosphere(10.0, 1)] {
             let params = TableParams::default();
             let mut h = Sha256::new();
             h.update(MAGIC.as_bytes());
@@ -1218,12 +1224,10 @@ mod tests {
     #[test]
     fn sha_256_files_of_the_older_formats_are_read_and_written_again() {
         let path = scratch("format-6");
-        let mesh = crate::geometry::mesh::test_shapes::icosphere(30.0, 12);
-        let hash = content_hash(&mesh, &TableParams::default());
-        let grid = mesh.prepare_near_grid().clone();
+        let (hash, grid) = ball_hash_and_grid();
         let old = encode_format_6(&hash, &table(), Some(&grid)).unwrap();
         std::fs::write(&path, &old).unwrap();
-        let fresh = crate::geometry::mesh::test_shapes::icosphere(30.0, 12);
+        let fresh = ball();
         let (t, cached, w) = load_or_build_at(&path, &hash, Some(&fresh), || panic!("rebuilt"));
         assert!(cached && w.is_empty(), "{w:?}");
         assert_eq!(t, table());

@@ -378,13 +378,19 @@ pub struct Truth {
     pub seed: u64,
 }
 
-/// Whether a truth's `rotation` (row-major) is a rotation: orthonormal to 1e-3, as one
-/// written with six decimals is, and of determinant +1 (no scaling, no mirror). Else why not.
-pub fn check_rotation(rotation: &[[f64; 3]; 3]) -> Result<(), String> {
-    let r = Matrix3::from_row_slice(&rotation.concat());
-    if r.iter().any(|x| !x.is_finite()) {
-        return Err("`rotation` has a number that is not finite".into());
+/// Whether a truth's pose and true points are a pose and places: every number finite, the
+/// translation and the points within [`MAX_COORDINATE_MM`], and the rotation (row-major) a
+/// rotation, orthonormal to 1e-3 as one written with six decimals is and of determinant +1 (no
+/// scaling, no mirror). Else why not. Truth files, set truths and sessions share it.
+pub fn check_pose(rotation: &[[f64; 3]; 3], translation: &[f64; 3], points: &[[f64; 3]]) -> Result<(), String> {
+    let coordinates = || translation.iter().chain(points.iter().flatten());
+    if rotation.iter().flatten().chain(coordinates()).any(|x| !x.is_finite()) {
+        return Err("a number that is not finite".into());
     }
+    if let Some(x) = coordinates().find(|x| x.abs() > MAX_COORDINATE_MM) {
+        return Err(format!("a coordinate of {x:e} mm, beyond ±{MAX_COORDINATE_MM:e} mm"));
+    }
+    let r = Matrix3::from_row_slice(&rotation.concat());
     let off = (r * r.transpose() - Matrix3::identity()).norm();
     if off > 1e-3 {
         return Err(format!("`rotation` is not a rotation: R Rᵀ is {off:.3e} from the identity"));
@@ -406,22 +412,13 @@ impl Truth {
         Ok(truth)
     }
 
-    /// Whether the truth is a pose and a place: the rotation a rotation (orthonormal to 1e-3,
-    /// as a rotation written with six decimals is; determinant +1: no scaling, no mirror), every number finite and within
-    /// [`MAX_COORDINATE_MM`], the normal, if given, of unit length (to 1e-3). Else what is wrong.
+    /// Whether the truth is a pose and a place ([`check_pose`], with the contact), and its
+    /// normal, if given, finite and of unit length (to 1e-3). Else what is wrong.
     pub fn check(&self) -> Result<(), String> {
-        let numbers =
-            self.rotation.iter().flatten().chain(&self.translation).chain(&self.contact_model).chain(self.normal_model.iter().flatten());
-        if numbers.clone().any(|x| !x.is_finite()) {
-            return Err("the truth has a number that is not finite".into());
-        }
-        if let Some(x) = self.translation.iter().chain(&self.contact_model).find(|x| x.abs() > MAX_COORDINATE_MM) {
-            return Err(format!("the truth has a coordinate of {x:e} mm, beyond ±{MAX_COORDINATE_MM:e} mm"));
-        }
-        check_rotation(&self.rotation)?;
+        check_pose(&self.rotation, &self.translation, &[self.contact_model])?;
         if let Some(n) = self.normal_model {
             let len = nalgebra::Vector3::from(n).norm();
-            if (len - 1.0).abs() > 1e-3 {
+            if !len.is_finite() || (len - 1.0).abs() > 1e-3 {
                 return Err(format!("`normal_model` has length {len}, not 1"));
             }
         }
@@ -464,5 +461,43 @@ impl Truth {
             out.push(up.join("truth").join(format!("{stem}.truth.json")));
         }
         out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A truth is a pose and a place: each way it can fail is named.
+    #[test]
+    fn a_truth_checks_its_pose_its_contact_and_its_normal() {
+        let c = std::f64::consts::FRAC_1_SQRT_2;
+        let good = Truth {
+            model: "m".into(),
+            contact_model: [1.0, 2.0, 3.0],
+            normal_model: Some([0.0, 0.6, 0.8]),
+            rotation: [[c, -c, 0.0], [c, c, 0.0], [0.0, 0.0, 1.0]],
+            translation: [10.0, 0.0, -5.0],
+            seed: 0,
+        };
+        assert_eq!(good.check(), Ok(()));
+        // Six decimals, as files write them, still read as a rotation.
+        let r = (c * 1e6).round() / 1e6;
+        let rounded = Truth { rotation: [[r, -r, 0.0], [r, r, 0.0], [0.0, 0.0, 1.0]], ..good.clone() };
+        assert_eq!(rounded.check(), Ok(()));
+        let bad = |t: Truth| t.check().unwrap_err();
+        assert_eq!(bad(Truth { translation: [f64::NAN, 0.0, 0.0], ..good.clone() }), "a number that is not finite");
+        assert_eq!(bad(Truth { contact_model: [0.0, 2e6, 0.0], ..good.clone() }), "a coordinate of 2e6 mm, beyond ±1e6 mm");
+        assert!(
+            bad(Truth { rotation: [[2.0, 0.0, 0.0], [0.0, 2.0, 0.0], [0.0, 0.0, 2.0]], ..good.clone() })
+                .starts_with("`rotation` is not a rotation")
+        );
+        assert_eq!(
+            bad(Truth { rotation: [[-1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]], ..good.clone() }),
+            "`rotation` is a reflection (determinant −1), not a rotation"
+        );
+        assert_eq!(bad(Truth { normal_model: Some([0.0, 0.0, 2.0]), ..good.clone() }), "`normal_model` has length 2, not 1");
+        assert_eq!(bad(Truth { normal_model: Some([f64::NAN, 0.0, 1.0]), ..good.clone() }), "`normal_model` has length NaN, not 1");
+        assert_eq!(Truth { normal_model: None, ..good }.check(), Ok(()));
     }
 }
