@@ -148,7 +148,14 @@ pub fn write_atomic_with(path: &Path, fill: impl FnOnce(&mut dyn Write) -> std::
     }
     let pending = PendingFile::new(path);
     let result = (|| {
-        let file = std::fs::File::create(pending.temp_path())?;
+        // Where the folder takes no new file (a read-only one, /proc), say which file failed:
+        // the error alone reads as if the output were missing.
+        let file = std::fs::File::create(pending.temp_path()).map_err(|e| {
+            std::io::Error::new(
+                e.kind(),
+                format!("cannot create the temporary file {} to write through: {e}", pending.temp_path().display()),
+            )
+        })?;
         let mut w = std::io::BufWriter::new(file);
         fill(&mut w)?;
         let file = w.into_inner().map_err(|e| e.into_error())?;
@@ -445,6 +452,12 @@ mod tests {
         let left: Vec<_> =
             std::fs::read_dir(&dir).unwrap().chain(std::fs::read_dir(dir.join("sub")).unwrap()).flatten().map(|e| e.file_name()).collect();
         assert!(left.iter().all(|n| !n.to_string_lossy().ends_with(".tmp")), "no temporary file left: {left:?}");
+        // A file in a folder that takes no new file says which file could not be made (it
+        // said only "No such file or directory").
+        if Path::new("/proc/version").is_file() {
+            let e = write_atomic(Path::new("/proc/version"), b"x").unwrap_err().to_string();
+            assert!(e.starts_with("cannot create the temporary file /proc/.version."), "{e}");
+        }
     }
 
     #[test]

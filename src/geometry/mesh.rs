@@ -697,7 +697,7 @@ impl Mesh {
 
     fn parse(path: &Path, bytes: &[u8]) -> Result<(Mesh, Vec<String>), MeshError> {
         let (vertices, triangles) = match MeshFormat::from_path(path) {
-            Some(MeshFormat::Obj) => return Self::parse_obj(path, bytes),
+            Some(MeshFormat::Obj) => return Self::parse_obj(bytes),
             Some(MeshFormat::Ply) => mesh_io::read_ply(bytes)?,
             Some(MeshFormat::Stl) => mesh_io::read_stl(bytes)?,
             None => {
@@ -709,7 +709,7 @@ impl Mesh {
     }
 
     /// Reads an OBJ file's bytes through tobj (positions as `f64`).
-    fn parse_obj(path: &Path, bytes: &[u8]) -> Result<(Mesh, Vec<String>), MeshError> {
+    fn parse_obj(bytes: &[u8]) -> Result<(Mesh, Vec<String>), MeshError> {
         let text = std::str::from_utf8(bytes).map_err(|_| MeshError::Obj { reason: "read error (is it a text OBJ file?)".into() })?;
         // A byte-order mark would glue itself to the first keyword, and that line (a vertex,
         // most often) would be skipped and every index after it shifted.
@@ -722,9 +722,11 @@ impl Mesh {
                 reason: match e {
                     tobj::LoadError::ReadError => "read error (is it a text OBJ file?)".to_string(),
                     tobj::LoadError::FaceVertexOutOfBounds | tobj::LoadError::FaceParseError => {
-                        locate_bad_face(path).unwrap_or_else(|| e.to_string())
+                        locate_bad_face(text).unwrap_or_else(|| e.to_string())
                     }
-                    tobj::LoadError::PositionParseError => locate_bad_position(text).unwrap_or_else(|| e.to_string()),
+                    tobj::LoadError::PositionParseError | tobj::LoadError::ScalingByZeroError => {
+                        locate_bad_position(text).unwrap_or_else(|| e.to_string())
+                    }
                     other => other.to_string(),
                 },
             })?;
@@ -1166,12 +1168,13 @@ impl Mesh {
 }
 
 /// The OBJ text with what tactus ignores removed before tobj sees it: `vt`/`vn` lines become
-/// empty (line numbers stay) and face corners keep only their vertex index. tobj 4.0.5 computes
+/// empty (line numbers stay), continued lines are joined ([`obj_lines`]) and face corners keep
+/// only their vertex index. tobj 4.0.5 computes
 /// `vt * 2 + 1` and `vn * 3 + 2` unchecked, so a huge texture or normal index made it overflow
 /// (found by `tactus fuzz --target obj`).
 fn positions_and_faces_only(text: &str) -> String {
     let mut out = String::with_capacity(text.len());
-    for line in text.lines() {
+    for (_, line, physical) in obj_lines(text) {
         let trimmed = line.trim_start();
         let mut words = trimmed.split_whitespace();
         match words.next() {
@@ -1183,19 +1186,47 @@ fn positions_and_faces_only(text: &str) -> String {
                     out.push_str(w.split('/').next().unwrap_or(""));
                 }
             }
-            _ => out.push_str(line),
+            _ => out.push_str(&line),
         }
-        out.push('\n');
+        // One line out for each line in, so that tobj's count of lines stays the file's.
+        for _ in 0..physical {
+            out.push('\n');
+        }
     }
     out
 }
 
-/// Finds the first `f` line of an OBJ file with an unparsable or out-of-range vertex index and
-/// describes it, to sharpen tobj's bare message.
+/// The logical lines of an OBJ text: a line ending in `\` continues on the next (the format's
+/// line continuation, which tobj does not read). Each with its first line's number (from 1) and
+/// how many lines of the text it took.
+fn obj_lines(text: &str) -> impl Iterator<Item = (usize, std::borrow::Cow<'_, str>, usize)> {
+    let mut lines = text.lines().enumerate();
+    std::iter::from_fn(move || {
+        let (i, first) = lines.next()?;
+        let Some(head) = first.trim_end().strip_suffix('\\') else {
+            return Some((i + 1, std::borrow::Cow::Borrowed(first), 1));
+        };
+        let mut joined = head.to_string();
+        let mut count = 1;
+        for (_, next) in lines.by_ref() {
+            count += 1;
+            joined.push(' ');
+            match next.trim_end().strip_suffix('\\') {
+                Some(head) => joined.push_str(head),
+                None => {
+                    joined.push_str(next);
+                    break;
+                }
+            }
+        }
+        Some((i + 1, std::borrow::Cow::Owned(joined), count))
+    })
+}
+
 /// The first vertex line of an OBJ text that is not `v x y z` (optionally `w`, or a colour):
 /// its line number and what it holds.
 fn locate_bad_position(text: &str) -> Option<String> {
-    for (line_no, line) in text.lines().enumerate() {
+    for (line_no, line, _) in obj_lines(text) {
         let mut words = line.split_whitespace();
         if words.next() != Some("v") {
             continue;
@@ -1203,16 +1234,24 @@ fn locate_bad_position(text: &str) -> Option<String> {
         let rest: Vec<&str> = words.collect();
         let numbers = rest.iter().all(|w| w.parse::<f64>().is_ok());
         if !numbers || !matches!(rest.len(), 3 | 4 | 6 | 7) {
-            return Some(format!("line {}: a vertex is `v x y z` (3 numbers), this one is '{}'", line_no + 1, line.trim()));
+            return Some(format!("line {line_no}: a vertex is `v x y z` (3 numbers), this one is '{}'", line.trim()));
+        }
+        // A fourth number is a homogeneous weight, which divides the position.
+        if rest.len() == 4 && rest[3].parse::<f64>().is_ok_and(|w| w == 0.0) {
+            return Some(format!(
+                "line {line_no}: the vertex's weight w (its fourth number) is 0, which puts it at infinity: '{}'",
+                line.trim()
+            ));
         }
     }
     None
 }
 
-fn locate_bad_face(path: &Path) -> Option<String> {
-    let text = std::fs::read_to_string(path).ok()?;
+/// The first `f` line of an OBJ text with an unparsable or out-of-range vertex index,
+/// described, to sharpen tobj's bare message.
+fn locate_bad_face(text: &str) -> Option<String> {
     let mut n_vertices: i64 = 0;
-    for (line_no, line) in text.lines().enumerate() {
+    for (line_no, line, _) in obj_lines(text) {
         let mut words = line.split_whitespace();
         match words.next() {
             Some("v") => n_vertices += 1,
@@ -1220,13 +1259,12 @@ fn locate_bad_face(path: &Path) -> Option<String> {
                 for w in words {
                     let first = w.split('/').next().unwrap_or("");
                     let Ok(i) = first.parse::<i64>() else {
-                        return Some(format!("line {}: cannot read the vertex index in '{w}'", line_no + 1));
+                        return Some(format!("line {line_no}: cannot read the vertex index in '{w}'"));
                     };
                     let resolved = if i < 0 { n_vertices + 1 + i } else { i };
                     if resolved < 1 || resolved > n_vertices {
                         return Some(format!(
-                            "line {}: face references vertex {i} but only {n_vertices} vertices are defined before it (OBJ indices start at 1)",
-                            line_no + 1
+                            "line {line_no}: face references vertex {i} but only {n_vertices} vertices are defined before it (OBJ indices start at 1)"
                         ));
                     }
                 }
@@ -1885,5 +1923,13 @@ mod tests {
         assert_eq!(plain.vertices().len(), 4);
         let e = Mesh::from_file_bytes(Path::new("t.obj"), b"v 0 0 0\nv 1 0 0\nv 0 1\nf 1 2 3\n").unwrap_err().to_string();
         assert!(e.contains("line 3: a vertex is `v x y z` (3 numbers), this one is 'v 0 1'"), "{e}");
+        let e = Mesh::from_file_bytes(Path::new("t.obj"), b"v 0 0 0\nv 1 0 0 0\nv 0 1 0\nf 1 2 3\n").unwrap_err().to_string();
+        assert!(e.contains("line 2: the vertex's weight w (its fourth number) is 0"), "{e}");
+        // A line ending in a backslash continues on the next; errors still name the file's lines.
+        let continued = text.replace("v 1 0 0\n", "v 1 \\\n  0 \\\n 0\n");
+        let joined = Mesh::from_file_bytes(Path::new("t.obj"), continued.as_bytes()).unwrap().0;
+        assert_eq!(joined.vertices(), plain.vertices());
+        let e = Mesh::from_file_bytes(Path::new("t.obj"), format!("{continued}f 1 2 9\n").as_bytes()).unwrap_err().to_string();
+        assert!(e.contains("line 11: face references vertex 9 but only 4 vertices"), "{e}");
     }
 }
