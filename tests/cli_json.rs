@@ -94,6 +94,7 @@ fn recognize_json_has_every_documented_field_with_its_type_one_line_per_touch() 
         }
         assert!(num(line, "k1") >= num(line, "k2"));
         assert!(line["widened"].is_boolean() && line["location_determined"].is_boolean(), "{line}");
+        assert_eq!(line["averaged"].as_u64(), Some(1), "a touch within the method's sampling is not averaged: {line}");
         assert!(line["tied_with"].as_array().is_some_and(|a| a.iter().all(Value::is_string)), "{line}");
         let models = line["models"].as_array().expect("models is an array");
         assert_eq!(models.len(), 2);

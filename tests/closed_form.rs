@@ -54,7 +54,11 @@ fn curvature_from_three_exact_curves_matches_the_fundamental_forms_on_every_fami
             let curves = closed_form_sections(s, &p, &(t1 + 0.3 * exact.dir2), &params).unwrap();
             let mut r = ChaCha8Rng::seed_from_u64(1);
             let (touch, _) = finish_touch(name, &curves, &p, &exact.normal, &params, 1, &mut r);
-            let est = estimate_contact(&touch, &EstimateParams { half_window: 0, degree: 4, noise_ref_mm: 0.0 }).unwrap();
+            let est = estimate_contact(
+                &touch,
+                &EstimateParams { half_window: 0, degree: 4, noise_ref_mm: 0.0, max_points_per_curve: 0, coarse_points_per_curve: 21 },
+            )
+            .unwrap();
             // Compare with the estimate's sign convention: its normal is on the convex side.
             let (k1, k2) = if est.normal.dot(&exact.normal) > 0.0 { (exact.k1, exact.k2) } else { (-exact.k2, -exact.k1) };
             let scale = k1.abs().max(k2.abs()).max(1e-9);
@@ -170,4 +174,50 @@ fn recognition_rejects_models_without_candidates_and_ranks_the_right_one_first()
     let p = best.model_from_data * touch.contact_point();
     assert!((p.coords.norm() - 33.0).abs() < 0.3, "the data contact lands {} mm from the centre", p.coords.norm());
     assert!((p - best.contact_model).norm() < 0.3, "pose maps the contact to {p:?}, reported {:?}", best.contact_model);
+}
+
+/// A touch sampled far more densely than the method's (1,201 samples per curve at 0.02 mm, as a
+/// sensor read at a high rate gives) is averaged down to the method's 21 samples per curve
+/// before the estimate and the registration: its six-sample fit windows then span 7.2 mm of
+/// the sphere in means of 60 samples, not 0.12 mm of noise, and it is registered on 63 points,
+/// not 3,603.
+#[test]
+fn a_densely_sampled_touch_is_averaged_down_estimated_and_recognized() {
+    let db: Vec<_> = ["sphere_r33", "cylinder_d50", "cylinder_d94"].map(closed_form).into_iter().collect();
+    let exact = 1.0 / 33.0;
+    let off = |k1: f64, k2: f64| (k1 - exact).abs().max((k2 - exact).abs()) / exact;
+    let dense = SimulateParams { n_points: 1201, spacing_mm: 0.02, noise_mm: 0.1, ..Default::default() };
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    let (touch, _) = simulate_on_model(&db[0], ContactSpec::Random, &dense, 11, &mut rng).unwrap();
+    let r = recognize(&db, &touch, &RecognizeParams::default()).unwrap();
+    assert_eq!(r.recognized.as_deref(), Some("sphere_r33"), "{:?}", r.verdict());
+    assert_eq!(r.averaged, 60, "1,200 spacings over 20");
+    assert!(r.verdict().iter().any(|l| l.contains("averaged 60 samples to a point")), "{:?}", r.verdict());
+    let e = &r.estimates[0];
+    // 21 per curve, or 20 where the contact's nearest sample is not the middle one.
+    assert!((3 * 20..=3 * 21).contains(&e.local_points.len()), "{}", e.local_points.len());
+    let averaged = off(e.k1, e.k2);
+    assert!(averaged < 0.05, "averaged: k1 {}, k2 {}, exact {exact}", e.k1, e.k2);
+    // The same estimate on every sample fits six samples of noise on each side.
+    let every = EstimateParams { max_points_per_curve: 0, ..EstimateParams::default() };
+    let raw = estimate_contact(&touch, &every).unwrap();
+    assert!(off(raw.k1, raw.k2) > 10.0, "raw: k1 {}, k2 {}", raw.k1, raw.k2);
+    assert_eq!(raw.local_points.len(), 3 * 1201);
+    // Over twelve such touches the averaged estimate stays within 5% of the sphere's curvature,
+    // which the same touches read every 20th sample (61 at 0.4 mm) are far from.
+    for seed in 0..12u64 {
+        let sparse = SimulateParams { n_points: 61, spacing_mm: 0.4, ..dense };
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let (fine, _) = simulate_on_model(&db[0], ContactSpec::Random, &dense, seed, &mut rng).unwrap();
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let (read, _) = simulate_on_model(&db[0], ContactSpec::Random, &sparse, seed, &mut rng).unwrap();
+        let a = estimate_contact(&fine, &EstimateParams::default()).unwrap();
+        let b = estimate_contact(&read, &EstimateParams::default()).unwrap();
+        assert!(
+            off(a.k1, a.k2) < 0.05 && off(a.k1, a.k2) < off(b.k1, b.k2),
+            "seed {seed}: {} against {}",
+            off(a.k1, a.k2),
+            off(b.k1, b.k2)
+        );
+    }
 }

@@ -217,6 +217,7 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
                 "lift_budget": r.lift_budget,
                 "lift_unchanged": r.lift_unchanged,
                 "widened": r.widened,
+                "averaged": r.averaged,
                 "stages": split,
                 "result_mb": result_mb(&held),
             }));

@@ -36,6 +36,7 @@ pub fn run(args: EstimateArgs) -> anyhow::Result<()> {
         params.degree = d;
     }
     let e = estimate_contact(&touch, &params).map_err(|err| anyhow::anyhow!("{}: {err}", args.touch.display()))?;
+    let averaged = params.coarsened(&touch).1;
     let v = |x: &nalgebra::Vector3<f64>| [x.x, x.y, x.z];
     if args.json {
         let out = json!({
@@ -45,10 +46,19 @@ pub fn run(args: EstimateArgs) -> anyhow::Result<()> {
             "k1": e.k1, "k2": e.k2, "curvature_sigma": e.curvature_sigma,
             "normal_curvatures": e.fits.iter().map(|f| f.normal_curvature).collect::<Vec<_>>(),
             "residual_rms": e.fits.iter().map(|f| f.residual_rms).collect::<Vec<_>>(),
+            "averaged": averaged,
         });
         println!("{out}");
     } else {
         println!("{}", args.touch.display());
+        if averaged > 1 {
+            println!(
+                "  averaged  {averaged} samples to a point: curves of up to {} samples (more than {}) fitted as about {}",
+                touch.curves.iter().map(Vec::len).max().unwrap_or(0),
+                params.max_points_per_curve,
+                params.coarse_points_per_curve
+            );
+        }
         println!("  contact   [{:.4}, {:.4}, {:.4}] mm", e.contact.x, e.contact.y, e.contact.z);
         println!("  normal    [{:.5}, {:.5}, {:.5}]", e.normal.x, e.normal.y, e.normal.z);
         println!("  k1, k2    {:.6}, {:.6} mm⁻¹  (σ ≈ {:.6}; convex positive)", e.k1, e.k2, e.curvature_sigma);

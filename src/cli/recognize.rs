@@ -102,6 +102,7 @@ pub fn recognition_json(touch: &str, r: &Recognition) -> serde_json::Value {
         "budget_lifted": r.budget_lifted,
         "lift_budget": r.lift_budget,
         "lift_unchanged": r.lift_unchanged,
+        "averaged": r.averaged,
         "tied_with": r.tied_with(),
         "location_spread_mm": r.location_spread_mm(),
         "location_determined": r.location_determined(),

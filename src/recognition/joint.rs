@@ -468,7 +468,10 @@ pub fn combine<M: Borrow<Model> + Sync>(
     if touches.len() == 1 && singles.len() == 1 {
         return JointRecognition::from_single(&singles[0], &touches[0], joint);
     }
-    let data: Vec<Vec<Point3<f64>>> = touches.iter().map(|t| t.curves.iter().flatten().copied().collect()).collect();
+    // The points each single recognition was registered and given its floor on: a densely
+    // sampled touch averaged down ([`Touch::coarsened`]).
+    let data: Vec<Vec<Point3<f64>>> =
+        touches.iter().map(|t| params.estimate.coarsened(t).0.curves.iter().flatten().copied().collect()).collect();
     let results: Vec<JointModelResult> =
         models.par_iter().map(|m| combine_model(m.borrow(), &data, singles, params, joint, progress)).collect();
     let mut j = JointRecognition {

@@ -616,6 +616,11 @@ pub struct Recognition {
     /// Probability that the touched object is none of the models.
     #[serde(default)]
     pub p_unknown: f64,
+    /// How many samples of the touch's curves were averaged into each point it was recognized
+    /// on ([`Touch::coarsened`]): `1` for a touch within
+    /// [`crate::touch::EstimateParams::max_points_per_curve`] (`0` in sessions from before).
+    #[serde(default)]
+    pub averaged: usize,
 }
 
 impl Recognition {
@@ -735,6 +740,12 @@ impl Recognition {
             (Some(true), _) => out.push("location: no equally good placement found elsewhere".to_string()),
             _ => {}
         }
+        if self.averaged > 1 {
+            out.push(format!(
+                "touch: densely sampled, averaged {} samples to a point before the estimate and the registration",
+                self.averaged
+            ));
+        }
         out
     }
 
@@ -805,6 +816,9 @@ pub fn recognize_with<M: Borrow<Model> + Sync>(
     progress: &Progress,
 ) -> Result<Recognition, EstimateError> {
     let start = Instant::now();
+    // A densely sampled touch is estimated, registered and given its floor averaged down.
+    let (touch, averaged) = params.estimate.coarsened(touch);
+    let touch = &*touch;
     let est = estimate_contact(touch, &params.estimate)?;
     let mut estimates = vec![est.clone()];
     if params.sides == Sides::Both {
@@ -967,6 +981,7 @@ pub fn recognize_with<M: Borrow<Model> + Sync>(
         unknown: None,
         confidence: 0.0,
         p_unknown: 0.0,
+        averaged,
     };
     r.assess(&params.confidence);
     r.seconds = start.elapsed().as_secs_f64();

@@ -20,18 +20,54 @@ pub struct EstimateParams {
     /// `σ` of the method's ±0.1 mm sensor, at which the 6-sample window was measured best.
     #[serde(default)]
     pub noise_ref_mm: f64,
+    /// A touch with a curve of more samples than this is averaged down to about
+    /// `coarse_points_per_curve` per curve before the estimate and the registration
+    /// ([`Touch::coarsened`], ours; `0` = never). The default is the most the method's touches
+    /// have, 61 (its simulations), so that every touch sampled as the method's is taken as it
+    /// is.
+    #[serde(default = "default_max_points_per_curve")]
+    pub max_points_per_curve: usize,
+    /// How many samples per curve a denser touch is averaged down to: the method's mesh
+    /// touches' 21 by default. Fewer samples mean a longer six-sample fit window of less
+    /// noisy means: a sphere's curvature from 1,201 samples at 0.02 mm and ±0.1 mm noise came
+    /// out 1–3% off when averaged to 21, 5–37% when averaged to 61, and 30–140% off from 61
+    /// samples read at 0.4 mm (`tests/closed_form.rs`).
+    #[serde(default = "default_coarse_points_per_curve")]
+    pub coarse_points_per_curve: usize,
+}
+
+fn default_max_points_per_curve() -> usize {
+    61
+}
+
+fn default_coarse_points_per_curve() -> usize {
+    21
 }
 
 impl Default for EstimateParams {
     fn default() -> Self {
-        EstimateParams { half_window: 6, degree: 2, noise_ref_mm: 0.06 }
+        EstimateParams {
+            half_window: 6,
+            degree: 2,
+            noise_ref_mm: 0.06,
+            max_points_per_curve: default_max_points_per_curve(),
+            coarse_points_per_curve: default_coarse_points_per_curve(),
+        }
     }
 }
 
 impl EstimateParams {
-    /// The method's estimation: a parabola over 6 samples on each side, whatever the noise.
+    /// The method's estimation: a parabola over 6 samples on each side, whatever the noise and
+    /// however many samples.
     pub fn method() -> EstimateParams {
-        EstimateParams { noise_ref_mm: 0.0, ..EstimateParams::default() }
+        EstimateParams { noise_ref_mm: 0.0, max_points_per_curve: 0, ..EstimateParams::default() }
+    }
+
+    /// The touch the estimate and the registration use: `touch` itself, or averaged down
+    /// when it is sampled more densely than `max_points_per_curve` ([`Touch::coarsened`]);
+    /// and how many samples each point averages.
+    pub fn coarsened<'a>(&self, touch: &'a Touch) -> (std::borrow::Cow<'a, Touch>, usize) {
+        touch.coarsened(self.max_points_per_curve, self.coarse_points_per_curve)
     }
 
     /// The half window used on a touch of measured noise `sigma_mm` (see `noise_ref_mm`).
@@ -238,7 +274,12 @@ pub fn noise_sigma(touch: &Touch) -> Option<f64> {
 
 /// Estimates the contact geometry of a touch (method §2). The normal is oriented towards the
 /// convex side (mean curvature `>= 0`), the method's default.
+///
+/// A touch with curves of more than `max_points_per_curve` samples is first averaged down
+/// ([`EstimateParams::coarsened`]): the estimate and every data point are then the coarsened touch's.
 pub fn estimate_contact(touch: &Touch, params: &EstimateParams) -> Result<ContactEstimate, EstimateError> {
+    let (touch, _) = params.coarsened(touch);
+    let touch = &*touch;
     let p = touch.contact_point();
     let indices = touch.contact_indices();
     let params = &EstimateParams { half_window: params.half_window_for(noise_sigma(touch)), ..*params };

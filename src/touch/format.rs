@@ -258,6 +258,45 @@ impl Touch {
         self.curves.iter().map(Vec::len).sum()
     }
 
+    /// The touch averaged down to about `to_per_curve` samples per curve when one of its curves
+    /// has more than `max_per_curve` (ours): a sensor read at a high rate gives thousands of
+    /// samples, the method's touches a few dozen, its fit window is counted in samples, and a
+    /// registration's cost grows with them. Every `k`-th sample counted from the contact's is
+    /// kept, `k` the smallest stride that leaves at most `to_per_curve` samples on the longest
+    /// curve, each replaced by the mean of the samples within `k / 2` of it (fewer at a curve's
+    /// ends): a box filter before the decimation, so the noise falls by about `√k` rather than
+    /// being thrown away with the samples. The stride is never more than half the samples on
+    /// either side of a contact, so that each keeps two. The contact stays the dense touch's
+    /// point ([`Touch::contact_point`]). `k = 1` (no curve over the limit, or a limit of 0) is
+    /// the touch itself. Returns the touch and `k`.
+    pub fn coarsened(&self, max_per_curve: usize, to_per_curve: usize) -> (std::borrow::Cow<'_, Touch>, usize) {
+        let longest = self.curves.iter().map(Vec::len).max().unwrap_or(0);
+        let to = to_per_curve.clamp(MIN_POINTS_PER_CURVE, max_per_curve.max(MIN_POINTS_PER_CURVE));
+        if max_per_curve < MIN_POINTS_PER_CURVE || longest <= max_per_curve {
+            return (std::borrow::Cow::Borrowed(self), 1);
+        }
+        let centres = self.contact_indices();
+        // `k` leaves at most ⌊(n − 1) / k⌋ + 1 samples of a curve of `n`.
+        let mut k = (longest - 1).div_ceil(to - 1);
+        for (curve, &c) in self.curves.iter().zip(&centres) {
+            k = k.min(c / 2).min(curve.len().saturating_sub(c + 1) / 2);
+        }
+        if k <= 1 {
+            return (std::borrow::Cow::Borrowed(self), 1);
+        }
+        let h = k / 2;
+        let mean = |curve: &[Point3<f64>], i: usize| {
+            let window = &curve[i.saturating_sub(h)..=(i + h).min(curve.len() - 1)];
+            Point3::from(window.iter().map(|p| p.coords).sum::<Vector3<f64>>() / window.len() as f64)
+        };
+        let curves = std::array::from_fn(|ci| {
+            let (curve, c) = (&self.curves[ci], centres[ci]);
+            let first = c % k;
+            (first..curve.len()).step_by(k).map(|i| mean(curve, i)).collect()
+        });
+        (std::borrow::Cow::Owned(Touch { curves, contact: Some(self.contact_point()) }), k)
+    }
+
     /// The touch moved rigidly: every point `p` becomes `rotation · p + translation`.
     pub fn transformed(&self, rotation: &Matrix3<f64>, translation: &Vector3<f64>) -> Touch {
         let f = |p: &Point3<f64>| Point3::from(rotation * p.coords + translation);
@@ -467,6 +506,51 @@ impl Truth {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Three straight curves through the origin with `n` samples each at `h` mm, the contact
+    /// at sample `c` of each, every sample's `z` its index (so each average is known).
+    fn lines(n: usize, c: usize, h: f64) -> Touch {
+        let curve = |angle: f64| {
+            let d = Vector3::new(angle.cos(), angle.sin(), 0.0);
+            (0..n).map(|i| Point3::from(d * (i as f64 - c as f64) * h + Vector3::z() * i as f64)).collect()
+        };
+        let third = std::f64::consts::FRAC_PI_3;
+        Touch { curves: [curve(0.0), curve(third), curve(2.0 * third)], contact: None }
+    }
+
+    #[test]
+    fn a_dense_touch_is_averaged_down_about_its_contact_and_a_sparse_one_kept() {
+        let sparse = lines(61, 30, 1.2);
+        let (same, k) = sparse.coarsened(61, 21);
+        assert!(matches!(same, std::borrow::Cow::Borrowed(_)) && k == 1, "within the limit: the touch itself");
+        assert_eq!(lines(3001, 1500, 0.01).coarsened(0, 21).1, 1, "a limit of 0 never averages");
+        // 3,001 samples per curve at 0.01 mm, the contact in the middle, to 61: every 50th
+        // sample, the mean of the 51 around it (z is the index, so each mean is known).
+        let dense = lines(3001, 1500, 0.01);
+        let (touch, k) = dense.coarsened(61, 61);
+        assert_eq!(k, 50);
+        for curve in &touch.curves {
+            assert_eq!(curve.len(), 61);
+            assert_eq!(curve[0].z, 12.5, "the first keeps sample 0 and averages 0..=25");
+            assert_eq!(curve[30].z, 1500.0);
+            assert!(((curve[31] - curve[30]).xy().norm() - 0.5).abs() < 1e-9);
+            assert_eq!(curve[60].z, 2987.5);
+        }
+        assert_eq!(touch.contact, Some(dense.contact_point()), "the contact is the dense touch's");
+        assert_eq!(touch.contact_indices(), [30; 3]);
+        assert!(touch.validate(Path::new("t.json")).is_ok());
+        // To 21: every 150th, 21 left.
+        let (touch, k) = dense.coarsened(61, 21);
+        assert_eq!((k, touch.curves.iter().map(Vec::len).max()), (150, Some(21)));
+        // An off-centre contact: the stride leaves two samples on its short side.
+        let skewed = lines(3001, 7, 0.01);
+        let (touch, k) = skewed.coarsened(61, 21);
+        assert_eq!(k, 3);
+        assert_eq!(touch.contact_indices(), [2; 3]);
+        assert!(touch.curves.iter().all(|c| c.len() == 1000));
+        // A contact two samples from an end leaves nothing to average.
+        assert_eq!(lines(3001, 2, 0.01).coarsened(61, 21).1, 1);
+    }
 
     /// A truth is a pose and a place: each way it can fail is named.
     #[test]
