@@ -661,10 +661,17 @@ fn file_key_memo_in(stamp_dir: &Path, model_path: &Path, trust: bool, settle_sec
         identity(model_path).is_some_and(|(after, _)| after == before) && looked_at - newest >= i128::from(settle_seconds) * 1_000_000_000;
     let mut memo = None;
     if settled {
+        // The table keys of a stamp with the same key stay (a file read again although its
+        // stamp was good, `TACTUS_REHASH`, or touched without a change): they are functions of
+        // the key.
+        let keys = read_stamp(&stamp)
+            .filter(|(old, _)| old.key == key && old.content_version == MESH_CONTENT_VERSION && old.extension == extension)
+            .map(|(_, keys)| keys)
+            .unwrap_or_default();
         let recorded = Stamp { file: before, content_version: MESH_CONTENT_VERSION, extension, key };
         // A stamp that cannot be written only costs the next load a read.
-        if crate::io::write_atomic(&stamp, &stamp_bytes(&recorded, &TableKeys::default())).is_ok() {
-            memo = Some(KeyMemo { path: stamp, stamp: recorded, keys: TableKeys::default() });
+        if crate::io::write_atomic(&stamp, &stamp_bytes(&recorded, &keys)).is_ok() {
+            memo = Some(KeyMemo { path: stamp, stamp: recorded, keys });
         }
     }
     (FileKey::Read { key, bytes }, memo)
@@ -1003,6 +1010,19 @@ mod tests {
         assert_eq!(memo.content_hash(&mesh, &more), content_hash(&mesh, &more));
         let (_, Some(memo)) = file_key_memo_in(&stamps, &obj, true, 0) else { panic!("not stamped") };
         assert_eq!((memo.keys.get(&params), memo.keys.get(&more)), (Some(hash), Some(content_hash(&mesh, &more))));
+        // Read and hashed again although the stamp was good (`TACTUS_REHASH`): the same key,
+        // so the stamp written again keeps what it remembered.
+        let (FileKey::Read { .. }, Some(again)) = file_key_memo_in(&stamps, &obj, false, 0) else { panic!("not stamped") };
+        assert_eq!(again.keys, memo.keys);
+        // The file changed: nothing remembered for its old content stays.
+        std::fs::write(&obj, [bytes.as_slice(), b"v 9 9 9\n"].concat()).unwrap();
+        let (FileKey::Read { .. }, Some(changed)) = file_key_memo_in(&stamps, &obj, true, 0) else { panic!("not stamped") };
+        assert_eq!(changed.keys, TableKeys::default());
+        std::fs::write(&obj, &bytes).unwrap();
+        let (_, Some(memo)) = file_key_memo_in(&stamps, &obj, true, 0) else { panic!("not stamped") };
+        let mut memo = memo;
+        memo.content_hash(&mesh, &params);
+        memo.content_hash(&mesh, &more);
         let mut keys = memo.keys.clone();
         for k in 0..2 * TABLE_KEYS_KEPT {
             let mut p = params.clone();
