@@ -35,8 +35,10 @@ pub fn run(args: EstimateArgs) -> anyhow::Result<()> {
         anyhow::ensure!((2..=6).contains(&d), "--degree must be from 2 to 6, got {d}");
         params.degree = d;
     }
-    let e = estimate_contact(&touch, &params).map_err(|err| anyhow::anyhow!("{}: {err}", args.touch.display()))?;
-    let averaged = params.coarsened(&touch).1;
+    // Averaged down once here (a touch without a contact finds its crossing for it), as the
+    // estimate would.
+    let (coarse, averaged) = params.coarsened(&touch);
+    let e = estimate_contact(&coarse, &params).map_err(|err| anyhow::anyhow!("{}: {err}", args.touch.display()))?;
     let v = |x: &nalgebra::Vector3<f64>| [x.x, x.y, x.z];
     if args.json {
         let out = json!({
@@ -53,7 +55,7 @@ pub fn run(args: EstimateArgs) -> anyhow::Result<()> {
         println!("{}", args.touch.display());
         if averaged > 1 {
             println!(
-                "  averaged  {averaged} samples to a point: curves of up to {} samples (more than {}) fitted as about {}",
+                "  averaged  {averaged} samples to a point: curves of up to {} samples (more than {}) fitted as at most {}",
                 touch.curves.iter().map(Vec::len).max().unwrap_or(0),
                 params.max_points_per_curve,
                 params.coarse_points_per_curve

@@ -724,7 +724,7 @@ impl Mesh {
                     tobj::LoadError::FaceVertexOutOfBounds | tobj::LoadError::FaceParseError => {
                         locate_bad_face(text).unwrap_or_else(|| e.to_string())
                     }
-                    tobj::LoadError::PositionParseError | tobj::LoadError::ScalingByZeroError => {
+                    tobj::LoadError::PositionParseError | tobj::LoadError::ScalingByZeroError | tobj::LoadError::ColorParseError => {
                         locate_bad_position(text).unwrap_or_else(|| e.to_string())
                     }
                     other => other.to_string(),
@@ -780,7 +780,7 @@ impl Mesh {
             move |source| MeshError::Io { action: action.clone(), source }
         };
         let result = (|| {
-            let file = std::fs::File::create(&tmp).map_err(io("create the temporary file"))?;
+            let file = std::fs::File::create(&tmp).map_err(io(&format!("create the temporary file {}", tmp.display())))?;
             let mut w = std::io::BufWriter::new(file);
             let write = io("write the temporary file");
             writeln!(w, "# {} vertices, {} triangles (mm)", self.vertices.len(), self.triangles.len()).map_err(&write)?;
@@ -1196,14 +1196,17 @@ fn positions_and_faces_only(text: &str) -> String {
     out
 }
 
-/// The logical lines of an OBJ text: a line ending in `\` continues on the next (the format's
-/// line continuation, which tobj does not read). Each with its first line's number (from 1) and
-/// how many lines of the text it took.
+/// The logical lines of an OBJ text: a vertex or face line ending in `\` continues on the next
+/// (the format's line continuation, which tobj does not read; every such line failed to parse
+/// before, so no stored mesh changes). Other lines are taken as they are: a comment or a name
+/// may end in a backslash (`# C:\models\`). Each with its first line's number (from 1) and how
+/// many lines of the text it took.
 fn obj_lines(text: &str) -> impl Iterator<Item = (usize, std::borrow::Cow<'_, str>, usize)> {
     let mut lines = text.lines().enumerate();
     std::iter::from_fn(move || {
         let (i, first) = lines.next()?;
-        let Some(head) = first.trim_end().strip_suffix('\\') else {
+        let continues = matches!(first.split_whitespace().next(), Some("v" | "f"));
+        let Some(head) = first.trim_end().strip_suffix('\\').filter(|_| continues) else {
             return Some((i + 1, std::borrow::Cow::Borrowed(first), 1));
         };
         let mut joined = head.to_string();
@@ -1223,8 +1226,8 @@ fn obj_lines(text: &str) -> impl Iterator<Item = (usize, std::borrow::Cow<'_, st
     })
 }
 
-/// The first vertex line of an OBJ text that is not `v x y z` (optionally `w`, or a colour):
-/// its line number and what it holds.
+/// The first vertex line of an OBJ text that is not `v x y z` (optionally `w`, or a colour
+/// `r g b`): its line number and what it holds.
 fn locate_bad_position(text: &str) -> Option<String> {
     for (line_no, line, _) in obj_lines(text) {
         let mut words = line.split_whitespace();
@@ -1233,7 +1236,7 @@ fn locate_bad_position(text: &str) -> Option<String> {
         }
         let rest: Vec<&str> = words.collect();
         let numbers = rest.iter().all(|w| w.parse::<f64>().is_ok());
-        if !numbers || !matches!(rest.len(), 3 | 4 | 6 | 7) {
+        if !numbers || !matches!(rest.len(), 3 | 4 | 6) {
             return Some(format!("line {line_no}: a vertex is `v x y z` (3 numbers), this one is '{}'", line.trim()));
         }
         // A fourth number is a homogeneous weight, which divides the position.
@@ -1931,5 +1934,10 @@ mod tests {
         assert_eq!(joined.vertices(), plain.vertices());
         let e = Mesh::from_file_bytes(Path::new("t.obj"), format!("{continued}f 1 2 9\n").as_bytes()).unwrap_err().to_string();
         assert!(e.contains("line 11: face references vertex 9 but only 4 vertices"), "{e}");
+        // A comment ending in a backslash is a comment, and the vertex after it stays.
+        let commented = text.replace("v 1 0 0\n", "# C:\\models\\\nv 1 0 0\n");
+        assert_eq!(Mesh::from_file_bytes(Path::new("t.obj"), commented.as_bytes()).unwrap().0.vertices(), plain.vertices());
+        let e = Mesh::from_file_bytes(Path::new("t.obj"), b"v 0 0 0\nv 1 0 0 1 2 3 4\nv 0 1 0\nf 1 2 3\n").unwrap_err().to_string();
+        assert!(e.contains("line 2: a vertex is `v x y z`"), "{e}");
     }
 }

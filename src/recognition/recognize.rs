@@ -616,8 +616,9 @@ pub struct Recognition {
     /// Probability that the touched object is none of the models.
     #[serde(default)]
     pub p_unknown: f64,
-    /// How many samples of the touch's curves were averaged into each point it was recognized
-    /// on ([`Touch::coarsened`]): `1` for a touch within
+    /// How many samples of the touch's curves each point it was recognized on stands for, the
+    /// most over its curves (the stride of [`Touch::coarsened`], each point a local fit over
+    /// that many): `1` for a touch within
     /// [`crate::touch::EstimateParams::max_points_per_curve`] (`0` in sessions from before).
     #[serde(default)]
     pub averaged: usize,

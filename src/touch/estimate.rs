@@ -20,18 +20,18 @@ pub struct EstimateParams {
     /// `σ` of the method's ±0.1 mm sensor, at which the 6-sample window was measured best.
     #[serde(default)]
     pub noise_ref_mm: f64,
-    /// A touch with a curve of more samples than this is averaged down to about
+    /// A touch with a curve of more samples than this is averaged down to at most
     /// `coarse_points_per_curve` per curve before the estimate and the registration
     /// ([`Touch::coarsened`], ours; `0` = never). The default is the most the method's touches
     /// have, 61 (its simulations), so that every touch sampled as the method's is taken as it
     /// is.
     #[serde(default = "default_max_points_per_curve")]
     pub max_points_per_curve: usize,
-    /// How many samples per curve a denser touch is averaged down to: the method's mesh
-    /// touches' 21 by default. Fewer samples mean a longer six-sample fit window of less
-    /// noisy means: a sphere's curvature from 1,201 samples at 0.02 mm and ±0.1 mm noise came
-    /// out 1–3% off when averaged to 21, 5–37% when averaged to 61, and 30–140% off from 61
-    /// samples read at 0.4 mm (`tests/closed_form.rs`).
+    /// How many samples per curve a denser touch is averaged down to, at most: the method's
+    /// mesh touches' 21 by default. Fewer samples mean a longer six-sample fit window of less
+    /// noisy points: a sphere's curvature from 1,201 samples at 0.02 mm and ±0.1 mm noise came
+    /// out 1.5–2.4% off averaged to 21, 2–33% averaged to 61, 31–138% from 61 samples read at
+    /// 0.4 mm (EXPERIMENTS.md, "Densely sampled touches averaged down").
     #[serde(default = "default_coarse_points_per_curve")]
     pub coarse_points_per_curve: usize,
 }

@@ -246,11 +246,7 @@ impl Touch {
     /// Per curve, the index of the sample nearest the contact point.
     pub fn contact_indices(&self) -> [usize; 3] {
         let c = self.contact_point();
-        let mut out = [0; 3];
-        for (ci, curve) in self.curves.iter().enumerate() {
-            out[ci] = curve.iter().enumerate().min_by(|a, b| (a.1 - c).norm().total_cmp(&(b.1 - c).norm())).map_or(0, |(i, _)| i);
-        }
-        out
+        std::array::from_fn(|ci| nearest_sample(&self.curves[ci], &c))
     }
 
     /// Total number of samples.
@@ -258,43 +254,52 @@ impl Touch {
         self.curves.iter().map(Vec::len).sum()
     }
 
-    /// The touch averaged down to about `to_per_curve` samples per curve when one of its curves
-    /// has more than `max_per_curve` (ours): a sensor read at a high rate gives thousands of
-    /// samples, the method's touches a few dozen, its fit window is counted in samples, and a
-    /// registration's cost grows with them. Every `k`-th sample counted from the contact's is
-    /// kept, `k` the smallest stride that leaves at most `to_per_curve` samples on the longest
-    /// curve, each replaced by the mean of the samples within `k / 2` of it (fewer at a curve's
-    /// ends): a box filter before the decimation, so the noise falls by about `√k` rather than
-    /// being thrown away with the samples. The stride is never more than half the samples on
-    /// either side of a contact, so that each keeps two. The contact stays the dense touch's
-    /// point ([`Touch::contact_point`]). `k = 1` (no curve over the limit, or a limit of 0) is
-    /// the touch itself. Returns the touch and `k`.
+    /// The touch averaged down to at most `to_per_curve` samples per curve when one of its
+    /// curves has more than `max_per_curve` (ours): a sensor read at a high rate gives
+    /// thousands of samples, the method's touches a few dozen, its fit window is counted in
+    /// samples, and a registration's cost grows with them. Each curve of more than
+    /// `to_per_curve` keeps every `k`-th sample counted from the contact's, `k` the smallest odd
+    /// stride that leaves at most `to_per_curve`, each replaced by the mean of the `k` samples
+    /// centred on it (fewer at a curve's ends): a box filter before the decimation, so the
+    /// noise falls by about `√k` instead of being thrown away with the samples. A mean of a
+    /// window of half-length `w` lies `κ w² / 6` inside a curve of curvature `κ`: with 24 mm
+    /// curves averaged to 21 samples, `w` is 0.6 mm and the offset 0.006 mm at `κ` = 0.1 mm⁻¹
+    /// (a local quadratic instead, which has none, was tried and answered worse: EXPERIMENTS.md).
+    /// A curve's stride never exceeds half its samples on either side of the contact, so that
+    /// each side keeps two. The contact stays the dense touch's point
+    /// ([`Touch::contact_point`]). Returns the touch and the largest stride, the samples each
+    /// point stands for; `1`, and the touch itself, when no curve is over the limit or the
+    /// limit is 0.
     pub fn coarsened(&self, max_per_curve: usize, to_per_curve: usize) -> (std::borrow::Cow<'_, Touch>, usize) {
         let longest = self.curves.iter().map(Vec::len).max().unwrap_or(0);
-        let to = to_per_curve.clamp(MIN_POINTS_PER_CURVE, max_per_curve.max(MIN_POINTS_PER_CURVE));
         if max_per_curve < MIN_POINTS_PER_CURVE || longest <= max_per_curve {
             return (std::borrow::Cow::Borrowed(self), 1);
         }
-        let centres = self.contact_indices();
-        // `k` leaves at most ⌊(n − 1) / k⌋ + 1 samples of a curve of `n`.
-        let mut k = (longest - 1).div_ceil(to - 1);
-        for (curve, &c) in self.curves.iter().zip(&centres) {
-            k = k.min(c / 2).min(curve.len().saturating_sub(c + 1) / 2);
-        }
-        if k <= 1 {
+        let to = to_per_curve.clamp(MIN_POINTS_PER_CURVE, max_per_curve);
+        // The crossing is quadratic in the samples: found once.
+        let contact = self.contact_point();
+        let strides: [(usize, usize); 3] = std::array::from_fn(|ci| {
+            let (n, c) = (self.curves[ci].len(), nearest_sample(&self.curves[ci], &contact));
+            // An odd `k` leaves at most ⌊(n − 1) / k⌋ + 1 samples of a curve of `n`.
+            let mut k = (n.saturating_sub(1)).div_ceil(to - 1).max(1) | 1;
+            let room = (c / 2).min(n.saturating_sub(c + 1) / 2);
+            if k > room {
+                k = room.saturating_sub(1) | 1;
+            }
+            (k, c)
+        });
+        let widest = strides.iter().map(|&(k, _)| k).max().unwrap_or(1);
+        if widest <= 1 {
             return (std::borrow::Cow::Borrowed(self), 1);
         }
-        let h = k / 2;
-        let mean = |curve: &[Point3<f64>], i: usize| {
-            let window = &curve[i.saturating_sub(h)..=(i + h).min(curve.len() - 1)];
-            Point3::from(window.iter().map(|p| p.coords).sum::<Vector3<f64>>() / window.len() as f64)
-        };
         let curves = std::array::from_fn(|ci| {
-            let (curve, c) = (&self.curves[ci], centres[ci]);
-            let first = c % k;
-            (first..curve.len()).step_by(k).map(|i| mean(curve, i)).collect()
+            let (curve, (k, c)) = (&self.curves[ci], strides[ci]);
+            if k <= 1 {
+                return curve.clone();
+            }
+            (c % k..curve.len()).step_by(k).map(|i| window_mean(curve, i, k / 2)).collect()
         });
-        (std::borrow::Cow::Owned(Touch { curves, contact: Some(self.contact_point()) }), k)
+        (std::borrow::Cow::Owned(Touch { curves, contact: Some(contact) }), widest)
     }
 
     /// The touch moved rigidly: every point `p` becomes `rotation · p + translation`.
@@ -503,6 +508,18 @@ impl Truth {
     }
 }
 
+/// The index of the sample of `curve` nearest `c` (the first of equals; 0 for no sample).
+fn nearest_sample(curve: &[Point3<f64>], c: &Point3<f64>) -> usize {
+    curve.iter().enumerate().min_by(|a, b| (a.1 - c).norm().total_cmp(&(b.1 - c).norm())).map_or(0, |(i, _)| i)
+}
+
+/// The mean of the samples of `curve` within `h` of sample `i` (in index, clipped to the
+/// curve).
+fn window_mean(curve: &[Point3<f64>], i: usize, h: usize) -> Point3<f64> {
+    let window = &curve[i.saturating_sub(h)..=(i + h).min(curve.len() - 1)];
+    Point3::from(window.iter().map(|p| p.coords).sum::<Vector3<f64>>() / window.len() as f64)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -524,24 +541,25 @@ mod tests {
         let (same, k) = sparse.coarsened(61, 21);
         assert!(matches!(same, std::borrow::Cow::Borrowed(_)) && k == 1, "within the limit: the touch itself");
         assert_eq!(lines(3001, 1500, 0.01).coarsened(0, 21).1, 1, "a limit of 0 never averages");
-        // 3,001 samples per curve at 0.01 mm, the contact in the middle, to 61: every 50th
-        // sample, the mean of the 51 around it (z is the index, so each mean is known).
+        // 3,001 samples per curve at 0.01 mm, the contact in the middle, to 61: every 51st
+        // sample (the smallest odd stride leaving 61), counted from the contact's, the mean of
+        // the 51 around it (z is the index, so each mean is known).
         let dense = lines(3001, 1500, 0.01);
         let (touch, k) = dense.coarsened(61, 61);
-        assert_eq!(k, 50);
+        assert_eq!(k, 51);
         for curve in &touch.curves {
-            assert_eq!(curve.len(), 61);
-            assert_eq!(curve[0].z, 12.5, "the first keeps sample 0 and averages 0..=25");
-            assert_eq!(curve[30].z, 1500.0);
-            assert!(((curve[31] - curve[30]).xy().norm() - 0.5).abs() < 1e-9);
-            assert_eq!(curve[60].z, 2987.5);
+            assert_eq!(curve.len(), 59);
+            assert!((curve[0].z - 23.0).abs() < 1e-9, "the first keeps sample 1500 mod 51 = 21, the mean of 0..=46: {}", curve[0].z);
+            assert!((curve[29].z - 1500.0).abs() < 1e-9 && curve[29].xy().coords.norm() < 1e-9);
+            assert!(((curve[30] - curve[29]).xy().norm() - 0.51).abs() < 1e-9);
+            assert!((curve[58].z - 2977.0).abs() < 1e-9, "the last, sample 2979, the mean of 2954..=3000");
         }
         assert_eq!(touch.contact, Some(dense.contact_point()), "the contact is the dense touch's");
-        assert_eq!(touch.contact_indices(), [30; 3]);
+        assert_eq!(touch.contact_indices(), [29; 3]);
         assert!(touch.validate(Path::new("t.json")).is_ok());
-        // To 21: every 150th, 21 left.
+        // To 21: every 151st, 19 left.
         let (touch, k) = dense.coarsened(61, 21);
-        assert_eq!((k, touch.curves.iter().map(Vec::len).max()), (150, Some(21)));
+        assert_eq!((k, touch.curves.iter().map(Vec::len).max()), (151, Some(19)));
         // An off-centre contact: the stride leaves two samples on its short side.
         let skewed = lines(3001, 7, 0.01);
         let (touch, k) = skewed.coarsened(61, 21);
@@ -550,6 +568,38 @@ mod tests {
         assert!(touch.curves.iter().all(|c| c.len() == 1000));
         // A contact two samples from an end leaves nothing to average.
         assert_eq!(lines(3001, 2, 0.01).coarsened(61, 21).1, 1);
+        // Each curve has its own stride: only the dense one is averaged down.
+        let mut mixed = lines(21, 10, 1.2);
+        mixed.curves[0] = dense.curves[0].iter().map(|p| Point3::new(p.x, p.y, 10.0 + (p.z - 1500.0) / 150.0)).collect();
+        let (touch, k) = mixed.coarsened(61, 21);
+        assert_eq!(k, 151);
+        assert_eq!(touch.curves.iter().map(Vec::len).collect::<Vec<_>>(), [19, 21, 21]);
+        assert_eq!(touch.curves[1], mixed.curves[1]);
+    }
+
+    /// On a curve that bends, an averaged point lies `κ w² / 6` inside it (the offset the docs
+    /// state), `w` the window's half-length.
+    #[test]
+    fn an_averaged_down_curve_lies_inside_by_the_box_filters_offset() {
+        let radius = 10.0;
+        let (n, c, h) = (2001, 1000, 0.012);
+        let tilted = |t: f64| -> Vec<Point3<f64>> {
+            (0..n)
+                .map(|i| (i as f64 - c as f64) * h / radius)
+                .map(|a| Point3::new(radius * a.sin() * t.cos(), radius * a.sin() * t.sin(), radius * a.cos()))
+                .collect()
+        };
+        let third = std::f64::consts::FRAC_PI_3;
+        let touch = Touch { curves: [tilted(0.0), tilted(third), tilted(2.0 * third)], contact: None };
+        let (coarse, k) = touch.coarsened(61, 21);
+        assert_eq!(k, 101);
+        // Whole windows: the mean of s² over 101 samples at h is h² · 50 · 51 / 3, halved by the
+        // radius, the continuous κ w² / 6 to within 2%.
+        let expected = h * h * 50.0 * 51.0 / 3.0 / (2.0 * radius);
+        let w = 50.0 * h;
+        assert!((expected - w * w / (6.0 * radius)).abs() < 0.02 * expected);
+        let inside = radius - coarse.curves[0][coarse.contact_indices()[0]].coords.norm();
+        assert!((inside - expected).abs() < 1e-3 * expected, "{inside} mm inside, expected {expected}");
     }
 
     /// A truth is a pose and a place: each way it can fail is named.
