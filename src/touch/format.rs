@@ -10,6 +10,7 @@
 
 use std::path::{Path, PathBuf};
 
+use kiddo::{ImmutableKdTree, SquaredEuclidean};
 use nalgebra::{Matrix3, Point3, Vector3};
 use serde::{Deserialize, Serialize};
 
@@ -28,6 +29,10 @@ pub use crate::geometry::MAX_COORDINATE_MM;
 /// touches stay within 1.6 spacings), and a step beyond this is a gap, a stray sample or two
 /// drags in one curve, across which the curve fits would be wrong.
 pub const MAX_STEP_SPACINGS: f64 = 10.0;
+
+/// Curves of more samples than this find the crossing's nearest samples through a k-d tree
+/// ([`Touch::crossing`]); the method's touches, of a few dozen, by a scan.
+const DENSE_CROSSING: usize = 256;
 
 /// Three data curves through one contact point, in the data (sensor) frame.
 #[derive(Clone, Debug, PartialEq)]
@@ -198,7 +203,10 @@ impl Touch {
                 }
             }
         }
-        let indices = self.contact_indices();
+        // The contact's samples, from the crossing found above (a second search is quadratic
+        // too where the curves are long and the file gives no contact).
+        let contact = self.contact.unwrap_or(crossing.point);
+        let indices: [usize; 3] = std::array::from_fn(|ci| nearest_sample(&self.curves[ci], &contact));
         for (ci, &index) in indices.iter().enumerate() {
             let len = self.curves[ci].len();
             if index < 2 || index + 2 >= len {
@@ -221,13 +229,44 @@ impl Touch {
     /// The estimated crossing: for each sample of curve 0, the nearest samples of curves 1 and
     /// 2; the triple of least spread.
     pub fn crossing(&self) -> Crossing {
-        let nearest = |curve: &[Point3<f64>], q: &Point3<f64>| -> (usize, f64) {
-            curve.iter().enumerate().map(|(i, r)| (i, (r - q).norm())).min_by(|a, b| a.1.total_cmp(&b.1)).unwrap_or((0, f64::INFINITY))
+        self.crossing_with(DENSE_CROSSING)
+    }
+
+    /// [`Touch::crossing`], the nearest samples of a curve of more than `dense` samples found
+    /// through a k-d tree instead of a scan of the curve (the same sample: every one within a
+    /// hair of the tree's nearest is compared as the scan compares them, ties to the lower
+    /// index), so that the search is not quadratic in the samples.
+    fn crossing_with(&self, dense: usize) -> Crossing {
+        let trees = [1, 2].map(|ci| {
+            let curve = &self.curves[ci];
+            (curve.len() > dense)
+                .then(|| ImmutableKdTree::<f64, 3>::new_from_slice(&curve.iter().map(|p| [p.x, p.y, p.z]).collect::<Vec<_>>()).ok())
+                .flatten()
+        });
+        let nearest = |ci: usize, q: &Point3<f64>| -> (usize, f64) {
+            let curve = &self.curves[ci];
+            let by_distance = |a: &(usize, f64), b: &(usize, f64)| a.1.total_cmp(&b.1).then(a.0.cmp(&b.0));
+            let scan = || curve.iter().enumerate().map(|(i, r)| (i, (r - q).norm())).min_by(by_distance);
+            let found = match &trees[ci - 1] {
+                Some(kd) => {
+                    let at = [q.x, q.y, q.z];
+                    let nn = kd.query(&at).nearest_one::<SquaredEuclidean<f64>>().execute();
+                    let reach = nn.distance.max(0.0) * (1.0 + 1e-9) + 1e-300;
+                    let near = kd.query(&at).within::<SquaredEuclidean<f64>>(reach).execute();
+                    near.into_iter().map(|n| n.item as usize).map(|i| (i, (curve[i] - q).norm())).min_by(by_distance).or_else(scan)
+                }
+                None => scan(),
+            };
+            found.unwrap_or((0, f64::INFINITY))
         };
         let mut best = Crossing { indices: [0; 3], point: Point3::origin(), spread: f64::INFINITY };
         for (i0, q0) in self.curves[0].iter().enumerate() {
-            let (i1, d1) = nearest(&self.curves[1], q0);
-            let (i2, d2) = nearest(&self.curves[2], q0);
+            let (i1, d1) = nearest(1, q0);
+            if d1 >= best.spread {
+                // The spread is at least d1: this sample cannot be the crossing.
+                continue;
+            }
+            let (i2, d2) = nearest(2, q0);
             let (Some(q1), Some(q2)) = (self.curves[1].get(i1), self.curves[2].get(i2)) else { continue };
             let spread = d1.max(d2).max((q1 - q2).norm());
             if spread < best.spread {
@@ -575,6 +614,34 @@ mod tests {
         assert_eq!(k, 151);
         assert_eq!(touch.curves.iter().map(Vec::len).collect::<Vec<_>>(), [19, 21, 21]);
         assert_eq!(touch.curves[1], mixed.curves[1]);
+    }
+
+    /// The crossing of a dense touch through k-d trees is the scan's, sample for sample, ties
+    /// included.
+    #[test]
+    fn the_crossing_through_trees_is_the_scans() {
+        let dense = lines(3001, 1500, 0.01);
+        assert_eq!(dense.crossing_with(256).indices, dense.crossing_with(usize::MAX).indices);
+        assert_eq!(dense.crossing_with(256).indices, [1500; 3]);
+        // Noisy, off-centre, of different lengths, and with samples repeated (exact ties).
+        let mut rng = 17u64;
+        let mut noise = || {
+            rng = rng.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (rng >> 11) as f64 / (1u64 << 53) as f64 * 0.2 - 0.1
+        };
+        let mut t = lines(2001, 700, 0.012);
+        for curve in &mut t.curves {
+            for p in curve.iter_mut() {
+                *p += Vector3::new(noise(), noise(), noise());
+            }
+        }
+        t.curves[1].truncate(1500);
+        let twin = t.curves[2][900];
+        t.curves[2].insert(901, twin);
+        for (dense, scan) in [(t.crossing_with(256), t.crossing_with(usize::MAX)), (t.crossing_with(0), t.crossing_with(usize::MAX))] {
+            assert_eq!(dense.indices, scan.indices);
+            assert_eq!(dense.spread.to_bits(), scan.spread.to_bits());
+        }
     }
 
     /// On a curve that bends, an averaged point lies `κ w² / 6` inside it (the offset the docs
