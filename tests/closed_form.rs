@@ -56,7 +56,14 @@ fn curvature_from_three_exact_curves_matches_the_fundamental_forms_on_every_fami
             let (touch, _) = finish_touch(name, &curves, &p, &exact.normal, &params, 1, &mut r);
             let est = estimate_contact(
                 &touch,
-                &EstimateParams { half_window: 0, degree: 4, noise_ref_mm: 0.0, max_points_per_curve: 0, coarse_points_per_curve: 21 },
+                &EstimateParams {
+                    half_window: 0,
+                    degree: 4,
+                    noise_ref_mm: 0.0,
+                    max_points_per_curve: 0,
+                    coarse_points_per_curve: 21,
+                    coarse_spacing_mm: 1.2,
+                },
             )
             .unwrap();
             // Compare with the estimate's sign convention: its normal is on the convex side.
@@ -178,9 +185,9 @@ fn recognition_rejects_models_without_candidates_and_ranks_the_right_one_first()
 
 /// A touch sampled far more densely than the method's (1,201 samples per curve at 0.02 mm, as a
 /// sensor read at a high rate gives) is averaged down to at most the method's 21 samples per
-/// curve before the estimate and the registration: its six-sample fit windows then span 7.3 mm
-/// of the sphere in local fits over 61 samples, not 0.12 mm of noise, and it is registered on
-/// 57 points, not 3,603.
+/// curve before the estimate and the registration: its six-sample fit windows then span 7.1 mm
+/// of the sphere in means of 59 samples, not 0.12 mm of noise, and it is registered on 63
+/// points, not 3,603.
 #[test]
 fn a_densely_sampled_touch_is_averaged_down_estimated_and_recognized() {
     let db: Vec<_> = ["sphere_r33", "cylinder_d50", "cylinder_d94"].map(closed_form).into_iter().collect();
@@ -191,11 +198,11 @@ fn a_densely_sampled_touch_is_averaged_down_estimated_and_recognized() {
     let (touch, _) = simulate_on_model(&db[0], ContactSpec::Random, &dense, 11, &mut rng).unwrap();
     let r = recognize(&db, &touch, &RecognizeParams::default()).unwrap();
     assert_eq!(r.recognized.as_deref(), Some("sphere_r33"), "{:?}", r.verdict());
-    assert_eq!(r.averaged, 61, "1,200 spacings over 20, made odd");
-    assert!(r.verdict().iter().any(|l| l.contains("averaged 61 samples to a point")), "{:?}", r.verdict());
+    assert_eq!(r.averaged, 59, "1.2 mm over 0.02 mm, odd");
+    assert!(r.verdict().iter().any(|l| l.contains("averaged 59 samples to a point")), "{:?}", r.verdict());
     let e = &r.estimates[0];
-    // Every 61st sample from the contact's: 19 per curve.
-    assert_eq!(e.local_points.len(), 3 * 19);
+    // Every 59th sample from the contact's: 21 per curve.
+    assert_eq!(e.local_points.len(), 3 * 21);
     let averaged = off(e.k1, e.k2);
     assert!(averaged < 0.05, "averaged: k1 {}, k2 {}, exact {exact}", e.k1, e.k2);
     // The same estimate on every sample fits six samples of noise on each side.

@@ -34,6 +34,16 @@ pub struct EstimateParams {
     /// 0.4 mm (EXPERIMENTS.md, "Densely sampled touches averaged down").
     #[serde(default = "default_coarse_points_per_curve")]
     pub coarse_points_per_curve: usize,
+    /// A denser touch's averaged samples are never farther apart than this, mm (`0`: no
+    /// bound): the method's mesh touches' 1.2 mm, so that the six-sample window spans its
+    /// ±7.2 mm on a curve of any length. Without it a 120 mm curve of 9,999 samples averaged to
+    /// 21 fitted its parabolas over ±36 mm of a sphere of radius 33 mm.
+    #[serde(default = "default_coarse_spacing_mm")]
+    pub coarse_spacing_mm: f64,
+}
+
+fn default_coarse_spacing_mm() -> f64 {
+    1.2
 }
 
 fn default_max_points_per_curve() -> usize {
@@ -52,6 +62,7 @@ impl Default for EstimateParams {
             noise_ref_mm: 0.06,
             max_points_per_curve: default_max_points_per_curve(),
             coarse_points_per_curve: default_coarse_points_per_curve(),
+            coarse_spacing_mm: default_coarse_spacing_mm(),
         }
     }
 }
@@ -67,7 +78,7 @@ impl EstimateParams {
     /// when it is sampled more densely than `max_points_per_curve` ([`Touch::coarsened`]);
     /// and how many samples each point averages.
     pub fn coarsened<'a>(&self, touch: &'a Touch) -> (std::borrow::Cow<'a, Touch>, usize) {
-        touch.coarsened(self.max_points_per_curve, self.coarse_points_per_curve)
+        touch.coarsened(self.max_points_per_curve, self.coarse_points_per_curve, self.coarse_spacing_mm)
     }
 
     /// The half window used on a touch of measured noise `sigma_mm` (see `noise_ref_mm`).

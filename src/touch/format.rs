@@ -72,6 +72,9 @@ pub enum TouchError {
         "{path}: curve {curve}, point {point}: coordinate {coord} is {value:e} mm, beyond ±{MAX_COORDINATE_MM:e} mm (a kilometre): not a touch in millimetres"
     )]
     OutOfRange { path: PathBuf, curve: usize, point: usize, coord: usize, value: f64 },
+    /// Every sample of a curve is the same point.
+    #[error("{path}: curve {curve}: all its {len} samples are the same point, so it has no direction to fit")]
+    NoExtent { path: PathBuf, curve: usize, len: usize },
     /// Two consecutive samples much farther apart than the touch's sample spacing.
     #[error(
         "{path}: curve {curve}, points {point} to {next}: a step of {step_mm:.3} mm, {ratio:.0} times the touch's median sample spacing of {spacing_mm:.4} mm (at most {MAX_STEP_SPACINGS}): a gap, a stray sample or two drags in one curve",
@@ -173,6 +176,9 @@ impl Touch {
                 }
             }
         }
+        if let Some((ci, c)) = self.curves.iter().enumerate().find(|(_, c)| c.iter().all(|p| *p == c[0])) {
+            return Err(TouchError::NoExtent { path: path.to_owned(), curve: ci, len: c.len() });
+        }
         let spacing = self.median_spacing();
         if spacing > 0.0 {
             for (ci, c) in self.curves.iter().enumerate() {
@@ -216,14 +222,11 @@ impl Touch {
         Ok(())
     }
 
-    /// Median distance between consecutive samples over all curves.
+    /// Median distance between consecutive samples over all curves, leaving out repeated
+    /// samples (a sensor read faster than it moves repeats its last reading, and a median of
+    /// zero would leave the crossing no tolerance).
     pub fn median_spacing(&self) -> f64 {
-        let mut d: Vec<f64> = self.curves.iter().flat_map(|c| c.windows(2).map(|w| (w[1] - w[0]).norm())).collect();
-        if d.is_empty() {
-            return 0.0;
-        }
-        d.sort_by(f64::total_cmp);
-        d[d.len() / 2]
+        median_step(self.curves.iter().flat_map(|c| c.windows(2)))
     }
 
     /// The estimated crossing: for each sample of curve 0, the nearest samples of curves 1 and
@@ -293,12 +296,14 @@ impl Touch {
         self.curves.iter().map(Vec::len).sum()
     }
 
-    /// The touch averaged down to at most `to_per_curve` samples per curve when one of its
-    /// curves has more than `max_per_curve` (ours): a sensor read at a high rate gives
-    /// thousands of samples, the method's touches a few dozen, its fit window is counted in
-    /// samples, and a registration's cost grows with them. Each curve of more than
-    /// `to_per_curve` keeps every `k`-th sample counted from the contact's, `k` the smallest odd
-    /// stride that leaves at most `to_per_curve`, each replaced by the mean of the `k` samples
+    /// The touch averaged down towards `to_per_curve` samples per curve when one of its curves
+    /// has more than `max_per_curve` (ours): a sensor read at a high rate gives thousands of
+    /// samples, the method's touches a few dozen, its fit window is counted in samples, and a
+    /// registration's cost grows with them. Each curve of more than `to_per_curve` keeps every
+    /// `k`-th sample counted from the contact's, `k` the smallest odd stride that leaves at most
+    /// `to_per_curve`, but never more than makes the kept samples `max_spacing_mm` apart (the
+    /// fit window stays a few millimetres on a long curve, which keeps more samples; `0`: no
+    /// bound), each replaced by the mean of the `k` samples
     /// centred on it (fewer at a curve's ends): a box filter before the decimation, so the
     /// noise falls by about `√k` instead of being thrown away with the samples. A mean of a
     /// window of half-length `w` lies `κ w² / 6` inside a curve of curvature `κ`: with 24 mm
@@ -309,7 +314,7 @@ impl Touch {
     /// ([`Touch::contact_point`]). Returns the touch and the largest stride, the samples each
     /// point stands for; `1`, and the touch itself, when no curve is over the limit or the
     /// limit is 0.
-    pub fn coarsened(&self, max_per_curve: usize, to_per_curve: usize) -> (std::borrow::Cow<'_, Touch>, usize) {
+    pub fn coarsened(&self, max_per_curve: usize, to_per_curve: usize, max_spacing_mm: f64) -> (std::borrow::Cow<'_, Touch>, usize) {
         let longest = self.curves.iter().map(Vec::len).max().unwrap_or(0);
         if max_per_curve < MIN_POINTS_PER_CURVE || longest <= max_per_curve {
             return (std::borrow::Cow::Borrowed(self), 1);
@@ -320,8 +325,14 @@ impl Touch {
         let strides: [(usize, usize); 3] = std::array::from_fn(|ci| {
             let (n, c) = (self.curves[ci].len(), nearest_sample(&self.curves[ci], &contact));
             // An odd `k` leaves at most ⌊(n − 1) / k⌋ + 1 samples of a curve of `n`.
-            let mut k = (n.saturating_sub(1)).div_ceil(to - 1).max(1) | 1;
-            let room = (c / 2).min(n.saturating_sub(c + 1) / 2);
+            let wanted = (n.saturating_sub(1)).div_ceil(to - 1).max(1);
+            let mut k = wanted | 1;
+            // Never sparser than `max_spacing_mm`: a long curve keeps more samples. The spacing
+            // is read over `wanted` samples at a time, where the noise, which can be far larger
+            // than one step of a dense curve, is a small part of the distance.
+            let step = median_step(self.curves[ci].windows(wanted + 1).map(|w| [w[0], w[wanted]])) / wanted as f64;
+            let room = if step > 0.0 && max_spacing_mm > 0.0 { (max_spacing_mm / step).floor().min(n as f64) as usize } else { n };
+            let room = room.min(c / 2).min(n.saturating_sub(c + 1) / 2);
             if k > room {
                 k = room.saturating_sub(1) | 1;
             }
@@ -547,6 +558,16 @@ impl Truth {
     }
 }
 
+/// The median of the nonzero distances between the pairs of samples (0 for none).
+fn median_step<P: AsRef<[Point3<f64>]>>(pairs: impl Iterator<Item = P>) -> f64 {
+    let mut d: Vec<f64> = pairs.map(|w| (w.as_ref()[1] - w.as_ref()[0]).norm()).filter(|&d| d > 0.0).collect();
+    if d.is_empty() {
+        return 0.0;
+    }
+    d.sort_by(f64::total_cmp);
+    d[d.len() / 2]
+}
+
 /// The index of the sample of `curve` nearest `c` (the first of equals; 0 for no sample).
 fn nearest_sample(curve: &[Point3<f64>], c: &Point3<f64>) -> usize {
     curve.iter().enumerate().min_by(|a, b| (a.1 - c).norm().total_cmp(&(b.1 - c).norm())).map_or(0, |(i, _)| i)
@@ -577,14 +598,14 @@ mod tests {
     #[test]
     fn a_dense_touch_is_averaged_down_about_its_contact_and_a_sparse_one_kept() {
         let sparse = lines(61, 30, 1.2);
-        let (same, k) = sparse.coarsened(61, 21);
+        let (same, k) = sparse.coarsened(61, 21, 0.0);
         assert!(matches!(same, std::borrow::Cow::Borrowed(_)) && k == 1, "within the limit: the touch itself");
-        assert_eq!(lines(3001, 1500, 0.01).coarsened(0, 21).1, 1, "a limit of 0 never averages");
+        assert_eq!(lines(3001, 1500, 0.01).coarsened(0, 21, 0.0).1, 1, "a limit of 0 never averages");
         // 3,001 samples per curve at 0.01 mm, the contact in the middle, to 61: every 51st
         // sample (the smallest odd stride leaving 61), counted from the contact's, the mean of
         // the 51 around it (z is the index, so each mean is known).
         let dense = lines(3001, 1500, 0.01);
-        let (touch, k) = dense.coarsened(61, 61);
+        let (touch, k) = dense.coarsened(61, 61, 0.0);
         assert_eq!(k, 51);
         for curve in &touch.curves {
             assert_eq!(curve.len(), 59);
@@ -597,23 +618,54 @@ mod tests {
         assert_eq!(touch.contact_indices(), [29; 3]);
         assert!(touch.validate(Path::new("t.json")).is_ok());
         // To 21: every 151st, 19 left.
-        let (touch, k) = dense.coarsened(61, 21);
+        let (touch, k) = dense.coarsened(61, 21, 0.0);
         assert_eq!((k, touch.curves.iter().map(Vec::len).max()), (151, Some(19)));
         // An off-centre contact: the stride leaves two samples on its short side.
         let skewed = lines(3001, 7, 0.01);
-        let (touch, k) = skewed.coarsened(61, 21);
+        let (touch, k) = skewed.coarsened(61, 21, 0.0);
         assert_eq!(k, 3);
         assert_eq!(touch.contact_indices(), [2; 3]);
         assert!(touch.curves.iter().all(|c| c.len() == 1000));
         // A contact two samples from an end leaves nothing to average.
-        assert_eq!(lines(3001, 2, 0.01).coarsened(61, 21).1, 1);
+        assert_eq!(lines(3001, 2, 0.01).coarsened(61, 21, 0.0).1, 1);
         // Each curve has its own stride: only the dense one is averaged down.
         let mut mixed = lines(21, 10, 1.2);
         mixed.curves[0] = dense.curves[0].iter().map(|p| Point3::new(p.x, p.y, 10.0 + (p.z - 1500.0) / 150.0)).collect();
-        let (touch, k) = mixed.coarsened(61, 21);
+        let (touch, k) = mixed.coarsened(61, 21, 0.0);
         assert_eq!(k, 151);
         assert_eq!(touch.curves.iter().map(Vec::len).collect::<Vec<_>>(), [19, 21, 21]);
         assert_eq!(touch.curves[1], mixed.curves[1]);
+        // The averaged samples never farther apart than the bound: a 120 mm curve of 9,999
+        // samples at 0.012 mm keeps every 99th (1.19 mm), 101 samples, not 21 at 6 mm.
+        let mut long = lines(9999, 4999, 0.012);
+        for curve in &mut long.curves {
+            for p in curve.iter_mut() {
+                p.z *= 1e-9;
+            }
+        }
+        let (touch, k) = long.coarsened(61, 21, 1.2);
+        assert_eq!(k, 99);
+        assert!(touch.curves.iter().all(|c| c.len() == 101), "{:?}", touch.curves.iter().map(Vec::len).collect::<Vec<_>>());
+        assert_eq!(long.coarsened(61, 21, 0.0).1, 501, "unbounded: 21 samples");
+    }
+
+    /// Repeated samples (a sensor read faster than it moves) do not make the spacing zero, which
+    /// would leave the crossing and the contact no tolerance.
+    #[test]
+    fn repeated_samples_leave_the_spacing_that_of_the_distinct_ones() {
+        let mut t = lines(41, 20, 0.5);
+        for curve in &mut t.curves {
+            *curve = curve.iter().flat_map(|p| [*p; 3]).collect();
+        }
+        let spacing = lines(41, 20, 0.5).median_spacing();
+        assert!(spacing > 0.0 && (t.median_spacing() - spacing).abs() < 1e-12);
+        t.contact = Some(t.contact_point() + Vector3::new(0.0, 0.0, 1e-4));
+        assert!(t.validate(Path::new("t.json")).is_ok(), "{:?}", t.validate(Path::new("t.json")));
+        // A curve that is one point repeated is refused as such.
+        let p = t.curves[1][0];
+        t.curves[1] = vec![p; 9];
+        let e = t.validate(Path::new("t.json")).unwrap_err().to_string();
+        assert_eq!(e, "t.json: curve 1: all its 9 samples are the same point, so it has no direction to fit");
     }
 
     /// The crossing of a dense touch through k-d trees is the scan's, sample for sample, ties
@@ -658,12 +710,12 @@ mod tests {
         };
         let third = std::f64::consts::FRAC_PI_3;
         let touch = Touch { curves: [tilted(0.0), tilted(third), tilted(2.0 * third)], contact: None };
-        let (coarse, k) = touch.coarsened(61, 21);
-        assert_eq!(k, 101);
-        // Whole windows: the mean of s² over 101 samples at h is h² · 50 · 51 / 3, halved by the
+        let (coarse, k) = touch.coarsened(61, 21, 1.2);
+        assert_eq!(k, 99, "1.2 mm over 0.012 mm, odd");
+        // Whole windows: the mean of s² over 99 samples at h is h² · 49 · 50 / 3, halved by the
         // radius, the continuous κ w² / 6 to within 2%.
-        let expected = h * h * 50.0 * 51.0 / 3.0 / (2.0 * radius);
-        let w = 50.0 * h;
+        let expected = h * h * 49.0 * 50.0 / 3.0 / (2.0 * radius);
+        let w = 49.5 * h;
         assert!((expected - w * w / (6.0 * radius)).abs() < 0.02 * expected);
         let inside = radius - coarse.curves[0][coarse.contact_indices()[0]].coords.norm();
         assert!((inside - expected).abs() < 1e-3 * expected, "{inside} mm inside, expected {expected}");
