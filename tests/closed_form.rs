@@ -184,7 +184,7 @@ fn recognition_rejects_models_without_candidates_and_ranks_the_right_one_first()
 }
 
 /// A touch sampled far more densely than the method's (1,201 samples per curve at 0.02 mm, as a
-/// sensor read at a high rate gives) is averaged down to at most the method's 21 samples per
+/// sensor read at a high rate gives) is averaged down to the method's 21 samples per
 /// curve before the estimate and the registration: its six-sample fit windows then span 7.1 mm
 /// of the sphere in means of 59 samples, not 0.12 mm of noise, and it is registered on 63
 /// points, not 3,603.

@@ -20,15 +20,16 @@ pub struct EstimateParams {
     /// `σ` of the method's ±0.1 mm sensor, at which the 6-sample window was measured best.
     #[serde(default)]
     pub noise_ref_mm: f64,
-    /// A touch with a curve of more samples than this is averaged down to at most
-    /// `coarse_points_per_curve` per curve before the estimate and the registration
+    /// A touch with a curve of more samples than this is averaged down towards
+    /// `coarse_points_per_curve` per curve (never sparser than `coarse_spacing_mm`) before the
+    /// estimate and the registration
     /// ([`Touch::coarsened`], ours; `0` = never). The default is the most the method's touches
     /// have, 61 (its simulations), so that every touch sampled as the method's is taken as it
     /// is.
     #[serde(default = "default_max_points_per_curve")]
     pub max_points_per_curve: usize,
-    /// How many samples per curve a denser touch is averaged down to, at most: the method's
-    /// mesh touches' 21 by default. Fewer samples mean a longer six-sample fit window of less
+    /// How many samples per curve a denser touch is averaged down to, at most, where
+    /// `coarse_spacing_mm` allows: the method's mesh touches' 21 by default. Fewer samples mean a longer six-sample fit window of less
     /// noisy points: a sphere's curvature from 1,201 samples at 0.02 mm and ±0.1 mm noise came
     /// out 1.5–2.4% off averaged to 21, 2–33% averaged to 61, 31–138% from 61 samples read at
     /// 0.4 mm (EXPERIMENTS.md, "Densely sampled touches averaged down").
