@@ -5,7 +5,7 @@ use std::path::PathBuf;
 use clap::Args;
 use serde_json::json;
 
-use crate::touch::{EstimateParams, Touch, estimate_contact};
+use crate::touch::{EstimateParams, Touch, estimate_coarsened};
 
 /// Arguments of `tactus estimate`.
 #[derive(Args, Debug)]
@@ -35,10 +35,9 @@ pub fn run(args: EstimateArgs) -> anyhow::Result<()> {
         anyhow::ensure!((2..=6).contains(&d), "--degree must be from 2 to 6, got {d}");
         params.degree = d;
     }
-    // Averaged down once here (a touch without a contact finds its crossing for it), as the
-    // estimate would.
+    // Averaged down here, as the estimate would, to say by how much.
     let (coarse, averaged) = params.coarsened(&touch);
-    let e = estimate_contact(&coarse, &params).map_err(|err| anyhow::anyhow!("{}: {err}", args.touch.display()))?;
+    let e = estimate_coarsened(&coarse, &params).map_err(|err| anyhow::anyhow!("{}: {err}", args.touch.display()))?;
     let v = |x: &nalgebra::Vector3<f64>| [x.x, x.y, x.z];
     if args.json {
         let out = json!({

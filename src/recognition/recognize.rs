@@ -16,7 +16,7 @@ use super::model::{Model, ModelGeometry};
 use super::search::{LocalSearch, SearchParams, refine_pose_subset};
 use super::superposition::{MeshDistance, Placement, subset_error_below};
 use super::table::{LookupParams, LookupSpeed, LookupTable, SideQuery, lookup_nearest_first};
-use crate::touch::{ContactEstimate, EstimateError, EstimateParams, Touch, estimate_contact, noise_sigma};
+use crate::touch::{ContactEstimate, EstimateError, EstimateParams, Touch, estimate_coarsened, noise_sigma};
 use crate::trace::{Candidate, Registration, SearchStep, SearchTrace, Site};
 
 /// Every knob of a recognition, with the method's defaults (see each field's type).
@@ -820,7 +820,7 @@ pub fn recognize_with<M: Borrow<Model> + Sync>(
     // A densely sampled touch is estimated, registered and given its floor averaged down.
     let (touch, averaged) = params.estimate.coarsened(touch);
     let touch = &*touch;
-    let est = estimate_contact(touch, &params.estimate)?;
+    let est = estimate_coarsened(touch, &params.estimate)?;
     let mut estimates = vec![est.clone()];
     if params.sides == Sides::Both {
         estimates.push(est.flipped());
@@ -1723,6 +1723,7 @@ mod tests {
     use crate::recognition::model::TableParams;
     use crate::recognition::search::pose_error_subset;
     use crate::recognition::simulate_on_model;
+    use crate::touch::estimate_contact;
     use crate::touch::simulate::{ContactSpec, SimulateParams};
     use nalgebra::Point3;
     use rand::SeedableRng;

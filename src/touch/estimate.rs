@@ -290,8 +290,13 @@ pub fn noise_sigma(touch: &Touch) -> Option<f64> {
 /// A touch with curves of more than `max_points_per_curve` samples is first averaged down
 /// ([`EstimateParams::coarsened`]): the estimate and every data point are then the coarsened touch's.
 pub fn estimate_contact(touch: &Touch, params: &EstimateParams) -> Result<ContactEstimate, EstimateError> {
-    let (touch, _) = params.coarsened(touch);
-    let touch = &*touch;
+    estimate_coarsened(&params.coarsened(touch).0, params)
+}
+
+/// [`estimate_contact`] of a touch already averaged down ([`EstimateParams::coarsened`]), as
+/// it is taken: for the callers that coarsen it themselves (the recognition, for its floor), so
+/// that the work is not done twice.
+pub fn estimate_coarsened(touch: &Touch, params: &EstimateParams) -> Result<ContactEstimate, EstimateError> {
     let p = touch.contact_point();
     let indices = touch.contact_indices();
     let params = &EstimateParams { half_window: params.half_window_for(noise_sigma(touch)), ..*params };

@@ -4,5 +4,5 @@ pub mod estimate;
 pub mod format;
 pub mod simulate;
 
-pub use estimate::{ContactEstimate, EstimateError, EstimateParams, estimate_contact, noise_sigma};
+pub use estimate::{ContactEstimate, EstimateError, EstimateParams, estimate_coarsened, estimate_contact, noise_sigma};
 pub use format::{Touch, TouchError, Truth};
