@@ -1086,12 +1086,20 @@ impl Mesh {
             face: self.vertex_faces(v).first().copied().unwrap_or(0),
             distance: f64::INFINITY,
         };
+        // Compared in squares first: the root is monotone, so a face no nearer in square is no
+        // nearer, and only a nearer one pays for its root (the same face and distance, bit for
+        // bit, as comparing the distances themselves).
+        let mut best_sq = f64::INFINITY;
         for &f in self.vertex_faces(v) {
             let [a, b, c] = self.triangle_points(f);
             let q = closest_point_on_triangle(p, &a, &b, &c);
-            let d = (q - p).norm();
-            if d < best.distance {
-                best = MeshProjection { point: q, face: f, distance: d };
+            let sq = (q - p).norm_squared();
+            if sq < best_sq {
+                let d = sq.sqrt();
+                if d < best.distance {
+                    best = MeshProjection { point: q, face: f, distance: d };
+                    best_sq = sq;
+                }
             }
         }
         if !best.distance.is_finite() {
@@ -1107,7 +1115,19 @@ impl Mesh {
         }
         match self.kd_tree().as_ref() {
             Some(kd) => {
-                kd.query(&[p.x, p.y, p.z]).within::<SquaredEuclidean<f64>>(radius * radius).execute().into_iter().map(|r| r.item).collect()
+                let at = [p.x, p.y, p.z];
+                let found = kd.query(&at).within::<SquaredEuclidean<f64>>(radius * radius).unsorted().execute();
+                if found.iter().any(|r| r.distance.is_nan()) {
+                    return kd.query(&at).within::<SquaredEuclidean<f64>>(radius * radius).execute().into_iter().map(|r| r.item).collect();
+                }
+                // The tree's sorted answer is these, in this order, sorted stably by distance:
+                // so by the distance's bits (a squared distance is never negative, and such
+                // numbers order as their bits) and then their place here. One unstable sort of
+                // plain integers does that faster (the scan's patch frames).
+                let mut keyed: Vec<(u64, u32, u32)> =
+                    found.iter().enumerate().map(|(i, r)| (r.distance.to_bits(), i as u32, r.item)).collect();
+                keyed.sort_unstable();
+                keyed.into_iter().map(|k| k.2).collect()
             }
             None => self.vertices_by_distance(p, |d2| d2 <= radius * radius).into_iter().map(|(v, _)| v).collect(),
         }
@@ -1629,6 +1649,40 @@ mod tests {
         assert_eq!(mesh.vertices_within(&p, radius), within);
         assert!(clone.has_kd_tree());
         assert_eq!(clone.nearest_vertices(&p, 10), nearest);
+    }
+
+    /// [`Mesh::vertices_within`] sorts the tree's unsorted answer itself: the same vertices in
+    /// the same order as the tree's own sorted query, exact ties of distance included (a
+    /// regular grid has many, queried at its vertices and at the centres of its squares).
+    #[test]
+    fn vertices_within_keeps_the_trees_sorted_order_ties_included() {
+        let grid = test_shapes::grid(40.0, 40);
+        let sphere = icosphere(33.0, 12);
+        let mut compared = 0;
+        for (mesh, points) in [
+            (
+                &grid,
+                vec![Point3::new(20.0, 20.0, 0.0), Point3::new(20.5, 20.5, 0.0), Point3::new(3.0, 4.0, 1.0), Point3::new(0.0, 0.0, 0.0)],
+            ),
+            (&sphere, vec![Point3::new(10.0, -20.0, 25.0), Point3::new(0.0, 0.0, 33.0), Point3::origin()]),
+        ] {
+            let tree = mesh.kd_tree();
+            let kd = tree.as_ref().as_ref().unwrap();
+            for p in points {
+                for radius in [0.0, 1.0, 2.5, 7.0, 40.0] {
+                    let at = [p.x, p.y, p.z];
+                    let sorted: Vec<u32> =
+                        kd.query(&at).within::<SquaredEuclidean<f64>>(radius * radius).execute().into_iter().map(|r| r.item).collect();
+                    assert_eq!(mesh.vertices_within(&p, radius), sorted, "{p} within {radius}");
+                    compared += sorted.len();
+                }
+            }
+        }
+        assert!(compared > 3000, "{compared}");
+        // Ties there were: on the grid, four vertices as near as each other around a square's centre.
+        let centre = Point3::new(20.5, 20.5, 0.0);
+        let d: Vec<f64> = grid.vertices_within(&centre, 1.0).iter().map(|&v| (grid.vertex(v) - centre).norm_squared()).collect();
+        assert!(d.windows(2).any(|w| w[0] == w[1]), "{d:?}");
     }
 
     #[test]

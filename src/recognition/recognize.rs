@@ -12,7 +12,7 @@ use nalgebra::Isometry3;
 use serde::{Deserialize, Serialize};
 
 use super::confidence::{ConfidenceParams, model_precision_mm};
-use super::model::{Model, ModelGeometry};
+use super::model::{Model, ModelGeometry, SiteFrame};
 use super::search::{LocalSearch, SearchParams, refine_pose_subset};
 use super::superposition::{MeshDistance, Placement, subset_error_below};
 use super::table::{LookupParams, LookupSpeed, LookupTable, SideQuery, lookup_nearest_first};
@@ -1531,9 +1531,20 @@ fn screen_with(
         let k = ((std::f64::consts::TAU / sc.sweep_step_deg.max(1.0).to_radians()).round() as usize).max(3);
         (0..k).map(move |i| i as f64 * std::f64::consts::TAU / k as f64)
     };
+    // The patch frames of the patch sides' sites, each computed once: the scan's two patch
+    // sides look up many of the same vertices, and a patch frame (a radius query and a plane
+    // fit over the touch's span) costs far more than a site's own frame.
+    let patch_frames = patch_frames_of(model, fresh, sc, par);
     let place = |c: &Candidate, bound: f64| -> (f64, Option<Placement>, u64) {
         let e = &estimates[c.side as usize];
-        let frame = if c.side >= sc.first_patch_side { model.patch_frame_at(c.site, sc.patch_radius_mm) } else { model.frame_at(c.site) };
+        let frame = if c.side >= sc.first_patch_side {
+            match c.site {
+                Site::Vertex(v) => patch_frames.get(&v).copied().flatten(),
+                Site::Uv { .. } => model.patch_frame_at(c.site, sc.patch_radius_mm),
+            }
+        } else {
+            model.frame_at(c.site)
+        };
         let Some(frame) = frame else { return (f64::INFINITY, None, 0) };
         let mut sp = superposer(e);
         if let Site::Uv { u, v } = c.site {
@@ -1693,6 +1704,28 @@ fn screen_with(
     }
     chosen.sort_unstable();
     Screening { scores, chosen, poses, evaluations }
+}
+
+/// [`Model::patch_frame_at`] of every mesh vertex that a candidate of a patch side (from
+/// `first_patch_side` on) sits at, once per vertex, spread over the cores when `par`.
+fn patch_frames_of(
+    model: &Model,
+    candidates: &[Candidate],
+    sc: &ScreenParams,
+    par: bool,
+) -> std::collections::HashMap<u32, Option<SiteFrame>> {
+    let mut sites: Vec<u32> = candidates
+        .iter()
+        .filter(|c| c.side >= sc.first_patch_side)
+        .filter_map(|c| match c.site {
+            Site::Vertex(v) => Some(v),
+            Site::Uv { .. } => None,
+        })
+        .collect();
+    sites.sort_unstable();
+    sites.dedup();
+    let frames = map_cores(&sites, par, |&v| model.patch_frame_at(Site::Vertex(v), sc.patch_radius_mm));
+    sites.into_iter().zip(frames).collect()
 }
 
 impl Recognizer {
@@ -2007,6 +2040,34 @@ mod tests {
             apart += usize::from((placed - model.frame_at(c.site).unwrap().normal).norm() > 1e-6);
         }
         assert!(apart > 0, "every site's patch normal is its own normal: the test shows nothing");
+    }
+
+    /// The patch frames are computed once per site for every patch side: the two patch sides
+    /// of the same sites get, bit for bit, the scores and poses each gets screened alone, and
+    /// each frame is the site's own [`Model::patch_frame_at`].
+    #[test]
+    fn patch_sides_at_the_same_sites_share_one_patch_frame_each_and_screen_as_alone() {
+        let (_, candidates, est, model) = scan_screening(0);
+        let patched = est.patch_normal().and_then(|n| est.with_normal(n)).expect("the torus touch has a patch normal");
+        let estimates = [est.clone(), est.flipped(), patched.clone(), patched.flipped()];
+        let mut params = scan_params(0);
+        params.screen.patch_radius_mm = est.span_radius_mm();
+        let on = |side: u8| -> Vec<Candidate> { candidates.iter().take(30).map(|c| Candidate { side, ..*c }).collect() };
+        let both: Vec<Candidate> = on(2).into_iter().chain(on(3)).collect();
+        let frames = patch_frames_of(&model, &both, &params.screen, false);
+        assert_eq!(frames.len(), 30, "one frame per site");
+        for c in &both {
+            let Site::Vertex(v) = c.site else { panic!("a mesh site") };
+            let (memo, own) = (frames[&v].unwrap(), model.patch_frame_at(c.site, params.screen.patch_radius_mm).unwrap());
+            assert_eq!((memo.point, memo.normal, memo.t1, memo.t2), (own.point, own.normal, own.t1, own.t2));
+        }
+        let together = screen_with(&model, &estimates, &both, &params, false, None);
+        for (side, half) in [(2u8, 0..30), (3, 30..60)] {
+            let alone = screen_with(&model, &estimates, &on(side), &params, false, None);
+            let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&together.scores[half.clone()]), bits(&alone.scores), "side {side}");
+            assert_eq!(together.poses[half], alone.poses[..], "side {side}");
+        }
     }
 
     /// A session saved after a scan holds scores cut by the shared bound (∞): they are written
