@@ -58,6 +58,9 @@ pub enum StepKind {
     Descent,
     /// The final rigid refinement (ours, not the method's).
     Refine,
+    /// The same pose measured again by the closest point on a closed form's domain (ours: the
+    /// Taylor distance the search used is to the whole implicit surface).
+    Measured,
 }
 
 /// One step of a local search.
@@ -88,7 +91,10 @@ pub struct SearchStep {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Registration {
     /// Registration error, mm (mean distance of the registered data points to the model; ∞
-    /// where no placement had one, `null` in JSON).
+    /// where no placement had one, `null` in JSON): the last step's. On a closed form searched
+    /// with the Taylor distance, the registrations that could be the model's best are measured
+    /// again by the numerical closest point on its domain, a last step of
+    /// [`StepKind::Measured`], and this is that distance.
     #[serde(with = "crate::io::infinite_as_null")]
     pub error: f64,
     /// Estimated contact point, model frame.

@@ -139,12 +139,22 @@ fn the_paper_worked_example_on_the_paraboloid_localizes_near_the_truth() {
     assert!(!m.candidates.is_empty());
     let err = tactus::experiment::localization_error(&model, &m.best().unwrap().contact_model, &truth.contact());
     assert!(err < 0.5 * sim.spacing_mm, "localization error {err} vs spacing {}", sim.spacing_mm);
-    // Every search ends no worse than it started, and its steps never increase the error.
+    // Every search ends no worse than it started, and its steps never increase the error; a
+    // registration measured again by the closest point (the last step) is, near the surface and
+    // inside the domain, where the Taylor distance put it.
+    let mut measured = 0;
     for s in &m.searches {
         for w in s.steps.windows(2) {
-            assert!(w[1].error <= w[0].error + 1e-12, "a descent step increased the error");
+            if w[1].kind == tactus::trace::StepKind::Measured {
+                measured += 1;
+                assert!((w[1].error - w[0].error).abs() <= 1e-3 * w[0].error + 1e-9, "measured {} after {}", w[1].error, w[0].error);
+            } else {
+                assert!(w[1].error <= w[0].error + 1e-12, "a descent step increased the error");
+            }
         }
+        assert_eq!(s.steps.last().unwrap().error, s.registration.error);
     }
+    assert!(measured >= 1, "the best registration is measured again");
 }
 
 #[test]
@@ -226,5 +236,54 @@ fn a_densely_sampled_touch_is_averaged_down_estimated_and_recognized() {
             off(a.k1, a.k2),
             off(b.k1, b.k2)
         );
+    }
+}
+
+/// The recipe of `tactus simulate --model M --seed S` (21 samples 1.2 mm apart, ±0.1 mm, the
+/// planes 60° apart, a random contact and rigid motion).
+fn simulated(model: &tactus::recognition::Model, seed: u64) -> tactus::touch::Touch {
+    let params =
+        SimulateParams { n_points: 21, spacing_mm: 1.2, plane_angle_deg: 60.0, noise_mm: 0.1, rigid_motion: true, translation_mm: 100.0 };
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    simulate_on_model(model, ContactSpec::Random, &params, seed, &mut rng).unwrap().0
+}
+
+/// A closed form's Taylor distance `|f| / ‖∇f‖` is to its whole implicit surface, which goes on
+/// past the model's domain: sphere touches registered onto the monkey saddle far beyond its
+/// domain fitted below their floor there, and the saddle was named at 0.77–0.97 (these four
+/// seeds, against the nine bundled closed forms). Registrations that could be a model's best
+/// are now measured by the closest point on the domain: the sphere is named, and the saddle's
+/// error is that of a surface that does not fit. On a cylinder, whose location along the axis is
+/// not determined, the Taylor search also slides past the ends; searched again with the closest
+/// point, the cylinder keeps the fit it has inside its domain (three seeds that came out unknown
+/// when such registrations were only measured).
+#[test]
+fn closed_form_registrations_beyond_their_domain_are_measured_and_searched_again() {
+    let db: Vec<_> = FAMILIES.map(closed_form).into_iter().collect();
+    let params = RecognizeParams::default();
+    let by_name = |r: &tactus::recognition::Recognition, name: &str| r.models.iter().find(|m| m.name == name).unwrap().clone();
+    for seed in [101, 105, 107] {
+        let touch = simulated(&db[7], seed);
+        let r = recognize(&db, &touch, &params).unwrap();
+        let saddle = by_name(&r, "monkey_saddle");
+        assert_eq!(r.recognized.as_deref(), Some("sphere_r33"), "seed {seed}: saddle at {:?}", saddle.fit_ratio());
+        assert!(saddle.fit_ratio().unwrap() > 5.0, "seed {seed}: the saddle fits at {:?} × its floor", saddle.fit_ratio());
+        // The saddle's best registration is reported at its closest-point error, far above
+        // what the Taylor distance gives for the same pose.
+        let best = saddle.best().unwrap();
+        let side = saddle.searches[saddle.best_search.unwrap()].candidate.side as usize;
+        let tactus::recognition::ModelGeometry::ClosedForm(spec) = &db[2].geometry else { unreachable!() };
+        let exact = tactus::recognition::recognize::exact_error(spec, &r.estimates[side], &best.model_from_data, best.site);
+        assert_eq!(exact.to_bits(), best.error.to_bits(), "seed {seed}: {exact} against {}", best.error);
+        let mut sp = params.search.superposer(&db[2], &r.estimates[side]);
+        let taylor = tactus::recognition::search::pose_error(&mut sp, &best.model_from_data);
+        assert!(taylor < 0.5 * exact, "seed {seed}: the Taylor distance {taylor} against {exact}");
+    }
+    for seed in [104, 106, 114] {
+        let touch = simulated(&db[4], seed);
+        let r = recognize(&db, &touch, &params).unwrap();
+        assert_eq!(r.recognized.as_deref(), Some("cylinder_d50"), "seed {seed}");
+        let best = r.best().unwrap();
+        assert!(best.contact_model.z.abs() < 60.0, "seed {seed}: the contact {:?} is past the cylinder's end", best.contact_model);
     }
 }

@@ -504,5 +504,6 @@ pub fn no_rotation_search(kind: StepKind) -> &'static str {
     match kind {
         StepKind::Refine => "none: the rigid refinement moves the whole pose at once, without a rotation search",
         StepKind::Start | StepKind::Descent => "none: this step searched no rotation",
+        StepKind::Measured => "none: this step measured the same pose again by the closest point on the model's domain",
     }
 }

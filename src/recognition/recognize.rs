@@ -14,7 +14,7 @@ use serde::{Deserialize, Serialize};
 use super::confidence::{ConfidenceParams, model_precision_mm};
 use super::model::{Model, ModelGeometry, SiteFrame};
 use super::search::{LocalSearch, SearchParams, refine_pose_subset};
-use super::superposition::{MeshDistance, Placement, subset_error_below};
+use super::superposition::{ClosedFormDistance, MeshDistance, Placement, subset_error_below};
 use super::table::{LookupParams, LookupSpeed, LookupTable, SideQuery, lookup_nearest_first};
 use crate::touch::{ContactEstimate, EstimateError, EstimateParams, Touch, estimate_coarsened, noise_sigma};
 use crate::trace::{Candidate, Registration, SearchStep, SearchTrace, Site};
@@ -367,7 +367,8 @@ pub struct ModelResult {
     /// (a budgeted pass before its lift, a pass whose result was not kept).
     #[serde(default)]
     pub other_screening_evaluations: u64,
-    /// The same for its local searches (a reused search counted once).
+    /// The same for its local searches (a reused search counted once), and the queries that
+    /// measured a closed form's registrations again by the closest point.
     #[serde(default)]
     pub other_search_evaluations: u64,
     /// Index into `searches` of the best one.
@@ -1145,7 +1146,7 @@ fn pass_result(
         screening: sc.scores,
         screening_evaluations: sc.evaluations,
         other_screening_evaluations: 0,
-        other_search_evaluations: 0,
+        other_search_evaluations: searched.verify_evaluations,
         lookup_secs: secs[0],
         screening_secs: secs[1],
         search_secs: secs[2],
@@ -1166,6 +1167,9 @@ struct Searched {
     cancelled: bool,
     /// Distance queries of the searches taken from earlier ones rather than run.
     reused_evaluations: u64,
+    /// Distance queries spent measuring closed-form registrations again
+    /// ([`verify_closed_form_errors`]).
+    verify_evaluations: u64,
 }
 
 /// A model's candidates for every side, ranked by their distance to the touch's curvature,
@@ -1231,7 +1235,123 @@ fn run_searches(
         }
         progress.done.fetch_add(1, Ordering::Relaxed);
     }
-    Searched { searches, cancelled, reused_evaluations }
+    let verify_evaluations = verify_closed_form_errors(model, estimates, &mut searches, &params.search, &cancel);
+    Searched { searches, cancelled, reused_evaluations, verify_evaluations }
+}
+
+/// On a closed form searched with the Taylor distance `|f| / ‖∇f‖` (the method's, and ours by
+/// default), the registrations that could be the model's best are measured again by the
+/// numerical closest point on the model's domain, widened by the touch's reach
+/// ([`exact_error`]), and that mean distance is their error. The Taylor distance is to the whole
+/// implicit surface, which goes on past the domain the model is: sphere touches of 24 mm
+/// curves were registered onto the unitless monkey saddle `z = x³ − 3xy²` (domain `[−1, 1]²`)
+/// twelve times its size out, fitted there below their floor, and the saddle was named at
+/// 0.77–0.97. A registration that the closest point finds farther off than the Taylor
+/// distance did (part of it past the widened domain) is searched again from its candidate with
+/// that distance, the first such of a pass ([`SEARCHED_AGAIN`]), and the new search replaces it
+/// when it fits better: on a cylinder, whose location along the axis is not determined, the
+/// Taylor search slides anywhere along it, past its ends too, where the cylinder does fit inside
+/// its domain. The best by error is measured, then the best again among the rest and those
+/// measured, until the best is one measured: no registration left at its Taylor error is below
+/// the model's best. Returns the distance queries of the searches run again and not kept (the
+/// measurements are steps of their traces, one query per point).
+fn verify_closed_form_errors(
+    model: &Model,
+    estimates: &[ContactEstimate],
+    searches: &mut [SearchTrace],
+    params: &SearchParams,
+    cancel: &dyn Fn() -> bool,
+) -> u64 {
+    let ModelGeometry::ClosedForm(spec) = &model.geometry else { return 0 };
+    if params.closed_form_distance != ClosedFormDistance::Taylor {
+        return 0;
+    }
+    let mut again_params = *params;
+    again_params.closed_form_distance = ClosedFormDistance::ClosestPoint;
+    let mut searched_again = 0;
+    let mut measured = vec![false; searches.len()];
+    let mut spent = 0;
+    while let Some(i) = best_of(searches).filter(|&i| !measured[i]) {
+        measured[i] = true;
+        let s = &mut searches[i];
+        let Some(e) = estimates.get(s.candidate.side as usize) else { continue };
+        let taylor = s.registration.error;
+        let exact = exact_error(spec, e, &s.registration.model_from_data, s.registration.site);
+        measure_step(s, exact, e.local_points.len() as u64);
+        // Farther off than the Taylor distance said (beyond a relative 1e-3 and 1e-6 mm, far
+        // above what the two distances differ by near the surface): search again.
+        if exact <= taylor * (1.0 + 1e-3) + 1e-6 || searched_again >= SEARCHED_AGAIN || cancel() {
+            continue;
+        }
+        searched_again += 1;
+        let Some(again) = LocalSearch::new(model, e, s.candidate, s.candidate_rank, &again_params) else { continue };
+        let mut again = again.run(cancel);
+        // Its own closest-point distance is on the domain itself: measured the same way.
+        let remeasured = exact_error(spec, e, &again.registration.model_from_data, again.registration.site);
+        measure_step(&mut again, remeasured, e.local_points.len() as u64);
+        if again.registration.error < exact {
+            spent += s.evaluations();
+            *s = again;
+        } else {
+            spent += again.evaluations();
+        }
+    }
+    spent
+}
+
+/// Ends `s` with a step of [`StepKind::Measured`] at its registration's pose and site: `error`,
+/// measured with `queries` more distance queries, becomes the registration's.
+fn measure_step(s: &mut SearchTrace, error: f64, queries: u64) {
+    let last = s.steps.last().cloned();
+    let evaluations = last.as_ref().map_or(0, |st| st.evaluations) + queries;
+    s.steps.push(SearchStep {
+        kind: crate::trace::StepKind::Measured,
+        site: s.registration.site,
+        point_model: last.as_ref().map_or(s.registration.contact_model, |st| st.point_model),
+        theta: last.as_ref().map_or(0.0, |st| st.theta),
+        error,
+        model_from_data: s.registration.model_from_data,
+        theta_profile: Vec::new(),
+        evaluations,
+    });
+    s.registration.error = error;
+}
+
+/// Closed-form registrations searched again with the closest point per model and pass, at most
+/// ([`verify_closed_form_errors`]): such a search costs tens of Taylor ones, and on a model that
+/// fits nowhere every registration would be.
+const SEARCHED_AGAIN: usize = 1;
+
+/// The mean distance of the touch's points, placed by `pose`, to the closed form: each the
+/// numerical closest point on its parametrization from the registration's `site`
+/// ([`crate::geometry::surface::closest_point`]), over the model's domain widened on each side
+/// of every bounded parameter by the touch's reach (its span radius, at most the parameter's
+/// extent): a touch whose contact lies inside the domain runs past an edge by up to that
+/// much (the simulated touches of the unitless families do, and a cylinder touched near an
+/// end), but a touch twelve times a model's size does not lie on it.
+pub fn exact_error(spec: &crate::geometry::surfaces::ClosedFormSpec, estimate: &ContactEstimate, pose: &Isometry3<f64>, site: Site) -> f64 {
+    let d = spec.domain;
+    let reach = estimate.span_radius_mm();
+    let widen = |(lo, hi): (f64, f64), periodic: bool| {
+        let w = reach.min(hi - lo);
+        if periodic { (lo, hi) } else { (lo - w, hi + w) }
+    };
+    let widened = crate::geometry::surface::Domain { u: widen(d.u, d.u_periodic), v: widen(d.v, d.v_periodic), ..d };
+    let (u0, v0) = match site {
+        Site::Uv { u, v } => (u, v),
+        Site::Vertex(_) => ((d.u.0 + d.u.1) / 2.0, (d.v.0 + d.v.1) / 2.0),
+    };
+    let r = estimate.data_from_local();
+    let n = estimate.local_points.len();
+    let sum: f64 = estimate
+        .local_points
+        .iter()
+        .map(|q| {
+            let p = pose * (estimate.contact + r * nalgebra::Vector3::new(q[0], q[1], q[2]));
+            crate::geometry::surface::closest_point(spec.surface.as_ref(), &widened, &p, u0, v0).2
+        })
+        .sum();
+    sum / n.max(1) as f64
 }
 
 /// The index of the search with the lowest finite error.
