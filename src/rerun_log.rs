@@ -139,6 +139,13 @@ impl Logger {
         {
             return Err(file_error(path, "it is a folder; give a file path such as run.rrd".into()).into());
         }
+        // Nor a device or a pipe: the recording is renamed over its target, which would remove
+        // it (and /dev/full became a 7 MB file). A live viewer is `--connect`.
+        if let Some(path) = rrd
+            && std::fs::metadata(path).is_ok_and(|m| !m.is_file() && !m.is_dir())
+        {
+            return Err(file_error(path, "it is not a regular file (a device or a pipe); give a file path such as run.rrd".into()).into());
+        }
         // The recording goes to a temporary file beside the target until `finish` renames it.
         let mut pending: Option<crate::io::PendingFile> = None;
         let (rec, target) = match (rrd, url.as_deref()) {
@@ -782,6 +789,20 @@ mod tests {
         let path = Path::new("/nonexistent-tactus-dir/sub/out.rrd");
         let err = Logger::from_args(Some(path), None, "tactus-test").err().map(|e| e.to_string()).unwrap_or_default();
         assert!(err.contains("/nonexistent-tactus-dir/sub/out.rrd"), "{err}");
+    }
+
+    /// A pipe (or a device) as the `.rrd` path is refused before any work, and left as it is:
+    /// the recording's rename over it would have replaced it with a file.
+    #[test]
+    fn an_rrd_path_that_is_a_pipe_is_refused_and_left_a_pipe() {
+        use std::os::unix::fs::FileTypeExt;
+        let dir = crate::io::test_scratch_in("tactus-unit", "rrd-fifo");
+        let fifo = dir.join("out.rrd");
+        let made = std::process::Command::new("mkfifo").arg(&fifo).status().map(|s| s.success()).unwrap_or(false);
+        assert!(made, "mkfifo is there on every Debian");
+        let err = Logger::from_args(Some(&fifo), None, "tactus-test").err().map(|e| e.to_string()).unwrap_or_default();
+        assert!(err.contains("out.rrd") && err.contains("not a regular file"), "{err}");
+        assert!(std::fs::symlink_metadata(&fifo).unwrap().file_type().is_fifo());
     }
 
     #[test]

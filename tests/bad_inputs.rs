@@ -118,6 +118,16 @@ fn a_touch_of_another_format_is_rejected() {
     assert_rejected("v9.json", &text, "expected `tactus.touch.v1`");
 }
 
+/// `units` is the string "mm" or absent: a number or a null is refused, not read as millimetres.
+#[test]
+fn units_that_are_not_a_string_are_rejected() {
+    for (name, units) in [("units5.json", "5"), ("units_null.json", "null"), ("units_list.json", "[\"mm\"]")] {
+        let text = good_touch_json().replace("\"units\": \"mm\"", &format!("\"units\": {units}"));
+        assert!(text.contains(&format!("\"units\": {units}")), "{text}");
+        assert_rejected(name, &text, "`units` must be the string \"mm\" (or left out)");
+    }
+}
+
 fn model_rejected(name: &str, text: &str, needle: &str) {
     let dir = scratch(&format!("bad-model-{name}"));
     let m = write(&dir, name, text);

@@ -184,8 +184,10 @@ fn recognize_exits_2_naming_the_file_or_flag_on_each_bad_input() {
         with("negative sigma scale", &["--sigma-scale=-1"], &["--sigma-scale must be zero or positive", "-1"]),
         with("negative separation", &["--min-separation=-2"], &["--min-separation must be zero or positive", "-2"]),
         with("degree out of range", &["--degree", "1"], &["--degree must be from 2 to 6", "got 1"]),
-        with("zero theta step", &["--theta-step", "0"], &["--theta-step must be in (0, 90] degrees", "got 0"]),
-        with("theta step above 90°", &["--theta-step", "120"], &["--theta-step must be in (0, 90] degrees", "120"]),
+        with("zero theta step", &["--theta-step", "0"], &["--theta-step must be in [0.001, 90] degrees", "got 0"]),
+        with("theta step above 90°", &["--theta-step", "120"], &["--theta-step must be in [0.001, 90] degrees", "120"]),
+        // Once an allocation of 5.76 TB and an abort (exit 134).
+        with("a nanodegree theta step", &["--theta-step", "1e-9"], &["--theta-step must be in [0.001, 90] degrees", "got 0.000000001"]),
         with("negative widen ratio", &["--widen-ratio=-1"], &["--widen-ratio must be zero or positive", "-1"]),
         with("unknown mesh distance", &["--mesh-distance", "bogus"], &["--mesh-distance", "bogus"]),
         with("unknown sides", &["--sides", "left"], &["--sides", "left"]),

@@ -207,7 +207,10 @@ fn degenerate_command_line_parameters_get_a_message() {
             vec!["recognize", "--models", model, "--touch", "x.json", "--max-candidates", "0"],
             "--max-candidates must be from 1 to 10000, got 0",
         ),
-        (vec!["recognize", "--models", model, "--touch", "x.json", "--theta-step", "0"], "--theta-step must be in (0, 90] degrees, got 0"),
+        (
+            vec!["recognize", "--models", model, "--touch", "x.json", "--theta-step", "0"],
+            "--theta-step must be in [0.001, 90] degrees, got 0",
+        ),
     ] {
         let o = tactus(&args);
         let err = stderr(&o);

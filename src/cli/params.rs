@@ -166,7 +166,8 @@ impl ParamArgs {
             p.estimate.degree = d;
         }
         if let Some(t) = self.theta_step {
-            anyhow::ensure!(t > 0.0 && t <= 90.0, "--theta-step must be in (0, 90] degrees, got {t}");
+            // The sessions' bound: a step of 1e-9° would ask for a sweep of 3.6e11 rotations.
+            anyhow::ensure!((1e-3..=90.0).contains(&t), "--theta-step must be in [0.001, 90] degrees, got {t}");
             p.search.theta_step_deg = t;
         }
         if let Some(t) = self.theta_tol {

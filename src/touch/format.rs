@@ -127,9 +127,11 @@ impl Touch {
             Some(other) => return Err(shape(format!("format is `{other}`, expected `{TOUCH_FORMAT}`"))),
             None => return Err(shape(format!("missing `format` (expected `{TOUCH_FORMAT}`)"))),
         }
-        match obj.get("units").and_then(|u| u.as_str()) {
-            Some("mm") | None => {}
-            Some(other) => return Err(shape(format!("units are `{other}`; only `mm` is supported"))),
+        match obj.get("units") {
+            None => {}
+            Some(serde_json::Value::String(u)) if u == "mm" => {}
+            Some(serde_json::Value::String(other)) => return Err(shape(format!("units are `{other}`; only `mm` is supported"))),
+            Some(other) => return Err(shape(format!("`units` must be the string \"mm\" (or left out), got {other}"))),
         }
         let curves_v = obj.get("curves").ok_or_else(|| shape("missing `curves`".into()))?;
         let curves_a = curves_v.as_array().ok_or_else(|| shape("`curves` must be an array of 3 curves".into()))?;
