@@ -118,6 +118,25 @@ fn a_touch_of_another_format_is_rejected() {
     assert_rejected("v9.json", &text, "expected `tactus.touch.v1`");
 }
 
+/// Curves laid along one line at the contact, within a degree of one another or one laid back
+/// along another, are refused by name: one line of samples does not give the curvature (the
+/// estimate had an uncertainty of 300 mm⁻¹, and the recognition still named a model).
+#[test]
+fn curves_along_one_line_are_rejected_by_name() {
+    let curve = |dx: f64, dy: f64, bend: f64| -> String {
+        let pts: Vec<String> = (-3..=3).map(|i| format!("[{}, {}, {}]", dx * i as f64, dy * i as f64, bend * (i * i) as f64)).collect();
+        format!("[{}]", pts.join(", "))
+    };
+    let touch = |a: String, b: String, c: String| format!(r#"{{"format": "tactus.touch.v1", "curves": [{a}, {b}, {c}]}}"#);
+    let close = touch(curve(1.0, 0.0, 0.01), curve(1.0, 0.012, 0.011), curve(1.0, -0.012, 0.009));
+    assert_rejected("aligned.json", &close, "curves 0 and 1 run within 0.69° of one line at the contact");
+    let back = touch(curve(1.0, 0.0, 0.01), curve(0.5, 0.866, 0.01), curve(-1.0, -0.01, 0.01));
+    assert_rejected("laid_back.json", &back, "curves 0 and 2 run within 0.57° of one line");
+    // The method's 60° and a sloppier 20° both pass.
+    let (code, err) = estimate("twenty.json", &touch(curve(1.0, 0.0, 0.01), curve(0.94, 0.342, 0.01), curve(0.766, 0.643, 0.01)));
+    assert_eq!(code, 0, "{err}");
+}
+
 /// `units` is the string "mm" or absent: a number or a null is refused, not read as millimetres.
 #[test]
 fn units_that_are_not_a_string_are_rejected() {

@@ -111,7 +111,21 @@ pub enum EstimateError {
     /// The three tangents do not determine the curvature (two curves run the same way).
     #[error("the three curves' tangents at the contact are too close to parallel to separate the principal curvatures")]
     ParallelTangents,
+    /// Two curves run along one line at the contact (within [`MIN_CURVE_ANGLE_DEG`], either
+    /// way along it): the curvature needs three directions, and with all three aligned the
+    /// surface's normal is not determined either.
+    #[error(
+        "curves {first} and {second} run within {degrees:.2}° of one line at the contact: the curvature needs three directions across the surface (the method's planes are 60° apart)"
+    )]
+    AlignedCurves { first: usize, second: usize, degrees: f64 },
 }
+
+/// The smallest angle between two curves' tangent lines at the contact that an estimate
+/// accepts, degrees ([`EstimateError::AlignedCurves`]). Noise of ±0.1 mm on a 1.2 mm spacing
+/// turns the tangent of a fit by well under a degree; three curves laid within a degree or two of
+/// one another (or one laid back along another) gave curvature uncertainties of 300 mm⁻¹ and
+/// confident answers from what is one line of samples.
+pub const MIN_CURVE_ANGLE_DEG: f64 = 3.0;
 
 /// One data curve's fit at the contact.
 #[derive(Clone, Copy, Debug, Serialize, Deserialize)]
@@ -303,6 +317,15 @@ pub fn estimate_coarsened(touch: &Touch, params: &EstimateParams) -> Result<Cont
     let mut partial = Vec::with_capacity(3);
     for (ci, curve) in touch.curves.iter().enumerate() {
         partial.push(fit_curve(ci, curve, indices[ci], &p, params)?);
+    }
+    // Three directions, as lines (a curve laid back along another is the same line).
+    for (first, second) in [(0, 1), (0, 2), (1, 2)] {
+        let cos = partial[first].tangent.normalize().dot(&partial[second].tangent.normalize()).abs().min(1.0);
+        let degrees = cos.acos().to_degrees();
+        // A NaN (a tangent that is not a direction) is refused too.
+        if degrees.is_nan() || degrees < MIN_CURVE_ANGLE_DEG {
+            return Err(EstimateError::AlignedCurves { first, second, degrees });
+        }
     }
     // Data normal: the direction least aligned with the three tangents (method §2.2).
     let mut scatter = Matrix3::zeros();
