@@ -167,6 +167,16 @@ fn recognize_exits_2_naming_the_file_or_flag_on_each_bad_input() {
             &["broken.json", "not valid JSON"],
         ),
         case(
+            "one touch twice, of one object",
+            &["recognize", "--models", &sph, "--same-object", "--touch", &t, &t],
+            &["touch.json: touch 2 has the same samples as touch 1", "must be separate contacts"],
+        ),
+        case(
+            "one touch twice, to propose from",
+            &["propose", "--models", &sph, "--touch", &t, &t],
+            &["touch.json: touch 2 has the same samples as touch 1"],
+        ),
+        case(
             "missing model",
             &["recognize", "--models", &f.p("missing.toml"), "--touch", &t],
             &["missing.toml", "no such model file or folder"],

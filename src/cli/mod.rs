@@ -117,6 +117,24 @@ fn run(cli: Cli) -> anyhow::Result<()> {
     }
 }
 
+/// Refuses touches of one object of which one repeats another's samples exactly (the same file
+/// twice, or a copy): the joint recognition counts every touch as new evidence, and three copies
+/// of one touch raised a wrong answer's confidence from 0.83 to 0.97.
+pub fn refuse_repeated_touches(paths: &[PathBuf], touches: &[crate::touch::Touch]) -> anyhow::Result<()> {
+    for (j, t) in touches.iter().enumerate() {
+        if let Some(i) = touches[..j].iter().position(|u| u == t) {
+            anyhow::bail!(
+                "{}: touch {} has the same samples as touch {} ({}); the touches of one object must be separate contacts",
+                paths[j].display(),
+                j + 1,
+                i + 1,
+                paths[i].display()
+            );
+        }
+    }
+    Ok(())
+}
+
 /// The bundled assets folder: `./assets` when run from the repository, else the one this
 /// binary was built from.
 pub fn assets_dir() -> PathBuf {

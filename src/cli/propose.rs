@@ -52,6 +52,7 @@ pub fn proposal_json(files: &[String], p: &Proposal) -> serde_json::Value {
 pub fn run(args: ProposeArgs) -> anyhow::Result<()> {
     let params = args.params.apply(RecognizeParams::default())?;
     let touches: Vec<Touch> = args.touch.iter().map(|p| Touch::read(p)).collect::<Result<_, _>>()?;
+    super::refuse_repeated_touches(&args.touch, &touches)?;
     let models = load_database(&args.models, &args.params.table_params(), args.json)?;
     let progress = Progress::default();
     let joint = JointParams::default();

@@ -247,6 +247,8 @@ pub fn run(args: RecognizeArgs) -> anyhow::Result<()> {
     let mut logger = crate::rerun_log::Logger::from_args(args.rrd.as_deref(), args.connect.as_deref(), "tactus recognize")?;
     logger.log_models(&models);
     if args.same_object {
+        let (paths, only): (Vec<PathBuf>, Vec<Touch>) = touches.iter().cloned().unzip();
+        super::refuse_repeated_touches(&paths, &only)?;
         let joint = JointParams::default();
         let progress = Progress::default();
         let mut singles: Vec<Recognition> = Vec::new();
