@@ -287,3 +287,25 @@ fn closed_form_registrations_beyond_their_domain_are_measured_and_searched_again
         assert!(best.contact_model.z.abs() < 60.0, "seed {seed}: the contact {:?} is past the cylinder's end", best.contact_model);
     }
 }
+
+/// A touch a millionth of a sphere touch's size (24 nm across) fits every model far below its
+/// floor; it was answered with a model at a probability of 0.000 while another had 0.96. It is
+/// now unknown, saying why.
+#[test]
+fn a_touch_narrower_than_ten_floors_is_answered_unknown_as_too_small() {
+    let db: Vec<_> = ["sphere_r33", "cylinder_d94", "torus"].map(closed_form).into_iter().collect();
+    let mut touch = simulated(&db[0], 101);
+    for curve in &mut touch.curves {
+        for p in curve.iter_mut() {
+            *p *= 1e-6;
+        }
+    }
+    touch.contact = touch.contact.map(|c| c * 1e-6);
+    let r = recognize(&db, &touch, &RecognizeParams::default()).unwrap();
+    assert_eq!(r.recognized, None);
+    let why = r.unknown.as_deref().unwrap_or_default();
+    assert!(why.contains("too small to tell the models apart") && why.contains("µm"), "{why}");
+    // The sphere touch itself is named.
+    let r = recognize(&db, &simulated(&db[0], 101), &RecognizeParams::default()).unwrap();
+    assert_eq!(r.recognized.as_deref(), Some("sphere_r33"), "{:?}", r.unknown);
+}

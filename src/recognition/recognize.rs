@@ -1003,8 +1003,19 @@ impl Recognition {
         }
         self.p_unknown = p_unknown;
         let best = self.models.first().filter(|m| m.status == ModelStatus::Ok && m.error().is_some());
+        // A touch no wider than a few of its floors fits anything (one 24 nm across fitted every
+        // model at 0.00 × its floor, and the model named had a probability of 0.000).
+        let span = self.estimates.first().map_or(f64::INFINITY, ContactEstimate::span_radius_mm);
+        let too_small = best.and_then(|m| m.floor_mm).filter(|&f| params.unknown_ratio > 0.0 && span < MIN_SPAN_FLOORS * f);
         let (recognized, unknown) = match best {
             _ if cancelled => (None, Some("cancelled before every model was searched".to_string())),
+            Some(_) if let Some(floor) = too_small => (
+                None,
+                Some(format!(
+                    "the touch spans {}, less than {MIN_SPAN_FLOORS} times its floor ({floor:.4} mm): too small to tell the models apart",
+                    if span < 0.01 { format!("{:.4} µm", 1e3 * span) } else { format!("{span:.3} mm") }
+                )),
+            ),
             None => (None, Some("no model's table has the touch's curvature (every lookup came back empty)".to_string())),
             Some(m) => match m.fit_ratio() {
                 Some(z) if params.unknown_ratio > 0.0 && z > params.unknown_ratio => (
@@ -1022,6 +1033,12 @@ impl Recognition {
         self.unknown = unknown;
     }
 }
+
+/// How many of its floors a touch must span (its span radius, [`ContactEstimate::span_radius_mm`])
+/// to be answered: narrower, every model fits it ([`Recognition::assess`]). The method's touches
+/// span hundreds of floors (12 mm against 0.05 mm); one whose samples all lie within ten floors
+/// of the contact cannot show a shape.
+pub const MIN_SPAN_FLOORS: f64 = 10.0;
 
 /// Each model keeps the better of its result so far and that of a later pass (marked widened
 /// when `widened`).
