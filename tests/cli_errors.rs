@@ -115,6 +115,12 @@ fn simulate_exits_2_naming_the_file_or_flag_on_each_bad_input() {
         with("unparsable --uv", &["--uv", "1,abc"], &["--uv", "abc"]),
         with("--uv with one number", &["--uv", "1"], &["--uv", "expected two finite numbers"]),
         with("--near with a NaN", &["--near", "0,NaN,0"], &["--near", "expected three finite numbers"]),
+        with("--near on a closed form", &["--near", "0,0,33"], &["sphere_r33.toml: --near is for meshes", "--uv u,v"]),
+        case(
+            "--uv on a mesh",
+            &["simulate", "--model", &f.p("tetra.obj"), "--uv", "0.1,0.2", "--out", &out],
+            &["tetra.obj: --uv is for closed forms", "--near x,y,z"],
+        ),
         case(
             "single .json output with --count 2",
             &["simulate", "--model", &sph, "--count", "2", "--out", &f.p("one.json")],
@@ -305,6 +311,8 @@ fn experiment_and_bench_exit_2_naming_the_file_or_flag_on_each_bad_input() {
     let touch = good_touch_json();
     let scaled = folder("scaled-truth", &[("a.json", &touch), ("a.truth.json", &truth("[[2, 0, 0], [0, 2, 0], [0, 0, 2]]"))]);
     let mirrored = folder("mirrored-truth", &[("a.json", &touch), ("a.truth.json", &truth("[[-1, 0, 0], [0, 1, 0], [0, 0, 1]]"))]);
+    let elsewhere = truth("[[1, 0, 0], [0, 1, 0], [0, 0, 1]]").replace("sphere_r33", "sphere_r34");
+    let absent = folder("absent-model", &[("a.json", &touch), ("a.truth.json", &elsewhere)]);
     // Sets: one with t0 and t2 but no t1, one with two true contacts for one touch.
     let set_truth = |contacts: &str| {
         format!(
@@ -366,6 +374,12 @@ fn experiment_and_bench_exit_2_naming_the_file_or_flag_on_each_bad_input() {
         with("bench: a broken touch file", &bad_touch, &[], &["a.json", "not valid JSON"]),
         with("bench: a truth whose rotation scales", &scaled, &[], &["a.truth.json", "`rotation` is not a rotation"]),
         with("bench: a truth whose rotation mirrors", &mirrored, &[], &["a.truth.json", "`rotation` is a reflection"]),
+        with(
+            "bench: a truth naming a model the database lacks",
+            &absent,
+            &[],
+            &["a.truth.json: the truth names model `sphere_r34`, which the database does not hold", "--leave-one-out"],
+        ),
         Case { args: sets("gap-sets"), ..case("bench --sets: a gap in the touches", &[], &["t2.json follows no t1.json"]) },
         Case {
             args: sets("extra-sets"),

@@ -179,6 +179,7 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
             .find(|p| p.exists())
             .with_context(|| format!("{}: no truth file beside it or in ../truth/", f.display()))?;
         let truth = Truth::read(&truth_path)?;
+        refuse_absent_model(&truth_path, &truth.model, &models, args.leave_one_out)?;
         let db: Vec<&Model> = models.iter().filter(|m| !(args.leave_one_out && m.name == truth.model)).collect();
         anyhow::ensure!(!db.is_empty(), "{}: leaving {} out leaves no model", f.display(), truth.model);
         let r = recognize_with(&db, &touch, &params, &Progress::default()).with_context(|| f.display().to_string())?;
@@ -577,6 +578,7 @@ fn run_sets(args: &BenchArgs, dir: &std::path::Path, models: &[Model], params: &
     let mut proposed = Vec::new();
     for s in &sets {
         let (touches, truth) = read_set(s)?;
+        refuse_absent_model(&s.join("truth.json"), &truth.model, &models, args.leave_one_out)?;
         let db: Vec<&Model> = models.iter().filter(|m| !(args.leave_one_out && m.name == truth.model)).collect();
         anyhow::ensure!(!db.is_empty(), "{}: leaving {} out leaves no model", s.display(), truth.model);
         let contacts: Vec<nalgebra::Point3<f64>> = truth.contacts_model.iter().map(|c| nalgebra::Point3::from(*c)).collect();
@@ -671,4 +673,17 @@ fn run_sets(args: &BenchArgs, dir: &std::path::Path, models: &[Model], params: &
         }
     }
     Ok(())
+}
+
+/// Refuses a truth whose model the database does not hold (a misspelt name, a model file left
+/// out), unless the run leaves each touch's model out anyway: its every answer would be counted
+/// wrong, and said nowhere.
+fn refuse_absent_model(truth: &std::path::Path, model: &str, models: &[Model], leave_one_out: bool) -> anyhow::Result<()> {
+    if leave_one_out || models.iter().any(|m| m.name == model) {
+        return Ok(());
+    }
+    anyhow::bail!(
+        "{}: the truth names model `{model}`, which the database does not hold; add its file, or measure unknown answers with --leave-one-out",
+        truth.display()
+    )
 }

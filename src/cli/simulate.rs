@@ -85,6 +85,19 @@ pub fn run(args: SimulateArgs) -> anyhow::Result<()> {
     params.validate()?;
     anyhow::ensure!((1..=MAX_COUNT).contains(&args.count), "--count must be from 1 to {MAX_COUNT}, got {}", args.count);
     crate::io::refuse_overwriting_input(&args.out, &[&args.model])?;
+    // A model is a closed form by its extension ([`Model::load`]): say a contact of the wrong kind
+    // before loading it.
+    let closed = args.model.extension().and_then(|e| e.to_str()).is_some_and(|e| e.eq_ignore_ascii_case("toml"));
+    anyhow::ensure!(
+        !(closed && args.near.is_some() && args.uv.is_none()),
+        "{}: --near is for meshes; give a closed form's contact by its parameters with --uv u,v",
+        args.model.display()
+    );
+    anyhow::ensure!(
+        !(!closed && args.uv.is_some() && args.near.is_none()),
+        "{}: --uv is for closed forms; give a mesh's contact with --near x,y,z",
+        args.model.display()
+    );
     let model = Model::load(&args.model, &TableParams::default())?;
     let contact = match (args.uv, args.near) {
         (Some((u, v)), None) => ContactSpec::Uv(u, v),
