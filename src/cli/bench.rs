@@ -578,7 +578,7 @@ fn run_sets(args: &BenchArgs, dir: &std::path::Path, models: &[Model], params: &
     let mut proposed = Vec::new();
     for s in &sets {
         let (touches, truth) = read_set(s)?;
-        refuse_absent_model(&s.join("truth.json"), &truth.model, &models, args.leave_one_out)?;
+        refuse_absent_model(&s.join("truth.json"), &truth.model, models, args.leave_one_out)?;
         let db: Vec<&Model> = models.iter().filter(|m| !(args.leave_one_out && m.name == truth.model)).collect();
         anyhow::ensure!(!db.is_empty(), "{}: leaving {} out leaves no model", s.display(), truth.model);
         let contacts: Vec<nalgebra::Point3<f64>> = truth.contacts_model.iter().map(|c| nalgebra::Point3::from(*c)).collect();
