@@ -144,7 +144,15 @@ pub fn write_atomic_with(path: &Path, fill: impl FnOnce(&mut dyn Write) -> std::
         return w.flush();
     }
     if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir)?;
+        std::fs::create_dir_all(dir).map_err(|e| {
+            // The bare error ("File exists") reads as if the output were there already.
+            let in_the_way = dir.ancestors().find(|a| a.exists() && !a.is_dir());
+            let why = match in_the_way {
+                Some(f) => format!("{} is there and is not a folder", f.display()),
+                None => e.to_string(),
+            };
+            std::io::Error::new(e.kind(), format!("cannot make the folder {} to write {} in: {why}", dir.display(), path.display()))
+        })?;
     }
     let pending = PendingFile::new(path);
     let result = (|| {

@@ -137,6 +137,15 @@ fn curves_along_one_line_are_rejected_by_name() {
     assert_eq!(code, 0, "{err}");
 }
 
+/// A key given twice in one object is refused, not read as its last value.
+#[test]
+fn a_key_given_twice_is_rejected() {
+    let text = good_touch_json().replace("\"units\": \"mm\"", "\"contact\": [0, 0, 0], \"units\": \"mm\", \"contact\": [9, 9, 9]");
+    assert_rejected("two_contacts.json", &text, "the key `contact` is given twice in one object");
+    let text = good_touch_json().replace("\"units\": \"mm\"", "\"units\": \"mm\", \"units\": \"mm\"");
+    assert_rejected("two_units.json", &text, "the key `units` is given twice");
+}
+
 /// `units` is the string "mm" or absent: a number or a null is refused, not read as millimetres.
 #[test]
 fn units_that_are_not_a_string_are_rejected() {
@@ -237,6 +246,22 @@ fn csv_import_builds_a_touch_and_rejects_bad_rows() {
     assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
     let t = tactus::touch::Touch::read(&out).unwrap();
     assert_eq!(t.n_points(), 21);
+    // A spreadsheet's quoted fields are the same rows (the first was skipped as a header).
+    let quoted: Vec<String> =
+        v["curves"][1].as_array().unwrap().iter().map(|p| format!("\"{}\",\"{}\",\"{}\"", p[0], p[1], p[2])).collect();
+    let q = write(&dir, "quoted.csv", &quoted.join("\n"));
+    let again = dir.join("quoted.json");
+    let o = tactus(&[
+        "touch",
+        "import",
+        paths[0].to_str().unwrap(),
+        q.to_str().unwrap(),
+        paths[2].to_str().unwrap(),
+        "--out",
+        again.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    assert_eq!(tactus::touch::Touch::read(&again).unwrap(), t);
     let bad = write(&dir, "bad.csv", "1,2,3\n4,5\n");
     let o = tactus(&[
         "touch",

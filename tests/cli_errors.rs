@@ -126,7 +126,11 @@ fn simulate_exits_2_naming_the_file_or_flag_on_each_bad_input() {
             &["simulate", "--model", &sph, "--count", "2", "--out", &f.p("one.json")],
             &["one.json", "a single .json output takes --count 1"],
         ),
-        case("output below a regular file", &["simulate", "--model", &sph, "--out", &f.p("blocker/sub")], &["blocker/sub"]),
+        case(
+            "output below a regular file",
+            &["simulate", "--model", &sph, "--out", &f.p("blocker/sub")],
+            &["blocker/sub", "blocker is there and is not a folder"],
+        ),
         required("no --out", &["simulate", "--model", &sph], "--out <OUT>"),
     ]);
 }
@@ -235,6 +239,9 @@ fn touch_import_exits_2_naming_the_file_on_each_bad_input() {
     let far: Vec<String> =
         v["curves"][1].as_array().unwrap().iter().map(|p| format!("{},{},{}", p[0], p[1], p[2].as_f64().unwrap() + 50.0)).collect();
     write(&f.dir, "far.csv", &far.join("\n"));
+    let mut stray: Vec<String> = v["curves"][1].as_array().unwrap().iter().map(|p| format!("{},{},{}", p[0], p[1], p[2])).collect();
+    stray.insert(5, "40,40,40".into());
+    write(&f.dir, "stray.csv", &stray.join("\n"));
     let out = f.p("t.json");
     let import = |c1: &str, out: &str| -> Vec<String> {
         ["touch", "import", &csv[0], c1, &csv[2], "--out", out].iter().map(|s| s.to_string()).collect()
@@ -246,7 +253,9 @@ fn touch_import_exits_2_naming_the_file_on_each_bad_input() {
         with("a NaN coordinate", &f.p("nan.csv"), &out, &["nan.csv: line 2", "finite"]),
         with("a word for a number", &f.p("word.csv"), &out, &["word.csv: line 2: not a number"]),
         with("curves that do not cross", &f.p("far.csv"), &out, &["the curves do not cross"]),
-        with("output below a regular file", &csv[1], &f.p("blocker/t.json"), &["blocker/t.json"]),
+        // A stray row in the middle file is said of that file and line, not of the first file.
+        with("a stray row in the second curve", &f.p("stray.csv"), &out, &["stray.csv: line 6: curve 1, points 4 to 5: a step"]),
+        with("output below a regular file", &csv[1], &f.p("blocker/t.json"), &["blocker/t.json", "blocker is there and is not a folder"]),
         with("the output is a curve file", &csv[1], &csv[2], &["c2.csv: the output is the input file"]),
         case("two curve files", &["touch", "import", &csv[0], &csv[1], "--out", &out], &["3 values required"]),
     ]);

@@ -249,6 +249,15 @@ fn a_ply_face_with_a_bad_index_is_refused_naming_the_face() {
         ply_ascii(&v, &faces, "float").as_bytes(),
         &["face 3 (line 18) references vertex 9 but the file has 4 vertices"],
     );
+    // A header that counts too few vertices: the next vertex line is read as a face, and the
+    // message says what is wrong with it in words.
+    let fractional: Vec<Point3<f64>> = v.iter().map(|p| Point3::new(p.x + 0.25, p.y + 0.5, p.z + 0.75)).collect();
+    let short = ply_ascii(&fractional, &faces, "float").replace("element vertex 4", "element vertex 3");
+    refused(
+        "short-count.ply",
+        short.as_bytes(),
+        &["`face` 0 (line 14)", "is not an integer, as the header's `face` properties ask", "count of an element before it too small"],
+    );
     let (v, mut t) = tetrahedron();
     t[1] = [0, 1, 4];
     refused("bad-index-be.ply", &ply_binary(&v, &t, true, false), &["face 1 (byte ", "references vertex 4 but the file has 4 vertices"]);

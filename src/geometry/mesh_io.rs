@@ -236,6 +236,26 @@ pub enum FormatError {
 }
 
 /// One line of a parser message: newlines and tabs become single spaces.
+/// The PLY reader's message for an ASCII entry that does not parse (`Parse error. Value: '7.39'
+/// Error: ParseIntError { kind: InvalidDigit }`), in words: which value is not what its
+/// property is, and the likeliest cause.
+fn ascii_entry_error(message: &str, element: &str) -> String {
+    let value = message.split("Value: '").nth(1).and_then(|v| v.split('\'').next());
+    let kind = if message.contains("ParseIntError") {
+        Some("an integer")
+    } else if message.contains("ParseFloatError") {
+        Some("a number")
+    } else {
+        None
+    };
+    match (value, kind) {
+        (Some(v), Some(k)) => format!(
+            "`{v}` is not {k}, as the header's `{element}` properties ask (is the header's count of an element before it too small, so that its lines are read as `{element}`s?)"
+        ),
+        _ => message.to_string(),
+    }
+}
+
 fn one_line(message: &str) -> String {
     message.split_whitespace().collect::<Vec<_>>().join(" ")
 }
@@ -497,7 +517,7 @@ impl Payload<'_> {
                     };
                     let place = Place::Line(self.line);
                     let text = std::str::from_utf8(text).map_err(|_| bad(place, "the line is not text"))?;
-                    (place, parser.read_ascii_element(text, def).map_err(|e| bad(place, &e.to_string()))?)
+                    (place, parser.read_ascii_element(text, def).map_err(|e| bad(place, &ascii_entry_error(&e.to_string(), &def.name)))?)
                 }
                 encoding => {
                     let place = Place::Byte(self.pos);

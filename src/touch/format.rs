@@ -120,6 +120,8 @@ impl Touch {
         // A byte-order mark, as some editors and exporters write, is not part of the JSON.
         let text = text.strip_prefix('\u{feff}').unwrap_or(text);
         let value: serde_json::Value = serde_json::from_str(text).map_err(|e| TouchError::Json { path: p(), message: e.to_string() })?;
+        // A key given twice in one object (two `contact`s) would be read as its last value.
+        serde_json::from_str::<NoRepeatedKeys>(text).map_err(|e| TouchError::Shape { path: p(), message: e.to_string() })?;
         let shape = |message: String| TouchError::Shape { path: p(), message };
         let obj = value.as_object().ok_or_else(|| shape("the top level must be a JSON object".into()))?;
         match obj.get("format").and_then(|f| f.as_str()) {
@@ -390,13 +392,20 @@ impl Touch {
     /// [`Touch::from_csv`] on texts already read; `paths` name them in errors.
     pub fn from_csv_texts(paths: &[PathBuf; 3], texts: &[String; 3]) -> Result<Touch, TouchError> {
         let mut curves: [Vec<Point3<f64>>; 3] = Default::default();
+        // Each point's line in its file, for the curves' checks to name.
+        let mut lines: [Vec<usize>; 3] = Default::default();
         for (ci, (path, text)) in paths.iter().zip(texts).enumerate() {
             for (li, line) in text.lines().enumerate() {
                 let line = line.split('#').next().unwrap_or("").trim();
                 if line.is_empty() {
                     continue;
                 }
-                let fields: Vec<&str> = line.split(|c: char| c == ',' || c == ';' || c.is_whitespace()).filter(|s| !s.is_empty()).collect();
+                // Spreadsheets quote their fields: `"1","2","3"` is the row 1,2,3.
+                let fields: Vec<&str> = line
+                    .split(|c: char| c == ',' || c == ';' || c.is_whitespace())
+                    .map(|s| s.trim_matches('"'))
+                    .filter(|s| !s.is_empty())
+                    .collect();
                 let nums: Result<Vec<f64>, _> = fields.iter().map(|s| s.parse::<f64>()).collect();
                 match nums {
                     Ok(v) if v.len() == 3 => {
@@ -407,6 +416,7 @@ impl Touch {
                             return Err(TouchError::TooManyPoints { path: path.clone(), curve: ci });
                         }
                         curves[ci].push(Point3::new(v[0], v[1], v[2]));
+                        lines[ci].push(li + 1);
                     }
                     Ok(v) => {
                         return Err(TouchError::Csv {
@@ -421,8 +431,29 @@ impl Touch {
             }
         }
         let touch = Touch { curves, contact: None };
-        touch.validate(&paths[0])?;
+        touch.validate(&paths[0]).map_err(|e| located_in_csv(e, paths, &lines))?;
         Ok(touch)
+    }
+}
+
+/// A check of one curve of a touch read from three CSV files ([`Touch::from_csv_texts`]), said
+/// of that curve's file and, where it is about a sample, of its line: the checks name the first
+/// file, as a touch file is one.
+fn located_in_csv(e: TouchError, paths: &[PathBuf; 3], lines: &[Vec<usize>; 3]) -> TouchError {
+    let (curve, point) = match &e {
+        TouchError::Jump { curve, point, .. } => (*curve, Some(*point + 1)),
+        TouchError::NonFinite { curve, point, .. } | TouchError::OutOfRange { curve, point, .. } => (*curve, Some(*point)),
+        TouchError::TooFewPoints { curve, .. } | TouchError::NoExtent { curve, .. } | TouchError::ContactAtEnd { curve, .. } => {
+            (*curve, None)
+        }
+        _ => return e,
+    };
+    let Some(path) = paths.get(curve) else { return e };
+    let text = e.to_string();
+    let message = text.strip_prefix(&format!("{}: ", paths[0].display())).unwrap_or(&text).to_string();
+    match point.and_then(|p| lines.get(curve)?.get(p)) {
+        Some(&line) => TouchError::Csv { path: path.clone(), line, message },
+        None => TouchError::Shape { path: path.clone(), message },
     }
 }
 
@@ -580,6 +611,57 @@ fn nearest_sample(curve: &[Point3<f64>], c: &Point3<f64>) -> usize {
 fn window_mean(curve: &[Point3<f64>], i: usize, h: usize) -> Point3<f64> {
     let window = &curve[i.saturating_sub(h)..=(i + h).min(curve.len() - 1)];
     Point3::from(window.iter().map(|p| p.coords).sum::<Vector3<f64>>() / window.len() as f64)
+}
+
+/// Any JSON, refused when one of its objects gives a key twice (serde_json keeps the last).
+struct NoRepeatedKeys;
+
+impl<'de> serde::Deserialize<'de> for NoRepeatedKeys {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        d.deserialize_any(NoRepeatedKeysVisitor)
+    }
+}
+
+struct NoRepeatedKeysVisitor;
+
+impl<'de> serde::de::Visitor<'de> for NoRepeatedKeysVisitor {
+    type Value = NoRepeatedKeys;
+
+    fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("any JSON value")
+    }
+    fn visit_bool<E>(self, _: bool) -> Result<NoRepeatedKeys, E> {
+        Ok(NoRepeatedKeys)
+    }
+    fn visit_i64<E>(self, _: i64) -> Result<NoRepeatedKeys, E> {
+        Ok(NoRepeatedKeys)
+    }
+    fn visit_u64<E>(self, _: u64) -> Result<NoRepeatedKeys, E> {
+        Ok(NoRepeatedKeys)
+    }
+    fn visit_f64<E>(self, _: f64) -> Result<NoRepeatedKeys, E> {
+        Ok(NoRepeatedKeys)
+    }
+    fn visit_str<E>(self, _: &str) -> Result<NoRepeatedKeys, E> {
+        Ok(NoRepeatedKeys)
+    }
+    fn visit_unit<E>(self) -> Result<NoRepeatedKeys, E> {
+        Ok(NoRepeatedKeys)
+    }
+    fn visit_seq<A: serde::de::SeqAccess<'de>>(self, mut seq: A) -> Result<NoRepeatedKeys, A::Error> {
+        while seq.next_element::<NoRepeatedKeys>()?.is_some() {}
+        Ok(NoRepeatedKeys)
+    }
+    fn visit_map<A: serde::de::MapAccess<'de>>(self, mut map: A) -> Result<NoRepeatedKeys, A::Error> {
+        let mut seen = std::collections::HashSet::new();
+        while let Some(key) = map.next_key::<String>()? {
+            if !seen.insert(key.clone()) {
+                return Err(serde::de::Error::custom(format!("the key `{key}` is given twice in one object")));
+            }
+            map.next_value::<NoRepeatedKeys>()?;
+        }
+        Ok(NoRepeatedKeys)
+    }
 }
 
 #[cfg(test)]
