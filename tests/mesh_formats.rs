@@ -256,7 +256,7 @@ fn a_ply_face_with_a_bad_index_is_refused_naming_the_face() {
     refused(
         "short-count.ply",
         short.as_bytes(),
-        &["`face` 0 (line 14)", "is not an integer, as the header's `face` properties ask", "count of an element before it too small"],
+        &["`face` 0 (line 14)", "is not an integer, as the header's `face` properties ask", "does the header count an element short"],
     );
     let (v, mut t) = tetrahedron();
     t[1] = [0, 1, 4];

@@ -143,7 +143,7 @@ pub fn left_panel_ui(ui: &mut egui::Ui, wb: &mut Workbench, ps: &mut PanelState)
             ui.add(egui::DragValue::new(&mut wb.simulate.spacing_mm).range(0.001..=20.0).speed(0.05));
             ui.end_row();
             ui.label("plane angle, °");
-            ui.add(egui::DragValue::new(&mut wb.simulate.plane_angle_deg).range(5.0..=89.0));
+            ui.add(egui::DragValue::new(&mut wb.simulate.plane_angle_deg).range(5.0..=88.0));
             ui.end_row();
             ui.label("noise, mm");
             ui.add(egui::DragValue::new(&mut wb.simulate.noise_mm).range(0.0..=5.0).speed(0.01));

@@ -157,6 +157,13 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
     }
     let mut logger = crate::rerun_log::Logger::from_args(args.rrd.as_deref(), None, "tactus bench")?;
     logger.log_models(&models);
+    // Every truth read and checked against the database before the first recognition: a truth
+    // naming a model it lacks stops the run at once, not after the touches before it.
+    for f in &files {
+        if let Some(truth_path) = Truth::path_for(f).into_iter().find(|p| p.exists()) {
+            refuse_absent_model(&truth_path, &Truth::read(&truth_path)?.model, &models, args.leave_one_out)?;
+        }
+    }
     let t_all = std::time::Instant::now();
     let (mut ok, mut within5) = (0, 0);
     let (mut locs, mut secs) = (Vec::new(), Vec::new());
@@ -179,7 +186,6 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
             .find(|p| p.exists())
             .with_context(|| format!("{}: no truth file beside it or in ../truth/", f.display()))?;
         let truth = Truth::read(&truth_path)?;
-        refuse_absent_model(&truth_path, &truth.model, &models, args.leave_one_out)?;
         let db: Vec<&Model> = models.iter().filter(|m| !(args.leave_one_out && m.name == truth.model)).collect();
         anyhow::ensure!(!db.is_empty(), "{}: leaving {} out leaves no model", f.display(), truth.model);
         let r = recognize_with(&db, &touch, &params, &Progress::default()).with_context(|| f.display().to_string())?;
@@ -576,9 +582,12 @@ fn run_sets(args: &BenchArgs, dir: &std::path::Path, models: &[Model], params: &
     let joint = crate::recognition::JointParams::default();
     let mut outcomes = Vec::new();
     let mut proposed = Vec::new();
+    // Every set read and its truth checked against the database before the first recognition.
+    for s in &sets {
+        refuse_absent_model(&s.join("truth.json"), &read_set(s)?.1.model, models, args.leave_one_out)?;
+    }
     for s in &sets {
         let (touches, truth) = read_set(s)?;
-        refuse_absent_model(&s.join("truth.json"), &truth.model, models, args.leave_one_out)?;
         let db: Vec<&Model> = models.iter().filter(|m| !(args.leave_one_out && m.name == truth.model)).collect();
         anyhow::ensure!(!db.is_empty(), "{}: leaving {} out leaves no model", s.display(), truth.model);
         let contacts: Vec<nalgebra::Point3<f64>> = truth.contacts_model.iter().map(|c| nalgebra::Point3::from(*c)).collect();

@@ -235,7 +235,6 @@ pub enum FormatError {
     },
 }
 
-/// One line of a parser message: newlines and tabs become single spaces.
 /// The PLY reader's message for an ASCII entry that does not parse (`Parse error. Value: '7.39'
 /// Error: ParseIntError { kind: InvalidDigit }`), in words: which value is not what its
 /// property is, and the likeliest cause.
@@ -250,12 +249,13 @@ fn ascii_entry_error(message: &str, element: &str) -> String {
     };
     match (value, kind) {
         (Some(v), Some(k)) => format!(
-            "`{v}` is not {k}, as the header's `{element}` properties ask (is the header's count of an element before it too small, so that its lines are read as `{element}`s?)"
+            "`{v}` is not {k}, as the header's `{element}` properties ask (does the header count an element short, so that other lines are read as `{element}`s?)"
         ),
         _ => message.to_string(),
     }
 }
 
+/// One line of a parser message: newlines and tabs become single spaces.
 fn one_line(message: &str) -> String {
     message.split_whitespace().collect::<Vec<_>>().join(" ")
 }

@@ -1006,13 +1006,16 @@ impl Recognition {
         // A touch no wider than a few of its floors fits anything (one 24 nm across fitted every
         // model at 0.00 × its floor, and the model named had a probability of 0.000).
         let span = self.estimates.first().map_or(f64::INFINITY, ContactEstimate::span_radius_mm);
-        let too_small = best.and_then(|m| m.floor_mm).filter(|&f| params.unknown_ratio > 0.0 && span < MIN_SPAN_FLOORS * f);
+        // The finest floor of the models registered: a coarse mesh's chord error on top of the
+        // ranking does not make a touch too small for the others.
+        let finest = self.models.iter().filter(|m| m.error().is_some()).filter_map(|m| m.floor_mm).fold(f64::INFINITY, f64::min);
+        let too_small = best.and(Some(finest)).filter(|&f| f.is_finite() && params.unknown_ratio > 0.0 && span < MIN_SPAN_FLOORS * f);
         let (recognized, unknown) = match best {
             _ if cancelled => (None, Some("cancelled before every model was searched".to_string())),
             Some(_) if let Some(floor) = too_small => (
                 None,
                 Some(format!(
-                    "the touch spans {}, less than {MIN_SPAN_FLOORS} times its floor ({floor:.4} mm): too small to tell the models apart",
+                    "the touch spans {}, less than {MIN_SPAN_FLOORS} times the finest of its floors ({floor:.4} mm): too small to tell the models apart",
                     if span < 0.01 { format!("{:.4} µm", 1e3 * span) } else { format!("{span:.3} mm") }
                 )),
             ),
@@ -1257,21 +1260,19 @@ fn run_searches(
 }
 
 /// On a closed form searched with the Taylor distance `|f| / ‖∇f‖` (the method's, and ours by
-/// default), the registrations that could be the model's best are measured again by the
+/// default; [`SearchParams::verify_closed_forms`]), every registration is measured again by the
 /// numerical closest point on the model's domain, widened by the touch's reach
-/// ([`exact_error`]), and that mean distance is their error. The Taylor distance is to the whole
+/// ([`exact_error`]), and that mean distance is its error. The Taylor distance is to the whole
 /// implicit surface, which goes on past the domain the model is: sphere touches of 24 mm
 /// curves were registered onto the unitless monkey saddle `z = x³ − 3xy²` (domain `[−1, 1]²`)
 /// twelve times its size out, fitted there below their floor, and the saddle was named at
-/// 0.77–0.97. A registration that the closest point finds farther off than the Taylor
-/// distance did (part of it past the widened domain) is searched again from its candidate with
-/// that distance, the first such of a pass ([`SEARCHED_AGAIN`]), and the new search replaces it
-/// when it fits better: on a cylinder, whose location along the axis is not determined, the
-/// Taylor search slides anywhere along it, past its ends too, where the cylinder does fit inside
-/// its domain. The best by error is measured, then the best again among the rest and those
-/// measured, until the best is one measured: no registration left at its Taylor error is below
-/// the model's best. Returns the distance queries of the searches run again and not kept (the
-/// measurements are steps of their traces, one query per point).
+/// 0.77–0.97. Of the registrations that the closest point finds farther off than the Taylor
+/// distance did (part of them past the widened domain), the one of lowest Taylor error is
+/// searched again from its candidate with that distance ([`SEARCHED_AGAIN`]), and the new
+/// search replaces it when it fits better: on a cylinder, whose location along the axis is not
+/// determined, the Taylor search slides anywhere along it, past its ends too, where the cylinder
+/// does fit inside its domain. Returns the distance queries of the search run again when it is
+/// not kept (the measurements are steps of the traces, one query per point).
 fn verify_closed_form_errors(
     model: &Model,
     estimates: &[ContactEstimate],
@@ -1280,44 +1281,47 @@ fn verify_closed_form_errors(
     cancel: &dyn Fn() -> bool,
 ) -> u64 {
     let ModelGeometry::ClosedForm(spec) = &model.geometry else { return 0 };
-    if params.closed_form_distance != ClosedFormDistance::Taylor {
+    if params.closed_form_distance != ClosedFormDistance::Taylor || !params.verify_closed_forms {
         return 0;
     }
     let mut again_params = *params;
     again_params.closed_form_distance = ClosedFormDistance::ClosestPoint;
-    let mut searched_again = 0;
-    let mut measured = vec![false; searches.len()];
-    let mut spent = 0;
-    while let Some(i) = best_of(searches).filter(|&i| !measured[i]) {
-        measured[i] = true;
-        let s = &mut searches[i];
-        let Some(e) = estimates.get(s.candidate.side as usize) else { continue };
+    // Every registration measured (a few dozen closest points each, against the thousands of
+    // distances of its search): the location's spread and the joint recognition's hypotheses
+    // read them all. The one that rose with the lowest Taylor error is then searched again.
+    let mut rose: Option<(f64, usize)> = None;
+    for (i, s) in searches.iter_mut().enumerate() {
         let taylor = s.registration.error;
+        let Some(e) = estimates.get(s.candidate.side as usize).filter(|_| taylor.is_finite()) else { continue };
         let exact = exact_error(spec, e, &s.registration.model_from_data, s.registration.site);
         measure_step(s, exact, e.local_points.len() as u64);
         // Farther off than the Taylor distance said (beyond a relative 1e-3 and 1e-6 mm, far
-        // above what the two distances differ by near the surface): search again.
-        if exact <= taylor * (1.0 + 1e-3) + 1e-6 || searched_again >= SEARCHED_AGAIN || cancel() {
-            continue;
+        // above what the two distances differ by near the surface).
+        if exact > taylor * (1.0 + 1e-3) + 1e-6 && rose.is_none_or(|(t, _)| taylor < t) {
+            rose = Some((taylor, i));
         }
-        searched_again += 1;
-        let Some(again) = LocalSearch::new(model, e, s.candidate, s.candidate_rank, &again_params) else { continue };
-        let mut again = again.run(cancel);
-        // Its own closest-point distance is on the domain itself: measured the same way.
-        let remeasured = exact_error(spec, e, &again.registration.model_from_data, again.registration.site);
-        measure_step(&mut again, remeasured, e.local_points.len() as u64);
-        if again.registration.error < exact {
-            spent += s.evaluations();
-            *s = again;
-        } else {
-            spent += again.evaluations();
-        }
+    }
+    let mut spent = 0;
+    let Some((_, i)) = rose.filter(|_| SEARCHED_AGAIN > 0 && !cancel()) else { return 0 };
+    let s = &mut searches[i];
+    let Some(e) = estimates.get(s.candidate.side as usize) else { return 0 };
+    let Some(again) = LocalSearch::new(model, e, s.candidate, s.candidate_rank, &again_params) else { return 0 };
+    let mut again = again.run(cancel);
+    // Its own closest-point distance is on the domain itself: measured the same way.
+    let remeasured = exact_error(spec, e, &again.registration.model_from_data, again.registration.site);
+    measure_step(&mut again, remeasured, e.local_points.len() as u64);
+    if again.registration.error < s.registration.error {
+        spent += s.evaluations();
+        *s = again;
+    } else {
+        spent += again.evaluations();
     }
     spent
 }
 
-/// Ends `s` with a step of [`StepKind::Measured`] at its registration's pose and site: `error`,
-/// measured with `queries` more distance queries, becomes the registration's.
+/// Ends `s` with a step of [`StepKind::Measured`](crate::trace::StepKind::Measured) at its
+/// registration's pose and site: `error`, measured with `queries` more distance queries,
+/// becomes the registration's.
 fn measure_step(s: &mut SearchTrace, error: f64, queries: u64) {
     let last = s.steps.last().cloned();
     let evaluations = last.as_ref().map_or(0, |st| st.evaluations) + queries;
@@ -1335,29 +1339,34 @@ fn measure_step(s: &mut SearchTrace, error: f64, queries: u64) {
 }
 
 /// Closed-form registrations searched again with the closest point per model and pass, at most
-/// ([`verify_closed_form_errors`]): such a search costs tens of Taylor ones, and on a model that
-/// fits nowhere every registration would be.
+/// ([`verify_closed_form_errors`], which takes 0 or 1): such a search costs tens of Taylor ones,
+/// and on a model that fits nowhere every registration would be.
 const SEARCHED_AGAIN: usize = 1;
 
 /// The mean distance of the touch's points, placed by `pose`, to the closed form: each the
 /// numerical closest point on its parametrization from the registration's `site`
 /// ([`crate::geometry::surface::closest_point`]), over the model's domain widened on each side
-/// of every bounded parameter by the touch's reach (its span radius, at most the parameter's
-/// extent): a touch whose contact lies inside the domain runs past an edge by up to that
+/// of every bounded parameter by the touch's reach (its span radius over the parametrization's
+/// speed at the site, at most the parameter's extent): a touch whose contact lies inside the
+/// domain runs past an edge by up to that
 /// much (the simulated touches of the unitless families do, and a cylinder touched near an
 /// end), but a touch twelve times a model's size does not lie on it.
 pub fn exact_error(spec: &crate::geometry::surfaces::ClosedFormSpec, estimate: &ContactEstimate, pose: &Isometry3<f64>, site: Site) -> f64 {
     let d = spec.domain;
-    let reach = estimate.span_radius_mm();
-    let widen = |(lo, hi): (f64, f64), periodic: bool| {
-        let w = reach.min(hi - lo);
-        if periodic { (lo, hi) } else { (lo - w, hi + w) }
-    };
-    let widened = crate::geometry::surface::Domain { u: widen(d.u, d.u_periodic), v: widen(d.v, d.v_periodic), ..d };
     let (u0, v0) = match site {
         Site::Uv { u, v } => (u, v),
         Site::Vertex(_) => ((d.u.0 + d.u.1) / 2.0, (d.v.0 + d.v.1) / 2.0),
     };
+    // The reach in each parameter's own units: millimetres over the parametrization's speed at
+    // the site (a parameter that is an angle moves the point by a radius per radian).
+    let reach = estimate.span_radius_mm();
+    let at = spec.surface.derivatives(u0, v0);
+    let widen = |(lo, hi): (f64, f64), periodic: bool, speed: f64| {
+        let w = if speed > 1e-12 { (reach / speed).min(hi - lo) } else { hi - lo };
+        if periodic { (lo, hi) } else { (lo - w, hi + w) }
+    };
+    let widened =
+        crate::geometry::surface::Domain { u: widen(d.u, d.u_periodic, at.su.norm()), v: widen(d.v, d.v_periodic, at.sv.norm()), ..d };
     let r = estimate.data_from_local();
     let n = estimate.local_points.len();
     let sum: f64 = estimate

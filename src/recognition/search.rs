@@ -98,6 +98,11 @@ pub struct SearchParams {
     /// the same values; `false` measures the saving).
     #[serde(default = "default_on")]
     pub local_floors: bool,
+    /// On a closed form searched with the Taylor distance, measure the registrations again by
+    /// the closest point on its domain (ours, [`crate::recognition::recognize`]'s
+    /// `verify_closed_form_errors`; off in [`SearchParams::method`]).
+    #[serde(default = "default_on")]
+    pub verify_closed_forms: bool,
 }
 
 fn default_on() -> bool {
@@ -127,6 +132,7 @@ impl Default for SearchParams {
             far_first: true,
             capped_queries: true,
             local_floors: true,
+            verify_closed_forms: true,
         }
     }
 }
@@ -172,7 +178,7 @@ impl SearchParams {
     /// The method's search (method §V–§VI): full rotation sweep at every candidate, greedy
     /// descent, no rigid refinement.
     pub fn method() -> SearchParams {
-        SearchParams { theta_seed: false, refine: false, mesh_descent: true, ..SearchParams::default() }
+        SearchParams { theta_seed: false, refine: false, mesh_descent: true, verify_closed_forms: false, ..SearchParams::default() }
     }
 
     /// Whether the rotation may be seeded from an entry with principal curvatures `(k1, k2)`

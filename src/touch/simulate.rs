@@ -71,8 +71,15 @@ impl SimulateParams {
         if !(self.noise_mm >= 0.0 && self.noise_mm.is_finite()) {
             return Err(SimulateError::Params(format!("noise must be zero or positive, got {}", self.noise_mm)));
         }
-        if !(self.plane_angle_deg > 0.0 && self.plane_angle_deg < 90.0) {
-            return Err(SimulateError::Params(format!("plane angle must be in (0°, 90°), got {}°", self.plane_angle_deg)));
+        // The planes are at 0, a and 2a: as lines their curves are a, a and min(2a, 180° − 2a)
+        // apart, each at least the estimate's smallest angle between curves.
+        let min = crate::touch::estimate::MIN_CURVE_ANGLE_DEG;
+        if !(self.plane_angle_deg >= min && self.plane_angle_deg <= 90.0 - min / 2.0) {
+            return Err(SimulateError::Params(format!(
+                "plane angle must be in [{min}°, {}°] (its curves at least {min}° apart, as the estimate needs), got {}°",
+                90.0 - min / 2.0,
+                self.plane_angle_deg
+            )));
         }
         Ok(())
     }
