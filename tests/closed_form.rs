@@ -308,4 +308,24 @@ fn a_touch_narrower_than_ten_floors_is_answered_unknown_as_too_small() {
     // The sphere touch itself is named.
     let r = recognize(&db, &simulated(&db[0], 101), &RecognizeParams::default()).unwrap();
     assert_eq!(r.recognized.as_deref(), Some("sphere_r33"), "{:?}", r.unknown);
+    // Three such touches of one still object, together: unknown as well.
+    let still = SimulateParams { rigid_motion: false, ..tactus::experiment::mesh_sampling() };
+    let tiny: Vec<tactus::touch::Touch> = (0..3)
+        .map(|k| {
+            let mut rng = ChaCha8Rng::seed_from_u64(300 + k);
+            let mut t = simulate_on_model(&db[0], ContactSpec::Random, &still, 300 + k, &mut rng).unwrap().0;
+            for p in t.curves.iter_mut().flatten() {
+                *p *= 1e-6;
+            }
+            t.contact = t.contact.map(|c| c * 1e-6);
+            t
+        })
+        .collect();
+    let joint = tactus::recognition::JointParams::default();
+    let (_, prefixes) =
+        tactus::recognition::recognize_sequence(&db, &tiny, &RecognizeParams::default(), &joint, &Default::default()).unwrap();
+    for (k, j) in prefixes.iter().enumerate() {
+        assert_eq!(j.recognized, None, "after {} touches", k + 1);
+        assert!(j.unknown.as_deref().unwrap_or_default().contains("too small to tell the models apart"), "{:?}", j.unknown);
+    }
 }

@@ -486,6 +486,21 @@ pub fn combine<M: Borrow<Model> + Sync>(
         seconds: 0.0,
     };
     j.assess(&joint.confidence, joint);
+    // Touches that all lie within a few of the finest floor fit anything together too
+    // ([`crate::recognition::recognize::MIN_SPAN_FLOORS`], as for one touch).
+    let all: Vec<&Point3<f64>> = data.iter().flatten().collect();
+    let centre = all.iter().fold(Vector3::zeros(), |a, p| a + p.coords) / all.len().max(1) as f64;
+    let span = all.iter().map(|p| (p.coords - centre).norm()).fold(0.0, f64::max);
+    let finest = j.models.iter().filter(|m| m.error().is_some()).filter_map(|m| m.floor_mm).fold(f64::INFINITY, f64::min);
+    let min_span = crate::recognition::recognize::MIN_SPAN_FLOORS;
+    if j.recognized.is_some() && finest.is_finite() && joint.confidence.unknown_ratio > 0.0 && span < min_span * finest {
+        j.recognized = None;
+        j.unknown = Some(format!(
+            "the touches span {span:.3e} mm, less than {min_span} times the finest of their floors ({finest:.4} mm): too small to tell the models apart"
+        ));
+        j.confidence = j.p_unknown;
+        j.decided = j.stop_rule(joint);
+    }
     j.seconds = start.elapsed().as_secs_f64();
     j
 }
