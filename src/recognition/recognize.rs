@@ -1367,17 +1367,10 @@ pub fn exact_error(spec: &crate::geometry::surfaces::ClosedFormSpec, estimate: &
     };
     let widened =
         crate::geometry::surface::Domain { u: widen(d.u, d.u_periodic, at.su.norm()), v: widen(d.v, d.v_periodic, at.sv.norm()), ..d };
-    let r = estimate.data_from_local();
-    let n = estimate.local_points.len();
-    let sum: f64 = estimate
-        .local_points
-        .iter()
-        .map(|q| {
-            let p = pose * (estimate.contact + r * nalgebra::Vector3::new(q[0], q[1], q[2]));
-            crate::geometry::surface::closest_point(spec.surface.as_ref(), &widened, &p, u0, v0).2
-        })
-        .sum();
-    sum / n.max(1) as f64
+    let data = super::search::data_points(estimate, 1);
+    let sum: f64 =
+        data.iter().map(|p| crate::geometry::surface::closest_point(spec.surface.as_ref(), &widened, &(pose * p), u0, v0).2).sum();
+    sum / data.len().max(1) as f64
 }
 
 /// The index of the search with the lowest finite error.

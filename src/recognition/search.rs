@@ -502,7 +502,7 @@ pub fn pose_error_subset(sp: &mut Superposer, pose: &Isometry3<f64>, stride: usi
 }
 
 /// The estimate's data points (data frame), every `stride`-th.
-fn data_points(est: &ContactEstimate, stride: usize) -> Vec<Point3<f64>> {
+pub(crate) fn data_points(est: &ContactEstimate, stride: usize) -> Vec<Point3<f64>> {
     let r = est.data_from_local();
     est.local_points.iter().step_by(stride.max(1)).map(|q| est.contact + r * Vector3::new(q[0], q[1], q[2])).collect()
 }

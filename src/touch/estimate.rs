@@ -320,7 +320,8 @@ pub fn estimate_coarsened(touch: &Touch, params: &EstimateParams) -> Result<Cont
     }
     // Three directions, as lines (a curve laid back along another is the same line).
     for (first, second) in [(0, 1), (0, 2), (1, 2)] {
-        let cos = partial[first].tangent.normalize().dot(&partial[second].tangent.normalize()).abs().min(1.0);
+        // The fits' tangents are unit vectors.
+        let cos = partial[first].tangent.dot(&partial[second].tangent).abs().min(1.0);
         let degrees = cos.acos().to_degrees();
         // A NaN (a tangent that is not a direction) is refused too.
         if degrees.is_nan() || degrees < MIN_CURVE_ANGLE_DEG {
