@@ -329,3 +329,64 @@ fn a_touch_narrower_than_ten_floors_is_answered_unknown_as_too_small() {
         assert!(j.unknown.as_deref().unwrap_or_default().contains("too small to tell the models apart"), "{:?}", j.unknown);
     }
 }
+
+/// Several touches of one still object are placed jointly by a refinement that uses the same
+/// Taylor distance, so it too can carry a closed form's placement past its domain. Three cases
+/// (touches simulated with no motion, `tactus simulate --no-motion --count 3 --seed S`):
+/// - two sphere touches, the sphere left out: the elliptic paraboloid's contacts went 2 m up
+///   its implicit surface, where it ranked first at 10 × the floor (now 155 ×);
+/// - two elliptic-cylinder touches, the elliptic cylinder left out: the elliptic paraboloid was
+///   named at a probability of 1.000;
+/// - two cylinder touches 55 mm apart along the axis: the cylinder was named with one contact
+///   55 mm past its end.
+///
+/// A closed form's joint placements are now measured on its domain, and one that came out
+/// farther off is slid back along the motion its implicit surface leaves free and refined with
+/// the closest point on the domain.
+#[test]
+fn joint_placements_on_closed_forms_are_measured_on_their_domain() {
+    let params = RecognizeParams::default();
+    let joint = tactus::recognition::JointParams::default();
+    let still = SimulateParams { rigid_motion: false, ..SimulateParams::default() };
+    let jointly = |touched: &str, left_out: bool, seeds: [u64; 2]| {
+        let db: Vec<_> = FAMILIES.iter().filter(|&&f| !left_out || f != touched).map(|f| closed_form(f)).collect();
+        let model = closed_form(touched);
+        let touches: Vec<tactus::touch::Touch> = seeds
+            .map(|seed| simulate_on_model(&model, ContactSpec::Random, &still, seed, &mut ChaCha8Rng::seed_from_u64(seed)).unwrap().0)
+            .into();
+        let (singles, prefixes) = tactus::recognition::recognize_sequence(&db, &touches, &params, &joint, &Default::default()).unwrap();
+        (db, touches, singles, prefixes[1].clone())
+    };
+    // The Taylor error of a model's joint placement, beside the measured one.
+    let errors = |db: &[tactus::recognition::Model],
+                  touches: &[tactus::touch::Touch],
+                  singles: &[tactus::recognition::Recognition],
+                  both: &tactus::recognition::JointRecognition,
+                  name: &str| {
+        let all: Vec<_> = touches.iter().flat_map(|t| t.curves.iter().flatten().copied()).collect();
+        let model = db.iter().find(|m| m.name == name).unwrap();
+        let best = both.model(name).unwrap().best().unwrap().clone();
+        let mut sp = params.search.superposer(model, &singles[0].estimates[0]);
+        (best.error, tactus::recognition::search::pose_error_points(&mut sp, &best.model_from_data, &all), best)
+    };
+
+    let (db, touches, singles, both) = jointly("sphere_r33", true, [540, 541]);
+    assert_eq!(both.recognized, None, "{:?}", both.verdict());
+    // Its placement slid back from 2 m out, and measured there it does not fit.
+    let (exact, _, best) = errors(&db, &touches, &singles, &both, "elliptic_paraboloid");
+    assert!(best.contacts_model.iter().all(|c| c.z.abs() < 100.0), "{:?}", best.contacts_model);
+    assert!(exact > 1.0, "the paraboloid's placement, measured: {exact} mm");
+    assert_ne!(both.models[0].name, "elliptic_paraboloid");
+    // A placement that lies on its domain keeps its error.
+    let (exact, taylor, _) = errors(&db, &touches, &singles, &both, "cylinder_d50");
+    assert!((exact - taylor).abs() < 0.01 * taylor, "the cylinder's placement: Taylor {taylor} mm, measured {exact} mm");
+
+    let (_, _, _, both) = jointly("elliptic_cylinder", true, [750, 751]);
+    assert_eq!(both.recognized, None, "{:?}", both.verdict());
+
+    let (db, touches, singles, both) = jointly("cylinder_d50", false, [710, 711]);
+    assert_eq!(both.recognized.as_deref(), Some("cylinder_d50"), "{:?}", both.verdict());
+    let (exact, taylor, best) = errors(&db, &touches, &singles, &both, "cylinder_d50");
+    assert!(best.contacts_model.iter().all(|c| c.z.abs() < 60.0), "past an end: {:?}", best.contacts_model);
+    assert!(exact < 1.01 * taylor, "the cylinder's placement: Taylor {taylor} mm, measured {exact} mm");
+}

@@ -138,6 +138,24 @@ pub fn tangent_frame(surface: &dyn Surface, u: f64, v: f64) -> Option<PointFrame
     Some((d.point, t1, t2, n))
 }
 
+/// [`closest_point`] started from the nearest point of a 9 × 9 grid over the domain (for a
+/// point whose nearby parameters are not known). Returns `(u, v, distance)`.
+pub fn closest_point_from_grid(surface: &dyn Surface, domain: &Domain, p: &Point3<f64>) -> (f64, f64, f64) {
+    const GRID: usize = 9;
+    let at = |(lo, hi): (f64, f64), i: usize| lo + (hi - lo) * i as f64 / (GRID - 1) as f64;
+    let (mut u0, mut v0, mut best) = (domain.u.0, domain.v.0, f64::INFINITY);
+    for i in 0..GRID {
+        for j in 0..GRID {
+            let (u, v) = (at(domain.u, i), at(domain.v, j));
+            let d = (surface.point(u, v) - p).norm_squared();
+            if d < best {
+                (u0, v0, best) = (u, v, d);
+            }
+        }
+    }
+    closest_point(surface, domain, p, u0, v0)
+}
+
 /// Numerical closest point on the parametric surface to `p`, by damped Newton iterations on
 /// `½‖s(u,v) − p‖²` from `(u0, v0)` (method §V, "a numerical closest-point search").
 /// Returns `(u, v, distance)`.

@@ -32,13 +32,16 @@ use nalgebra::{Isometry3, Matrix3, Point3, Translation3, UnitQuaternion, Vector3
 use serde::{Deserialize, Serialize};
 
 use super::confidence::ConfidenceParams;
-use super::model::Model;
+use super::model::{Model, ModelGeometry};
 use super::recognize::{
-    INDISTINGUISHABLE_FRACTION, LOCATION_DETERMINED_MM, ModelStatus, Progress, Recognition, RecognizeParams, best_first, recognize_with,
-    tied_with_first,
+    INDISTINGUISHABLE_FRACTION, LOCATION_DETERMINED_MM, ModelStatus, Progress, Recognition, RecognizeParams, best_first,
+    exact_mean_distance, recognize_with, tied_with_first,
 };
 use super::search::{pose_error_points, refine_pose_points};
+use super::superposition::ClosedFormDistance;
+use crate::geometry::surfaces::ClosedFormSpec;
 use crate::touch::{EstimateError, Touch};
+use crate::trace::Site;
 
 /// How several touches are combined (see the module docs).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -712,22 +715,77 @@ fn combine_model(
             starts.push(*pose);
         }
     }
+    // A closed form's placements are measured on its domain, as a single touch's registrations
+    // are ([`crate::recognition::recognize::exact_error`]): the Taylor distance reaches the
+    // implicit surface past the domain, where the refinement can carry a placement (a cylinder's
+    // slides along the axis past an end). The best starts whose placement came out farther off
+    // are refined again with the closest point on the domain ([`JOINT_REFINED_AGAIN`]).
+    let verified = match &model.geometry {
+        ModelGeometry::ClosedForm(spec)
+            if params.search.verify_closed_forms && params.search.closed_form_distance == ClosedFormDistance::Taylor =>
+        {
+            Some(spec)
+        }
+        _ => None,
+    };
+    let mut exact_params = params.search;
+    exact_params.closed_form_distance = ClosedFormDistance::ClosestPoint;
+    let mut again = 0usize;
     for start in starts {
         if cancelled() {
             result.status = ModelStatus::Cancelled;
             break;
         }
-        let (pose, error) = refine_pose_points(&mut sp, start, &all, joint.refine_iterations);
-        if !error.is_finite() || result.placements.iter().any(|p| same_pose(&p.model_from_data, &pose, &contacts, 1.0, 3.0)) {
+        let (pose, taylor_error) = refine_pose_points(&mut sp, start, &all, joint.refine_iterations);
+        let seen = |placements: &[JointPlacement], pose: &Isometry3<f64>| {
+            placements.iter().any(|p| same_pose(&p.model_from_data, pose, &contacts, 1.0, 3.0))
+        };
+        if !taylor_error.is_finite() || seen(&result.placements, &pose) {
             continue;
         }
-        let touch_errors = data.iter().map(|d| pose_error_points(&mut sp, &pose, d)).collect();
-        result.placements.push(JointPlacement {
+        let placed = |sp: &mut super::superposition::Superposer, pose: Isometry3<f64>, error: f64| JointPlacement {
             model_from_data: pose,
             error,
-            touch_errors,
+            touch_errors: data.iter().map(|d| pose_error_points(sp, &pose, d)).collect(),
             contacts_model: contacts.iter().map(|c| pose * c).collect(),
-        });
+        };
+        let mut placement = placed(&mut sp, pose, taylor_error);
+        // Farther off than the Taylor distance said (as for one touch's registrations).
+        let rose = |e: f64| e > taylor_error * (1.0 + 1e-3) + 1e-6;
+        if let Some(spec) = verified {
+            measure_on_domain(spec, &model.name, &mut placement, data, singles, true);
+            sp.evaluations += all.len() as u64;
+            if rose(placement.error) && again < JOINT_REFINED_AGAIN && !cancelled() {
+                // The Taylor fit slid along a motion that its implicit surface does not
+                // constrain (a cylinder's axis): slid back along it onto the domain, then refined
+                // with the closest point on the domain; from the start too if still farther off.
+                again += 1;
+                let taylor_pose = placement.model_from_data;
+                let slid = slide_onto_domain(spec, &mut sp, &placement, &all, data, singles, model);
+                for from in [slid.unwrap_or(taylor_pose), start] {
+                    let mut exact = exact_params.superposer(model, &singles[0].estimates[0]);
+                    exact.on_domain = true;
+                    let (pose, error) = refine_pose_points(&mut exact, from, &all, joint.refine_iterations);
+                    sp.evaluations += exact.evaluations;
+                    if !error.is_finite() {
+                        continue;
+                    }
+                    let mut second = placed(&mut sp, pose, error);
+                    measure_on_domain(spec, &model.name, &mut second, data, singles, true);
+                    sp.evaluations += all.len() as u64;
+                    if second.error < placement.error {
+                        placement = second;
+                    }
+                    if !rose(placement.error) {
+                        break;
+                    }
+                }
+            }
+        }
+        if placement.model_from_data != pose && seen(&result.placements, &placement.model_from_data) {
+            continue;
+        }
+        result.placements.push(placement);
     }
     result.placements.sort_by(|a, b| a.error.total_cmp(&b.error));
     if let (Some(best), Some(floor)) = (result.placements.first(), floor_mm) {
@@ -739,6 +797,125 @@ fn combine_model(
     result.evaluations = sp.evaluations;
     result.seconds = t0.elapsed().as_secs_f64();
     result
+}
+
+/// Measures a closed form's joint placement `p` on the model's domain: each touch's mean
+/// distance by the numerical closest point ([`exact_mean_distance`]) from the site nearest its
+/// placed contact among that touch's own registrations on the model and a grid over the domain,
+/// the domain widened by the touch's span radius; the placement's error is then their mean over
+/// every point.
+fn measure_on_domain(
+    spec: &ClosedFormSpec,
+    name: &str,
+    p: &mut JointPlacement,
+    data: &[Vec<Point3<f64>>],
+    singles: &[Recognition],
+    grid_starts: bool,
+) {
+    let (mut sum, mut count) = (0.0, 0usize);
+    for (i, (points, single)) in data.iter().zip(singles).enumerate() {
+        let Some(start) = p.contacts_model.get(i).and_then(|c| start_site(spec, name, c, single)) else { continue };
+        let reach = single.estimates.first().map_or(0.0, |e| e.span_radius_mm());
+        let error = exact_mean_distance(spec, points, &p.model_from_data, start, reach, grid_starts);
+        if let Some(e) = p.touch_errors.get_mut(i) {
+            *e = error;
+        }
+        sum += error * points.len() as f64;
+        count += points.len();
+    }
+    if count > 0 {
+        p.error = sum / count as f64;
+    }
+}
+
+/// Where a closed form's closest-point search for a touch placed with its contact at
+/// `contact` (model frame) starts: the site nearest it among the touch's own registrations on
+/// the model (`single`) and a 9 × 9 grid over the domain.
+fn start_site(spec: &ClosedFormSpec, name: &str, contact: &Point3<f64>, single: &Recognition) -> Option<Site> {
+    const GRID: usize = 9;
+    let d = spec.domain;
+    let at = |(lo, hi): (f64, f64), i: usize| lo + (hi - lo) * i as f64 / (GRID - 1) as f64;
+    let grid = (0..GRID * GRID).map(|k| Site::Uv { u: at(d.u, k / GRID), v: at(d.v, k % GRID) });
+    let own = single.model(name).into_iter().flat_map(|m| m.searches.iter().map(|s| s.registration.site));
+    let gap = |s: &Site| match *s {
+        Site::Uv { u, v } => (spec.surface.point(u, v) - contact).norm(),
+        Site::Vertex(_) => f64::INFINITY,
+    };
+    own.chain(grid).min_by(|a, b| gap(a).total_cmp(&gap(b)))
+}
+
+/// The pose of `p` moved along the motions that the implicit surface leaves free at it (the
+/// eigenvectors of the point-to-plane normal matrix of near-zero eigenvalue, as in
+/// [`slack_mm`]: a cylinder's axis and its turn about it) to where its error measured on the
+/// domain ([`measure_on_domain`]) is least, over twice the model's size each way; `None` when
+/// no such motion lowers it.
+fn slide_onto_domain(
+    spec: &ClosedFormSpec,
+    sp: &mut super::superposition::Superposer,
+    p: &JointPlacement,
+    all: &[Point3<f64>],
+    data: &[Vec<Point3<f64>>],
+    singles: &[Recognition],
+    model: &Model,
+) -> Option<Isometry3<f64>> {
+    const STEPS: i32 = 40;
+    let pose = p.model_from_data;
+    let (jtj, centre, radius) = normal_matrix(sp, &pose, all);
+    let eig = jtj.symmetric_eigen();
+    let top = eig.eigenvalues.iter().copied().fold(0.0, f64::max);
+    let reach = 2.0 * model.size_mm();
+    let mut best = (p.error, None);
+    let mut trial = p.clone();
+    for k in 0..6 {
+        if eig.eigenvalues[k] > 1e-6 * top {
+            continue;
+        }
+        let v = eig.eigenvectors.column(k);
+        let (w, t) = (Vector3::new(v[0], v[1], v[2]) / radius, Vector3::new(v[3], v[4], v[5]));
+        for i in -STEPS..=STEPS {
+            let s = reach * f64::from(i) / f64::from(STEPS);
+            let rot = UnitQuaternion::from_scaled_axis(w * s);
+            let step = Isometry3::from_parts(Translation3::from(centre.coords - rot * centre.coords + t * s), rot);
+            trial.model_from_data = step * pose;
+            for (c, q) in trial.contacts_model.iter_mut().zip(&p.contacts_model) {
+                *c = step * q;
+            }
+            measure_on_domain(spec, &model.name, &mut trial, data, singles, false);
+            sp.evaluations += all.len() as u64;
+            if trial.error < best.0 {
+                best = (trial.error, Some(trial.model_from_data));
+            }
+        }
+    }
+    best.1
+}
+
+/// Joint placements per closed form refined again with the closest point when measuring them
+/// found them farther off than the Taylor distance said ([`combine_model`]): such a
+/// refinement costs tens of Taylor ones.
+const JOINT_REFINED_AGAIN: usize = 2;
+
+/// The point-to-plane normal matrix `JᵀJ` of `data` placed by `pose` (one distance query per
+/// point), with rotations about the placed points' centroid scaled by their RMS radius so that
+/// both blocks are in mm; also that centroid and radius.
+fn normal_matrix(
+    sp: &mut super::superposition::Superposer,
+    pose: &Isometry3<f64>,
+    data: &[Point3<f64>],
+) -> (nalgebra::Matrix6<f64>, Point3<f64>, f64) {
+    let placed: Vec<Point3<f64>> = data.iter().map(|p| pose * p).collect();
+    let n = placed.len().max(1) as f64;
+    let centre = Point3::from(placed.iter().fold(Vector3::zeros(), |a, p| a + p.coords) / n);
+    let radius = (placed.iter().map(|p| (p - centre).norm_squared()).sum::<f64>() / n).sqrt().max(1e-6);
+    let mut jtj = nalgebra::Matrix6::zeros();
+    for y in &placed {
+        sp.evaluations += 1;
+        let Some((_, normal)) = sp.model.closest_point(y) else { continue };
+        let yc = (y - centre).cross(&normal) / radius;
+        let j = nalgebra::Vector6::new(yc.x, yc.y, yc.z, normal.x, normal.y, normal.z);
+        jtj += j * j.transpose();
+    }
+    (jtj, centre, radius)
 }
 
 /// Most slack reported, mm (a free motion: the surface of revolution turning on its axis).
@@ -759,19 +936,8 @@ pub fn slack_mm(
     contacts_model: &[Point3<f64>],
     margin_mm: f64,
 ) -> f64 {
-    use nalgebra::{Matrix6, Vector6};
-    let placed: Vec<Point3<f64>> = data.iter().map(|p| pose * p).collect();
-    let n = placed.len().max(1) as f64;
-    let centre = Point3::from(placed.iter().fold(Vector3::zeros(), |a, p| a + p.coords) / n);
-    let radius = (placed.iter().map(|p| (p - centre).norm_squared()).sum::<f64>() / n).sqrt().max(1e-6);
-    let mut jtj = Matrix6::zeros();
-    for y in &placed {
-        sp.evaluations += 1;
-        let Some((_, normal)) = sp.model.closest_point(y) else { continue };
-        let yc = (y - centre).cross(&normal) / radius;
-        let j = Vector6::new(yc.x, yc.y, yc.z, normal.x, normal.y, normal.z);
-        jtj += j * j.transpose();
-    }
+    let (jtj, centre, radius) = normal_matrix(sp, pose, data);
+    let n = data.len().max(1) as f64;
     let floor = margin_mm / INDISTINGUISHABLE_FRACTION;
     let eig = jtj.symmetric_eigen();
     let mut worst: f64 = 0.0;

@@ -8,7 +8,7 @@ use std::borrow::Borrow;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::time::Instant;
 
-use nalgebra::Isometry3;
+use nalgebra::{Isometry3, Point3};
 use serde::{Deserialize, Serialize};
 
 use super::confidence::{ConfidenceParams, model_precision_mm};
@@ -1352,6 +1352,23 @@ const SEARCHED_AGAIN: usize = 1;
 /// much (the simulated touches of the unitless families do, and a cylinder touched near an
 /// end), but a touch twelve times a model's size does not lie on it.
 pub fn exact_error(spec: &crate::geometry::surfaces::ClosedFormSpec, estimate: &ContactEstimate, pose: &Isometry3<f64>, site: Site) -> f64 {
+    exact_mean_distance(spec, &super::search::data_points(estimate, 1), pose, site, estimate.span_radius_mm(), false)
+}
+
+/// The mean distance of `points` (data frame), placed by `pose`, to the closed form: each the
+/// numerical closest point from `site`, over the domain widened by `reach_mm` as
+/// [`exact_error`] widens it (the joint recognition measures each touch of a placement so);
+/// with `grid_starts`, each point's search also starts from the nearest point of a grid over
+/// that domain and keeps the nearer answer (for a touch that wraps around a small closed form,
+/// whose points one start does not all reach).
+pub fn exact_mean_distance(
+    spec: &crate::geometry::surfaces::ClosedFormSpec,
+    points: &[Point3<f64>],
+    pose: &Isometry3<f64>,
+    site: Site,
+    reach_mm: f64,
+    grid_starts: bool,
+) -> f64 {
     let d = spec.domain;
     let (u0, v0) = match site {
         Site::Uv { u, v } => (u, v),
@@ -1359,18 +1376,23 @@ pub fn exact_error(spec: &crate::geometry::surfaces::ClosedFormSpec, estimate: &
     };
     // The reach in each parameter's own units: millimetres over the parametrization's speed at
     // the site (a parameter that is an angle moves the point by a radius per radian).
-    let reach = estimate.span_radius_mm();
     let at = spec.surface.derivatives(u0, v0);
     let widen = |(lo, hi): (f64, f64), periodic: bool, speed: f64| {
-        let w = if speed > 1e-12 { (reach / speed).min(hi - lo) } else { hi - lo };
+        let w = if speed > 1e-12 { (reach_mm / speed).min(hi - lo) } else { hi - lo };
         if periodic { (lo, hi) } else { (lo - w, hi + w) }
     };
     let widened =
         crate::geometry::surface::Domain { u: widen(d.u, d.u_periodic, at.su.norm()), v: widen(d.v, d.v_periodic, at.sv.norm()), ..d };
-    let data = super::search::data_points(estimate, 1);
-    let sum: f64 =
-        data.iter().map(|p| crate::geometry::surface::closest_point(spec.surface.as_ref(), &widened, &(pose * p), u0, v0).2).sum();
-    sum / data.len().max(1) as f64
+    let surface = spec.surface.as_ref();
+    let sum: f64 = points
+        .iter()
+        .map(|p| {
+            let q = pose * p;
+            let d = crate::geometry::surface::closest_point(surface, &widened, &q, u0, v0).2;
+            if grid_starts { d.min(crate::geometry::surface::closest_point_from_grid(surface, &widened, &q).2) } else { d }
+        })
+        .sum();
+    sum / points.len().max(1) as f64
 }
 
 /// The index of the search with the lowest finite error.

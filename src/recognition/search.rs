@@ -172,6 +172,7 @@ impl SearchParams {
             capped_queries: self.capped_queries,
             local_floors: self.local_floors,
             floored: 0,
+            on_domain: false,
         }
     }
 

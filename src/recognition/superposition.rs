@@ -119,6 +119,12 @@ pub struct Superposer<'a> {
     pub local_floors: bool,
     /// Sums stopped by those lower bounds alone, without a projection (a diagnostic).
     pub floored: u64,
+    /// Closed forms with [`ClosedFormDistance::ClosestPoint`]: the refinement's
+    /// correspondences are the closest points on the domain too (not the implicit surface's
+    /// projection), so that a point past an edge is pulled back over it, and every closest-point
+    /// search starts from the nearest point of a grid over the domain instead of `uv_hint`
+    /// (the joint recognition's touches lie far apart on the model). Off in a search.
+    pub on_domain: bool,
 }
 
 impl<'a> Superposer<'a> {
@@ -135,6 +141,9 @@ impl<'a> Superposer<'a> {
         match &self.model.geometry {
             ModelGeometry::ClosedForm(spec) => match self.closed_form_distance {
                 ClosedFormDistance::Taylor => spec.surface.taylor_distance(p),
+                ClosedFormDistance::ClosestPoint if self.on_domain => {
+                    crate::geometry::surface::closest_point_from_grid(spec.surface.as_ref(), &spec.domain, p).2
+                }
                 ClosedFormDistance::ClosestPoint => {
                     crate::geometry::surface::closest_point(spec.surface.as_ref(), &spec.domain, p, self.uv_hint.0, self.uv_hint.1).2
                 }
@@ -217,6 +226,14 @@ impl<'a> Superposer<'a> {
     pub fn closest_point(&self, p: &Point3<f64>) -> Option<(Point3<f64>, Vector3<f64>)> {
         match (&self.model.geometry, self.mesh_distance) {
             (ModelGeometry::Mesh(mesh), MeshDistance::LocalKdTree) => self.closest_of(&mesh.local_projection_kd(p)),
+            (ModelGeometry::ClosedForm(spec), _) if self.on_domain && self.closed_form_distance == ClosedFormDistance::ClosestPoint => {
+                let s = spec.surface.as_ref();
+                let (u, v, d) = crate::geometry::surface::closest_point_from_grid(s, &spec.domain, p);
+                let c = s.point(u, v);
+                // Past an edge the direction to the point, else the surface's normal there.
+                let n = if d > 1e-9 { (p - c) / d } else { crate::geometry::surface::tangent_frame(s, u, v)?.3 };
+                Some((c, n))
+            }
             _ => self.model.closest_point(p),
         }
     }
