@@ -363,7 +363,9 @@ fn joint_placements_on_closed_forms_are_measured_on_their_domain() {
                   singles: &[tactus::recognition::Recognition],
                   both: &tactus::recognition::JointRecognition,
                   name: &str| {
-        let all: Vec<_> = touches.iter().flat_map(|t| t.curves.iter().flatten().copied()).collect();
+        // The points the joint recognition scores (a touch of many samples is averaged down).
+        let all: Vec<_> =
+            touches.iter().flat_map(|t| params.estimate.coarsened(t).0.curves.iter().flatten().copied().collect::<Vec<_>>()).collect();
         let model = db.iter().find(|m| m.name == name).unwrap();
         let best = both.model(name).unwrap().best().unwrap().clone();
         let mut sp = params.search.superposer(model, &singles[0].estimates[0]);
@@ -387,6 +389,8 @@ fn joint_placements_on_closed_forms_are_measured_on_their_domain() {
     let (db, touches, singles, both) = jointly("cylinder_d50", false, [710, 711]);
     assert_eq!(both.recognized.as_deref(), Some("cylinder_d50"), "{:?}", both.verdict());
     let (exact, taylor, best) = errors(&db, &touches, &singles, &both, "cylinder_d50");
-    assert!(best.contacts_model.iter().all(|c| c.z.abs() < 60.0), "past an end: {:?}", best.contacts_model);
-    assert!(exact < 1.01 * taylor, "the cylinder's placement: Taylor {taylor} mm, measured {exact} mm");
+    // Its half-height is 60 mm; the two contacts are 55 mm apart along the axis.
+    assert!(best.contacts_model.iter().all(|c| c.z.abs() < 59.0), "past an end: {:?}", best.contacts_model);
+    assert!((exact - taylor).abs() < 0.01 * taylor, "the cylinder's placement: Taylor {taylor} mm, measured {exact} mm");
+    assert!(both.fit_ratio().unwrap() < 1.3, "the cylinder fits at {:?} × its floor", both.fit_ratio());
 }

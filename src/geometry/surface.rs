@@ -142,11 +142,12 @@ pub fn tangent_frame(surface: &dyn Surface, u: f64, v: f64) -> Option<PointFrame
 /// point whose nearby parameters are not known). Returns `(u, v, distance)`.
 pub fn closest_point_from_grid(surface: &dyn Surface, domain: &Domain, p: &Point3<f64>) -> (f64, f64, f64) {
     const GRID: usize = 9;
-    let at = |(lo, hi): (f64, f64), i: usize| lo + (hi - lo) * i as f64 / (GRID - 1) as f64;
+    // A periodic parameter's ends are one place: its nine samples are spread over the period.
+    let at = |(lo, hi): (f64, f64), periodic: bool, i: usize| lo + (hi - lo) * i as f64 / (GRID - usize::from(!periodic)) as f64;
     let (mut u0, mut v0, mut best) = (domain.u.0, domain.v.0, f64::INFINITY);
     for i in 0..GRID {
         for j in 0..GRID {
-            let (u, v) = (at(domain.u, i), at(domain.v, j));
+            let (u, v) = (at(domain.u, domain.u_periodic, i), at(domain.v, domain.v_periodic, j));
             let d = (surface.point(u, v) - p).norm_squared();
             if d < best {
                 (u0, v0, best) = (u, v, d);

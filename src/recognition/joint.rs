@@ -731,6 +731,9 @@ fn combine_model(
     let mut exact_params = params.search;
     exact_params.closed_form_distance = ClosedFormDistance::ClosestPoint;
     let mut again = 0usize;
+    // The Taylor refinements' poses of the placements kept, which a later start can repeat
+    // after a placement was moved onto the domain.
+    let mut taylor_poses: Vec<Isometry3<f64>> = Vec::new();
     for start in starts {
         if cancelled() {
             result.status = ModelStatus::Cancelled;
@@ -740,7 +743,10 @@ fn combine_model(
         let seen = |placements: &[JointPlacement], pose: &Isometry3<f64>| {
             placements.iter().any(|p| same_pose(&p.model_from_data, pose, &contacts, 1.0, 3.0))
         };
-        if !taylor_error.is_finite() || seen(&result.placements, &pose) {
+        if !taylor_error.is_finite()
+            || seen(&result.placements, &pose)
+            || taylor_poses.iter().any(|t| same_pose(t, &pose, &contacts, 1.0, 3.0))
+        {
             continue;
         }
         let placed = |sp: &mut super::superposition::Superposer, pose: Isometry3<f64>, error: f64| JointPlacement {
@@ -761,8 +767,11 @@ fn combine_model(
                 // with the closest point on the domain; from the start too if still farther off.
                 again += 1;
                 let taylor_pose = placement.model_from_data;
-                let slid = slide_onto_domain(spec, &mut sp, &placement, &all, data, singles, model);
+                let slid = slide_onto_domain(spec, &mut sp, &placement, &all, data, singles, model, &cancelled);
                 for from in [slid.unwrap_or(taylor_pose), start] {
+                    if cancelled() {
+                        break;
+                    }
                     let mut exact = exact_params.superposer(model, &singles[0].estimates[0]);
                     exact.on_domain = true;
                     let (pose, error) = refine_pose_points(&mut exact, from, &all, joint.refine_iterations);
@@ -782,9 +791,10 @@ fn combine_model(
                 }
             }
         }
-        if placement.model_from_data != pose && seen(&result.placements, &placement.model_from_data) {
+        if !placement.error.is_finite() || (placement.model_from_data != pose && seen(&result.placements, &placement.model_from_data)) {
             continue;
         }
+        taylor_poses.push(pose);
         result.placements.push(placement);
     }
     result.placements.sort_by(|a, b| a.error.total_cmp(&b.error));
@@ -834,8 +844,9 @@ fn measure_on_domain(
 fn start_site(spec: &ClosedFormSpec, name: &str, contact: &Point3<f64>, single: &Recognition) -> Option<Site> {
     const GRID: usize = 9;
     let d = spec.domain;
-    let at = |(lo, hi): (f64, f64), i: usize| lo + (hi - lo) * i as f64 / (GRID - 1) as f64;
-    let grid = (0..GRID * GRID).map(|k| Site::Uv { u: at(d.u, k / GRID), v: at(d.v, k % GRID) });
+    // As [`crate::geometry::surface::closest_point_from_grid`] spreads its grid.
+    let at = |(lo, hi): (f64, f64), periodic: bool, i: usize| lo + (hi - lo) * i as f64 / (GRID - usize::from(!periodic)) as f64;
+    let grid = (0..GRID * GRID).map(|k| Site::Uv { u: at(d.u, d.u_periodic, k / GRID), v: at(d.v, d.v_periodic, k % GRID) });
     let own = single.model(name).into_iter().flat_map(|m| m.searches.iter().map(|s| s.registration.site));
     let gap = |s: &Site| match *s {
         Site::Uv { u, v } => (spec.surface.point(u, v) - contact).norm(),
@@ -846,9 +857,11 @@ fn start_site(spec: &ClosedFormSpec, name: &str, contact: &Point3<f64>, single: 
 
 /// The pose of `p` moved along the motions that the implicit surface leaves free at it (the
 /// eigenvectors of the point-to-plane normal matrix of near-zero eigenvalue, as in
-/// [`slack_mm`]: a cylinder's axis and its turn about it) to where its error measured on the
-/// domain ([`measure_on_domain`]) is least, over twice the model's size each way; `None` when
-/// no such motion lowers it.
+/// [`slack_mm`]; on a cylinder, screws about its axis, the slide along it among them), each
+/// followed as the exact screw motion of its twist, to where its error measured on the domain
+/// ([`measure_on_domain`], every search from its touch's start site) is least, over twice the
+/// model's size each way; `None` when no such motion lowers it, or once `cancelled`.
+#[allow(clippy::too_many_arguments)]
 fn slide_onto_domain(
     spec: &ClosedFormSpec,
     sp: &mut super::superposition::Superposer,
@@ -857,25 +870,42 @@ fn slide_onto_domain(
     data: &[Vec<Point3<f64>>],
     singles: &[Recognition],
     model: &Model,
+    cancelled: &dyn Fn() -> bool,
 ) -> Option<Isometry3<f64>> {
     const STEPS: i32 = 40;
     let pose = p.model_from_data;
     let (jtj, centre, radius) = normal_matrix(sp, &pose, all);
     let eig = jtj.symmetric_eigen();
     let top = eig.eigenvalues.iter().copied().fold(0.0, f64::max);
+    if top <= 0.0 {
+        return None;
+    }
     let reach = 2.0 * model.size_mm();
-    let mut best = (p.error, None);
+    // The baseline measured as the samples are.
     let mut trial = p.clone();
+    measure_on_domain(spec, &model.name, &mut trial, data, singles, false);
+    sp.evaluations += all.len() as u64;
+    let mut best = (trial.error, None);
     for k in 0..6 {
-        if eig.eigenvalues[k] > 1e-6 * top {
+        if eig.eigenvalues[k] > 1e-6 * top || cancelled() {
             continue;
         }
         let v = eig.eigenvectors.column(k);
+        // The twist: a point x moves at ω × (x − centre) + t.
         let (w, t) = (Vector3::new(v[0], v[1], v[2]) / radius, Vector3::new(v[3], v[4], v[5]));
-        for i in -STEPS..=STEPS {
-            let s = reach * f64::from(i) / f64::from(STEPS);
+        let screw = |s: f64| {
+            let ww = w.norm_squared();
+            if ww < 1e-24 {
+                return Isometry3::translation(t.x * s, t.y * s, t.z * s);
+            }
+            // About the axis through centre + ω × t / |ω|², advancing by t's part along ω.
+            let origin = centre.coords + w.cross(&t) / ww;
+            let along = w * (w.dot(&t) / ww);
             let rot = UnitQuaternion::from_scaled_axis(w * s);
-            let step = Isometry3::from_parts(Translation3::from(centre.coords - rot * centre.coords + t * s), rot);
+            Isometry3::from_parts(Translation3::from(origin - rot * origin + along * s), rot)
+        };
+        for i in -STEPS..=STEPS {
+            let step = screw(reach * f64::from(i) / f64::from(STEPS));
             trial.model_from_data = step * pose;
             for (c, q) in trial.contacts_model.iter_mut().zip(&p.contacts_model) {
                 *c = step * q;

@@ -123,7 +123,9 @@ pub struct Superposer<'a> {
     /// correspondences are the closest points on the domain too (not the implicit surface's
     /// projection), so that a point past an edge is pulled back over it, and every closest-point
     /// search starts from the nearest point of a grid over the domain instead of `uv_hint`
-    /// (the joint recognition's touches lie far apart on the model). Off in a search.
+    /// (the joint recognition's touches lie far apart on the model). The domain is the model's
+    /// own, not widened by a touch's reach as a measurement's is ([`crate::recognition::recognize::exact_mean_distance`]):
+    /// what it refines is measured again. Off in a search.
     pub on_domain: bool,
 }
 
@@ -228,10 +230,17 @@ impl<'a> Superposer<'a> {
             (ModelGeometry::Mesh(mesh), MeshDistance::LocalKdTree) => self.closest_of(&mesh.local_projection_kd(p)),
             (ModelGeometry::ClosedForm(spec), _) if self.on_domain && self.closed_form_distance == ClosedFormDistance::ClosestPoint => {
                 let s = spec.surface.as_ref();
-                let (u, v, d) = crate::geometry::surface::closest_point_from_grid(s, &spec.domain, p);
+                let dom = &spec.domain;
+                let (u, v, d) = crate::geometry::surface::closest_point_from_grid(s, dom, p);
                 let c = s.point(u, v);
-                // Past an edge the direction to the point, else the surface's normal there.
-                let n = if d > 1e-9 { (p - c) / d } else { crate::geometry::surface::tangent_frame(s, u, v)?.3 };
+                // On an edge (a point past it) the direction to the point, else the surface's
+                // normal there.
+                let edge = |x: f64, (lo, hi): (f64, f64), periodic: bool| !periodic && (x <= lo || x >= hi);
+                let n = if d > 1e-9 && (edge(u, dom.u, dom.u_periodic) || edge(v, dom.v, dom.v_periodic)) {
+                    (p - c) / d
+                } else {
+                    crate::geometry::surface::tangent_frame(s, u, v)?.3
+                };
                 Some((c, n))
             }
             _ => self.model.closest_point(p),
