@@ -393,4 +393,9 @@ fn joint_placements_on_closed_forms_are_measured_on_their_domain() {
     assert!(best.contacts_model.iter().all(|c| c.z.abs() < 59.0), "past an end: {:?}", best.contacts_model);
     assert!((exact - taylor).abs() < 0.01 * taylor, "the cylinder's placement: Taylor {taylor} mm, measured {exact} mm");
     assert!(both.fit_ratio().unwrap() < 1.3, "the cylinder fits at {:?} × its floor", both.fit_ratio());
+    // Its location is not determined (it turns about its axis and slides along it), but no two
+    // placements on it are farther apart than its size (the linearized slack said 1,000 mm).
+    let size = db.iter().find(|m| m.name == "cylinder_d50").unwrap().size_mm();
+    let spread = both.location_spread_mm().unwrap();
+    assert!(both.location_determined() == Some(false) && spread <= size, "{spread} mm apart on a model {size} mm across");
 }

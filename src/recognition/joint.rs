@@ -147,7 +147,8 @@ pub struct JointModelResult {
     /// How far a contact can move along the least constrained rigid motion of the best
     /// placement before the fit worsens by the tie margin, mm (linearized, see
     /// [`slack_mm`]): large where the touches leave a motion free (three touches on a surface
-    /// of revolution turn about its axis). `None` for a single touch.
+    /// of revolution turn about its axis), at most the model's size (no two placements on it put
+    /// a contact farther apart). `None` for a single touch.
     #[serde(default)]
     pub slack_mm: Option<f64>,
     /// Probability that this model is the touched object.
@@ -799,7 +800,8 @@ fn combine_model(
     }
     result.placements.sort_by(|a, b| a.error.total_cmp(&b.error));
     if let (Some(best), Some(floor)) = (result.placements.first(), floor_mm) {
-        result.slack_mm = Some(slack_mm(&mut sp, &best.model_from_data, &all, &best.contacts_model, INDISTINGUISHABLE_FRACTION * floor));
+        let slack = slack_mm(&mut sp, &best.model_from_data, &all, &best.contacts_model, INDISTINGUISHABLE_FRACTION * floor);
+        result.slack_mm = Some(slack.min(model.size_mm()));
     }
     if result.status != ModelStatus::Cancelled && !result.placements.is_empty() {
         result.status = ModelStatus::Ok;
