@@ -256,6 +256,34 @@ fn bench_json_summarizes_counts_stages_memory_and_every_touch() {
     }
     let summed: u64 = per.iter().map(|t| t["stages"]["search_queries"].as_u64().unwrap()).sum();
     assert_eq!(summed, stages["search_queries"].as_u64().unwrap(), "the summary is the sum of the touches");
+    // No warm-up unless asked for; with `--warm` it is timed apart and the answers are the same.
+    assert!(v["warm_seconds"].is_null(), "{v}");
+    let o = tactus(&[
+        "bench",
+        "--models",
+        &model_path("ellipsoid"),
+        flat.to_str().unwrap(),
+        "--touches",
+        dir.to_str().unwrap(),
+        "--json",
+        "--warm",
+        "--half-window",
+        "0",
+        "--degree",
+        "4",
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let w: Value = serde_json::from_str(stdout(&o).trim()).unwrap();
+    assert!(num(&w, "warm_seconds") >= 0.0, "{w}");
+    let answers = |v: &Value| {
+        v["per_touch"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|t| (t["recognized"].clone(), t["confidence"].clone(), t["localization_mm"].clone()))
+            .collect::<Vec<_>>()
+    };
+    assert_eq!(answers(&w), answers(&v));
     // What each touch's results hold: their parts add up, closed forms hold no screening, and
     // the summary's largest is the largest touch's.
     for t in per {

@@ -45,6 +45,11 @@ pub struct BenchArgs {
     /// and one entry per touch) instead of the Markdown tables.
     #[arg(long)]
     pub json: bool,
+    /// Build every model's query structures (the triangles' BVHs, the local bounds) after
+    /// loading and before the first touch, timed apart (`warm_seconds`): the touches' times are
+    /// then those of a warmed-up server, not of first queries building them.
+    #[arg(long)]
+    pub warm: bool,
     /// With `--sets`: also run each set from its first touch on with touches where
     /// `tactus propose` says, simulated on the truth's object and pose with this noise (mm),
     /// beside the set's own random touches.
@@ -138,6 +143,12 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
     let t_load = std::time::Instant::now();
     let models = super::recognize::load_database(&args.models, &args.params.table_params(), true)?;
     let load_secs = t_load.elapsed().as_secs_f64();
+    let warm_secs = args.warm.then(|| {
+        use rayon::prelude::*;
+        let t = std::time::Instant::now();
+        models.par_iter().for_each(Model::prepare_queries);
+        t.elapsed().as_secs_f64()
+    });
     if let Some(sets) = &args.sets {
         return run_sets(&args, sets, &models, &params);
     }
@@ -327,6 +338,7 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
             "seconds_per_touch_p90": num(sp90),
             "wall_seconds": total_secs,
             "load_seconds": load_secs,
+            "warm_seconds": warm_secs,
             "peak_resident_mb": peak_resident_mb(),
             "model_memory_mb": memory_mb(&models),
             "largest_result_mb": result_mb(&largest_result),
@@ -351,6 +363,9 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
         "\nwall time over all touches (reading, recognition{}): {total_secs:.2} s",
         if args.rrd.is_some() { ", Rerun logging" } else { "" }
     );
+    if let Some(w) = warm_secs {
+        println!("warm-up before the first touch (--warm: the BVHs and local bounds built): {w:.2} s");
+    }
     println!(
         "time by stage (thread-seconds summed over models): lookup {:.2} s, screening {:.2} s ({} distance queries), local searches {:.2} s ({} distance queries); peak resident memory {}",
         stages.lookup_s,

@@ -158,7 +158,7 @@ impl FaceBvh {
     /// The BVH over the clusters' boxes, built on the first call (the clusters' boxes of
     /// `vertices` and `triangles`, the mesh this index was made for, and parry3d's binned build
     /// over them); concurrent first callers wait for one build.
-    fn tree(&self, vertices: &[Point3<f64>], triangles: &[[u32; 3]]) -> &Bvh {
+    pub(crate) fn tree(&self, vertices: &[Point3<f64>], triangles: &[[u32; 3]]) -> &Bvh {
         self.bvh.get_or_init(|| Bvh::from_leaves(BvhBuildStrategy::Binned, &self.boxes(vertices, triangles)))
     }
 

@@ -967,6 +967,15 @@ impl Mesh {
         })
     }
 
+    /// Builds what a recognition's queries otherwise build on their first use: the triangles'
+    /// BVH (a query outside the grid's band, a ray) and the local distance's per-vertex bounds
+    /// ([`Mesh::local_floor`]), so that no later query pays for them (a server's warm-up;
+    /// `tactus bench --warm`). Every answer is the same either way.
+    pub fn prepare_queries(&self) {
+        let _ = self.faces.tree(&self.vertices, &self.triangles);
+        let _ = self.local_bounds.get_or_init(|| LocalBounds::of(self));
+    }
+
     /// The nearest-vertex grid, if built.
     pub fn near_grid(&self) -> Option<&NearGrid> {
         self.near.get()
@@ -1828,6 +1837,24 @@ mod tests {
         assert!(mesh.face_normal(hit.face).dot(&dir) > 0.99);
         assert!(mesh.cast_ray(&origin, &Vector3::new(0.0, 0.0, -1.0)).is_none());
         assert!(mesh.cast_ray(&origin, &Vector3::zeros()).is_none());
+    }
+
+    #[test]
+    fn prepared_queries_are_built_ahead_and_answer_the_same() {
+        let warm = icosphere(30.0, 3);
+        let before = warm.memory();
+        assert_eq!(before.local_bounds, 0, "nothing built before a query");
+        warm.prepare_queries();
+        let after = warm.memory();
+        assert!(after.local_bounds > 0 && after.bvh > before.bvh, "{after:?} against {before:?}");
+        // A mesh whose queries build them on first use gives the same answers, bit for bit.
+        let cold = icosphere(30.0, 3);
+        for p in [Point3::new(0.0, 0.0, 45.0), Point3::new(3.0, -2.0, 29.0), Point3::new(200.0, 0.0, 0.0)] {
+            let (a, b) = (warm.project_point(&p), cold.project_point(&p));
+            assert_eq!((a.face, a.distance.to_bits()), (b.face, b.distance.to_bits()), "{p:?}");
+            assert_eq!(warm.local_floor(&p), cold.local_floor(&p), "{p:?}");
+        }
+        assert_eq!(cold.memory(), warm.memory());
     }
 
     #[test]

@@ -239,6 +239,14 @@ impl Model {
         }
     }
 
+    /// Builds a mesh model's query structures now rather than on its first recognition
+    /// ([`crate::geometry::mesh::Mesh::prepare_queries`]); nothing to do for a closed form.
+    pub fn prepare_queries(&self) {
+        if let ModelGeometry::Mesh(mesh) = &self.geometry {
+            mesh.prepare_queries();
+        }
+    }
+
     /// A length scale of the model: its bounding-box diagonal, mm (closed forms: over the domain).
     pub fn size_mm(&self) -> f64 {
         match &self.geometry {
