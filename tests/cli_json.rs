@@ -208,19 +208,14 @@ fn bench_json_summarizes_counts_stages_memory_and_every_touch() {
     let dir = scratch("bench-json");
     let touches = simulate_on_the_ellipsoid(&dir, 3, STUDY_SAMPLING, "5");
     let flat = write(&dir, "flat_sphere.toml", "family = \"sphere\"\nradius = 100.0\n");
-    let o = tactus(&[
-        "bench",
-        "--models",
-        &model_path("ellipsoid"),
-        flat.to_str().unwrap(),
-        "--touches",
-        dir.to_str().unwrap(),
-        "--json",
-        "--half-window",
-        "0",
-        "--degree",
-        "4",
-    ]);
+    let ellipsoid = model_path("ellipsoid");
+    let bench = |extra: &[&str]| {
+        let mut args = vec!["bench", "--models", &ellipsoid, flat.to_str().unwrap(), "--touches", dir.to_str().unwrap(), "--json"];
+        args.extend(["--half-window", "0", "--degree", "4"]);
+        args.extend(extra);
+        tactus(&args)
+    };
+    let o = bench(&[]);
     assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
     let out = stdout(&o);
     assert_eq!(out.lines().count(), 1, "one JSON object: {out}");
@@ -258,20 +253,7 @@ fn bench_json_summarizes_counts_stages_memory_and_every_touch() {
     assert_eq!(summed, stages["search_queries"].as_u64().unwrap(), "the summary is the sum of the touches");
     // No warm-up unless asked for; with `--warm` it is timed apart and the answers are the same.
     assert!(v["warm_seconds"].is_null(), "{v}");
-    let o = tactus(&[
-        "bench",
-        "--models",
-        &model_path("ellipsoid"),
-        flat.to_str().unwrap(),
-        "--touches",
-        dir.to_str().unwrap(),
-        "--json",
-        "--warm",
-        "--half-window",
-        "0",
-        "--degree",
-        "4",
-    ]);
+    let o = bench(&["--warm"]);
     assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
     let w: Value = serde_json::from_str(stdout(&o).trim()).unwrap();
     assert!(num(&w, "warm_seconds") >= 0.0, "{w}");
