@@ -60,9 +60,34 @@ impl Fixtures {
     fn new(name: &str) -> Fixtures {
         let dir = scratch(&format!("exit2-{name}"));
         write(&dir, "touch.json", &good_touch_json());
+        // The same touch with its curves in another order, each reversed, moved by 1e-6 mm;
+        // and moved by 0.01 mm (ten times the tolerance: a separate contact).
+        let moved = |by: f64, reorder: bool| {
+            let mut v: serde_json::Value = serde_json::from_str(&good_touch_json()).unwrap();
+            let curves = v["curves"].as_array_mut().unwrap();
+            if reorder {
+                curves.rotate_left(1);
+            }
+            for c in curves.iter_mut() {
+                let pts = c.as_array_mut().unwrap();
+                if reorder {
+                    pts.reverse();
+                }
+                for p in pts.iter_mut() {
+                    for x in p.as_array_mut().unwrap() {
+                        *x = serde_json::json!(x.as_f64().unwrap() + by);
+                    }
+                }
+            }
+            v.to_string()
+        };
+        write(&dir, "copied.json", &moved(1e-6, true));
+        write(&dir, "separate.json", &moved(1e-2, false));
         write(&dir, "broken.json", "{\"format\": \"tactus.touch.v1\", \"curves\": [[");
         write(&dir, "broken.toml", "family = \"sphere\nradius = 3\n");
         write(&dir, "blob.toml", "family = \"blob\"\n");
+        // Its floor scales with its size: a cylinder 1e300 mm long was named for any touch.
+        write(&dir, "endless.toml", "family = \"cylinder\"\nradius = 25.2\nheight = 1e300\n");
         write(&dir, "empty.obj", "");
         write(&dir, "tetra.obj", TETRA);
         // A regular file: nothing can be written below it.
@@ -180,12 +205,17 @@ fn recognize_exits_2_naming_the_file_or_flag_on_each_bad_input() {
         case(
             "one touch twice, of one object",
             &["recognize", "--models", &sph, "--same-object", "--touch", &t, &t],
-            &["touch.json: touch 2 has the same samples as touch 1", "must be separate contacts"],
+            &["touch.json: touch 2 repeats the samples of touch 1", "must be separate contacts"],
+        ),
+        case(
+            "one touch again, its curves reordered and reversed, moved by a hair",
+            &["recognize", "--models", &sph, "--same-object", "--touch", &t, &f.p("copied.json")],
+            &["copied.json: touch 2 repeats the samples of touch 1", "within 0.001 mm"],
         ),
         case(
             "one touch twice, to propose from",
             &["propose", "--models", &sph, "--touch", &t, &t],
-            &["touch.json: touch 2 has the same samples as touch 1"],
+            &["touch.json: touch 2 repeats the samples of touch 1"],
         ),
         case(
             "missing model",
@@ -193,6 +223,11 @@ fn recognize_exits_2_naming_the_file_or_flag_on_each_bad_input() {
             &["missing.toml", "no such model file or folder"],
         ),
         case("broken model", &["recognize", "--models", &f.p("broken.toml"), "--touch", &t], &["broken.toml", "not valid TOML"]),
+        case(
+            "a closed form kilometres long",
+            &["recognize", "--models", &f.p("endless.toml"), "--touch", &t],
+            &["endless.toml", "mm across; a model must be between", "check its parameters"],
+        ),
         case("bad mesh", &["recognize", "--models", &f.p("empty.obj"), "--touch", &t], &["empty.obj", "no faces"]),
         case("empty model folder", &["recognize", "--models", &f.p("empty-folder"), "--touch", &t], &["empty-folder", "no model files"]),
         case("not a model file", &["recognize", "--models", &t, "--touch", &t], &["touch.json", "not a model file"]),
@@ -222,6 +257,9 @@ fn recognize_exits_2_naming_the_file_or_flag_on_each_bad_input() {
         with("touch that cannot be estimated", &["--half-window", "1", "--degree", "4"], &["touch.json", "fitting window"]),
         required("no --touch", &["recognize", "--models", &sph], "--touch <TOUCH>..."),
     ]);
+    // A touch 0.01 mm from another is a separate contact.
+    let o = tactus(&["recognize", "--models", &sph, "--same-object", "--touch", &t, &f.p("separate.json")]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
 }
 
 #[test]
@@ -378,6 +416,12 @@ fn experiment_and_bench_exit_2_naming_the_file_or_flag_on_each_bad_input() {
             &["--touches must be from 1"],
         ),
         with("bench: missing touch folder", &f.dir.join("missing-folder"), &[], &["missing-folder", "cannot list the folder"]),
+        with(
+            "bench: a warm-up the ablation would not report",
+            &no_truth,
+            &["--ablate", "--warm"],
+            &["'--ablate' cannot be used with '--warm'"],
+        ),
         with("bench: no touch files", &f.dir.join("empty-folder"), &[], &["empty-folder", "no touch files"]),
         with("bench: a touch without truth", &no_truth, &[], &["a.json", "no truth file"]),
         with("bench: a broken truth file", &bad_truth, &[], &["a.truth.json", "not valid JSON"]),

@@ -47,8 +47,9 @@ pub struct BenchArgs {
     pub json: bool,
     /// Build every model's query structures (the triangles' BVHs, the local bounds) after
     /// loading and before the first touch, timed apart (`warm_seconds`): the touches' times are
-    /// then those of a warmed-up server, not of first queries building them.
-    #[arg(long)]
+    /// then those of a warmed-up server, not of first queries building them (with `--touches`
+    /// alone: the sets and the ablation do not report it).
+    #[arg(long, conflicts_with_all = ["sets", "ablate"])]
     pub warm: bool,
     /// With `--sets`: also run each set from its first touch on with touches where
     /// `tactus propose` says, simulated on the truth's object and pose with this noise (mm),

@@ -42,6 +42,14 @@ pub enum ModelError {
     /// The table has no entries.
     #[error("{path}: the lookup table came out empty ({reason})")]
     EmptyTable { path: PathBuf, reason: String },
+    /// A closed form whose surface over its domain is too large or too small to be an object
+    /// in millimetres.
+    #[error(
+        "{path}: the surface over its domain is {size_mm:e} mm across; a model must be between {min:e} and {max:e} mm across (touches are in millimetres, within a kilometre): check its parameters and its `[domain]`",
+        min = MIN_MODEL_SIZE_MM,
+        max = MAX_MODEL_SIZE_MM
+    )]
+    OutOfScale { path: PathBuf, size_mm: f64 },
     /// Two models share a name.
     #[error("two models are both named `{name}`: {first} and {second}")]
     DuplicateName { name: String, first: PathBuf, second: PathBuf },
@@ -188,6 +196,12 @@ impl Model {
                 if table.entries.is_empty() {
                     return Err(ModelError::EmptyTable { path: path.to_owned(), reason: "no regular point in the domain".into() });
                 }
+                // Its floor and its proposed touches scale with its size: a cylinder 1e300 mm
+                // long had an infinite floor and was named for any touch.
+                let size_mm = table_extent_mm(&table);
+                if !(MIN_MODEL_SIZE_MM..=MAX_MODEL_SIZE_MM).contains(&size_mm) {
+                    return Err(ModelError::OutOfScale { path: path.to_owned(), size_mm });
+                }
                 Ok(Model {
                     name,
                     path: path.to_owned(),
@@ -251,14 +265,7 @@ impl Model {
     pub fn size_mm(&self) -> f64 {
         match &self.geometry {
             ModelGeometry::Mesh(m) => m.diagonal(),
-            ModelGeometry::ClosedForm(_) => {
-                let (mut lo, mut hi) = (Vector3::repeat(f64::INFINITY), Vector3::repeat(f64::NEG_INFINITY));
-                for e in &self.table.entries {
-                    lo = lo.inf(&e.point.coords);
-                    hi = hi.sup(&e.point.coords);
-                }
-                (hi - lo).norm()
-            }
+            ModelGeometry::ClosedForm(_) => table_extent_mm(&self.table),
         }
     }
 
@@ -367,6 +374,25 @@ impl Model {
             }
         }
     }
+}
+
+/// The smallest closed form a database takes, mm across (a nanometre).
+pub const MIN_MODEL_SIZE_MM: f64 = 1e-6;
+/// The largest, mm across: twice the kilometre within which touches lie
+/// ([`crate::geometry::MAX_COORDINATE_MM`]).
+pub const MAX_MODEL_SIZE_MM: f64 = 2.0 * crate::geometry::MAX_COORDINATE_MM;
+
+/// The bounding-box diagonal of a table's points, mm (NaN for an empty table).
+fn table_extent_mm(table: &LookupTable) -> f64 {
+    if table.entries.is_empty() {
+        return f64::NAN;
+    }
+    let (mut lo, mut hi) = (Vector3::repeat(f64::INFINITY), Vector3::repeat(f64::NEG_INFINITY));
+    for e in &table.entries {
+        lo = lo.inf(&e.point.coords);
+        hi = hi.sup(&e.point.coords);
+    }
+    (hi - lo).norm()
 }
 
 /// The closed-form table: `(k1, k2)` on a uniform `nu × nv` grid of the domain (method §V).
