@@ -282,4 +282,21 @@ fn the_touch_sequence_panel_adds_touches_shows_the_joint_answer_and_the_session_
     wb2.select_model(other);
     let e = wb2.add_sequence_touch_at(None).unwrap_err();
     assert!(e.contains("one object does not move"), "{e}");
+    // A touch that repeats the samples of one in the sequence is refused: from a file, and in
+    // a session's sequence.
+    let dir = scratch("sequence-repeat");
+    let file = dir.join("t1.json");
+    wb2.sequence.touches[0].write(&file).unwrap();
+    wb2.clear_sequence();
+    wb2.add_sequence_touch_file(&file).unwrap();
+    let e = wb2.add_sequence_touch_file(&file).unwrap_err();
+    assert!(e.contains("repeats the samples of touch 1 of the sequence"), "{e}");
+    assert_eq!(wb2.sequence.touches.len(), 1);
+    let mut v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+    let first = v["sequence"]["touches"][0].clone();
+    v["sequence"]["touches"][1] = first;
+    let twice = dir.join("twice.json");
+    std::fs::write(&twice, v.to_string()).unwrap();
+    let e = Workbench::new(Vec::new()).open_session_blocking(&twice).unwrap_err();
+    assert!(e.to_string().contains("sequence.touches[1] repeats the samples of sequence.touches[0]"), "{e}");
 }

@@ -120,6 +120,7 @@ impl Workbench {
         };
         let seed = self.seed.wrapping_mul(7919).wrapping_add(self.sequence.touches.len() as u64);
         let (touch, contact) = touch_at(model, p_model, &truth.pose(), &self.simulate, seed).map_err(|e| e.to_string())?;
+        self.refuse_repeat(&touch, "a touch there")?;
         let mut truth = truth;
         truth.contacts_model.push([contact.x, contact.y, contact.z]);
         self.sequence.truth = Some(truth);
@@ -144,9 +145,23 @@ impl Workbench {
         if self.sequence.truth.is_some() {
             return Err("this sequence is simulated here: clear it before adding touch files".into());
         }
+        self.refuse_repeat(&touch, &path.display().to_string())?;
         self.sequence.touches.push(touch);
         self.status = format!("touch {} of the sequence: {}", self.sequence.touches.len(), path.display());
         self.start_sequence_update()
+    }
+
+    /// Refuses a touch (`what`) that repeats the samples of one in the sequence
+    /// ([`Touch::repeats`]): the joint answer would count the same contact twice.
+    fn refuse_repeat(&self, touch: &Touch, what: &str) -> Result<(), String> {
+        match self.sequence.touches.iter().position(|t| t.repeats(touch)) {
+            Some(k) => Err(format!(
+                "{what} repeats the samples of touch {} of the sequence (each within {} mm): the touches of one object must be separate contacts",
+                k + 1,
+                crate::touch::format::REPEATED_SAMPLE_MM
+            )),
+            None => Ok(()),
+        }
     }
 
     /// Takes the proposed next touch: simulated where the proposal points, on the object as it

@@ -154,13 +154,25 @@ impl Session {
         if let Some(t) = &self.touch {
             t.to_touch(path)?;
         }
+        let mut touches: Vec<Touch> = Vec::with_capacity(self.sequence.touches.len());
         for (k, t) in self.sequence.touches.iter().enumerate() {
-            t.to_touch(path).map_err(|e| match e {
+            let touch = t.to_touch(path).map_err(|e| match e {
                 SessionError::Invalid { path, reason } => {
                     SessionError::Invalid { path, reason: format!("sequence.touches[{k}]: {reason}") }
                 }
                 other => other,
             })?;
+            // The workbench refuses such a touch ([`Touch::repeats`]): a file's is refused too.
+            if let Some(i) = touches.iter().position(|u| u.repeats(&touch)) {
+                return Err(SessionError::Invalid {
+                    path: path.to_owned(),
+                    reason: format!(
+                        "sequence.touches[{k}] repeats the samples of sequence.touches[{i}] (each within {} mm): the touches of one object must be separate contacts",
+                        crate::touch::format::REPEATED_SAMPLE_MM
+                    ),
+                });
+            }
+            touches.push(touch);
         }
         Ok(())
     }

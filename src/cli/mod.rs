@@ -117,36 +117,24 @@ fn run(cli: Cli) -> anyhow::Result<()> {
     }
 }
 
-/// Refuses touches of one object of which one repeats another's samples: every sample of the
-/// touch with fewer lies within [`REPEATED_SAMPLE_MM`] of one of the other's, in any order (the
-/// same file twice, or a copy with its curves reordered or reversed, or moved by a hair). The
-/// joint recognition counts every touch as new evidence, and three copies of one touch raised a
-/// wrong answer's confidence from 0.83 to 0.97. A real second contact at the same place
-/// samples other points, with other noise.
+/// Refuses touches of one object of which one repeats another's samples ([`Touch::repeats`]).
+///
+/// [`Touch::repeats`]: crate::touch::Touch::repeats
 pub fn refuse_repeated_touches(paths: &[PathBuf], touches: &[crate::touch::Touch]) -> anyhow::Result<()> {
-    let samples = |t: &crate::touch::Touch| t.curves.iter().flatten().copied().collect::<Vec<_>>();
-    let all: Vec<Vec<nalgebra::Point3<f64>>> = touches.iter().map(samples).collect();
-    let repeats = |a: &[nalgebra::Point3<f64>], b: &[nalgebra::Point3<f64>]| {
-        let (few, many) = if a.len() <= b.len() { (a, b) } else { (b, a) };
-        !few.is_empty() && few.iter().all(|p| many.iter().any(|q| (p - q).norm() <= REPEATED_SAMPLE_MM))
-    };
-    for j in 0..all.len() {
-        if let Some(i) = (0..j).find(|&i| repeats(&all[i], &all[j])) {
+    for (j, t) in touches.iter().enumerate() {
+        if let Some(i) = touches[..j].iter().position(|u| u.repeats(t)) {
             anyhow::bail!(
-                "{}: touch {} repeats the samples of touch {} ({}): each of its samples lies within {REPEATED_SAMPLE_MM} mm of one of that touch's; the touches of one object must be separate contacts",
+                "{}: touch {} repeats the samples of touch {} ({}): each of its samples lies within {} mm of one of that touch's; the touches of one object must be separate contacts",
                 paths[j].display(),
                 j + 1,
                 i + 1,
-                paths[i].display()
+                paths[i].display(),
+                crate::touch::format::REPEATED_SAMPLE_MM
             );
         }
     }
     Ok(())
 }
-
-/// How close two touches' samples must all be for one touch to repeat the other
-/// ([`refuse_repeated_touches`]), mm: a micrometre, far below any tactile sensor's noise.
-pub const REPEATED_SAMPLE_MM: f64 = 1e-3;
 
 /// The bundled assets folder: `./assets` when run from the repository, else the one this
 /// binary was built from.

@@ -106,7 +106,24 @@ struct TouchFileOut<'a> {
     contact: Option<[f64; 3]>,
 }
 
+/// How close two touches' samples must all be for one touch to repeat the other
+/// ([`Touch::repeats`]), mm: a micrometre, far below any tactile sensor's noise.
+pub const REPEATED_SAMPLE_MM: f64 = 1e-3;
+
 impl Touch {
+    /// Whether one of the two touches repeats the other's samples: every sample of the one with
+    /// fewer lies within [`REPEATED_SAMPLE_MM`] of one of the other's, in any order (the same
+    /// file twice, or a copy with its curves reordered or reversed, or moved by a hair). Touches
+    /// of one object are each new evidence to the joint recognition, and three copies of one
+    /// touch raised a wrong answer's confidence from 0.83 to 0.97; a real second contact at the
+    /// same place samples other points, with other noise.
+    pub fn repeats(&self, other: &Touch) -> bool {
+        let (a, b): (Vec<&Point3<f64>>, Vec<&Point3<f64>>) =
+            (self.curves.iter().flatten().collect(), other.curves.iter().flatten().collect());
+        let (few, many) = if a.len() <= b.len() { (a, b) } else { (b, a) };
+        !few.is_empty() && few.iter().all(|p| many.iter().any(|q| (*p - *q).norm() <= REPEATED_SAMPLE_MM))
+    }
+
     /// Reads and validates a touch file.
     pub fn read(path: &Path) -> Result<Touch, TouchError> {
         let text = crate::io::read_text_capped(path, crate::io::MAX_TOUCH_FILE_BYTES, "touch file")
