@@ -234,15 +234,19 @@ fn csv_import_builds_a_touch_and_rejects_bad_rows() {
         paths.push(write(&dir, &format!("c{c}.csv"), &format!("x,y,z\n{}\n", rows.join("\n"))));
     }
     let out = dir.join("touch.json");
-    let o = tactus(&[
-        "touch",
-        "import",
-        paths[0].to_str().unwrap(),
-        paths[1].to_str().unwrap(),
-        paths[2].to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ]);
+    // `touch import` of the three curves' files, the middle one given.
+    let import = |middle: &std::path::Path, out: &std::path::Path| {
+        tactus(&[
+            "touch",
+            "import",
+            paths[0].to_str().unwrap(),
+            middle.to_str().unwrap(),
+            paths[2].to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ])
+    };
+    let o = import(&paths[1], &out);
     assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
     let t = tactus::touch::Touch::read(&out).unwrap();
     assert_eq!(t.n_points(), 21);
@@ -251,27 +255,11 @@ fn csv_import_builds_a_touch_and_rejects_bad_rows() {
         v["curves"][1].as_array().unwrap().iter().map(|p| format!("\"{}\",\"{}\",\"{}\"", p[0], p[1], p[2])).collect();
     let q = write(&dir, "quoted.csv", &quoted.join("\n"));
     let again = dir.join("quoted.json");
-    let o = tactus(&[
-        "touch",
-        "import",
-        paths[0].to_str().unwrap(),
-        q.to_str().unwrap(),
-        paths[2].to_str().unwrap(),
-        "--out",
-        again.to_str().unwrap(),
-    ]);
+    let o = import(&q, &again);
     assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
     assert_eq!(tactus::touch::Touch::read(&again).unwrap(), t);
     let bad = write(&dir, "bad.csv", "1,2,3\n4,5\n");
-    let o = tactus(&[
-        "touch",
-        "import",
-        paths[0].to_str().unwrap(),
-        bad.to_str().unwrap(),
-        paths[2].to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ]);
+    let o = import(&bad, &out);
     assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("bad.csv: line 2: expected 3 numbers"), "{}", stderr(&o));
 }

@@ -138,20 +138,23 @@ pub fn tangent_frame(surface: &dyn Surface, u: f64, v: f64) -> Option<PointFrame
     Some((d.point, t1, t2, n))
 }
 
-/// [`closest_point`] started from the nearest point of a 9 × 9 grid over the domain (for a
-/// point whose nearby parameters are not known). Returns `(u, v, distance)`.
-pub fn closest_point_from_grid(surface: &dyn Surface, domain: &Domain, p: &Point3<f64>) -> (f64, f64, f64) {
+/// A 9 × 9 grid of parameters over the domain, `u` major: where a closest-point search with no
+/// nearby parameters known starts ([`closest_point_from_grid`]). A periodic parameter's ends
+/// are one place, so its nine samples are spread over the period.
+pub fn domain_grid(domain: &Domain) -> impl Iterator<Item = (f64, f64)> + Clone + '_ {
     const GRID: usize = 9;
-    // A periodic parameter's ends are one place: its nine samples are spread over the period.
     let at = |(lo, hi): (f64, f64), periodic: bool, i: usize| lo + (hi - lo) * i as f64 / (GRID - usize::from(!periodic)) as f64;
+    (0..GRID * GRID).map(move |k| (at(domain.u, domain.u_periodic, k / GRID), at(domain.v, domain.v_periodic, k % GRID)))
+}
+
+/// [`closest_point`] started from the nearest point of [`domain_grid`] (for a point whose
+/// nearby parameters are not known). Returns `(u, v, distance)`.
+pub fn closest_point_from_grid(surface: &dyn Surface, domain: &Domain, p: &Point3<f64>) -> (f64, f64, f64) {
     let (mut u0, mut v0, mut best) = (domain.u.0, domain.v.0, f64::INFINITY);
-    for i in 0..GRID {
-        for j in 0..GRID {
-            let (u, v) = (at(domain.u, domain.u_periodic, i), at(domain.v, domain.v_periodic, j));
-            let d = (surface.point(u, v) - p).norm_squared();
-            if d < best {
-                (u0, v0, best) = (u, v, d);
-            }
+    for (u, v) in domain_grid(domain) {
+        let d = (surface.point(u, v) - p).norm_squared();
+        if d < best {
+            (u0, v0, best) = (u, v, d);
         }
     }
     closest_point(surface, domain, p, u0, v0)

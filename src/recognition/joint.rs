@@ -750,10 +750,16 @@ fn combine_model(
         {
             continue;
         }
+        // A closed form's touch errors are measured on its domain (`measure_on_domain`), not
+        // by the Taylor distance first.
         let placed = |sp: &mut super::superposition::Superposer, pose: Isometry3<f64>, error: f64| JointPlacement {
             model_from_data: pose,
             error,
-            touch_errors: data.iter().map(|d| pose_error_points(sp, &pose, d)).collect(),
+            touch_errors: if verified.is_some() {
+                vec![f64::NAN; data.len()]
+            } else {
+                data.iter().map(|d| pose_error_points(sp, &pose, d)).collect()
+            },
             contacts_model: contacts.iter().map(|c| pose * c).collect(),
         };
         let mut placement = placed(&mut sp, pose, taylor_error);
@@ -842,13 +848,9 @@ fn measure_on_domain(
 
 /// Where a closed form's closest-point search for a touch placed with its contact at
 /// `contact` (model frame) starts: the site nearest it among the touch's own registrations on
-/// the model (`single`) and a 9 × 9 grid over the domain.
+/// the model (`single`) and a grid over the domain ([`crate::geometry::surface::domain_grid`]).
 fn start_site(spec: &ClosedFormSpec, name: &str, contact: &Point3<f64>, single: &Recognition) -> Option<Site> {
-    const GRID: usize = 9;
-    let d = spec.domain;
-    // As [`crate::geometry::surface::closest_point_from_grid`] spreads its grid.
-    let at = |(lo, hi): (f64, f64), periodic: bool, i: usize| lo + (hi - lo) * i as f64 / (GRID - usize::from(!periodic)) as f64;
-    let grid = (0..GRID * GRID).map(|k| Site::Uv { u: at(d.u, d.u_periodic, k / GRID), v: at(d.v, d.v_periodic, k % GRID) });
+    let grid = crate::geometry::surface::domain_grid(&spec.domain).map(|(u, v)| Site::Uv { u, v });
     let own = single.model(name).into_iter().flat_map(|m| m.searches.iter().map(|s| s.registration.site));
     let gap = |s: &Site| match *s {
         Site::Uv { u, v } => (spec.surface.point(u, v) - contact).norm(),
