@@ -160,3 +160,40 @@ fn the_scaling_summary_separates_the_touches_answered_with_and_without_the_scan_
     assert!(err.contains("bare.json") && err.contains("per_touch[0]") && err.contains("scanned"), "{err}");
     assert!(!dir.join("x.png").exists());
 }
+
+#[test]
+fn the_retrieval_study_ranks_a_balls_touches_before_the_other_ball_and_refuses_a_bad_radius() {
+    use crate::support::{ball_obj, scratch, stderr, stdout, tactus_with_cache};
+    let dir = scratch("retrieval_study");
+    let db = dir.join("db");
+    std::fs::create_dir_all(&db).unwrap();
+    ball_obj(&db, "big.obj", 40.0);
+    ball_obj(&db, "small.obj", 25.0);
+    let touches = dir.join("touches");
+    let cache = dir.join("cache");
+    let sim = tactus_with_cache(
+        &["simulate", "--model", db.join("big.obj").to_str().unwrap(), "--count", "2", "--seed", "5", "--out", touches.to_str().unwrap()],
+        &cache,
+    );
+    assert!(sim.status.success(), "{}", stderr(&sim));
+    let out =
+        tactus_with_cache(&["experiment", "retrieval", "--models", db.to_str().unwrap(), "--touches", touches.to_str().unwrap()], &cache);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let md = stdout(&out);
+    // Two touch rows, then the summary: both touches found, every rank inside the big ball's
+    // entries (the small ball's curvature is 1/25 against 1/40).
+    for name in ["big_00", "big_01"] {
+        assert!(md.contains(&format!("| {name} |")), "{md}");
+    }
+    let summary: Vec<&str> = md.lines().filter(|l| l.starts_with("| 0 |") || l.starts_with("| 0.5 |")).collect();
+    assert_eq!(summary.len(), 2, "{md}");
+    for line in summary {
+        assert!(line.contains("| 2 |"), "two touches ranked: {line}");
+    }
+    let bad = tactus_with_cache(
+        &["experiment", "retrieval", "--models", db.to_str().unwrap(), "--touches", touches.to_str().unwrap(), "--radius", "0"],
+        &cache,
+    );
+    assert_eq!(bad.status.code(), Some(2), "{}", stderr(&bad));
+    assert!(stderr(&bad).contains("--radius must be from 1 to 100 mm, got 0"), "{}", stderr(&bad));
+}

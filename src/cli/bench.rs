@@ -153,17 +153,10 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
     if let Some(sets) = &args.sets {
         return run_sets(&args, sets, &models, &params);
     }
-    let touches_dir = args.touches.clone().unwrap_or_default();
-    let rd = std::fs::read_dir(&touches_dir).with_context(|| format!("{}: cannot list the folder", touches_dir.display()))?;
-    let mut files: Vec<PathBuf> = rd
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| p.extension().is_some_and(|e| e == "json") && !p.to_string_lossy().ends_with(".truth.json"))
-        .collect();
-    files.sort();
+    let mut files = touch_files(&args.touches.clone().unwrap_or_default())?;
     if args.limit > 0 {
         files.truncate(args.limit);
     }
-    anyhow::ensure!(!files.is_empty(), "{}: no touch files", touches_dir.display());
     if args.ablate {
         return run_ablation(&files, &models, &params, load_secs, &args.only);
     }
@@ -703,6 +696,19 @@ fn run_sets(args: &BenchArgs, dir: &std::path::Path, models: &[Model], params: &
 /// Refuses a truth whose model the database does not hold (a misspelt name, a model file left
 /// out), unless the run leaves each touch's model out anyway: its every answer would be counted
 /// wrong, and said nowhere.
+/// The touch files of a folder (`*.json` but not `*.truth.json`), sorted by name; an error
+/// naming the folder when it cannot be listed or holds none.
+pub fn touch_files(dir: &std::path::Path) -> anyhow::Result<Vec<PathBuf>> {
+    let rd = std::fs::read_dir(dir).with_context(|| format!("{}: cannot list the folder", dir.display()))?;
+    let mut files: Vec<PathBuf> = rd
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|e| e == "json") && !p.to_string_lossy().ends_with(".truth.json"))
+        .collect();
+    files.sort();
+    anyhow::ensure!(!files.is_empty(), "{}: no touch files", dir.display());
+    Ok(files)
+}
+
 fn refuse_absent_model(truth: &std::path::Path, model: &str, models: &[Model], leave_one_out: bool) -> anyhow::Result<()> {
     if leave_one_out || models.iter().any(|m| m.name == model) {
         return Ok(());

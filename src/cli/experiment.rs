@@ -41,6 +41,27 @@ pub enum Study {
         #[arg(long, default_value = "screenshots/scaling.png")]
         out: PathBuf,
     },
+    /// Where each touch's true site ranks in the lookup across the database, by the
+    /// curvature alone (the budget's order) and with a wider curvature added (issue 11): a
+    /// Markdown table on standard output.
+    Retrieval {
+        /// Models (files or folders); only meshes are ranked.
+        #[arg(long, num_args = 1.., required = true)]
+        models: Vec<PathBuf>,
+        /// Folder of touch files, each with its truth (`NAME.truth.json` beside it or in
+        /// `../truth/`).
+        #[arg(long)]
+        touches: PathBuf,
+        /// The wider curvature's radius, mm.
+        #[arg(long, default_value_t = 12.0)]
+        radius: f64,
+        /// Weights of the wider curvature (`0`: the lookup's own order).
+        #[arg(long, value_delimiter = ',', default_values_t = vec![0.0, 0.5, 1.0, 2.0])]
+        weights: Vec<f64>,
+        /// An entry this close to the true contact (mm), on the touched side, is the true site.
+        #[arg(long, default_value_t = 3.0)]
+        within: f64,
+    },
     /// The closed-form simulation study (method §V) and the real algebraic objects.
     ClosedForm {
         /// Markdown file to update.
@@ -356,6 +377,42 @@ pub fn scaling_point(v: &serde_json::Value, file: &std::path::Path) -> anyhow::R
 }
 
 /// `tactus experiment scaling`.
+fn run_retrieval(models: &[PathBuf], touches: &std::path::Path, radius: f64, weights: Vec<f64>, within: f64) -> anyhow::Result<()> {
+    use crate::experiment::retrieval::{RetrievalParams, markdown, rank_true_site, wide_curvatures};
+    anyhow::ensure!(radius.is_finite() && (1.0..=100.0).contains(&radius), "--radius must be from 1 to 100 mm, got {radius}");
+    anyhow::ensure!(within.is_finite() && within > 0.0 && within <= 100.0, "--within must be above 0 and at most 100 mm, got {within}");
+    anyhow::ensure!(
+        !weights.is_empty() && weights.iter().all(|w| w.is_finite() && (0.0..=100.0).contains(w)),
+        "--weights must be numbers from 0 to 100, got {weights:?}"
+    );
+    let files = super::bench::touch_files(touches)?;
+    let db = super::recognize::load_database(models, &TableParams::default(), true)?;
+    let params = RetrievalParams { radius_mm: radius, weights, within_mm: within };
+    let estimate = RecognizeParams::default().estimate;
+    let wide: Vec<_> = db.iter().map(|m| wide_curvatures(m, radius)).collect();
+    let mut rows = Vec::with_capacity(files.len());
+    for f in &files {
+        let touch = crate::touch::Touch::read(f)?;
+        let truth_path = crate::touch::Truth::path_for(f)
+            .into_iter()
+            .find(|p| p.exists())
+            .ok_or_else(|| anyhow::anyhow!("{}: no truth file beside it or in ../truth/", f.display()))?;
+        let truth = crate::touch::Truth::read(&truth_path)?;
+        anyhow::ensure!(
+            db.iter().any(|m| m.name == truth.model),
+            "{}: model {:?} is not in the database",
+            truth_path.display(),
+            truth.model
+        );
+        let (coarse, _) = estimate.coarsened(&touch);
+        let est = crate::touch::estimate_coarsened(&coarse, &estimate).map_err(|e| anyhow::anyhow!("{}: {e}", f.display()))?;
+        let name = f.file_stem().map_or_else(String::new, |s| s.to_string_lossy().into_owned());
+        rows.push(rank_true_site(&name, &db, &wide, &est, &truth, &params));
+    }
+    print!("{}", markdown(&rows, &params));
+    Ok(())
+}
+
 fn run_scaling(from: &[PathBuf], out: &std::path::Path) -> anyhow::Result<()> {
     let mut points = Vec::new();
     for f in from {
@@ -398,6 +455,7 @@ pub fn run(args: ExperimentArgs) -> anyhow::Result<()> {
     match args.study {
         Study::Multitouch(a) => run_multitouch(a),
         Study::Scaling { from, out } => run_scaling(&from, &out),
+        Study::Retrieval { models, touches, radius, weights, within } => run_retrieval(&models, &touches, radius, weights, within),
         Study::ClosedForm { out, seed, rrd, params } => {
             let params = params.apply(closed_form_params())?;
             let dir = super::assets_dir().join("models");

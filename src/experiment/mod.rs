@@ -4,6 +4,7 @@
 pub mod multitouch;
 pub mod noise;
 pub mod plot;
+pub mod retrieval;
 
 use std::fmt::Write as _;
 use std::path::Path;

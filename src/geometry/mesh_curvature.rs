@@ -68,6 +68,20 @@ pub fn curvature_at_point(mesh: &Mesh, point: Point3<f64>, normal: Vector3<f64>,
     fit_curvature(mesh, &point, &normal, None, params)
 }
 
+/// Principal curvatures `(k1, k2)` of the paraboloid `z = a x² + b x y + c y²` fitted by least
+/// squares through `points` given in a frame whose origin is on the surface and whose `z` is
+/// its outward normal (convex positive), as one neighbourhood of [`curvature_at_vertex`] is
+/// fitted; `None` when too few or too poorly spread points. A touch's data points in its
+/// estimate's frame fit the same way ([`crate::experiment::retrieval`]).
+pub fn paraboloid_curvatures(points: impl IntoIterator<Item = [f64; 3]>) -> Option<(f64, f64)> {
+    let mut sums = Sums::new();
+    for [x, y, z] in points {
+        sums.add(x, y, z);
+    }
+    let fit = fit_to_world(sums.solve(false)?, &Vector3::x(), &Vector3::y(), &Vector3::z())?;
+    Some((fit.k1, fit.k2))
+}
+
 /// One neighbourhood's fit, in world coordinates.
 #[derive(Clone, Copy, Debug)]
 struct Fit {
@@ -552,6 +566,20 @@ mod tests {
         let c = curvature_at_point(&mesh, at, tilted, &MeshCurvatureParams { fit_linear_terms: true, ..Default::default() }).unwrap();
         assert!((c.k1 - 0.3).abs() < 1e-4 && (c.k2 - 0.1).abs() < 1e-4, "{c:?}");
         assert!((c.normal - Vector3::z()).norm() < 1e-3);
+    }
+
+    #[test]
+    fn points_on_a_saddle_paraboloid_give_its_curvatures_and_too_few_none() {
+        // z = -(0.2 x² - 0.05 y²)/2 + 0.01 x y: shape matrix [[0.2, -0.01], [-0.01, -0.05]].
+        let points: Vec<[f64; 3]> = (-5..=5)
+            .flat_map(|i| (-5..=5).map(move |j| (i as f64, j as f64)))
+            .map(|(x, y)| [x, y, -(0.2 * x * x - 0.05 * y * y) / 2.0 + 0.01 * x * y])
+            .collect();
+        let (k1, k2) = paraboloid_curvatures(points.iter().copied()).unwrap();
+        let (mean, root) = (0.075, (0.125f64.powi(2) + 0.01f64.powi(2)).sqrt());
+        assert!((k1 - (mean + root)).abs() < 1e-12 && (k2 - (mean - root)).abs() < 1e-12, "{k1} {k2}");
+        // On one line, no paraboloid is determined.
+        assert_eq!(paraboloid_curvatures((0..20).map(|i| [i as f64, 0.0, 0.0])), None);
     }
 
     #[test]
