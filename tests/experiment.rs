@@ -180,8 +180,8 @@ fn the_retrieval_study_ranks_a_balls_touches_before_the_other_ball_and_refuses_a
         tactus_with_cache(&["experiment", "retrieval", "--models", db.to_str().unwrap(), "--touches", touches.to_str().unwrap()], &cache);
     assert!(out.status.success(), "{}", stderr(&out));
     let md = stdout(&out);
-    // Two touch rows, then the summary: both touches found, every rank inside the big ball's
-    // entries (the small ball's curvature is 1/25 against 1/40).
+    // Two touch rows, then the summary: both touches' true sites found under every weight
+    // (the ranks themselves are checked in `experiment::retrieval`'s unit test).
     for name in ["big_00", "big_01"] {
         assert!(md.contains(&format!("| {name} |")), "{md}");
     }

@@ -387,6 +387,11 @@ fn run_retrieval(models: &[PathBuf], touches: &std::path::Path, radius: f64, wei
     );
     let files = super::bench::touch_files(touches)?;
     let db = super::recognize::load_database(models, &TableParams::default(), true)?;
+    anyhow::ensure!(
+        db.iter().any(|m| matches!(m.geometry, crate::recognition::ModelGeometry::Mesh(_))),
+        "{}: no mesh among the models (the study ranks mesh tables; closed forms are not screened)",
+        models.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", ")
+    );
     let params = RetrievalParams { radius_mm: radius, weights, within_mm: within };
     let estimate = RecognizeParams::default().estimate;
     let wide: Vec<_> = db.iter().map(|m| wide_curvatures(m, radius)).collect();
