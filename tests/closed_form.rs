@@ -399,3 +399,33 @@ fn joint_placements_on_closed_forms_are_measured_on_their_domain() {
     let spread = both.location_spread_mm().unwrap();
     assert!(both.location_determined() == Some(false) && spread <= size, "{spread} mm apart on a model {size} mm across");
 }
+
+#[test]
+fn a_touch_on_a_torus_leaves_its_location_free_to_turn_and_one_on_an_ellipsoid_does_not() {
+    // The searches of one touch on a torus can all end where they started, but the torus turns
+    // on its axis under the touch: the winner's slack says how far the contact can go.
+    let dir = crate::support::scratch("slack");
+    let ellipsoid = crate::support::write(&dir, "egg.toml", "family = \"ellipsoid\"\na = 40.0\nb = 30.0\nc = 20.0\n");
+    let egg = tactus::recognition::Model::load(&ellipsoid, &tactus::recognition::TableParams::default()).unwrap();
+    let torus = closed_form("torus");
+    let slack = |model: &tactus::recognition::Model, seed: u64| {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let (touch, truth) = simulate_on_model(model, ContactSpec::Random, &SimulateParams::default(), seed, &mut rng).unwrap();
+        let r = recognize(std::slice::from_ref(model), &touch, &RecognizeParams::default()).unwrap();
+        let winner = &r.models[0];
+        let contact = winner.best().unwrap().contact_model;
+        (winner.slack_mm.unwrap(), r.location_determined().unwrap(), r.location_spread_mm().unwrap(), (contact - truth.contact()).norm())
+    };
+    for seed in [3, 4, 5] {
+        let (free, determined, spread, _) = slack(&torus, seed);
+        // A turn of the torus moves the contact along a circle of radius 25–55 mm; the slack is
+        // at most the model's size (its bounding box's diagonal).
+        assert!(free > 20.0 && free <= torus.size_mm() + 1e-9, "torus seed {seed}: slack {free} mm");
+        assert!(!determined && spread >= free, "torus seed {seed}: spread {spread} mm, slack {free} mm");
+        // The ellipsoid's curvature changes under the touch wherever it goes: no motion is
+        // free, though a smooth stretch constrains one weakly (its searches may still end at
+        // its symmetric images, which the spread shows).
+        let (held, _, _, _) = slack(&egg, seed);
+        assert!(held < 0.25 * free, "seed {seed}: ellipsoid slack {held} mm, torus {free} mm");
+    }
+}

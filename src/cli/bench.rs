@@ -223,6 +223,8 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
                 "fit_ratio": r.fit_ratio(),
                 "tied_with": r.tied_with(),
                 "localization_mm": loc,
+                "location_determined": r.location_determined(),
+                "location_spread_mm": r.location_spread_mm(),
                 "seconds": r.seconds,
                 "scanned": r.scanned,
                 "budget_lifted": r.budget_lifted,
@@ -313,6 +315,8 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
     let (lo, hi) = wilson(ok, n);
     let (lm, lp) = median_p90(&locs).unwrap_or((f64::NAN, f64::NAN));
     let (sm, sp90) = median_p90(&secs).unwrap_or((f64::NAN, f64::NAN));
+    // The right answers that say their location is determined: how far off they are.
+    let (um, up) = median_p90(&unflagged_locs).unwrap_or((f64::NAN, f64::NAN));
     if args.json {
         let num = |x: f64| if x.is_finite() { serde_json::json!(x) } else { serde_json::Value::Null };
         let summary = serde_json::json!({
@@ -328,6 +332,9 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
             "confidently_wrong": wrong - wrong_hedged,
             "localization_median_mm": num(lm),
             "localization_p90_mm": num(lp),
+            "right_location_not_determined": flagged,
+            "right_location_determined_localization_median_mm": num(um),
+            "right_location_determined_localization_p90_mm": num(up),
             "seconds_per_touch_median": num(sm),
             "seconds_per_touch_p90": num(sp90),
             "wall_seconds": total_secs,
@@ -371,7 +378,6 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
     );
     println!("memory of the models, by part (MB): {}", mb_parts_text(&memory_mb(&models)));
     println!("largest recognition result of one touch, by part (MB): {}", mb_parts_text(&result_mb(&largest_result)));
-    let (um, up) = median_p90(&unflagged_locs).unwrap_or((f64::NAN, f64::NAN));
     println!(
         "\nlocation flagged as not determined: {flagged}/{} right answers; the others: localization median / p90 {um:.2} / {up:.2} mm",
         locs.len()

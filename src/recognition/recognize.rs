@@ -367,8 +367,9 @@ pub struct ModelResult {
     /// (a budgeted pass before its lift, a pass whose result was not kept).
     #[serde(default)]
     pub other_screening_evaluations: u64,
-    /// The same for its local searches (a reused search counted once), and the queries that
-    /// measured a closed form's registrations again by the closest point.
+    /// The same for its local searches (a reused search counted once), the queries that
+    /// measured a closed form's registrations again by the closest point, and those of the
+    /// winner's [`ModelResult::slack_mm`].
     #[serde(default)]
     pub other_search_evaluations: u64,
     /// Index into `searches` of the best one.
@@ -402,6 +403,15 @@ pub struct ModelResult {
     /// Probability that this model is the touched object ([`ConfidenceParams`]).
     #[serde(default)]
     pub confidence: f64,
+    /// How far the best registration's contact can move, mm, along the rigid motion the touch
+    /// constrains least before the fit worsens by the tie margin
+    /// ([`crate::recognition::joint::slack_mm`] at [`INDISTINGUISHABLE_FRACTION`] of the floor,
+    /// at most the model's size): large where the touch leaves a motion free (a sphere, a
+    /// cylinder, a surface of revolution turning on its axis), which the searches, ending
+    /// where they started, cannot show. Measured for the winner only; `None` for the others
+    /// and in sessions saved before it.
+    #[serde(default)]
+    pub slack_mm: Option<f64>,
     /// Each candidate's best screened pose (data → model), in candidate order; empty when the
     /// screening was off. Not kept in sessions: joint recognition of several touches
     /// ([`crate::recognition::joint`]) draws its hypotheses from them.
@@ -667,9 +677,13 @@ impl Recognition {
         tied_with_first(self.models.iter().map(|m| (m.name.as_str(), m.error())), self.indistinguishable_mm())
     }
 
-    /// The winner's [`ModelResult::location_spread_mm`] at [`Recognition::indistinguishable_mm`].
+    /// How far apart the winner's equally good placements are, mm: its
+    /// [`ModelResult::location_spread_mm`] at [`Recognition::indistinguishable_mm`] (other
+    /// searches that fit as well), or its [`ModelResult::slack_mm`] (a motion the touch leaves
+    /// free), whichever is larger.
     pub fn location_spread_mm(&self) -> Option<f64> {
-        self.models.first()?.location_spread_mm(self.indistinguishable_mm()?)
+        let winner = self.models.first()?;
+        Some(winner.location_spread_mm(self.indistinguishable_mm()?)?.max(winner.slack_mm.unwrap_or(0.0)))
     }
 
     /// Whether the winner's contact is determined: no placement as good lies farther than
@@ -969,6 +983,9 @@ pub fn recognize_with<M: Borrow<Model> + Sync>(
         r.floor_mm = Some(*f);
     }
     results.sort_by(|a, b| best_first((a.error(), &a.name), (b.error(), &b.name)));
+    if let Some(winner) = results.first_mut() {
+        winner_slack(models, winner, &estimates, touch, params);
+    }
     let mut r = Recognition {
         estimates,
         models: results,
@@ -1042,6 +1059,34 @@ impl Recognition {
 /// span hundreds of floors (12 mm against 0.05 mm); one whose samples all lie within ten floors
 /// of the contact cannot show a shape.
 pub const MIN_SPAN_FLOORS: f64 = 10.0;
+
+/// The winner's [`ModelResult::slack_mm`]: the point-to-plane stability of its best
+/// registration over every data point of the (coarsened) touch, one distance query each.
+fn winner_slack<M: Borrow<Model>>(
+    models: &[M],
+    winner: &mut ModelResult,
+    estimates: &[ContactEstimate],
+    touch: &Touch,
+    params: &RecognizeParams,
+) {
+    let (Some(best), Some(floor)) = (winner.best(), winner.floor_mm) else { return };
+    let Some(model) = models.iter().map(Borrow::borrow).find(|m: &&Model| m.name == winner.name) else { return };
+    let side = winner.best_search.map_or(0, |i| winner.searches[i].candidate.side as usize);
+    let Some(estimate) = estimates.get(side).or(estimates.first()) else { return };
+    let data: Vec<Point3<f64>> = touch.curves.iter().flatten().copied().collect();
+    let mut sp = params.search.superposer(model, estimate);
+    let slack = crate::recognition::joint::slack_mm(
+        &mut sp,
+        &best.model_from_data,
+        &data,
+        &[best.contact_model],
+        INDISTINGUISHABLE_FRACTION * floor,
+    );
+    if slack.is_finite() {
+        winner.slack_mm = Some(slack.min(model.size_mm()));
+    }
+    winner.other_search_evaluations += sp.evaluations;
+}
 
 /// Each model keeps the better of its result so far and that of a later pass (marked widened
 /// when `widened`).
@@ -1175,6 +1220,7 @@ fn pass_result(
         over_budget,
         floor_mm: None,
         confidence: 0.0,
+        slack_mm: None,
         screened_poses: ScreenedPoses::of(&sc.poses),
     }
 }
