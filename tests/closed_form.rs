@@ -408,9 +408,12 @@ fn a_touch_on_a_torus_leaves_its_location_free_to_turn_and_one_on_an_ellipsoid_d
     let ellipsoid = crate::support::write(&dir, "egg.toml", "family = \"ellipsoid\"\na = 40.0\nb = 30.0\nc = 20.0\n");
     let egg = tactus::recognition::Model::load(&ellipsoid, &tactus::recognition::TableParams::default()).unwrap();
     let torus = closed_form("torus");
-    let slack = |model: &tactus::recognition::Model, seed: u64| {
+    let touch_on = |model: &tactus::recognition::Model, seed: u64| {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        let (touch, truth) = simulate_on_model(model, ContactSpec::Random, &SimulateParams::default(), seed, &mut rng).unwrap();
+        simulate_on_model(model, ContactSpec::Random, &SimulateParams::default(), seed, &mut rng).unwrap()
+    };
+    let slack = |model: &tactus::recognition::Model, seed: u64| {
+        let (touch, truth) = touch_on(model, seed);
         let r = recognize(std::slice::from_ref(model), &touch, &RecognizeParams::default()).unwrap();
         let winner = &r.models[0];
         let contact = winner.best().unwrap().contact_model;
@@ -422,6 +425,11 @@ fn a_touch_on_a_torus_leaves_its_location_free_to_turn_and_one_on_an_ellipsoid_d
         // at most the model's size (its bounding box's diagonal).
         assert!(free > 20.0 && free <= torus.size_mm() + 1e-9, "torus seed {seed}: slack {free} mm");
         assert!(!determined && spread >= free, "torus seed {seed}: spread {spread} mm, slack {free} mm");
+        let verdict = recognize(std::slice::from_ref(&torus), &touch_on(&torus, seed).0, &RecognizeParams::default()).unwrap().verdict();
+        assert!(
+            verdict.iter().any(|l| l.starts_with("location: not determined, the touch fits as well with its contact moved")),
+            "{verdict:?}"
+        );
         // The ellipsoid's curvature changes under the touch wherever it goes: no motion is
         // free, though a smooth stretch constrains one weakly (its searches may still end at
         // its symmetric images, which the spread shows).

@@ -751,7 +751,11 @@ impl Recognition {
         if !tied.is_empty() {
             out.push(format!("tied: {} fit as well within the noise; one touch cannot tell them apart", tied.join(", ")));
         }
+        let slack = self.models.first().and_then(|m| m.slack_mm).unwrap_or(0.0);
         match (self.location_determined(), self.location_spread_mm()) {
+            (Some(false), Some(spread)) if slack >= spread => out.push(format!(
+                "location: not determined, the touch fits as well with its contact moved {spread:.1} mm along a motion it leaves nearly free"
+            )),
             (Some(false), Some(spread)) => out.push(format!("location: not determined, equally good placements {spread:.1} mm apart")),
             (Some(true), _) => out.push("location: no equally good placement found elsewhere".to_string()),
             _ => {}
