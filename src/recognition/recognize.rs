@@ -1075,7 +1075,7 @@ fn winner_slack<M: Borrow<Model>>(
 ) {
     let (Some(best), Some(floor)) = (winner.best(), winner.floor_mm) else { return };
     let Some(model) = models.iter().map(Borrow::borrow).find(|m: &&Model| m.name == winner.name) else { return };
-    let side = winner.best_search.map_or(0, |i| winner.searches[i].candidate.side as usize);
+    let side = winner.best_search.and_then(|i| winner.searches.get(i)).map_or(0, |s| s.candidate.side as usize);
     let Some(estimate) = estimates.get(side).or(estimates.first()) else { return };
     let data: Vec<Point3<f64>> = touch.curves.iter().flatten().copied().collect();
     let mut sp = params.search.superposer(model, estimate);
