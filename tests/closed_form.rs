@@ -413,27 +413,38 @@ fn a_touch_on_a_torus_leaves_its_location_free_to_turn_and_one_on_an_ellipsoid_d
         simulate_on_model(model, ContactSpec::Random, &SimulateParams::default(), seed, &mut rng).unwrap()
     };
     let slack = |model: &tactus::recognition::Model, seed: u64| {
-        let (touch, truth) = touch_on(model, seed);
+        let (touch, _) = touch_on(model, seed);
         let r = recognize(std::slice::from_ref(model), &touch, &RecognizeParams::default()).unwrap();
         let winner = &r.models[0];
-        let contact = winner.best().unwrap().contact_model;
-        (winner.slack_mm.unwrap(), r.location_determined().unwrap(), r.location_spread_mm().unwrap(), (contact - truth.contact()).norm())
+        let searches = winner.location_spread_mm(r.indistinguishable_mm().unwrap()).unwrap();
+        (winner.slack_mm.unwrap(), r.location_determined().unwrap(), r.location_spread_mm().unwrap(), searches)
     };
     for seed in [3, 4, 5] {
-        let (free, determined, spread, _) = slack(&torus, seed);
+        let (free, determined, spread, searches) = slack(&torus, seed);
         // A turn of the torus moves the contact along a circle of radius 25–55 mm; the slack is
         // at most the model's size (its bounding box's diagonal).
         assert!(free > 20.0 && free <= torus.size_mm() + 1e-9, "torus seed {seed}: slack {free} mm");
-        assert!(!determined && spread >= free, "torus seed {seed}: spread {spread} mm, slack {free} mm");
-        let verdict = recognize(std::slice::from_ref(&torus), &touch_on(&torus, seed).0, &RecognizeParams::default()).unwrap().verdict();
+        // The searches ended closer together than the turn reaches: the slack sets the spread.
+        assert!(
+            !determined && spread == free && searches < free,
+            "torus seed {seed}: spread {spread} mm, slack {free} mm, searches {searches} mm"
+        );
+        let touch = touch_on(&torus, seed).0;
+        let r = recognize(std::slice::from_ref(&torus), &touch, &RecognizeParams::default()).unwrap();
+        let verdict = r.verdict();
         assert!(
             verdict.iter().any(|l| l.starts_with("location: not determined, the touch fits as well with its contact moved")),
             "{verdict:?}"
         );
+        // The joint answer of this one touch (a sequence's first) says the same, so the stop
+        // rule does not decide on it.
+        let joint = tactus::recognition::JointRecognition::from_single(&r, &touch, &tactus::recognition::JointParams::default());
+        assert_eq!(joint.location_determined(), Some(false));
+        assert_eq!(joint.location_spread_mm(), r.location_spread_mm());
         // The ellipsoid's curvature changes under the touch wherever it goes: no motion is
         // free, though a smooth stretch constrains one weakly (its searches may still end at
         // its symmetric images, which the spread shows).
-        let (held, _, _, _) = slack(&egg, seed);
+        let (held, ..) = slack(&egg, seed);
         assert!(held < 0.25 * free, "seed {seed}: ellipsoid slack {held} mm, torus {free} mm");
     }
 }

@@ -148,7 +148,8 @@ pub struct JointModelResult {
     /// placement before the fit worsens by the tie margin, mm (linearized, see
     /// [`slack_mm`]): large where the touches leave a motion free (three touches on a surface
     /// of revolution turn about its axis), at most the model's size (no two placements on it put
-    /// a contact farther apart). `None` for a single touch.
+    /// a contact farther apart). For a single touch, its recognition's
+    /// ([`crate::recognition::ModelResult::slack_mm`]: the winner's, `None` for the others).
     #[serde(default)]
     pub slack_mm: Option<f64>,
     /// Probability that this model is the touched object.
@@ -315,7 +316,7 @@ impl JointRecognition {
                     consistent_pairs: 0,
                     evaluations: m.evaluations(),
                     floor_mm: m.floor_mm,
-                    slack_mm: None,
+                    slack_mm: m.slack_mm,
                     confidence: m.confidence,
                     seconds: m.lookup_secs + m.screening_secs + m.search_secs,
                 }

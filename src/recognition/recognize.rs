@@ -987,7 +987,7 @@ pub fn recognize_with<M: Borrow<Model> + Sync>(
         r.floor_mm = Some(*f);
     }
     results.sort_by(|a, b| best_first((a.error(), &a.name), (b.error(), &b.name)));
-    if let Some(winner) = results.first_mut() {
+    if let Some(winner) = results.first_mut().filter(|_| !progress.cancel.load(Ordering::Relaxed)) {
         winner_slack(models, winner, &estimates, touch, params);
     }
     let mut r = Recognition {
