@@ -304,10 +304,11 @@ impl StudyRow {
 
     fn markdown(&self, name: &str) -> String {
         let (lm, lp) = median_p90(&self.localization).unwrap_or((f64::NAN, f64::NAN));
-        let (um, _) = median_p90(&self.unflagged_localization).unwrap_or((f64::NAN, f64::NAN));
+        // Every right answer flagged: no rest to take a median of.
+        let um = median_p90(&self.unflagged_localization).map_or("–".to_string(), |(m, _)| format!("{m:.2}"));
         let (sm, _) = median_p90(&self.seconds).unwrap_or((f64::NAN, f64::NAN));
         format!(
-            "| {name} | {}/{} ({:.0}%) | {} ({}) | {lm:.2} | {lp:.2} | {}/{} | {um:.2} | {} | {sm:.2} |\n",
+            "| {name} | {}/{} ({:.0}%) | {} ({}) | {lm:.2} | {lp:.2} | {}/{} | {um} | {} | {sm:.2} |\n",
             self.correct,
             self.touches,
             100.0 * self.correct as f64 / self.touches.max(1) as f64,
