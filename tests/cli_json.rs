@@ -240,6 +240,15 @@ fn bench_json_summarizes_counts_stages_memory_and_every_touch() {
     assert!(num(stages, "search_s") > 0.0 && num(stages, "lookup_s") >= 0.0);
     let per = v["per_touch"].as_array().unwrap();
     assert_eq!(per.len(), 3);
+    // The location counts are those of the right answers' per-touch flags.
+    let right = || per.iter().filter(|t| t["recognized"] == t["truth"]);
+    let flagged = right().filter(|t| t["location_determined"] == false).count();
+    let off = right().filter(|t| t["location_determined"] == true && num(t, "localization_mm") > 5.0).count();
+    assert_eq!(v["right_location_not_determined"].as_u64(), Some(flagged as u64), "{v}");
+    assert_eq!(v["right_location_determined_but_off"].as_u64(), Some(off as u64), "{v}");
+    for t in per {
+        assert!(t["location_determined"].is_boolean() && num(t, "location_spread_mm") >= 0.0, "{t}");
+    }
     let names: Vec<&str> = per.iter().map(|t| t["touch"].as_str().unwrap()).collect();
     assert_eq!(names, touches.iter().map(|t| t.file_name().unwrap().to_str().unwrap()).collect::<Vec<_>>());
     for t in per {

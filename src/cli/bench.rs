@@ -315,8 +315,10 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
     let (lo, hi) = wilson(ok, n);
     let (lm, lp) = median_p90(&locs).unwrap_or((f64::NAN, f64::NAN));
     let (sm, sp90) = median_p90(&secs).unwrap_or((f64::NAN, f64::NAN));
-    // The right answers that say their location is determined: how far off they are.
+    // The right answers that say their location is determined: how far off they are, and how
+    // many are farther than the rule allows (a confident wrong place).
     let (um, up) = median_p90(&unflagged_locs).unwrap_or((f64::NAN, f64::NAN));
+    let determined_off = unflagged_locs.iter().filter(|&&l| l > crate::recognition::recognize::LOCATION_DETERMINED_MM).count();
     if args.json {
         let num = |x: f64| if x.is_finite() { serde_json::json!(x) } else { serde_json::Value::Null };
         let summary = serde_json::json!({
@@ -335,6 +337,7 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
             "right_location_not_determined": flagged,
             "right_location_determined_localization_median_mm": num(um),
             "right_location_determined_localization_p90_mm": num(up),
+            "right_location_determined_but_off": determined_off,
             "seconds_per_touch_median": num(sm),
             "seconds_per_touch_p90": num(sp90),
             "wall_seconds": total_secs,
@@ -379,8 +382,9 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
     println!("memory of the models, by part (MB): {}", mb_parts_text(&memory_mb(&models)));
     println!("largest recognition result of one touch, by part (MB): {}", mb_parts_text(&result_mb(&largest_result)));
     println!(
-        "\nlocation flagged as not determined: {flagged}/{} right answers; the others: localization median / p90 {um:.2} / {up:.2} mm",
-        locs.len()
+        "\nlocation flagged as not determined: {flagged}/{} right answers; the others: localization median / p90 {um:.2} / {up:.2} mm, {determined_off} of them more than {} mm off",
+        locs.len(),
+        crate::recognition::recognize::LOCATION_DETERMINED_MM
     );
     println!("tied within the noise: {tied}/{n} touches, {tied_wrong} of them wrong");
     println!(
