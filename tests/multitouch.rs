@@ -147,7 +147,8 @@ fn rigid_fit_recovers_a_motion_and_slack_is_free_on_a_sphere() {
     for (s, d) in src.iter().zip(&dst) {
         assert!((fit * s - d).norm() < 1e-9);
     }
-    // Points on a sphere can turn about its centre: the slack is unbounded. On the bear, three
+    // Points on a sphere can turn about its centre: the slack is its cap, the model's size (no
+    // two placements on the sphere put a contact farther apart). On the bear, three
     // touches pin the pose to a fraction of a millimetre.
     let sphere = load_models(&[root().join("assets/models/sphere_r33.toml")], &TableParams::default(), &|_| {}).unwrap();
     let data: Vec<Point3<f64>> = (0..60)
@@ -159,7 +160,8 @@ fn rigid_fit_recovers_a_motion_and_slack_is_free_on_a_sphere() {
     let est = tactus::touch::estimate_contact(&sphere_touch(), &Default::default()).unwrap();
     let mut sp = RecognizeParams::default().search.superposer(&sphere[0], &est);
     let free = slack_mm(&mut sp, &nalgebra::Isometry3::identity(), &data, &[data[0], data[30]], 0.01);
-    assert_eq!(free, tactus::recognition::joint::MAX_SLACK_MM);
+    assert_eq!(free, sphere[0].size_mm());
+    assert!(free < tactus::recognition::joint::MAX_SLACK_MM);
     let db = meshes(&["teddy_bear", "hammer"]);
     let (touches, _, _) = three_touches(&db[0], 45);
     let last = sequence(&db, &touches).pop().unwrap();

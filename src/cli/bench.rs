@@ -186,11 +186,7 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
     let mut per_touch: Vec<serde_json::Value> = Vec::new();
     for f in &files {
         let touch = Touch::read(f)?;
-        let truth_path = Truth::path_for(f)
-            .into_iter()
-            .find(|p| p.exists())
-            .with_context(|| format!("{}: no truth file beside it or in ../truth/", f.display()))?;
-        let truth = Truth::read(&truth_path)?;
+        let (_, truth) = truth_of(f)?;
         let db: Vec<&Model> = models.iter().filter(|m| !(args.leave_one_out && m.name == truth.model)).collect();
         anyhow::ensure!(!db.is_empty(), "{}: leaving {} out leaves no model", f.display(), truth.model);
         let r = recognize_with(&db, &touch, &params, &Progress::default()).with_context(|| f.display().to_string())?;
@@ -719,7 +715,19 @@ pub fn touch_files(dir: &std::path::Path) -> anyhow::Result<Vec<PathBuf>> {
     Ok(files)
 }
 
-fn refuse_absent_model(truth: &std::path::Path, model: &str, models: &[Model], leave_one_out: bool) -> anyhow::Result<()> {
+/// The truth file of a touch file (`NAME.truth.json` beside it or in `../truth/`) and its
+/// truth; an error naming the touch when there is none.
+pub fn truth_of(touch: &std::path::Path) -> anyhow::Result<(PathBuf, Truth)> {
+    let path = Truth::path_for(touch)
+        .into_iter()
+        .find(|p| p.exists())
+        .with_context(|| format!("{}: no truth file beside it or in ../truth/", touch.display()))?;
+    let truth = Truth::read(&path)?;
+    Ok((path, truth))
+}
+
+/// Refuses a truth naming a model the database lacks (unless each touch leaves its model out).
+pub fn refuse_absent_model(truth: &std::path::Path, model: &str, models: &[Model], leave_one_out: bool) -> anyhow::Result<()> {
     if leave_one_out || models.iter().any(|m| m.name == model) {
         return Ok(());
     }

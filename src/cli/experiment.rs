@@ -376,7 +376,7 @@ pub fn scaling_point(v: &serde_json::Value, file: &std::path::Path) -> anyhow::R
     })
 }
 
-/// `tactus experiment scaling`.
+/// `tactus experiment retrieval`.
 fn run_retrieval(models: &[PathBuf], touches: &std::path::Path, radius: f64, weights: Vec<f64>, within: f64) -> anyhow::Result<()> {
     use crate::experiment::retrieval::{RetrievalParams, markdown, rank_true_site, wide_curvatures};
     anyhow::ensure!(radius.is_finite() && (1.0..=100.0).contains(&radius), "--radius must be from 1 to 100 mm, got {radius}");
@@ -398,17 +398,8 @@ fn run_retrieval(models: &[PathBuf], touches: &std::path::Path, radius: f64, wei
     let mut rows = Vec::with_capacity(files.len());
     for f in &files {
         let touch = crate::touch::Touch::read(f)?;
-        let truth_path = crate::touch::Truth::path_for(f)
-            .into_iter()
-            .find(|p| p.exists())
-            .ok_or_else(|| anyhow::anyhow!("{}: no truth file beside it or in ../truth/", f.display()))?;
-        let truth = crate::touch::Truth::read(&truth_path)?;
-        anyhow::ensure!(
-            db.iter().any(|m| m.name == truth.model),
-            "{}: model {:?} is not in the database",
-            truth_path.display(),
-            truth.model
-        );
+        let (truth_path, truth) = super::bench::truth_of(f)?;
+        super::bench::refuse_absent_model(&truth_path, &truth.model, &db, false)?;
         let (coarse, _) = estimate.coarsened(&touch);
         let est = crate::touch::estimate_coarsened(&coarse, &estimate).map_err(|e| anyhow::anyhow!("{}: {e}", f.display()))?;
         let name = f.file_stem().map_or_else(String::new, |s| s.to_string_lossy().into_owned());
@@ -418,6 +409,7 @@ fn run_retrieval(models: &[PathBuf], touches: &std::path::Path, radius: f64, wei
     Ok(())
 }
 
+/// `tactus experiment scaling`.
 fn run_scaling(from: &[PathBuf], out: &std::path::Path) -> anyhow::Result<()> {
     let mut points = Vec::new();
     for f in from {

@@ -807,8 +807,7 @@ fn combine_model(
     }
     result.placements.sort_by(|a, b| a.error.total_cmp(&b.error));
     if let (Some(best), Some(floor)) = (result.placements.first(), floor_mm) {
-        let slack = slack_mm(&mut sp, &best.model_from_data, &all, &best.contacts_model, INDISTINGUISHABLE_FRACTION * floor);
-        result.slack_mm = Some(slack.min(model.size_mm()));
+        result.slack_mm = Some(slack_mm(&mut sp, &best.model_from_data, &all, &best.contacts_model, INDISTINGUISHABLE_FRACTION * floor));
     }
     if result.status != ModelStatus::Cancelled && !result.placements.is_empty() {
         result.status = ModelStatus::Ok;
@@ -963,7 +962,8 @@ pub const MAX_SLACK_MM: f64 = 1000.0;
 /// unit eigenvector `v` of eigenvalue `λ` raises the mean squared residual by `s² λ / N`, and
 /// the mean distance, about the floor `f`, by roughly `s² λ / (2 N f)`; that stays below the
 /// tie margin `m = 0.15 f` while `s < f √(2 m / f · N / λ)`. The largest contact displacement
-/// over the six eigenvectors, capped at [`MAX_SLACK_MM`].
+/// over the six eigenvectors, capped at [`MAX_SLACK_MM`] and at the model's size (no two
+/// placements on it put a contact farther apart).
 pub fn slack_mm(
     sp: &mut super::superposition::Superposer,
     pose: &Isometry3<f64>,
@@ -987,5 +987,5 @@ pub fn slack_mm(
         let s = if lambda <= 1e-12 { f64::INFINITY } else { floor * (2.0 * margin_mm / floor.max(1e-300) * n / lambda).sqrt() };
         worst = worst.max(s * reach);
     }
-    worst.min(MAX_SLACK_MM)
+    worst.min(MAX_SLACK_MM).min(sp.model.size_mm())
 }

@@ -1065,7 +1065,8 @@ impl Recognition {
 pub const MIN_SPAN_FLOORS: f64 = 10.0;
 
 /// The winner's [`ModelResult::slack_mm`]: the point-to-plane stability of its best
-/// registration over every data point of the (coarsened) touch, one distance query each.
+/// registration over every data point of the (coarsened) touch, one distance query each (only
+/// the model's closest points are asked, so any of the touch's estimates serves).
 fn winner_slack<M: Borrow<Model>>(
     models: &[M],
     winner: &mut ModelResult,
@@ -1073,10 +1074,8 @@ fn winner_slack<M: Borrow<Model>>(
     touch: &Touch,
     params: &RecognizeParams,
 ) {
-    let (Some(best), Some(floor)) = (winner.best(), winner.floor_mm) else { return };
+    let (Some(best), Some(floor), Some(estimate)) = (winner.best(), winner.floor_mm, estimates.first()) else { return };
     let Some(model) = models.iter().map(Borrow::borrow).find(|m: &&Model| m.name == winner.name) else { return };
-    let side = winner.best_search.and_then(|i| winner.searches.get(i)).map_or(0, |s| s.candidate.side as usize);
-    let Some(estimate) = estimates.get(side).or(estimates.first()) else { return };
     let data: Vec<Point3<f64>> = touch.curves.iter().flatten().copied().collect();
     let mut sp = params.search.superposer(model, estimate);
     let slack = crate::recognition::joint::slack_mm(
@@ -1086,9 +1085,7 @@ fn winner_slack<M: Borrow<Model>>(
         &[best.contact_model],
         INDISTINGUISHABLE_FRACTION * floor,
     );
-    if slack.is_finite() {
-        winner.slack_mm = Some(slack.min(model.size_mm()));
-    }
+    winner.slack_mm = slack.is_finite().then_some(slack);
     winner.other_search_evaluations += sp.evaluations;
 }
 
