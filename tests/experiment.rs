@@ -196,4 +196,38 @@ fn the_retrieval_study_ranks_a_balls_touches_before_the_other_ball_and_refuses_a
     );
     assert_eq!(bad.status.code(), Some(2), "{}", stderr(&bad));
     assert!(stderr(&bad).contains("--radius must be from 1 to 100 mm, got 0"), "{}", stderr(&bad));
+    // The height rings: both touches' true sites ranked by every way of scoring them.
+    let rings = tactus_with_cache(
+        &[
+            "experiment",
+            "retrieval",
+            "--models",
+            db.to_str().unwrap(),
+            "--touches",
+            touches.to_str().unwrap(),
+            "--weights",
+            "0",
+            "--rings",
+            "5.5,11",
+        ],
+        &cache,
+    );
+    assert!(rings.status.success(), "{}", stderr(&rings));
+    let md = stdout(&rings);
+    assert!(md.contains("Height rings at 5.5, 11 mm") && md.contains("Positions among the first pass's candidates"), "{md}");
+    for order in ["| rings, every turn | 2 |", "| rings detrended | 2 |", "| detrended + 10 × Δk | 2 |"] {
+        assert!(md.contains(order), "{order} in {md}");
+    }
+    // Among the first pass's candidates: the big ball's 250 nearest in curvature on its convex
+    // side (the concave side's box holds nothing), none of them near the contact on a ball whose
+    // every entry has the same curvature (the unit test places the site with an uncapped lookup).
+    for name in ["big_00", "big_01"] {
+        assert!(md.contains(&format!("| {name} | 250 | none near |")), "{md}");
+    }
+    let bad = tactus_with_cache(
+        &["experiment", "retrieval", "--models", db.to_str().unwrap(), "--touches", touches.to_str().unwrap(), "--rings", "0.5"],
+        &cache,
+    );
+    assert_eq!(bad.status.code(), Some(2), "{}", stderr(&bad));
+    assert!(stderr(&bad).contains("--rings must be radii from 1 to 100 mm, got [0.5]"), "{}", stderr(&bad));
 }

@@ -61,6 +61,13 @@ pub enum Study {
         /// An entry this close to the true contact (mm), on the touched side, is the true site.
         #[arg(long, default_value_t = 3.0)]
         within: f64,
+        /// Also rank by height rings at these radii, mm (the surface's height above the
+        /// tangent plane around each entry, against the touch's): off when not given.
+        #[arg(long, value_delimiter = ',')]
+        rings: Vec<f64>,
+        /// Weights μ (mm²) of the curvature distance added to the ring error.
+        #[arg(long, value_delimiter = ',', default_values_t = vec![10.0, 30.0])]
+        ring_mu: Vec<f64>,
     },
     /// The closed-form simulation study (method §V) and the real algebraic objects.
     ClosedForm {
@@ -377,13 +384,32 @@ pub fn scaling_point(v: &serde_json::Value, file: &std::path::Path) -> anyhow::R
 }
 
 /// `tactus experiment retrieval`.
-fn run_retrieval(models: &[PathBuf], touches: &std::path::Path, radius: f64, weights: Vec<f64>, within: f64) -> anyhow::Result<()> {
-    use crate::experiment::retrieval::{RetrievalParams, markdown, rank_true_site, wide_curvatures};
+fn run_retrieval(
+    models: &[PathBuf],
+    touches: &std::path::Path,
+    radius: f64,
+    weights: Vec<f64>,
+    within: f64,
+    rings: &[f64],
+    ring_mu: &[f64],
+) -> anyhow::Result<()> {
+    use crate::experiment::retrieval::{
+        RetrievalParams, budget_positions, entry_rings, markdown, positions_markdown, rank_true_site, rank_true_site_rings, rings_markdown,
+        wide_curvatures,
+    };
     anyhow::ensure!(radius.is_finite() && (1.0..=100.0).contains(&radius), "--radius must be from 1 to 100 mm, got {radius}");
     anyhow::ensure!(within.is_finite() && within > 0.0 && within <= 100.0, "--within must be above 0 and at most 100 mm, got {within}");
     anyhow::ensure!(
         !weights.is_empty() && weights.iter().all(|w| w.is_finite() && (0.0..=100.0).contains(w)),
         "--weights must be numbers from 0 to 100, got {weights:?}"
+    );
+    anyhow::ensure!(
+        rings.iter().all(|r| r.is_finite() && (1.0..=100.0).contains(r)),
+        "--rings must be radii from 1 to 100 mm, got {rings:?}"
+    );
+    anyhow::ensure!(
+        ring_mu.iter().all(|w| w.is_finite() && (0.0..=1000.0).contains(w)),
+        "--ring-mu must be numbers from 0 to 1000, got {ring_mu:?}"
     );
     let files = super::bench::touch_files(touches)?;
     let db = super::recognize::load_database(models, &TableParams::default(), true)?;
@@ -395,6 +421,14 @@ fn run_retrieval(models: &[PathBuf], touches: &std::path::Path, radius: f64, wei
     let params = RetrievalParams { radius_mm: radius, weights, within_mm: within };
     let estimate = RecognizeParams::default().estimate;
     let wide: Vec<_> = db.iter().map(|m| wide_curvatures(m, radius)).collect();
+    let t0 = std::time::Instant::now();
+    let ring_tables: Vec<Vec<f32>> = if rings.is_empty() { Vec::new() } else { db.iter().map(|m| entry_rings(m, rings)).collect() };
+    if !rings.is_empty() {
+        eprintln!("rings of {} entries in {:.1} s", db.iter().map(|m| m.table.entries.len()).sum::<usize>(), t0.elapsed().as_secs_f64());
+    }
+    let mut ring_rows: Vec<(String, Vec<Option<usize>>)> = Vec::new();
+    let mut position_rows = Vec::new();
+    let mut ring_secs = 0.0;
     let mut rows = Vec::with_capacity(files.len());
     for f in &files {
         let touch = crate::touch::Touch::read(f)?;
@@ -403,9 +437,21 @@ fn run_retrieval(models: &[PathBuf], touches: &std::path::Path, radius: f64, wei
         let (coarse, _) = estimate.coarsened(&touch);
         let est = crate::touch::estimate_coarsened(&coarse, &estimate).map_err(|e| anyhow::anyhow!("{}: {e}", f.display()))?;
         let name = f.file_stem().map_or_else(String::new, |s| s.to_string_lossy().into_owned());
+        if !rings.is_empty() {
+            let t = std::time::Instant::now();
+            ring_rows.push((name.clone(), rank_true_site_rings(&db, &ring_tables, rings, &est, &truth, within, ring_mu)));
+            let (p, n) = budget_positions(&db, &ring_tables, rings, &est, &truth, within, &RecognizeParams::default());
+            position_rows.push((name.clone(), p, n));
+            ring_secs += t.elapsed().as_secs_f64();
+        }
         rows.push(rank_true_site(&name, &db, &wide, &est, &truth, &params));
     }
     print!("{}", markdown(&rows, &params));
+    if !rings.is_empty() {
+        print!("{}", rings_markdown(&rows, &ring_rows, rings, ring_mu));
+        print!("{}", positions_markdown(&position_rows));
+        eprintln!("rings scored in {:.3} s per touch (every entry, every way)", ring_secs / files.len().max(1) as f64);
+    }
     Ok(())
 }
 
@@ -452,7 +498,9 @@ pub fn run(args: ExperimentArgs) -> anyhow::Result<()> {
     match args.study {
         Study::Multitouch(a) => run_multitouch(a),
         Study::Scaling { from, out } => run_scaling(&from, &out),
-        Study::Retrieval { models, touches, radius, weights, within } => run_retrieval(&models, &touches, radius, weights, within),
+        Study::Retrieval { models, touches, radius, weights, within, rings, ring_mu } => {
+            run_retrieval(&models, &touches, radius, weights, within, &rings, &ring_mu)
+        }
         Study::ClosedForm { out, seed, rrd, params } => {
             let params = params.apply(closed_form_params())?;
             let dir = super::assets_dir().join("models");

@@ -9,6 +9,11 @@
 //! weighted by `λ`: `max(|Δk|, λ |ΔK|)`. Ranks are over all entries, before the lookup's
 //! thinning (which keeps about one entry in three at the default spacing), so they measure
 //! the order, not the budget's cut. Closed forms are left out: their tables are not screened.
+//!
+//! With height rings ([`entry_rings`], [`touch_rings`]) it also ranks every entry by how the
+//! surface around it matches the touch's shape turn by turn ([`rank_true_site_rings`]), and
+//! finds where the true site stands among the first pass's own candidates, in the budget's
+//! order and in the rings' ([`budget_positions`]).
 
 use std::fmt::Write as _;
 
@@ -131,6 +136,420 @@ pub fn rank_true_site(
     RetrievalRow { touch: name.to_string(), sigma: estimate.curvature_sigma, ranks, ranked }
 }
 
+/// Angles of a height ring ([`entry_rings`]): every 15°.
+pub const RING_ANGLES: usize = 24;
+
+/// What a ring sample that a mesh does not reach (a ray off its edge) costs, mm, on top of the
+/// touch's own height there.
+const RING_MISS_MM: f64 = 1.0;
+
+/// Every entry's height rings: the surface's height above the entry's tangent plane at
+/// `radii` (mm) and [`RING_ANGLES`] angles from its first principal direction, in the entry's
+/// frame (`dir1`, `n × dir1`, `n`), `radii.len() × RING_ANGLES` numbers per entry, radius by
+/// radius; NaN where neither ray along the normal from the tangent plane meets the surface
+/// within the radius. Each is the nearer hit of the two rays, so another sheet above or below
+/// (an ear over a back) is not taken for this one. Empty for a closed form.
+pub fn entry_rings(model: &Model, radii: &[f64]) -> Vec<f32> {
+    use rayon::prelude::*;
+    let ModelGeometry::Mesh(mesh) = &model.geometry else { return Vec::new() };
+    let per = radii.len() * RING_ANGLES;
+    let mut out = vec![f32::NAN; model.table.entries.len() * per];
+    out.par_chunks_mut(per.max(1)).zip(model.table.entries.par_iter()).for_each(|(ring, e)| {
+        let n = e.normal;
+        let Some(t1) = (e.dir1 - n * n.dot(&e.dir1)).try_normalize(1e-9) else { return };
+        let t2 = n.cross(&t1);
+        for (ri, &r) in radii.iter().enumerate() {
+            for a in 0..RING_ANGLES {
+                let theta = a as f64 * std::f64::consts::TAU / RING_ANGLES as f64;
+                let q = e.point + (t1 * theta.cos() + t2 * theta.sin()) * r;
+                let up = mesh.cast_ray(&q, &n).map(|h| h.t).filter(|&t| t <= r);
+                let down = mesh.cast_ray(&q, &-n).map(|h| -h.t).filter(|&t| t >= -r);
+                let z = match (up, down) {
+                    (Some(u), Some(d)) => Some(if u <= -d { u } else { d }),
+                    (u, d) => u.or(d),
+                };
+                ring[ri * RING_ANGLES + a] = z.map_or(f32::NAN, |z| z as f32);
+            }
+        }
+    });
+    out
+}
+
+/// One sample of a touch's rings: where a half of one curve crosses a radius of the tangent
+/// plane, its angle from the estimate's first principal direction and its height.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RingSample {
+    /// Angle from `dir1`, radians.
+    pub theta: f64,
+    /// Which radius.
+    pub radius: usize,
+    /// Height above the tangent plane, mm (along the estimate's normal).
+    pub z: f64,
+}
+
+/// The touch's ring samples in `estimate`'s frame: for each curve, each half of it and each
+/// radius `r`, the height of the line `z = a + b ρ²` fitted by least squares to that half's data
+/// points within 2 mm of `r` in the tangent plane, at `ρ = r` (a paraboloid's profile, so the
+/// samples' uneven spread about `r` does not bias it), and their mean direction; none where
+/// those points do not lie on both sides of `r`.
+pub fn touch_rings(estimate: &ContactEstimate, radii: &[f64]) -> Vec<RingSample> {
+    let mut out = Vec::new();
+    for curve in 0..3u8 {
+        for half in [-1.0f64, 1.0] {
+            for (ri, &r) in radii.iter().enumerate() {
+                let (mut cx, mut cy, mut below, mut above) = (0.0, 0.0, false, false);
+                let mut fit = Vec::new();
+                for (i, q) in estimate.local_points.iter().enumerate() {
+                    let rho = q[0].hypot(q[1]);
+                    if estimate.point_curve[i] != curve || estimate.point_arc[i] * half <= 0.0 || (rho - r).abs() > 2.0 || rho <= 0.0 {
+                        continue;
+                    }
+                    (cx, cy) = (cx + q[0] / rho, cy + q[1] / rho);
+                    below |= rho <= r;
+                    above |= rho >= r;
+                    fit.push((rho * rho, q[2]));
+                }
+                if !(below && above && fit.len() >= 2) {
+                    continue;
+                }
+                let n = fit.len() as f64;
+                let (mx, mz) = (fit.iter().map(|f| f.0).sum::<f64>() / n, fit.iter().map(|f| f.1).sum::<f64>() / n);
+                let sxx: f64 = fit.iter().map(|f| (f.0 - mx) * (f.0 - mx)).sum();
+                let sxz: f64 = fit.iter().map(|f| (f.0 - mx) * (f.1 - mz)).sum();
+                let slope = if sxx > 0.0 { sxz / sxx } else { 0.0 };
+                out.push(RingSample { theta: cy.atan2(cx), radius: ri, z: mz + slope * (r * r - mx) });
+            }
+        }
+    }
+    out
+}
+
+/// The mean height difference between a touch's ring samples and an entry's rings
+/// ([`entry_rings`], one entry's `radii × RING_ANGLES`) with the touch turned by `turn` ring
+/// angles about the normal, interpolated linearly between angles.
+pub fn ring_error(ring: &[f32], samples: &[RingSample], turn: usize) -> f64 {
+    if samples.is_empty() {
+        return f64::INFINITY;
+    }
+    let step = std::f64::consts::TAU / RING_ANGLES as f64;
+    let mut sum = 0.0;
+    for s in samples {
+        let u = (s.theta / step).rem_euclid(RING_ANGLES as f64) + turn as f64;
+        let i0 = u.floor() as usize;
+        let f = u - i0 as f64;
+        let base = s.radius * RING_ANGLES;
+        let (a, b) = (ring[base + i0 % RING_ANGLES], ring[base + (i0 + 1) % RING_ANGLES]);
+        sum +=
+            if a.is_nan() || b.is_nan() { s.z.abs() + RING_MISS_MM } else { (s.z - ((1.0 - f) * f64::from(a) + f * f64::from(b))).abs() };
+    }
+    sum / samples.len() as f64
+}
+
+/// [`ring_error`] with the touch's tilt taken out: the root mean square of the height
+/// differences less the plane `a + b x + c y` fitted to them by least squares, so that a site a
+/// little off the contact or a touch's normal a little off (both tilt the rings) costs little.
+/// `project` is [`detrend_projection`] of the samples.
+pub fn ring_error_detrended(ring: &[f32], samples: &[RingSample], project: &nalgebra::DMatrix<f64>, turn: usize) -> f64 {
+    let n = samples.len();
+    if n < 4 {
+        return f64::INFINITY;
+    }
+    let step = std::f64::consts::TAU / RING_ANGLES as f64;
+    let mut d = nalgebra::DVector::<f64>::zeros(n);
+    for (k, s) in samples.iter().enumerate() {
+        let u = (s.theta / step).rem_euclid(RING_ANGLES as f64) + turn as f64;
+        let i0 = u.floor() as usize;
+        let f = u - i0 as f64;
+        let base = s.radius * RING_ANGLES;
+        let (a, b) = (ring[base + i0 % RING_ANGLES], ring[base + (i0 + 1) % RING_ANGLES]);
+        if a.is_nan() || b.is_nan() {
+            return f64::INFINITY;
+        }
+        d[k] = s.z - ((1.0 - f) * f64::from(a) + f * f64::from(b));
+    }
+    ((project * d).norm_squared() / (n - 3) as f64).sqrt()
+}
+
+/// The projection `I − A (AᵀA)⁻¹ Aᵀ` that takes out of a vector over `samples` the plane
+/// through them (`A`'s rows `1, x, y` at each sample; the same for every turn about the normal,
+/// which only turns the plane). `None` for fewer than four samples or ones on a line.
+pub fn detrend_projection(samples: &[RingSample], radii: &[f64]) -> Option<nalgebra::DMatrix<f64>> {
+    let n = samples.len();
+    if n < 4 {
+        return None;
+    }
+    let a = nalgebra::DMatrix::<f64>::from_fn(n, 3, |k, j| {
+        let s = &samples[k];
+        let r = radii[s.radius];
+        [1.0, r * s.theta.cos(), r * s.theta.sin()][j]
+    });
+    let ata = a.transpose() * &a;
+    // Samples on a line (or all at the contact) leave the plane's tilt across it free.
+    let eigen = ata.clone().symmetric_eigen().eigenvalues;
+    if eigen.min() <= 1e-9 * eigen.max() {
+        return None;
+    }
+    let ata_inv = ata.try_inverse()?;
+    Some(nalgebra::DMatrix::<f64>::identity(n, n) - &a * ata_inv * a.transpose())
+}
+
+/// The rotation-invariant harmonics of rings, per radius: the mean height `|c0|` (signed), and
+/// the magnitudes `|c1|` (a tilt, or the surface's cubic terms) and `|c2|` (the difference of
+/// the principal curvatures) of `Σ c_m e^{i m θ}` fitted by least squares to `(θ, z)` samples.
+/// `None` for fewer than five samples at a radius or ones that do not fix the fit.
+pub fn ring_harmonics(samples: &[(f64, f64)]) -> Option<[f64; 3]> {
+    if samples.len() < 5 {
+        return None;
+    }
+    let a = nalgebra::DMatrix::<f64>::from_fn(samples.len(), 5, |k, j| {
+        let t = samples[k].0;
+        [1.0, t.cos(), t.sin(), (2.0 * t).cos(), (2.0 * t).sin()][j]
+    });
+    let z = nalgebra::DVector::<f64>::from_iterator(samples.len(), samples.iter().map(|s| s.1));
+    let x = (a.transpose() * &a).try_inverse()? * a.transpose() * z;
+    Some([x[0], x[1].hypot(x[2]), x[3].hypot(x[4])])
+}
+
+/// [`ring_harmonics`] of every radius of one entry's rings (NaN where a ring has a miss).
+pub fn entry_harmonics(ring: &[f32], radii: usize) -> Vec<[f64; 3]> {
+    let step = std::f64::consts::TAU / RING_ANGLES as f64;
+    (0..radii)
+        .map(|r| {
+            let part = &ring[r * RING_ANGLES..(r + 1) * RING_ANGLES];
+            if part.iter().any(|h| h.is_nan()) {
+                return [f64::NAN; 3];
+            }
+            let samples: Vec<(f64, f64)> = part.iter().enumerate().map(|(a, &h)| (a as f64 * step, f64::from(h))).collect();
+            ring_harmonics(&samples).unwrap_or([f64::NAN; 3])
+        })
+        .collect()
+}
+
+/// The distance between two sets of ring harmonics: the sum over radii of
+/// `|Δc0| + ν |Δ|c1|| + |Δ|c2||`; infinite where either lacks a radius.
+pub fn harmonics_distance(a: &[[f64; 3]], b: &[Option<[f64; 3]>], nu: f64) -> f64 {
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| match y {
+            Some(y) if x[0].is_finite() => (x[0] - y[0]).abs() + nu * (x[1] - y[1]).abs() + (x[2] - y[2]).abs(),
+            _ => f64::INFINITY,
+        })
+        .sum()
+}
+
+/// A touch's rings on both sides (the estimate and its flip), with their detrending
+/// projections ([`detrend_projection`]).
+struct TouchRings {
+    samples: [Vec<RingSample>; 2],
+    projections: [Option<nalgebra::DMatrix<f64>>; 2],
+}
+
+impl TouchRings {
+    fn of(estimate: &ContactEstimate, radii: &[f64]) -> TouchRings {
+        let samples = [touch_rings(estimate, radii), touch_rings(&estimate.flipped(), radii)];
+        let projections = [detrend_projection(&samples[0], radii), detrend_projection(&samples[1], radii)];
+        TouchRings { samples, projections }
+    }
+
+    /// One entry's ring errors on `side`, per turn: the mean difference and the detrended one.
+    fn errors(&self, ring: &[f32], side: usize) -> ([f64; RING_ANGLES], [f64; RING_ANGLES]) {
+        let plain = std::array::from_fn(|t| ring_error(ring, &self.samples[side], t));
+        let detrended = std::array::from_fn(|t| {
+            self.projections[side].as_ref().map_or(f64::INFINITY, |p| ring_error_detrended(ring, &self.samples[side], p, t))
+        });
+        (plain, detrended)
+    }
+}
+
+/// The smallest of some errors.
+fn least(errors: &[f64]) -> f64 {
+    errors.iter().copied().fold(f64::INFINITY, f64::min)
+}
+
+/// One touch's ranks by its height rings (as [`RetrievalRow::ranks`], one per way of
+/// scoring): the rings alone over every turn, over the seeded turns only (`0` and half a turn:
+/// the principal directions matched), detrended ([`ring_error_detrended`]) over every turn;
+/// then for each of `mu` (mm²) the first and the third plus `μ × max(|Δk1|, |Δk2|)`; then for
+/// each of `mu` the ring harmonics ([`harmonics_distance`], without and with `|c1|`) plus the
+/// same. `rings[m]` is model `m`'s [`entry_rings`] at `radii`.
+pub fn rank_true_site_rings(
+    models: &[Model],
+    rings: &[Vec<f32>],
+    radii: &[f64],
+    estimate: &ContactEstimate,
+    truth: &Truth,
+    within_mm: f64,
+    mu: &[f64],
+) -> Vec<Option<usize>> {
+    use rayon::prelude::*;
+    let flipped = estimate.flipped();
+    let sides = [estimate, &flipped];
+    let touch = TouchRings::of(estimate, radii);
+    let samples = &touch.samples;
+    let per = radii.len() * RING_ANGLES;
+    let touch_harmonics: Vec<Vec<Option<[f64; 3]>>> = samples
+        .iter()
+        .map(|side| {
+            (0..radii.len())
+                .map(|r| ring_harmonics(&side.iter().filter(|s| s.radius == r).map(|s| (s.theta, s.z)).collect::<Vec<_>>()))
+                .collect()
+        })
+        .collect();
+    // Per model, per (entry, side): the swept and seeded ring errors and the curvature distance.
+    let scored: Vec<Vec<[f64; 6]>> = models
+        .par_iter()
+        .zip(rings.par_iter())
+        .map(|(m, ring)| {
+            if !matches!(m.geometry, ModelGeometry::Mesh(_)) || ring.len() != m.table.entries.len() * per {
+                return Vec::new();
+            }
+            let mut out = Vec::with_capacity(2 * m.table.entries.len());
+            for (i, e) in m.table.entries.iter().enumerate() {
+                let r = &ring[i * per..(i + 1) * per];
+                let harmonics = entry_harmonics(r, radii.len());
+                for (s, side) in sides.iter().enumerate() {
+                    let (errors, detrended) = touch.errors(r, s);
+                    let (swept, seeded, detrended) = (least(&errors), errors[0].min(errors[RING_ANGLES / 2]), least(&detrended));
+                    let dk = (e.k1 - side.k1).abs().max((e.k2 - side.k2).abs());
+                    out.push([
+                        swept,
+                        seeded,
+                        dk,
+                        detrended,
+                        harmonics_distance(&harmonics, &touch_harmonics[s], 0.0),
+                        harmonics_distance(&harmonics, &touch_harmonics[s], 1.0),
+                    ]);
+                }
+            }
+            out
+        })
+        .collect();
+    // Modes: every turn, seeded turns, detrended; then for each μ the first and the third
+    // plus μ Δk.
+    let mode = |x: &[f64; 6], w: usize| match w {
+        0 => x[0],
+        1 => x[1],
+        2 => x[3],
+        k if k < 3 + 2 * mu.len() && (k - 3) % 2 == 0 => x[0] + mu[(k - 3) / 2] * x[2],
+        k if k < 3 + 2 * mu.len() => x[3] + mu[(k - 3) / 2] * x[2],
+        k => {
+            let j = k - 3 - 2 * mu.len();
+            x[4 + j % 2] + mu[j / 2] * x[2]
+        }
+    };
+    let normal_model = truth.rotation_matrix().transpose() * estimate.normal;
+    let contact: Point3<f64> = truth.contact();
+    let touched = models.iter().position(|m| m.name == truth.model && matches!(m.geometry, ModelGeometry::Mesh(_)));
+    (0..3 + 4 * mu.len())
+        .map(|w| {
+            let t = touched?;
+            let best = models[t]
+                .table
+                .entries
+                .iter()
+                .enumerate()
+                .filter(|(_, e)| (e.point - contact).norm() <= within_mm)
+                .filter_map(|(i, e)| {
+                    let side = usize::from(e.normal.dot(&normal_model) < 0.0);
+                    scored[t].get(2 * i + side).map(|x| mode(x, w))
+                })
+                .fold(f64::INFINITY, f64::min);
+            best.is_finite().then(|| scored.iter().map(|m| m.iter().filter(|x| mode(x, w) < best).count()).sum())
+        })
+        .collect()
+}
+
+/// Where a touch's true site stands among the candidates of the first pass's lookups over the
+/// whole database (every screened model's lookup as the recognition makes it: at most
+/// `screen.candidates` per side, thinned), the order the screening budget reads: by curvature
+/// distance (the budget's own order), by ring error over every turn, and by the detrended ring
+/// error; `None` where no candidate of the touched model lies within `within_mm` of the
+/// contact on the touched side. Also how many candidates there are.
+pub fn budget_positions(
+    models: &[Model],
+    rings: &[Vec<f32>],
+    radii: &[f64],
+    estimate: &ContactEstimate,
+    truth: &Truth,
+    within_mm: f64,
+    params: &crate::recognition::RecognizeParams,
+) -> ([Option<usize>; 3], usize) {
+    use crate::recognition::table::LookupSpeed;
+    let flipped = estimate.flipped();
+    let sides = [estimate, &flipped];
+    let touch = TouchRings::of(estimate, radii);
+    let per = radii.len() * RING_ANGLES;
+    let normal_model = truth.rotation_matrix().transpose() * estimate.normal;
+    let contact: Point3<f64> = truth.contact();
+    // (curvature distance, ring error, detrended ring error, model, rank, true site)
+    let mut all: Vec<([f64; 3], usize, usize, bool)> = Vec::new();
+    for (m, model) in models.iter().enumerate() {
+        if !matches!(model.geometry, ModelGeometry::Mesh(_)) || rings[m].len() != model.table.entries.len() * per {
+            continue;
+        }
+        let mut cands = Vec::new();
+        for (side, e) in sides.iter().enumerate() {
+            let radius = 1.0 / e.k1.abs().max(e.k2.abs()).max(1e-9);
+            let lp = crate::recognition::LookupParams {
+                max_candidates: params.screen.candidates,
+                min_separation_mm: params.screen.lookup_separation_mm.min(radius),
+                ..params.lookup
+            };
+            cands.extend(model.table.lookup_with(e.k1, e.k2, e.curvature_sigma, &lp, side as u8, LookupSpeed::ALL));
+        }
+        cands.sort_by(|a, b| a.curvature_distance.total_cmp(&b.curvature_distance));
+        for (rank, c) in cands.iter().enumerate() {
+            let s = c.side as usize;
+            let ring = &rings[m][c.entry * per..(c.entry + 1) * per];
+            let (plain, detrended) = touch.errors(ring, s);
+            let (swept, detrended) = (least(&plain), least(&detrended));
+            let entry = &model.table.entries[c.entry];
+            let touched_side = usize::from(entry.normal.dot(&normal_model) < 0.0);
+            let near = model.name == truth.model && s == touched_side && (c.point_model - contact).norm() <= within_mm;
+            all.push(([c.curvature_distance, swept, detrended], m, rank, near));
+        }
+    }
+    let n = all.len();
+    let positions = [0, 1, 2].map(|k| {
+        let mut order: Vec<usize> = (0..n).collect();
+        order.sort_by(|&a, &b| all[a].0[k].total_cmp(&all[b].0[k]).then(all[a].1.cmp(&all[b].1)).then(all[a].2.cmp(&all[b].2)));
+        order.iter().position(|&i| all[i].3)
+    });
+    (positions, n)
+}
+
+/// The budget positions' Markdown ([`budget_positions`]): per touch the three positions and the
+/// budget that a split half by curvature and half by rings needs (`2 × min`), then how many
+/// touches each order brings within 400, 800 and 1,600.
+pub fn positions_markdown(rows: &[(String, [Option<usize>; 3], usize)]) -> String {
+    let mut md = String::new();
+    let heads = ["curvature", "rings", "rings detrended", "half curvature, half rings", "half curvature, half detrended"];
+    let _ = writeln!(md, "\nPositions among the first pass's candidates:\n");
+    let _ = writeln!(md, "| touch | candidates | {} |", heads.join(" | "));
+    let _ = writeln!(md, "|---|---:|{}", "---:|".repeat(heads.len()));
+    let cols = |p: &[Option<usize>; 3]| -> [Option<usize>; 5] {
+        let split = |a: Option<usize>, b: Option<usize>| match (a, b) {
+            (Some(a), Some(b)) => Some(2 * a.min(b)),
+            (a, b) => a.or(b).map(|x| 2 * x),
+        };
+        [p[0], p[1], p[2], split(p[0], p[1]), split(p[0], p[2])]
+    };
+    for (name, p, n) in rows {
+        let cells: Vec<String> = cols(p).iter().map(|k| k.map_or("none near".into(), |k| k.to_string())).collect();
+        let _ = writeln!(md, "| {name} | {n} | {} |", cells.join(" | "));
+    }
+    let _ = writeln!(md, "\n| order | touches with a site | median position | within 400 | within 800 | within 1,600 |");
+    let _ = writeln!(md, "|---|---:|---:|---:|---:|---:|");
+    for (k, head) in heads.iter().enumerate() {
+        let mut v: Vec<usize> = rows.iter().filter_map(|r| cols(&r.1)[k]).collect();
+        v.sort_unstable();
+        let within = |b: usize| v.iter().filter(|&&x| x < b).count();
+        let median = if v.is_empty() { "–".into() } else { v[v.len() / 2].to_string() };
+        let _ = writeln!(md, "| {head} | {} | {median} | {} | {} | {} |", v.len(), within(400), within(800), within(1600));
+    }
+    md
+}
+
 /// The study's Markdown: one row per touch, then per weight the median and geometric-mean
 /// rank (of the touches with a true site) and how many rank within 500, 2,000 and 5,000.
 pub fn markdown(rows: &[RetrievalRow], params: &RetrievalParams) -> String {
@@ -146,17 +565,54 @@ pub fn markdown(rows: &[RetrievalRow], params: &RetrievalParams) -> String {
     let _ = writeln!(md, "| λ | touches | median rank | geometric mean of rank + 1 | within 500 | within 2,000 | within 5,000 |");
     let _ = writeln!(md, "|---:|---:|---:|---:|---:|---:|---:|");
     for (w, lambda) in params.weights.iter().enumerate() {
-        let mut ranks: Vec<usize> = rows.iter().filter_map(|r| r.ranks[w]).collect();
-        ranks.sort_unstable();
-        if ranks.is_empty() {
-            let _ = writeln!(md, "| {lambda} | 0 | | | | | |");
-            continue;
-        }
-        let n = ranks.len();
-        let median = if n % 2 == 1 { ranks[n / 2] as f64 } else { 0.5 * (ranks[n / 2 - 1] + ranks[n / 2]) as f64 };
-        let geo = (ranks.iter().map(|&k| ((k + 1) as f64).ln()).sum::<f64>() / n as f64).exp();
-        let within = |b: usize| ranks.iter().filter(|&&k| k <= b).count();
-        let _ = writeln!(md, "| {lambda} | {n} | {median} | {geo:.0} | {} | {} | {} |", within(500), within(2000), within(5000));
+        let _ = writeln!(md, "| {lambda} | {} |", summary_cells(rows.iter().filter_map(|r| r.ranks[w]).collect()));
+    }
+    md
+}
+
+/// The summary cells of a set of ranks: count, median, geometric mean of rank + 1, and how
+/// many are within 500, 2,000 and 5,000 (empty cells for none).
+fn summary_cells(mut ranks: Vec<usize>) -> String {
+    ranks.sort_unstable();
+    let n = ranks.len();
+    if n == 0 {
+        return "0 | | | | | ".into();
+    }
+    let median = if n % 2 == 1 { ranks[n / 2] as f64 } else { 0.5 * (ranks[n / 2 - 1] + ranks[n / 2]) as f64 };
+    let geo = (ranks.iter().map(|&k| ((k + 1) as f64).ln()).sum::<f64>() / n as f64).exp();
+    let within = |b: usize| ranks.iter().filter(|&&k| k <= b).count();
+    format!("{n} | {median} | {geo:.0} | {} | {} | {}", within(500), within(2000), within(5000))
+}
+
+/// The height rings' Markdown ([`rank_true_site_rings`]): per touch the curvature's rank (the
+/// first weight of `rows`) beside each ring score's, then their summaries as [`markdown`]'s.
+pub fn rings_markdown(rows: &[RetrievalRow], ring_rows: &[(String, Vec<Option<usize>>)], radii: &[f64], mu: &[f64]) -> String {
+    let mut md = String::new();
+    let mut heads = vec!["curvature".to_string(), "rings, every turn".into(), "rings, seeded turns".into(), "rings detrended".into()];
+    for m in mu {
+        heads.push(format!("rings + {m} × Δk"));
+        heads.push(format!("detrended + {m} × Δk"));
+    }
+    for m in mu {
+        heads.push(format!("harmonics c0, c2 + {m} × Δk"));
+        heads.push(format!("harmonics c0, c1, c2 + {m} × Δk"));
+    }
+    let radii: Vec<String> = radii.iter().map(|r| format!("{r}")).collect();
+    let _ = writeln!(md, "\nHeight rings at {} mm:\n", radii.join(", "));
+    let _ = writeln!(md, "| touch | {} |", heads.join(" | "));
+    let _ = writeln!(md, "|---|{}", "---:|".repeat(heads.len()));
+    let cell = |k: &Option<usize>| k.map_or("none near".into(), |k| k.to_string());
+    for (row, (name, ranks)) in rows.iter().zip(ring_rows) {
+        let cells: Vec<String> =
+            std::iter::once(row.ranks.first().copied().flatten()).chain(ranks.iter().copied()).map(|k| cell(&k)).collect();
+        let _ = writeln!(md, "| {name} | {} |", cells.join(" | "));
+    }
+    let _ = writeln!(md);
+    let _ = writeln!(md, "| ranked by | touches | median rank | geometric mean of rank + 1 | within 500 | within 2,000 | within 5,000 |");
+    let _ = writeln!(md, "|---|---:|---:|---:|---:|---:|---:|");
+    let _ = writeln!(md, "| {} | {} |", heads[0], summary_cells(rows.iter().filter_map(|r| r.ranks.first().copied().flatten()).collect()));
+    for (w, head) in heads.iter().enumerate().skip(1) {
+        let _ = writeln!(md, "| {head} | {} |", summary_cells(ring_rows.iter().filter_map(|r| r.1[w - 1]).collect()));
     }
     md
 }
@@ -231,5 +687,101 @@ mod tests {
         let estimate = estimate_coarsened(&touch, &EstimateParams::default()).unwrap();
         assert_eq!(touch_wide_curvature(&estimate, 12.0), None);
         assert!(touch_wide_curvature(&estimate, 5.0).is_some());
+    }
+
+    /// The height of a ball of radius `big_r` at tangent-plane radius `r`, seen from above.
+    fn ball_height(big_r: f64, r: f64) -> f64 {
+        -(big_r - (big_r * big_r - r * r).sqrt())
+    }
+
+    #[test]
+    fn a_balls_rings_are_its_heights_on_the_mesh_and_on_the_touch_and_rank_it_before_the_other_ball() {
+        let big = mesh_model("big", "family = \"sphere\"\nradius = 40.0\n");
+        let small = mesh_model("small", "family = \"sphere\"\nradius = 25.0\n");
+        let radii = [5.5, 11.0];
+        let models = vec![big, small];
+        let rings: Vec<Vec<f32>> = models.iter().map(|m| entry_rings(m, &radii)).collect();
+        assert_eq!(rings[0].len(), models[0].table.entries.len() * 2 * RING_ANGLES);
+        // Every entry's ring on the big ball is the ball's height there, to the tessellation's
+        // chord error (about 0.015 mm at this resolution), but for those the tessellation's
+        // holes at the poles leave without a surface under some samples (NaN).
+        let complete: Vec<&[f32]> = rings[0].chunks(2 * RING_ANGLES).filter(|r| r.iter().all(|h| h.is_finite())).collect();
+        assert!(complete.len() * 10 > 8 * models[0].table.entries.len(), "{} of {}", complete.len(), models[0].table.entries.len());
+        for ring in complete.iter().step_by(97) {
+            for (ri, &r) in radii.iter().enumerate() {
+                for &h in &ring[ri * RING_ANGLES..(ri + 1) * RING_ANGLES] {
+                    assert!((f64::from(h) - ball_height(40.0, r)).abs() < 0.05, "{h} against {}", ball_height(40.0, r));
+                }
+            }
+        }
+        let params = SimulateParams { n_points: 21, spacing_mm: 1.2, noise_mm: 0.0, ..Default::default() };
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        let (touch, truth) = simulate_on_model(&models[0], ContactSpec::Random, &params, 11, &mut rng).unwrap();
+        let estimate = estimate_coarsened(&touch, &EstimateParams::default()).unwrap();
+        // Three curves, two halves each, two radii: twelve samples, each at the ball's height.
+        let samples = touch_rings(&estimate, &radii);
+        assert_eq!(samples.len(), 12, "{samples:?}");
+        for s in &samples {
+            assert!((s.z - ball_height(40.0, radii[s.radius])).abs() < 0.03, "{s:?}");
+        }
+        // The big ball's rings fit the touch at any turn; the small ball's do not.
+        let per = 2 * RING_ANGLES;
+        for turn in [0, 5, 13] {
+            assert!(ring_error(&rings[0][..per], &samples, turn) < 0.05);
+            assert!(ring_error(&rings[1][..per], &samples, turn) > 0.4);
+        }
+        let p = detrend_projection(&samples, &radii).unwrap();
+        assert!(ring_error_detrended(&rings[0][..per], &samples, &p, 3) < 0.05);
+        // Among the first pass's candidates (here every entry the lookup's box and thinning
+        // keep, uncapped; the small ball's curvature is outside the box, so they are all the big
+        // ball's) the true site is found by each order.
+        let mut params = crate::recognition::RecognizeParams::default();
+        params.screen.candidates = 0;
+        let (_, n_big) = budget_positions(&models[..1], &rings[..1], &radii, &estimate, &truth, 3.0, &params);
+        let (positions, n) = budget_positions(&models, &rings, &radii, &estimate, &truth, 3.0, &params);
+        assert!(n == n_big && n_big > 100, "{n} {n_big}");
+        for pos in positions {
+            let pos = pos.expect("a true site among the candidates");
+            assert!(pos < n_big, "position {pos} of the big ball's {n_big}");
+        }
+        let md = positions_markdown(&[("t".into(), positions, n)]);
+        assert!(md.contains(&format!("| t | {n} |")), "{md}");
+        let ranks = rank_true_site_rings(&models, &rings, &radii, &estimate, &truth, 3.0, &[10.0]);
+        for rank in ranks {
+            assert!(rank.unwrap() < 2 * models[0].table.entries.len(), "{rank:?}");
+        }
+    }
+
+    #[test]
+    fn a_plane_leaves_nothing_after_detrending_and_ring_harmonics_read_back_their_terms() {
+        let radii = [5.0, 10.0];
+        let samples: Vec<RingSample> = (0..12)
+            .map(|k| {
+                let theta = k as f64 * std::f64::consts::TAU / 6.0 + 0.1;
+                let r = radii[k / 6];
+                RingSample { theta, radius: k / 6, z: 0.3 + 0.02 * r * theta.cos() - 0.01 * r * theta.sin() }
+            })
+            .collect();
+        let p = detrend_projection(&samples, &radii).unwrap();
+        let z = nalgebra::DVector::from_iterator(12, samples.iter().map(|s| s.z));
+        assert!((&p * z).norm() < 1e-12);
+        let bowl = nalgebra::DVector::from_iterator(12, samples.iter().map(|s| radii[s.radius] * radii[s.radius]));
+        assert!((&p * bowl).norm() > 1.0, "the two radii's heights differ, and no plane holds them");
+        // Too few samples, or all on one line through the contact: no projection.
+        assert!(detrend_projection(&samples[..3], &radii).is_none());
+        let line: Vec<RingSample> =
+            (0..6).map(|k| RingSample { theta: 0.4 + std::f64::consts::PI * (k % 2) as f64, radius: 0, z: 0.0 }).collect();
+        assert!(detrend_projection(&line, &radii).is_none());
+        let terms: Vec<(f64, f64)> = (0..7)
+            .map(|k| {
+                let t = k as f64 * std::f64::consts::TAU / 7.0;
+                (t, 0.5 + 0.2 * (t - 0.3).cos() + 0.1 * (2.0 * t - 1.0).cos())
+            })
+            .collect();
+        let h = ring_harmonics(&terms).unwrap();
+        for (got, want) in h.iter().zip([0.5, 0.2, 0.1]) {
+            assert!((got - want).abs() < 1e-12, "{h:?}");
+        }
+        assert!(ring_harmonics(&terms[..4]).is_none());
     }
 }
