@@ -215,7 +215,7 @@ fn the_retrieval_study_ranks_a_balls_touches_before_the_other_ball_and_refuses_a
     assert!(rings.status.success(), "{}", stderr(&rings));
     let md = stdout(&rings);
     assert!(md.contains("Height rings at 5.5, 11 mm") && md.contains("Positions among the first pass's candidates"), "{md}");
-    for order in ["| rings, every turn | 2 |", "| rings detrended | 2 |", "| detrended + 10 × Δk | 2 |"] {
+    for order in ["| rings, every turn | 2 |", "| detrended, every turn | 2 |", "| detrended, seeded turns + 10 × Δk | 2 |"] {
         assert!(md.contains(order), "{order} in {md}");
     }
     // Among the first pass's candidates: the big ball's 250 nearest in curvature on its convex

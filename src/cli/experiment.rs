@@ -394,8 +394,8 @@ fn run_retrieval(
     ring_mu: &[f64],
 ) -> anyhow::Result<()> {
     use crate::experiment::retrieval::{
-        RetrievalParams, budget_positions, entry_rings, markdown, positions_markdown, rank_true_site, rank_true_site_rings, rings_markdown,
-        wide_curvatures,
+        RetrievalParams, budget_positions, detrended_seeded_scores, entry_rings, markdown, positions_markdown, rank_true_site,
+        rank_true_site_rings, ring_scores, rings_markdown, wide_curvatures,
     };
     anyhow::ensure!(radius.is_finite() && (1.0..=100.0).contains(&radius), "--radius must be from 1 to 100 mm, got {radius}");
     anyhow::ensure!(within.is_finite() && within > 0.0 && within <= 100.0, "--within must be above 0 and at most 100 mm, got {within}");
@@ -427,8 +427,9 @@ fn run_retrieval(
         eprintln!("rings of {} entries in {:.1} s", db.iter().map(|m| m.table.entries.len()).sum::<usize>(), t0.elapsed().as_secs_f64());
     }
     let mut ring_rows: Vec<(String, Vec<Option<usize>>)> = Vec::new();
+    let scores = ring_scores(ring_mu);
     let mut position_rows = Vec::new();
-    let mut ring_secs = 0.0;
+    let (mut ring_secs, mut lone_secs, mut lone_pairs) = (0.0, 0.0, 0usize);
     let mut rows = Vec::with_capacity(files.len());
     for f in &files {
         let touch = crate::touch::Touch::read(f)?;
@@ -439,18 +440,28 @@ fn run_retrieval(
         let name = f.file_stem().map_or_else(String::new, |s| s.to_string_lossy().into_owned());
         if !rings.is_empty() {
             let t = std::time::Instant::now();
-            ring_rows.push((name.clone(), rank_true_site_rings(&db, &ring_tables, rings, &est, &truth, within, ring_mu)));
+            ring_rows.push((name.clone(), rank_true_site_rings(&db, &ring_tables, rings, &est, &truth, within, &scores)));
             let (p, n) = budget_positions(&db, &ring_tables, rings, &est, &truth, within, &RecognizeParams::default());
             position_rows.push((name.clone(), p, n));
             ring_secs += t.elapsed().as_secs_f64();
+            let t = std::time::Instant::now();
+            let lone = detrended_seeded_scores(&db, &ring_tables, rings, &est, 3.0);
+            lone_secs += t.elapsed().as_secs_f64();
+            lone_pairs += lone.iter().map(Vec::len).sum::<usize>();
         }
         rows.push(rank_true_site(&name, &db, &wide, &est, &truth, &params));
     }
     print!("{}", markdown(&rows, &params));
     if !rings.is_empty() {
-        print!("{}", rings_markdown(&rows, &ring_rows, rings, ring_mu));
+        print!("{}", rings_markdown(&rows, &ring_rows, rings, &scores));
         print!("{}", positions_markdown(&position_rows));
-        eprintln!("rings scored in {:.3} s per touch (every entry, every way)", ring_secs / files.len().max(1) as f64);
+        let per_touch = |x: f64| x / files.len().max(1) as f64;
+        eprintln!("rings scored in {:.3} s per touch (every entry, every way)", per_touch(ring_secs));
+        eprintln!(
+            "detrended, seeded turns + 3 × Δk alone: {:.1} ms per touch over {:.0} (entry, side) pairs",
+            1e3 * per_touch(lone_secs),
+            per_touch(lone_pairs as f64)
+        );
     }
     Ok(())
 }

@@ -248,8 +248,8 @@ pub fn ring_error(ring: &[f32], samples: &[RingSample], turn: usize) -> f64 {
 /// [`ring_error`] with the touch's tilt taken out: the root mean square of the height
 /// differences less the plane `a + b x + c y` fitted to them by least squares, so that a site a
 /// little off the contact or a touch's normal a little off (both tilt the rings) costs little.
-/// `project` is [`detrend_projection`] of the samples.
-pub fn ring_error_detrended(ring: &[f32], samples: &[RingSample], project: &nalgebra::DMatrix<f64>, turn: usize) -> f64 {
+/// `basis` is [`detrend_basis`] of the samples.
+pub fn ring_error_detrended(ring: &[f32], samples: &[RingSample], basis: &nalgebra::DMatrix<f64>, turn: usize) -> f64 {
     let n = samples.len();
     if n < 4 {
         return f64::INFINITY;
@@ -267,13 +267,20 @@ pub fn ring_error_detrended(ring: &[f32], samples: &[RingSample], project: &nalg
         }
         d[k] = s.z - ((1.0 - f) * f64::from(a) + f * f64::from(b));
     }
-    ((project * d).norm_squared() / (n - 3) as f64).sqrt()
+    (residual_squared(basis, &d) / (n - 3) as f64).sqrt()
 }
 
-/// The projection `I − A (AᵀA)⁻¹ Aᵀ` that takes out of a vector over `samples` the plane
-/// through them (`A`'s rows `1, x, y` at each sample; the same for every turn about the normal,
-/// which only turns the plane). `None` for fewer than four samples or ones on a line.
-pub fn detrend_projection(samples: &[RingSample], radii: &[f64]) -> Option<nalgebra::DMatrix<f64>> {
+/// `|d|² − |Qᵀ d|²`: the squared length of what is left of `d` once the plane whose
+/// orthonormal basis `Q` is ([`detrend_basis`]) is taken out, at least 0.
+pub fn residual_squared(basis: &nalgebra::DMatrix<f64>, d: &nalgebra::DVector<f64>) -> f64 {
+    (d.norm_squared() - (basis.transpose() * d).norm_squared()).max(0.0)
+}
+
+/// An orthonormal basis (`n × 3`) of the planes over `samples`: of the columns `1, x, y` at
+/// each sample (the same planes for every turn about the normal, which only turns them), so
+/// that [`residual_squared`] takes the best-fitting plane out of a vector over them. `None` for
+/// fewer than four samples or ones on a line.
+pub fn detrend_basis(samples: &[RingSample], radii: &[f64]) -> Option<nalgebra::DMatrix<f64>> {
     let n = samples.len();
     if n < 4 {
         return None;
@@ -283,14 +290,12 @@ pub fn detrend_projection(samples: &[RingSample], radii: &[f64]) -> Option<nalge
         let r = radii[s.radius];
         [1.0, r * s.theta.cos(), r * s.theta.sin()][j]
     });
-    let ata = a.transpose() * &a;
     // Samples on a line (or all at the contact) leave the plane's tilt across it free.
-    let eigen = ata.clone().symmetric_eigen().eigenvalues;
+    let eigen = (a.transpose() * &a).symmetric_eigen().eigenvalues;
     if eigen.min() <= 1e-9 * eigen.max() {
         return None;
     }
-    let ata_inv = ata.try_inverse()?;
-    Some(nalgebra::DMatrix::<f64>::identity(n, n) - &a * ata_inv * a.transpose())
+    Some(a.qr().q())
 }
 
 /// The rotation-invariant harmonics of rings, per radius: the mean height `|c0|` (signed), and
@@ -338,27 +343,61 @@ pub fn harmonics_distance(a: &[[f64; 3]], b: &[Option<[f64; 3]>], nu: f64) -> f6
 }
 
 /// A touch's rings on both sides (the estimate and its flip), with their detrending
-/// projections ([`detrend_projection`]).
+/// detrending bases ([`detrend_basis`]).
 struct TouchRings {
     samples: [Vec<RingSample>; 2],
-    projections: [Option<nalgebra::DMatrix<f64>>; 2],
+    bases: [Option<nalgebra::DMatrix<f64>>; 2],
 }
 
 impl TouchRings {
     fn of(estimate: &ContactEstimate, radii: &[f64]) -> TouchRings {
         let samples = [touch_rings(estimate, radii), touch_rings(&estimate.flipped(), radii)];
-        let projections = [detrend_projection(&samples[0], radii), detrend_projection(&samples[1], radii)];
-        TouchRings { samples, projections }
+        let bases = [detrend_basis(&samples[0], radii), detrend_basis(&samples[1], radii)];
+        TouchRings { samples, bases }
     }
 
     /// One entry's ring errors on `side`, per turn: the mean difference and the detrended one.
     fn errors(&self, ring: &[f32], side: usize) -> ([f64; RING_ANGLES], [f64; RING_ANGLES]) {
         let plain = std::array::from_fn(|t| ring_error(ring, &self.samples[side], t));
         let detrended = std::array::from_fn(|t| {
-            self.projections[side].as_ref().map_or(f64::INFINITY, |p| ring_error_detrended(ring, &self.samples[side], p, t))
+            self.bases[side].as_ref().map_or(f64::INFINITY, |q| ring_error_detrended(ring, &self.samples[side], q, t))
         });
         (plain, detrended)
     }
+}
+
+/// Every (entry, side) pair's detrended ring error over the seeded turns plus `mu × Δk`, per
+/// model in table order, two per entry (the estimate's side, then the flip's); empty for a
+/// model without rings. Only what that score needs is computed: the cost a lookup by it would
+/// pay if it scored every entry ([`RingScore::Detrended`] with `seeded`).
+pub fn detrended_seeded_scores(models: &[Model], rings: &[Vec<f32>], radii: &[f64], estimate: &ContactEstimate, mu: f64) -> Vec<Vec<f64>> {
+    use rayon::prelude::*;
+    let flipped = estimate.flipped();
+    let sides = [estimate, &flipped];
+    let touch = TouchRings::of(estimate, radii);
+    let per = radii.len() * RING_ANGLES;
+    models
+        .par_iter()
+        .zip(rings.par_iter())
+        .map(|(m, ring)| {
+            if ring.len() != m.table.entries.len() * per {
+                return Vec::new();
+            }
+            let mut out = Vec::with_capacity(2 * m.table.entries.len());
+            for (i, e) in m.table.entries.iter().enumerate() {
+                let r = &ring[i * per..(i + 1) * per];
+                for (s, side) in sides.iter().enumerate() {
+                    let Some(q) = &touch.bases[s] else {
+                        out.push(f64::INFINITY);
+                        continue;
+                    };
+                    let err = [0, RING_ANGLES / 2].map(|t| ring_error_detrended(r, &touch.samples[s], q, t));
+                    out.push(err[0].min(err[1]) + mu * (e.k1 - side.k1).abs().max((e.k2 - side.k2).abs()));
+                }
+            }
+            out
+        })
+        .collect()
 }
 
 /// The smallest of some errors.
@@ -366,12 +405,74 @@ fn least(errors: &[f64]) -> f64 {
     errors.iter().copied().fold(f64::INFINITY, f64::min)
 }
 
-/// One touch's ranks by its height rings (as [`RetrievalRow::ranks`], one per way of
-/// scoring): the rings alone over every turn, over the seeded turns only (`0` and half a turn:
-/// the principal directions matched), detrended ([`ring_error_detrended`]) over every turn;
-/// then for each of `mu` (mm²) the first and the third plus `μ × max(|Δk1|, |Δk2|)`; then for
-/// each of `mu` the ring harmonics ([`harmonics_distance`], without and with `|c1|`) plus the
-/// same. `rings[m]` is model `m`'s [`entry_rings`] at `radii`.
+/// What the study measures of one (entry, side) pair: ring errors, smallest over every turn
+/// and over the seeded turns (`0` and half a turn: the principal directions matched), plain and
+/// detrended; the curvature distance `max(|Δk1|, |Δk2|)`; the harmonics' distances without and
+/// with `|c1|` ([`harmonics_distance`]).
+#[derive(Clone, Copy, Debug)]
+struct Measured {
+    plain: f64,
+    plain_seeded: f64,
+    detrended: f64,
+    detrended_seeded: f64,
+    dk: f64,
+    harmonics: [f64; 2],
+}
+
+/// A way to score an entry by its rings ([`ring_scores`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum RingScore {
+    /// The mean height difference; over the seeded turns only if `seeded`; plus `mu × Δk`.
+    Plain { seeded: bool, mu: f64 },
+    /// The detrended difference ([`ring_error_detrended`]), likewise.
+    Detrended { seeded: bool, mu: f64 },
+    /// The harmonics' distance, with `|c1|` if `c1`, plus `mu × Δk`.
+    Harmonics { c1: bool, mu: f64 },
+}
+
+impl RingScore {
+    fn of(&self, m: &Measured) -> f64 {
+        let with = |x: f64, mu: f64| if mu > 0.0 { x + mu * m.dk } else { x };
+        match *self {
+            RingScore::Plain { seeded, mu } => with(if seeded { m.plain_seeded } else { m.plain }, mu),
+            RingScore::Detrended { seeded, mu } => with(if seeded { m.detrended_seeded } else { m.detrended }, mu),
+            RingScore::Harmonics { c1, mu } => with(m.harmonics[usize::from(c1)], mu),
+        }
+    }
+
+    /// Its name in the study's tables.
+    pub fn name(&self) -> String {
+        let k = |mu: f64| if mu > 0.0 { format!(" + {mu} × Δk") } else { String::new() };
+        let turns = |seeded: bool| if seeded { "seeded turns" } else { "every turn" };
+        match *self {
+            RingScore::Plain { seeded, mu } => format!("rings, {}{}", turns(seeded), k(mu)),
+            RingScore::Detrended { seeded, mu } => format!("detrended, {}{}", turns(seeded), k(mu)),
+            RingScore::Harmonics { c1, mu } => format!("harmonics c0, {}c2{}", if c1 { "c1, " } else { "" }, k(mu)),
+        }
+    }
+}
+
+/// The ways the study scores by rings: plain and detrended, over every and over the seeded
+/// turns, alone and plus each `μ` of `mu` (mm²) times the curvature distance; then the
+/// harmonics plus each `μ`.
+pub fn ring_scores(mu: &[f64]) -> Vec<RingScore> {
+    let mut out = Vec::new();
+    let mu: Vec<f64> = mu.iter().copied().filter(|&m| m > 0.0).collect();
+    for &m in std::iter::once(&0.0).chain(&mu) {
+        for seeded in [false, true] {
+            out.push(RingScore::Plain { seeded, mu: m });
+            out.push(RingScore::Detrended { seeded, mu: m });
+        }
+    }
+    for &m in &mu {
+        out.push(RingScore::Harmonics { c1: false, mu: m });
+        out.push(RingScore::Harmonics { c1: true, mu: m });
+    }
+    out
+}
+
+/// One touch's ranks by its height rings (as [`RetrievalRow::ranks`]), one per score of
+/// `scores` ([`ring_scores`]). `rings[m]` is model `m`'s [`entry_rings`] at `radii`.
 pub fn rank_true_site_rings(
     models: &[Model],
     rings: &[Vec<f32>],
@@ -379,15 +480,15 @@ pub fn rank_true_site_rings(
     estimate: &ContactEstimate,
     truth: &Truth,
     within_mm: f64,
-    mu: &[f64],
+    scores: &[RingScore],
 ) -> Vec<Option<usize>> {
     use rayon::prelude::*;
     let flipped = estimate.flipped();
     let sides = [estimate, &flipped];
     let touch = TouchRings::of(estimate, radii);
-    let samples = &touch.samples;
     let per = radii.len() * RING_ANGLES;
-    let touch_harmonics: Vec<Vec<Option<[f64; 3]>>> = samples
+    let touch_harmonics: Vec<Vec<Option<[f64; 3]>>> = touch
+        .samples
         .iter()
         .map(|side| {
             (0..radii.len())
@@ -395,8 +496,8 @@ pub fn rank_true_site_rings(
                 .collect()
         })
         .collect();
-    // Per model, per (entry, side): the swept and seeded ring errors and the curvature distance.
-    let scored: Vec<Vec<[f64; 6]>> = models
+    let half = RING_ANGLES / 2;
+    let measured: Vec<Vec<Measured>> = models
         .par_iter()
         .zip(rings.par_iter())
         .map(|(m, ring)| {
@@ -408,40 +509,26 @@ pub fn rank_true_site_rings(
                 let r = &ring[i * per..(i + 1) * per];
                 let harmonics = entry_harmonics(r, radii.len());
                 for (s, side) in sides.iter().enumerate() {
-                    let (errors, detrended) = touch.errors(r, s);
-                    let (swept, seeded, detrended) = (least(&errors), errors[0].min(errors[RING_ANGLES / 2]), least(&detrended));
-                    let dk = (e.k1 - side.k1).abs().max((e.k2 - side.k2).abs());
-                    out.push([
-                        swept,
-                        seeded,
-                        dk,
-                        detrended,
-                        harmonics_distance(&harmonics, &touch_harmonics[s], 0.0),
-                        harmonics_distance(&harmonics, &touch_harmonics[s], 1.0),
-                    ]);
+                    let (plain, detrended) = touch.errors(r, s);
+                    out.push(Measured {
+                        plain: least(&plain),
+                        plain_seeded: plain[0].min(plain[half]),
+                        detrended: least(&detrended),
+                        detrended_seeded: detrended[0].min(detrended[half]),
+                        dk: (e.k1 - side.k1).abs().max((e.k2 - side.k2).abs()),
+                        harmonics: [0.0, 1.0].map(|nu| harmonics_distance(&harmonics, &touch_harmonics[s], nu)),
+                    });
                 }
             }
             out
         })
         .collect();
-    // Modes: every turn, seeded turns, detrended; then for each μ the first and the third
-    // plus μ Δk.
-    let mode = |x: &[f64; 6], w: usize| match w {
-        0 => x[0],
-        1 => x[1],
-        2 => x[3],
-        k if k < 3 + 2 * mu.len() && (k - 3) % 2 == 0 => x[0] + mu[(k - 3) / 2] * x[2],
-        k if k < 3 + 2 * mu.len() => x[3] + mu[(k - 3) / 2] * x[2],
-        k => {
-            let j = k - 3 - 2 * mu.len();
-            x[4 + j % 2] + mu[j / 2] * x[2]
-        }
-    };
     let normal_model = truth.rotation_matrix().transpose() * estimate.normal;
     let contact: Point3<f64> = truth.contact();
     let touched = models.iter().position(|m| m.name == truth.model && matches!(m.geometry, ModelGeometry::Mesh(_)));
-    (0..3 + 4 * mu.len())
-        .map(|w| {
+    scores
+        .iter()
+        .map(|score| {
             let t = touched?;
             let best = models[t]
                 .table
@@ -451,10 +538,10 @@ pub fn rank_true_site_rings(
                 .filter(|(_, e)| (e.point - contact).norm() <= within_mm)
                 .filter_map(|(i, e)| {
                     let side = usize::from(e.normal.dot(&normal_model) < 0.0);
-                    scored[t].get(2 * i + side).map(|x| mode(x, w))
+                    measured[t].get(2 * i + side).map(|x| score.of(x))
                 })
                 .fold(f64::INFINITY, f64::min);
-            best.is_finite().then(|| scored.iter().map(|m| m.iter().filter(|x| mode(x, w) < best).count()).sum())
+            best.is_finite().then(|| measured.iter().map(|m| m.iter().filter(|x| score.of(x) < best).count()).sum())
         })
         .collect()
 }
@@ -584,19 +671,11 @@ fn summary_cells(mut ranks: Vec<usize>) -> String {
     format!("{n} | {median} | {geo:.0} | {} | {} | {}", within(500), within(2000), within(5000))
 }
 
-/// The height rings' Markdown ([`rank_true_site_rings`]): per touch the curvature's rank (the
-/// first weight of `rows`) beside each ring score's, then their summaries as [`markdown`]'s.
-pub fn rings_markdown(rows: &[RetrievalRow], ring_rows: &[(String, Vec<Option<usize>>)], radii: &[f64], mu: &[f64]) -> String {
+/// The height rings' Markdown ([`rank_true_site_rings`] with `scores`): per touch the
+/// curvature's rank (the first weight of `rows`) beside each ring score's, then their summaries as [`markdown`]'s.
+pub fn rings_markdown(rows: &[RetrievalRow], ring_rows: &[(String, Vec<Option<usize>>)], radii: &[f64], scores: &[RingScore]) -> String {
     let mut md = String::new();
-    let mut heads = vec!["curvature".to_string(), "rings, every turn".into(), "rings, seeded turns".into(), "rings detrended".into()];
-    for m in mu {
-        heads.push(format!("rings + {m} × Δk"));
-        heads.push(format!("detrended + {m} × Δk"));
-    }
-    for m in mu {
-        heads.push(format!("harmonics c0, c2 + {m} × Δk"));
-        heads.push(format!("harmonics c0, c1, c2 + {m} × Δk"));
-    }
+    let heads: Vec<String> = std::iter::once("curvature".to_string()).chain(scores.iter().map(RingScore::name)).collect();
     let radii: Vec<String> = radii.iter().map(|r| format!("{r}")).collect();
     let _ = writeln!(md, "\nHeight rings at {} mm:\n", radii.join(", "));
     let _ = writeln!(md, "| touch | {} |", heads.join(" | "));
@@ -730,8 +809,8 @@ mod tests {
             assert!(ring_error(&rings[0][..per], &samples, turn) < 0.05);
             assert!(ring_error(&rings[1][..per], &samples, turn) > 0.4);
         }
-        let p = detrend_projection(&samples, &radii).unwrap();
-        assert!(ring_error_detrended(&rings[0][..per], &samples, &p, 3) < 0.05);
+        let q = detrend_basis(&samples, &radii).unwrap();
+        assert!(ring_error_detrended(&rings[0][..per], &samples, &q, 3) < 0.05);
         // Among the first pass's candidates (here every entry the lookup's box and thinning
         // keep, uncapped; the small ball's curvature is outside the box, so they are all the big
         // ball's) the true site is found by each order.
@@ -746,7 +825,19 @@ mod tests {
         }
         let md = positions_markdown(&[("t".into(), positions, n)]);
         assert!(md.contains(&format!("| t | {n} |")), "{md}");
-        let ranks = rank_true_site_rings(&models, &rings, &radii, &estimate, &truth, 3.0, &[10.0]);
+        // The lone score a lookup would use gives what the study's every-way scoring does.
+        let lone = detrended_seeded_scores(&models, &rings, &radii, &estimate, 3.0);
+        let touch = TouchRings::of(&estimate, &radii);
+        for (m, model) in models.iter().enumerate() {
+            assert_eq!(lone[m].len(), 2 * model.table.entries.len());
+            for i in (0..model.table.entries.len()).step_by(131) {
+                let e = &model.table.entries[i];
+                let (_, detrended) = touch.errors(&rings[m][i * per..(i + 1) * per], 0);
+                let want = detrended[0].min(detrended[RING_ANGLES / 2]) + 3.0 * (e.k1 - estimate.k1).abs().max((e.k2 - estimate.k2).abs());
+                assert!(lone[m][2 * i] == want || (lone[m][2 * i].is_infinite() && want.is_infinite()), "{} {want}", lone[m][2 * i]);
+            }
+        }
+        let ranks = rank_true_site_rings(&models, &rings, &radii, &estimate, &truth, 3.0, &ring_scores(&[10.0]));
         for rank in ranks {
             assert!(rank.unwrap() < 2 * models[0].table.entries.len(), "{rank:?}");
         }
@@ -762,16 +853,18 @@ mod tests {
                 RingSample { theta, radius: k / 6, z: 0.3 + 0.02 * r * theta.cos() - 0.01 * r * theta.sin() }
             })
             .collect();
-        let p = detrend_projection(&samples, &radii).unwrap();
+        let q = detrend_basis(&samples, &radii).unwrap();
+        assert!((q.transpose() * &q - nalgebra::DMatrix::<f64>::identity(3, 3)).norm() < 1e-12, "orthonormal");
         let z = nalgebra::DVector::from_iterator(12, samples.iter().map(|s| s.z));
-        assert!((&p * z).norm() < 1e-12);
+        assert!(residual_squared(&q, &z) < 1e-24);
         let bowl = nalgebra::DVector::from_iterator(12, samples.iter().map(|s| radii[s.radius] * radii[s.radius]));
-        assert!((&p * bowl).norm() > 1.0, "the two radii's heights differ, and no plane holds them");
+        // 25 and 100 at six samples each: no plane holds them; the best one leaves ±37.5 at all 12.
+        assert!((residual_squared(&q, &bowl) - 12.0 * 37.5 * 37.5).abs() < 1e-8, "{}", residual_squared(&q, &bowl));
         // Too few samples, or all on one line through the contact: no projection.
-        assert!(detrend_projection(&samples[..3], &radii).is_none());
+        assert!(detrend_basis(&samples[..3], &radii).is_none());
         let line: Vec<RingSample> =
             (0..6).map(|k| RingSample { theta: 0.4 + std::f64::consts::PI * (k % 2) as f64, radius: 0, z: 0.0 }).collect();
-        assert!(detrend_projection(&line, &radii).is_none());
+        assert!(detrend_basis(&line, &radii).is_none());
         let terms: Vec<(f64, f64)> = (0..7)
             .map(|k| {
                 let t = k as f64 * std::f64::consts::TAU / 7.0;
