@@ -105,6 +105,10 @@ pub struct ParamArgs {
     /// is clear (`0` = straight to every model's whole lookup).
     #[arg(long)]
     pub lift_growth: Option<usize>,
+    /// Search the winner again from this many of its best-screened candidates farther than
+    /// 5 mm from its placement, to find an equally good placement elsewhere (`0` = none).
+    #[arg(long)]
+    pub alternatives: Option<usize>,
     /// Run the last-resort scan when even the widened pass leaves the best fit above this
     /// multiple of the touch's noise floor (`0` = never).
     #[arg(long)]
@@ -216,6 +220,10 @@ impl ParamArgs {
         if let Some(g) = self.lift_growth {
             anyhow::ensure!(g != 1, "--lift-growth must be 0 (straight to every lookup in full) or at least 2, got 1");
             p.screen.lift_growth = g;
+        }
+        if let Some(n) = self.alternatives {
+            anyhow::ensure!(n <= MAX_CANDIDATES, "--alternatives must be at most {MAX_CANDIDATES}, got {n}");
+            p.screen.alternatives = n;
         }
         if let Some(r) = self.scan_ratio {
             anyhow::ensure!(r >= 0.0 && r.is_finite(), "--scan-ratio must be zero or positive, got {r}");

@@ -260,6 +260,13 @@ pub struct ScreenParams {
     /// model's whole lookup (EXPERIMENTS.md, "A lifted budget that grows").
     #[serde(default)]
     pub lift_growth: usize,
+    /// The winner is searched again from this many of its best-screened candidates that lie
+    /// farther than [`LOCATION_DETERMINED_MM`] from its best placement and were not searched
+    /// ([`ModelResult::location_spread_mm`] then sees a placement elsewhere that fits as well,
+    /// such as the same feature repeated on the part, which the slack of one placement cannot
+    /// show). `0`: none, what sessions saved before it read back ([`DEFAULT_ALTERNATIVES`]).
+    #[serde(default)]
+    pub alternatives: usize,
 }
 
 fn default_budget_confidence() -> f64 {
@@ -274,6 +281,11 @@ pub const DEFAULT_SCREEN_BUDGET: usize = 800;
 /// every lookup in full. A growth of 2 halves the lifted touches' time on 18 models and more
 /// on 1,000, but at the cost of some answers (EXPERIMENTS.md, "A lifted budget that grows").
 pub const DEFAULT_LIFT_GROWTH: usize = 0;
+
+/// The winner's alternative searches ([`ScreenParams::alternatives`]): two, chosen on our own
+/// touches (they find every placement as good elsewhere that four and eight find, and flag no
+/// located answer that those do; EXPERIMENTS.md, "A placement elsewhere that fits as well").
+pub const DEFAULT_ALTERNATIVES: usize = 2;
 
 impl Default for ScreenParams {
     fn default() -> Self {
@@ -296,6 +308,7 @@ impl Default for ScreenParams {
             budget: DEFAULT_SCREEN_BUDGET,
             budget_confidence: default_budget_confidence(),
             lift_growth: DEFAULT_LIFT_GROWTH,
+            alternatives: DEFAULT_ALTERNATIVES,
         }
     }
 }
@@ -988,6 +1001,7 @@ pub fn recognize_with<M: Borrow<Model> + Sync>(
     }
     results.sort_by(|a, b| best_first((a.error(), &a.name), (b.error(), &b.name)));
     if let Some(winner) = results.first_mut().filter(|_| !progress.cancel.load(Ordering::Relaxed)) {
+        winner_alternatives(models, winner, &estimates, params, progress);
         winner_slack(models, winner, &estimates, touch, params);
     }
     let mut r = Recognition {
@@ -1063,6 +1077,51 @@ impl Recognition {
 /// span hundreds of floors (12 mm against 0.05 mm); one whose samples all lie within ten floors
 /// of the contact cannot show a shape.
 pub const MIN_SPAN_FLOORS: f64 = 10.0;
+
+/// The winner's alternative searches ([`ScreenParams::alternatives`]): full local searches
+/// from its best-screened candidates farther than [`LOCATION_DETERMINED_MM`] from its best
+/// placement that no search started from, appended to its searches (so the spread of its
+/// placements, the workbench and the Rerun log see them) with their queries and time. A better
+/// fit among them becomes the best. Meshes only (closed forms search every candidate).
+fn winner_alternatives<M: Borrow<Model> + Sync>(
+    models: &[M],
+    winner: &mut ModelResult,
+    estimates: &[ContactEstimate],
+    params: &RecognizeParams,
+    progress: &Progress,
+) {
+    let k = params.screen.alternatives;
+    let Some(best) = winner.best().map(|b| b.contact_model) else { return };
+    let Some(model) = models.iter().map(Borrow::borrow).find(|m: &&Model| m.name == winner.name) else { return };
+    if k == 0 || !screened(model, params) {
+        return;
+    }
+    let t = Instant::now();
+    let searched: std::collections::HashSet<usize> = winner.searches.iter().map(|s| s.candidate_rank).collect();
+    let mut far: Vec<usize> = (0..winner.candidates.len())
+        .filter(|i| !searched.contains(i))
+        .filter(|&i| winner.screening.get(i).is_some_and(|s| s.is_finite()))
+        .filter(|&i| (winner.candidates[i].point_model - best).norm() > LOCATION_DETERMINED_MM)
+        .collect();
+    far.sort_by(|&a, &b| winner.screening[a].total_cmp(&winner.screening[b]).then(a.cmp(&b)));
+    far.truncate(k);
+    let cancel = || progress.cancel.load(Ordering::Relaxed);
+    let found: Vec<SearchTrace> = map_cores(&far, !params.models_in_parallel_only, |&rank| {
+        let c = winner.candidates[rank];
+        let search = LocalSearch::new(model, &estimates[c.side as usize], c, rank, &params.search)?;
+        Some(search.run(&cancel))
+    })
+    .into_iter()
+    .flatten()
+    .collect();
+    if cancel() {
+        // Cut short: the recognition is cancelled, and its winner keeps what it had.
+        return;
+    }
+    winner.searches.extend(found);
+    winner.best_search = best_of(&winner.searches);
+    winner.search_secs += t.elapsed().as_secs_f64();
+}
 
 /// The winner's [`ModelResult::slack_mm`]: the point-to-plane stability of its best
 /// registration over every data point of the (coarsened) touch, one distance query each (only
@@ -2068,6 +2127,48 @@ mod tests {
             }
         }
         assert_eq!(compared, 4);
+    }
+
+    /// A touch on an ellipsoid fits as well at its images under the ellipsoid's half-turns.
+    /// With one search kept, the winner's alternative searches start from its best-screened
+    /// candidates more than 5 mm away and reach one of those images, so the searches alone say
+    /// the location is not determined; their queries count, and the answer only gets better.
+    #[test]
+    fn the_winners_alternative_searches_find_a_placement_as_good_elsewhere() {
+        use crate::geometry::mesh::test_shapes::ellipsoid;
+        let model = Model::from_mesh("ellipsoid", ellipsoid(45.0, 30.0, 20.0, 5), &TableParams::default());
+        let mut with = RecognizeParams::default();
+        with.screen.keep = 1;
+        with.widen.ratio = 0.0;
+        with.widen.scan_ratio = 0.0;
+        assert_eq!(with.screen.alternatives, DEFAULT_ALTERNATIVES);
+        let without = RecognizeParams { screen: ScreenParams { alternatives: 0, ..with.screen }, ..with };
+        for seed in [0u64, 5, 10] {
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+            let (touch, _) = simulate_on_model(&model, ContactSpec::Random, &SimulateParams::default(), seed, &mut rng).unwrap();
+            let a = recognize(std::slice::from_ref(&model), &touch, &without).unwrap();
+            let b = recognize(std::slice::from_ref(&model), &touch, &with).unwrap();
+            let (wa, wb) = (&a.models[0], &b.models[0]);
+            assert_eq!(wa.searches.len(), 1, "seed {seed}: {:?} {} candidates, {:?}", wa.status, wa.candidates.len(), a.unknown);
+            let extra = &wb.searches[1..];
+            assert!(!extra.is_empty() && extra.len() <= DEFAULT_ALTERNATIVES, "seed {seed}: {} searches", wb.searches.len());
+            let first = wa.best().unwrap().contact_model;
+            for s in extra {
+                assert!((s.candidate.point_model - first).norm() > LOCATION_DETERMINED_MM, "seed {seed}");
+            }
+            assert!(wb.error().unwrap() <= wa.error().unwrap(), "seed {seed}");
+            assert_eq!(
+                wb.evaluations(),
+                wa.evaluations() + extra.iter().map(SearchTrace::evaluations).sum::<u64>() + wb.other_search_evaluations
+                    - wa.other_search_evaluations
+            );
+            // One search spreads nowhere; with the alternatives the searches themselves end
+            // tens of millimetres apart, as well fitted (the slack of one placement says the
+            // same on this coarse ellipsoid, but only as a linear bound).
+            assert_eq!(wa.location_spread_mm(a.indistinguishable_mm().unwrap()), Some(0.0), "seed {seed}");
+            assert!(wb.location_spread_mm(b.indistinguishable_mm().unwrap()).unwrap() > 20.0, "seed {seed}");
+            assert_eq!(b.location_determined(), Some(false), "seed {seed}");
+        }
     }
 
     /// A bounded sum gives the full sum's value whenever that value is below the bound, even

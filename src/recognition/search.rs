@@ -756,8 +756,9 @@ mod tests {
         let tube = ((p.x * p.x + p.y * p.y).sqrt() - 40.0).hypot(p.z);
         assert!((tube - 15.0).abs() < 0.05, "contact {tube} mm from the tube axis");
         let m = &r.models[0];
+        // The kept candidates are searched, and the winner again from its alternatives.
         let keep = if r.scanned { params.widen.scan_keep } else { params.screen.keep };
-        assert!(!m.screening.is_empty() && m.searches.len() <= keep, "{} searches", m.searches.len());
+        assert!(!m.screening.is_empty() && m.searches.len() <= keep + params.screen.alternatives, "{} searches", m.searches.len());
         assert!(m.searches.iter().all(|s| s.steps.first().is_some_and(|st| st.kind == StepKind::Start)));
     }
 }
