@@ -117,6 +117,11 @@ fn every_stored_index_of_a_session_is_checked() {
             "recognition.models[0].searches[0].registration.model_from_data has a rotation that is not a unit quaternion (norm 0)".into(),
         ),
         ("camera.json", Box::new(|v| v["camera"]["distance"] = 0.0.into()), "camera.distance must be positive, got 0.0".into()),
+        (
+            "alternatives.json",
+            Box::new(|v| v["params"]["screen"]["alternatives"] = 10_000_000.into()),
+            "params.screen.alternatives is 10000000, at most 10000 are allowed".into(),
+        ),
     ];
     for (name, edit, expected) in cases {
         let mut v = base.clone();

@@ -324,6 +324,7 @@ fn check_params(p: &RecognizeParams) -> Result<(), String> {
         ("lookup.max_candidates", p.lookup.max_candidates),
         ("screen.candidates", p.screen.candidates),
         ("widen.candidates", p.widen.candidates),
+        ("screen.alternatives", p.screen.alternatives),
     ] {
         if n > max_c {
             return Err(format!("params.{name} is {n}, at most {max_c} are allowed"));

@@ -66,7 +66,7 @@ pub enum Study {
         #[arg(long, value_delimiter = ',')]
         rings: Vec<f64>,
         /// Weights μ (mm²) of the curvature distance added to the ring error.
-        #[arg(long, value_delimiter = ',', default_values_t = vec![10.0, 30.0])]
+        #[arg(long, value_delimiter = ',', default_values_t = vec![3.0, 10.0])]
         ring_mu: Vec<f64>,
     },
     /// The closed-form simulation study (method §V) and the real algebraic objects.
@@ -453,7 +453,7 @@ fn run_retrieval(
     }
     print!("{}", markdown(&rows, &params));
     if !rings.is_empty() {
-        print!("{}", rings_markdown(&rows, &ring_rows, rings, &scores));
+        print!("{}", rings_markdown(&rows, &ring_rows, rings, &scores, params.weights[0]));
         print!("{}", positions_markdown(&position_rows));
         let per_touch = |x: f64| x / files.len().max(1) as f64;
         eprintln!("rings scored in {:.3} s per touch (every entry, every way)", per_touch(ring_secs));

@@ -245,9 +245,11 @@ pub fn ring_error(ring: &[f32], samples: &[RingSample], turn: usize) -> f64 {
     sum / samples.len() as f64
 }
 
-/// [`ring_error`] with the touch's tilt taken out: the root mean square of the height
+/// [`ring_error`] with the touch's tilt and height taken out: the root mean square of the height
 /// differences less the plane `a + b x + c y` fitted to them by least squares, so that a site a
 /// little off the contact or a touch's normal a little off (both tilt the rings) costs little.
+/// The plane's `a` also takes out the rings' common height: what is left of the mean curvature
+/// is the difference between the two radii, which is why [`RingScore`] adds the curvature.
 /// `basis` is [`detrend_basis`] of the samples.
 pub fn ring_error_detrended(ring: &[f32], samples: &[RingSample], basis: &nalgebra::DMatrix<f64>, turn: usize) -> f64 {
     let n = samples.len();
@@ -605,9 +607,10 @@ pub fn budget_positions(
     (positions, n)
 }
 
-/// The budget positions' Markdown ([`budget_positions`]): per touch the three positions and the
-/// budget that a split half by curvature and half by rings needs (`2 × min`), then how many
-/// touches each order brings within 400, 800 and 1,600.
+/// The budget positions' Markdown ([`budget_positions`]): per touch the three positions and, for
+/// a budget split half by curvature and half by rings, twice the smaller position (a split
+/// budget `B` covers the site when this is below `B`), then how many touches each order brings
+/// within 400, 800 and 1,600.
 pub fn positions_markdown(rows: &[(String, [Option<usize>; 3], usize)]) -> String {
     let mut md = String::new();
     let heads = ["curvature", "rings", "rings detrended", "half curvature, half rings", "half curvature, half detrended"];
@@ -673,9 +676,16 @@ fn summary_cells(mut ranks: Vec<usize>) -> String {
 
 /// The height rings' Markdown ([`rank_true_site_rings`] with `scores`): per touch the
 /// curvature's rank (the first weight of `rows`) beside each ring score's, then their summaries as [`markdown`]'s.
-pub fn rings_markdown(rows: &[RetrievalRow], ring_rows: &[(String, Vec<Option<usize>>)], radii: &[f64], scores: &[RingScore]) -> String {
+pub fn rings_markdown(
+    rows: &[RetrievalRow],
+    ring_rows: &[(String, Vec<Option<usize>>)],
+    radii: &[f64],
+    scores: &[RingScore],
+    first_weight: f64,
+) -> String {
     let mut md = String::new();
-    let heads: Vec<String> = std::iter::once("curvature".to_string()).chain(scores.iter().map(RingScore::name)).collect();
+    let first = if first_weight == 0.0 { "curvature".to_string() } else { format!("curvature, λ = {first_weight}") };
+    let heads: Vec<String> = std::iter::once(first).chain(scores.iter().map(RingScore::name)).collect();
     let radii: Vec<String> = radii.iter().map(|r| format!("{r}")).collect();
     let _ = writeln!(md, "\nHeight rings at {} mm:\n", radii.join(", "));
     let _ = writeln!(md, "| touch | {} |", heads.join(" | "));

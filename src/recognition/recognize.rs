@@ -366,7 +366,8 @@ pub struct ModelResult {
     /// The lookup's candidates, both sides, ranked.
     pub candidates: Vec<Candidate>,
     /// One local search per searched candidate (all of them, or those kept by the screening),
-    /// in candidate order; `candidate_rank` indexes `candidates`.
+    /// in candidate order, then the winner's alternative searches ([`ScreenParams::alternatives`]);
+    /// `candidate_rank` indexes `candidates`.
     pub searches: Vec<SearchTrace>,
     /// The screening score of each candidate (mean distance of the screened points, mm), in
     /// candidate order; empty when screening is off. ∞ where a candidate was not scored to the
@@ -1002,7 +1003,9 @@ pub fn recognize_with<M: Borrow<Model> + Sync>(
     results.sort_by(|a, b| best_first((a.error(), &a.name), (b.error(), &b.name)));
     if let Some(winner) = results.first_mut().filter(|_| !progress.cancel.load(Ordering::Relaxed)) {
         winner_alternatives(models, winner, &estimates, params, progress);
-        winner_slack(models, winner, &estimates, touch, params);
+        if winner.status != ModelStatus::Cancelled {
+            winner_slack(models, winner, &estimates, touch, params);
+        }
     }
     let mut r = Recognition {
         estimates,
@@ -1082,7 +1085,10 @@ pub const MIN_SPAN_FLOORS: f64 = 10.0;
 /// from its best-screened candidates farther than [`LOCATION_DETERMINED_MM`] from its best
 /// placement that no search started from, appended to its searches (so the spread of its
 /// placements, the workbench and the Rerun log see them) with their queries and time. A better
-/// fit among them becomes the best. Meshes only (closed forms search every candidate).
+/// fit among them becomes the best. Meshes only (closed forms search every candidate). The
+/// candidates are taken by their screening scores as they stand; after the last-resort scan
+/// those mix full and subset scores, and the searches start afresh at the site, not from the
+/// scan's screened pose.
 fn winner_alternatives<M: Borrow<Model> + Sync>(
     models: &[M],
     winner: &mut ModelResult,
@@ -1106,21 +1112,26 @@ fn winner_alternatives<M: Borrow<Model> + Sync>(
     far.sort_by(|&a, &b| winner.screening[a].total_cmp(&winner.screening[b]).then(a.cmp(&b)));
     far.truncate(k);
     let cancel = || progress.cancel.load(Ordering::Relaxed);
+    progress.total.fetch_add(far.len(), Ordering::Relaxed);
     let found: Vec<SearchTrace> = map_cores(&far, !params.models_in_parallel_only, |&rank| {
         let c = winner.candidates[rank];
-        let search = LocalSearch::new(model, &estimates[c.side as usize], c, rank, &params.search)?;
-        Some(search.run(&cancel))
+        let search = LocalSearch::new(model, &estimates[c.side as usize], c, rank, &params.search);
+        progress.done.fetch_add(1, Ordering::Relaxed);
+        Some(search?.run(&cancel))
     })
     .into_iter()
     .flatten()
     .collect();
+    winner.search_secs += t.elapsed().as_secs_f64();
     if cancel() {
-        // Cut short: the recognition is cancelled, and its winner keeps what it had.
+        // Cut short: the recognition is cancelled (no answer is named, and the location is not
+        // judged on half its searches); the queries spent still count.
+        winner.other_search_evaluations += found.iter().map(SearchTrace::evaluations).sum::<u64>();
+        winner.status = ModelStatus::Cancelled;
         return;
     }
     winner.searches.extend(found);
     winner.best_search = best_of(&winner.searches);
-    winner.search_secs += t.elapsed().as_secs_f64();
 }
 
 /// The winner's [`ModelResult::slack_mm`]: the point-to-plane stability of its best
