@@ -88,6 +88,7 @@ impl Fixtures {
         write(&dir, "blob.toml", "family = \"blob\"\n");
         // Its floor scales with its size: a cylinder 1e300 mm long was named for any touch.
         write(&dir, "endless.toml", "family = \"cylinder\"\nradius = 25.2\nheight = 1e300\n");
+        write(&dir, "meridian.toml", "family = \"sphere\"\nradius = 30.0\n[domain]\nu = [0.0, 1e-300]\nv = [-1.0, 1.0]\n");
         write(&dir, "empty.obj", "");
         write(&dir, "tetra.obj", TETRA);
         // A regular file: nothing can be written below it.
@@ -227,6 +228,11 @@ fn recognize_exits_2_naming_the_file_or_flag_on_each_bad_input() {
             "a closed form kilometres long",
             &["recognize", "--models", &f.p("endless.toml"), "--touch", &t],
             &["endless.toml", "mm across; a model must be between", "check its parameters"],
+        ),
+        case(
+            "a closed form over a domain one meridian wide",
+            &["recognize", "--models", &f.p("meridian.toml"), "--touch", &t],
+            &["meridian.toml", "mm wide along u; a model must span an area", "check its `[domain]`"],
         ),
         case("bad mesh", &["recognize", "--models", &f.p("empty.obj"), "--touch", &t], &["empty.obj", "no faces"]),
         case("empty model folder", &["recognize", "--models", &f.p("empty-folder"), "--touch", &t], &["empty-folder", "no model files"]),

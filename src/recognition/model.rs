@@ -50,6 +50,13 @@ pub enum ModelError {
         max = MAX_MODEL_SIZE_MM
     )]
     OutOfScale { path: PathBuf, size_mm: f64 },
+    /// A closed form whose surface over its domain has no width along one parameter: a curve
+    /// or a point, not a surface a touch can lie on.
+    #[error(
+        "{path}: the surface over its domain is {width_mm:e} mm wide along {along}; a model must span an area at least {min:e} mm wide each way: check its `[domain]`",
+        min = MIN_MODEL_SIZE_MM
+    )]
+    Degenerate { path: PathBuf, along: &'static str, width_mm: f64 },
     /// Two models share a name.
     #[error("two models are both named `{name}`: {first} and {second}")]
     DuplicateName { name: String, first: PathBuf, second: PathBuf },
@@ -201,6 +208,12 @@ impl Model {
                 let size_mm = table_extent_mm(&table);
                 if !(MIN_MODEL_SIZE_MM..=MAX_MODEL_SIZE_MM).contains(&size_mm) {
                     return Err(ModelError::OutOfScale { path: path.to_owned(), size_mm });
+                }
+                // A domain a few ulps wide is a curve: the table lies on it and any touch is "unknown".
+                for (along, width_mm) in [("u", parametric_width_mm(&spec, true)), ("v", parametric_width_mm(&spec, false))] {
+                    if width_mm.is_nan() || width_mm < MIN_MODEL_SIZE_MM {
+                        return Err(ModelError::Degenerate { path: path.to_owned(), along, width_mm });
+                    }
                 }
                 Ok(Model {
                     name,
@@ -381,6 +394,30 @@ pub const MIN_MODEL_SIZE_MM: f64 = 1e-6;
 /// The largest, mm across: twice the kilometre within which touches lie
 /// ([`crate::geometry::MAX_COORDINATE_MM`]).
 pub const MAX_MODEL_SIZE_MM: f64 = 2.0 * crate::geometry::MAX_COORDINATE_MM;
+
+/// How far a closed form's surface reaches along one parameter over its domain, mm: on a 9 × 9
+/// grid of the domain, the largest distance from a point to the one at the low end of that
+/// parameter with the other held (NaN where the surface is not finite there).
+fn parametric_width_mm(spec: &ClosedFormSpec, along_u: bool) -> f64 {
+    let d = &spec.domain;
+    let at = |range: (f64, f64), k: usize| range.0 + (range.1 - range.0) * k as f64 / 8.0;
+    let mut widest = 0.0f64;
+    for j in 0..9 {
+        for i in 1..9 {
+            let (a, b) = if along_u {
+                (spec.surface.point(d.u.0, at(d.v, j)), spec.surface.point(at(d.u, i), at(d.v, j)))
+            } else {
+                (spec.surface.point(at(d.u, j), d.v.0), spec.surface.point(at(d.u, j), at(d.v, i)))
+            };
+            let w = (b - a).norm();
+            if !w.is_finite() {
+                return f64::NAN;
+            }
+            widest = widest.max(w);
+        }
+    }
+    widest
+}
 
 /// The bounding-box diagonal of a table's points, mm (NaN for an empty table).
 fn table_extent_mm(table: &LookupTable) -> f64 {
