@@ -230,4 +230,21 @@ fn the_retrieval_study_ranks_a_balls_touches_before_the_other_ball_and_refuses_a
     );
     assert_eq!(bad.status.code(), Some(2), "{}", stderr(&bad));
     assert!(stderr(&bad).contains("--rings must be radii from 1 to 100 mm, got [0.5]"), "{}", stderr(&bad));
+    assert!(md.contains("Detrended, seeded turns + 3 × Δk over the entries thinned to 2.5 mm"), "{md}");
+    let bad = tactus_with_cache(
+        &[
+            "experiment",
+            "retrieval",
+            "--models",
+            db.to_str().unwrap(),
+            "--touches",
+            touches.to_str().unwrap(),
+            "--rings",
+            "5.5,11",
+            "--ring-thinning=-1",
+        ],
+        &cache,
+    );
+    assert_eq!(bad.status.code(), Some(2), "{}", stderr(&bad));
+    assert!(stderr(&bad).contains("--ring-thinning must be from 0 to 100 mm, got -1"), "{}", stderr(&bad));
 }

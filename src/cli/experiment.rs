@@ -68,6 +68,10 @@ pub enum Study {
         /// Weights μ (mm²) of the curvature distance added to the ring error.
         #[arg(long, value_delimiter = ',', default_values_t = vec![3.0, 10.0])]
         ring_mu: Vec<f64>,
+        /// The chosen ring score is also timed and ranked over the table's entries thinned to
+        /// one per cube of this side, mm (`0` = every entry).
+        #[arg(long, default_value_t = 2.5)]
+        ring_thinning: f64,
     },
     /// The closed-form simulation study (method §V) and the real algebraic objects.
     ClosedForm {
@@ -390,12 +394,12 @@ fn run_retrieval(
     radius: f64,
     weights: Vec<f64>,
     within: f64,
-    rings: &[f64],
-    ring_mu: &[f64],
+    ring: &RingStudy<'_>,
 ) -> anyhow::Result<()> {
+    let RingStudy { radii: rings, mu: ring_mu, thinning: ring_thinning } = *ring;
     use crate::experiment::retrieval::{
-        RetrievalParams, budget_positions, detrended_seeded_scores, entry_rings, markdown, positions_markdown, rank_true_site,
-        rank_true_site_rings, ring_scores, rings_markdown, wide_curvatures,
+        RetrievalParams, budget_positions, detrended_seeded_scores, entry_rings, markdown, positions_markdown, rank_in_scores,
+        rank_true_site, rank_true_site_rings, ring_scores, rings_markdown, summary_cells, thinned_entries, wide_curvatures,
     };
     anyhow::ensure!(radius.is_finite() && (1.0..=100.0).contains(&radius), "--radius must be from 1 to 100 mm, got {radius}");
     anyhow::ensure!(within.is_finite() && within > 0.0 && within <= 100.0, "--within must be above 0 and at most 100 mm, got {within}");
@@ -410,6 +414,10 @@ fn run_retrieval(
     anyhow::ensure!(
         ring_mu.iter().all(|w| w.is_finite() && (0.0..=1000.0).contains(w)),
         "--ring-mu must be numbers from 0 to 1000, got {ring_mu:?}"
+    );
+    anyhow::ensure!(
+        ring_thinning.is_finite() && (0.0..=100.0).contains(&ring_thinning),
+        "--ring-thinning must be from 0 to 100 mm, got {ring_thinning}"
     );
     let files = super::bench::touch_files(touches)?;
     let db = super::recognize::load_database(models, &TableParams::default(), true)?;
@@ -429,7 +437,9 @@ fn run_retrieval(
     let mut ring_rows: Vec<(String, Vec<Option<usize>>)> = Vec::new();
     let scores = ring_scores(ring_mu);
     let mut position_rows = Vec::new();
-    let (mut ring_secs, mut lone_secs, mut lone_pairs) = (0.0, 0.0, 0usize);
+    let (mut ring_secs, mut lone_secs, mut lone_pairs, mut thin_secs) = (0.0, 0.0, 0usize, 0.0);
+    let kept: Vec<Vec<bool>> = db.iter().map(|m| thinned_entries(m, ring_thinning)).collect();
+    let mut thin_ranks: Vec<Option<usize>> = Vec::new();
     let mut rows = Vec::with_capacity(files.len());
     for f in &files {
         let touch = crate::touch::Touch::read(f)?;
@@ -445,9 +455,13 @@ fn run_retrieval(
             position_rows.push((name.clone(), p, n));
             ring_secs += t.elapsed().as_secs_f64();
             let t = std::time::Instant::now();
-            let lone = detrended_seeded_scores(&db, &ring_tables, rings, &est, 3.0);
+            let lone = detrended_seeded_scores(&db, &ring_tables, rings, &est, 3.0, None);
             lone_secs += t.elapsed().as_secs_f64();
             lone_pairs += lone.iter().map(Vec::len).sum::<usize>();
+            let t = std::time::Instant::now();
+            let thin = detrended_seeded_scores(&db, &ring_tables, rings, &est, 3.0, Some(&kept));
+            thin_secs += t.elapsed().as_secs_f64();
+            thin_ranks.push(rank_in_scores(&db, &thin, &est, &truth, within));
         }
         rows.push(rank_true_site(&name, &db, &wide, &est, &truth, &params));
     }
@@ -462,8 +476,27 @@ fn run_retrieval(
             1e3 * per_touch(lone_secs),
             per_touch(lone_pairs as f64)
         );
+        let kept_n: usize = kept.iter().map(|k| k.iter().filter(|&&x| x).count()).sum();
+        eprintln!(
+            "the same over the entries thinned to {ring_thinning} mm ({kept_n} of {}): {:.1} ms per touch",
+            kept.iter().map(Vec::len).sum::<usize>(),
+            1e3 * per_touch(thin_secs)
+        );
+        println!("\nDetrended, seeded turns + 3 × Δk over the entries thinned to {ring_thinning} mm ({kept_n} entries):\n");
+        println!("| ranked by | touches | median rank | geometric mean of rank + 1 | within 500 | within 2,000 | within 5,000 |");
+        println!("|---|---:|---:|---:|---:|---:|---:|");
+        println!("| thinned, seeded, + 3 × Δk | {} |", summary_cells(thin_ranks.iter().flatten().copied().collect()));
     }
     Ok(())
+}
+
+/// The height-ring part of `tactus experiment retrieval`: the radii (none: off), the curvature
+/// weights added to the ring error, and the thinning the chosen score is also timed over.
+#[derive(Clone, Copy)]
+struct RingStudy<'a> {
+    radii: &'a [f64],
+    mu: &'a [f64],
+    thinning: f64,
 }
 
 /// `tactus experiment scaling`.
@@ -509,8 +542,8 @@ pub fn run(args: ExperimentArgs) -> anyhow::Result<()> {
     match args.study {
         Study::Multitouch(a) => run_multitouch(a),
         Study::Scaling { from, out } => run_scaling(&from, &out),
-        Study::Retrieval { models, touches, radius, weights, within, rings, ring_mu } => {
-            run_retrieval(&models, &touches, radius, weights, within, &rings, &ring_mu)
+        Study::Retrieval { models, touches, radius, weights, within, rings, ring_mu, ring_thinning } => {
+            run_retrieval(&models, &touches, radius, weights, within, &RingStudy { radii: &rings, mu: &ring_mu, thinning: ring_thinning })
         }
         Study::ClosedForm { out, seed, rrd, params } => {
             let params = params.apply(closed_form_params())?;

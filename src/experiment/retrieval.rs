@@ -368,11 +368,30 @@ impl TouchRings {
     }
 }
 
+/// Which of a model's table entries a spatial thinning keeps: the first entry, in table order,
+/// of each cube of side `spacing_mm` (all of them when `spacing_mm` is 0). An index scores
+/// only these, whatever the touch, so the thinning is fixed with the table.
+pub fn thinned_entries(model: &Model, spacing_mm: f64) -> Vec<bool> {
+    if spacing_mm <= 0.0 {
+        return vec![true; model.table.entries.len()];
+    }
+    let mut seen = std::collections::HashSet::new();
+    model.table.entries.iter().map(|e| seen.insert([e.point.x, e.point.y, e.point.z].map(|c| (c / spacing_mm).floor() as i64))).collect()
+}
+
 /// Every (entry, side) pair's detrended ring error over the seeded turns plus `mu × Δk`, per
 /// model in table order, two per entry (the estimate's side, then the flip's); empty for a
-/// model without rings. Only what that score needs is computed: the cost a lookup by it would
-/// pay if it scored every entry ([`RingScore::Detrended`] with `seeded`).
-pub fn detrended_seeded_scores(models: &[Model], rings: &[Vec<f32>], radii: &[f64], estimate: &ContactEstimate, mu: f64) -> Vec<Vec<f64>> {
+/// model without rings, infinite for an entry `keep` leaves out ([`thinned_entries`]; every
+/// entry without it). Only what that score needs is computed: the cost a lookup by it would
+/// pay if it scored those entries ([`RingScore::Detrended`] with `seeded`).
+pub fn detrended_seeded_scores(
+    models: &[Model],
+    rings: &[Vec<f32>],
+    radii: &[f64],
+    estimate: &ContactEstimate,
+    mu: f64,
+    keep: Option<&[Vec<bool>]>,
+) -> Vec<Vec<f64>> {
     use rayon::prelude::*;
     let flipped = estimate.flipped();
     let sides = [estimate, &flipped];
@@ -381,12 +400,17 @@ pub fn detrended_seeded_scores(models: &[Model], rings: &[Vec<f32>], radii: &[f6
     models
         .par_iter()
         .zip(rings.par_iter())
-        .map(|(m, ring)| {
+        .enumerate()
+        .map(|(mi, (m, ring))| {
             if ring.len() != m.table.entries.len() * per {
                 return Vec::new();
             }
             let mut out = Vec::with_capacity(2 * m.table.entries.len());
             for (i, e) in m.table.entries.iter().enumerate() {
+                if keep.is_some_and(|k| !k[mi].get(i).copied().unwrap_or(false)) {
+                    out.extend([f64::INFINITY; 2]);
+                    continue;
+                }
                 let r = &ring[i * per..(i + 1) * per];
                 for (s, side) in sides.iter().enumerate() {
                     let Some(q) = &touch.bases[s] else {
@@ -400,6 +424,25 @@ pub fn detrended_seeded_scores(models: &[Model], rings: &[Vec<f32>], radii: &[f6
             out
         })
         .collect()
+}
+
+/// The rank of a touch's true site among per-model (entry, side) scores laid out as
+/// [`detrended_seeded_scores`] gives them: the number of pairs of the database scored strictly
+/// below the best-scored entry of the touched model within `within_mm` of the contact on the
+/// touched side; `None` where no such entry has a finite score.
+pub fn rank_in_scores(models: &[Model], scores: &[Vec<f64>], estimate: &ContactEstimate, truth: &Truth, within_mm: f64) -> Option<usize> {
+    let normal_model = truth.rotation_matrix().transpose() * estimate.normal;
+    let contact: Point3<f64> = truth.contact();
+    let t = models.iter().position(|m| m.name == truth.model && matches!(m.geometry, ModelGeometry::Mesh(_)))?;
+    let best = models[t]
+        .table
+        .entries
+        .iter()
+        .enumerate()
+        .filter(|(_, e)| (e.point - contact).norm() <= within_mm)
+        .filter_map(|(i, e)| scores[t].get(2 * i + usize::from(e.normal.dot(&normal_model) < 0.0)).copied())
+        .fold(f64::INFINITY, f64::min);
+    best.is_finite().then(|| scores.iter().map(|m| m.iter().filter(|&&x| x < best).count()).sum())
 }
 
 /// The smallest of some errors.
@@ -525,25 +568,11 @@ pub fn rank_true_site_rings(
             out
         })
         .collect();
-    let normal_model = truth.rotation_matrix().transpose() * estimate.normal;
-    let contact: Point3<f64> = truth.contact();
-    let touched = models.iter().position(|m| m.name == truth.model && matches!(m.geometry, ModelGeometry::Mesh(_)));
     scores
         .iter()
         .map(|score| {
-            let t = touched?;
-            let best = models[t]
-                .table
-                .entries
-                .iter()
-                .enumerate()
-                .filter(|(_, e)| (e.point - contact).norm() <= within_mm)
-                .filter_map(|(i, e)| {
-                    let side = usize::from(e.normal.dot(&normal_model) < 0.0);
-                    measured[t].get(2 * i + side).map(|x| score.of(x))
-                })
-                .fold(f64::INFINITY, f64::min);
-            best.is_finite().then(|| measured.iter().map(|m| m.iter().filter(|x| score.of(x) < best).count()).sum())
+            let scored: Vec<Vec<f64>> = measured.iter().map(|m| m.iter().map(|x| score.of(x)).collect()).collect();
+            rank_in_scores(models, &scored, estimate, truth, within_mm)
         })
         .collect()
 }
@@ -662,7 +691,7 @@ pub fn markdown(rows: &[RetrievalRow], params: &RetrievalParams) -> String {
 
 /// The summary cells of a set of ranks: count, median, geometric mean of rank + 1, and how
 /// many are within 500, 2,000 and 5,000 (empty cells for none).
-fn summary_cells(mut ranks: Vec<usize>) -> String {
+pub fn summary_cells(mut ranks: Vec<usize>) -> String {
     ranks.sort_unstable();
     let n = ranks.len();
     if n == 0 {
@@ -836,7 +865,7 @@ mod tests {
         let md = positions_markdown(&[("t".into(), positions, n)]);
         assert!(md.contains(&format!("| t | {n} |")), "{md}");
         // The lone score a lookup would use gives what the study's every-way scoring does.
-        let lone = detrended_seeded_scores(&models, &rings, &radii, &estimate, 3.0);
+        let lone = detrended_seeded_scores(&models, &rings, &radii, &estimate, 3.0, None);
         let touch = TouchRings::of(&estimate, &radii);
         for (m, model) in models.iter().enumerate() {
             assert_eq!(lone[m].len(), 2 * model.table.entries.len());
