@@ -176,8 +176,13 @@ fn the_retrieval_study_ranks_a_balls_touches_before_the_other_ball_and_refuses_a
         &cache,
     );
     assert!(sim.status.success(), "{}", stderr(&sim));
-    let out =
-        tactus_with_cache(&["experiment", "retrieval", "--models", db.to_str().unwrap(), "--touches", touches.to_str().unwrap()], &cache);
+    // The study on these touches and balls, with `extra` arguments.
+    let study = |extra: &[&str]| {
+        let mut args = vec!["experiment", "retrieval", "--models", db.to_str().unwrap(), "--touches", touches.to_str().unwrap()];
+        args.extend_from_slice(extra);
+        tactus_with_cache(&args, &cache)
+    };
+    let out = study(&[]);
     assert!(out.status.success(), "{}", stderr(&out));
     let md = stdout(&out);
     // Two touch rows, then the summary: both touches' true sites found under every weight
@@ -190,28 +195,14 @@ fn the_retrieval_study_ranks_a_balls_touches_before_the_other_ball_and_refuses_a
     for line in summary {
         assert!(line.contains("| 2 |"), "two touches ranked: {line}");
     }
-    let bad = tactus_with_cache(
-        &["experiment", "retrieval", "--models", db.to_str().unwrap(), "--touches", touches.to_str().unwrap(), "--radius", "0"],
-        &cache,
-    );
-    assert_eq!(bad.status.code(), Some(2), "{}", stderr(&bad));
-    assert!(stderr(&bad).contains("--radius must be from 1 to 100 mm, got 0"), "{}", stderr(&bad));
+    let refused = |extra: &[&str], message: &str| {
+        let bad = study(extra);
+        assert_eq!(bad.status.code(), Some(2), "{}", stderr(&bad));
+        assert!(stderr(&bad).contains(message), "{message} in {}", stderr(&bad));
+    };
+    refused(&["--radius", "0"], "--radius must be from 1 to 100 mm, got 0");
     // The height rings: both touches' true sites ranked by every way of scoring them.
-    let rings = tactus_with_cache(
-        &[
-            "experiment",
-            "retrieval",
-            "--models",
-            db.to_str().unwrap(),
-            "--touches",
-            touches.to_str().unwrap(),
-            "--weights",
-            "0",
-            "--rings",
-            "5.5,11",
-        ],
-        &cache,
-    );
+    let rings = study(&["--weights", "0", "--rings", "5.5,11"]);
     assert!(rings.status.success(), "{}", stderr(&rings));
     let md = stdout(&rings);
     assert!(md.contains("Height rings at 5.5, 11 mm") && md.contains("Positions among the first pass's candidates"), "{md}");
@@ -224,27 +215,7 @@ fn the_retrieval_study_ranks_a_balls_touches_before_the_other_ball_and_refuses_a
     for name in ["big_00", "big_01"] {
         assert!(md.contains(&format!("| {name} | 250 | none near |")), "{md}");
     }
-    let bad = tactus_with_cache(
-        &["experiment", "retrieval", "--models", db.to_str().unwrap(), "--touches", touches.to_str().unwrap(), "--rings", "0.5"],
-        &cache,
-    );
-    assert_eq!(bad.status.code(), Some(2), "{}", stderr(&bad));
-    assert!(stderr(&bad).contains("--rings must be radii from 1 to 100 mm, got [0.5]"), "{}", stderr(&bad));
     assert!(md.contains("Detrended, seeded turns + 3 × Δk over the entries thinned to 2.5 mm"), "{md}");
-    let bad = tactus_with_cache(
-        &[
-            "experiment",
-            "retrieval",
-            "--models",
-            db.to_str().unwrap(),
-            "--touches",
-            touches.to_str().unwrap(),
-            "--rings",
-            "5.5,11",
-            "--ring-thinning=-1",
-        ],
-        &cache,
-    );
-    assert_eq!(bad.status.code(), Some(2), "{}", stderr(&bad));
-    assert!(stderr(&bad).contains("--ring-thinning must be from 0 to 100 mm, got -1"), "{}", stderr(&bad));
+    refused(&["--rings", "0.5"], "--rings must be radii from 1 to 100 mm, got [0.5]");
+    refused(&["--rings", "5.5,11", "--ring-thinning=-1"], "--ring-thinning must be from 0 to 100 mm, got -1");
 }
