@@ -216,6 +216,6 @@ fn the_retrieval_study_ranks_a_balls_touches_before_the_other_ball_and_refuses_a
         assert!(md.contains(&format!("| {name} | 250 | none near |")), "{md}");
     }
     assert!(md.contains("Detrended, seeded turns + 3 × Δk over the entries thinned to 2.5 mm"), "{md}");
-    refused(&["--rings", "0.5"], "--rings must be radii from 1 to 100 mm, got [0.5]");
+    refused(&["--rings", "0.5"], "--rings must be radii from 1 to 30 mm, got [0.5]");
     refused(&["--rings", "5.5,11", "--ring-thinning=-1"], "--ring-thinning must be from 0 to 100 mm, got -1");
 }

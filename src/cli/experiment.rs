@@ -72,6 +72,11 @@ pub enum Study {
         /// one per cube of this side, mm (`0` = every entry).
         #[arg(long, default_value_t = 2.5)]
         ring_thinning: f64,
+        /// Also find the true site's position among the candidates of wider first-pass lookups,
+        /// each `SCALE:CAP`: the box's `σ` scale (the default's is 3) and the cap per side (250),
+        /// as a retrieval that ranks a wider box by rings would read them.
+        #[arg(long, value_delimiter = ',')]
+        ring_lookups: Vec<String>,
     },
     /// The closed-form simulation study (method §V) and the real algebraic objects.
     ClosedForm {
@@ -396,10 +401,10 @@ fn run_retrieval(
     within: f64,
     ring: &RingStudy<'_>,
 ) -> anyhow::Result<()> {
-    let RingStudy { radii: rings, mu: ring_mu, thinning: ring_thinning } = *ring;
+    let RingStudy { radii: rings, mu: ring_mu, thinning: ring_thinning, lookups: ring_lookups } = *ring;
     use crate::experiment::retrieval::{
-        RetrievalParams, budget_positions, detrended_seeded_scores, entry_rings, markdown, positions_markdown, rank_in_scores,
-        rank_true_site, rank_true_site_rings, ring_scores, rings_markdown, summary_cells, thinned_entries, wide_curvatures,
+        RetrievalParams, budget_positions, detrended_seeded_scores, markdown, model_rings, positions_markdown, positions_table,
+        rank_in_scores, rank_true_site, rank_true_site_rings, ring_scores, rings_markdown, summary_cells, thinned_entries, wide_curvatures,
     };
     anyhow::ensure!(radius.is_finite() && (1.0..=100.0).contains(&radius), "--radius must be from 1 to 100 mm, got {radius}");
     anyhow::ensure!(within.is_finite() && within > 0.0 && within <= 100.0, "--within must be above 0 and at most 100 mm, got {within}");
@@ -408,8 +413,8 @@ fn run_retrieval(
         "--weights must be numbers from 0 to 100, got {weights:?}"
     );
     anyhow::ensure!(
-        rings.iter().all(|r| r.is_finite() && (1.0..=100.0).contains(r)),
-        "--rings must be radii from 1 to 100 mm, got {rings:?}"
+        rings.iter().all(|r| r.is_finite() && (1.0..=crate::recognition::rings::MAX_RING_RADIUS_MM).contains(r)),
+        "--rings must be radii from 1 to 30 mm, got {rings:?}"
     );
     anyhow::ensure!(
         ring_mu.iter().all(|w| w.is_finite() && (0.0..=1000.0).contains(w)),
@@ -419,6 +424,21 @@ fn run_retrieval(
         ring_thinning.is_finite() && (0.0..=100.0).contains(&ring_thinning),
         "--ring-thinning must be from 0 to 100 mm, got {ring_thinning}"
     );
+    let wider: Vec<(f64, usize, RecognizeParams)> = ring_lookups
+        .iter()
+        .map(|l| {
+            let parsed = l.split_once(':').and_then(|(a, b)| Some((a.trim().parse::<f64>().ok()?, b.trim().parse::<usize>().ok()?)));
+            let Some((scale, cap)) = parsed.filter(|&(s, c)| s.is_finite() && (0.0..=100.0).contains(&s) && (1..=100_000).contains(&c))
+            else {
+                anyhow::bail!("--ring-lookups: `{l}` is not SCALE:CAP with a σ scale from 0 to 100 and a cap from 1 to 100000");
+            };
+            let mut p = RecognizeParams::default();
+            p.lookup.sigma_scale = scale;
+            p.screen.candidates = cap;
+            Ok((scale, cap, p))
+        })
+        .collect::<anyhow::Result<_>>()?;
+    anyhow::ensure!(wider.is_empty() || !rings.is_empty(), "--ring-lookups needs --rings");
     let files = super::bench::touch_files(touches)?;
     let db = super::recognize::load_database(models, &TableParams::default(), true)?;
     anyhow::ensure!(
@@ -430,13 +450,14 @@ fn run_retrieval(
     let estimate = RecognizeParams::default().estimate;
     let wide: Vec<_> = db.iter().map(|m| wide_curvatures(m, radius)).collect();
     let t0 = std::time::Instant::now();
-    let ring_tables: Vec<Vec<f32>> = if rings.is_empty() { Vec::new() } else { db.iter().map(|m| entry_rings(m, rings)).collect() };
+    let ring_tables: Vec<Vec<i16>> = if rings.is_empty() { Vec::new() } else { db.iter().map(|m| model_rings(m, rings)).collect() };
     if !rings.is_empty() {
         eprintln!("rings of {} entries in {:.1} s", db.iter().map(|m| m.table.entries.len()).sum::<usize>(), t0.elapsed().as_secs_f64());
     }
     let mut ring_rows: Vec<(String, Vec<Option<usize>>)> = Vec::new();
     let scores = ring_scores(ring_mu);
     let mut position_rows = Vec::new();
+    let mut wider_rows: Vec<Vec<crate::experiment::retrieval::PositionRow>> = vec![Vec::new(); wider.len()];
     let (mut ring_secs, mut lone_secs, mut lone_pairs, mut thin_secs) = (0.0, 0.0, 0usize, 0.0);
     let kept: Vec<Vec<bool>> = db.iter().map(|m| thinned_entries(m, ring_thinning)).collect();
     let mut thin_ranks: Vec<Option<usize>> = Vec::new();
@@ -454,6 +475,10 @@ fn run_retrieval(
             let (p, n) = budget_positions(&db, &ring_tables, rings, &est, &truth, within, &RecognizeParams::default());
             position_rows.push((name.clone(), p, n));
             ring_secs += t.elapsed().as_secs_f64();
+            for (rows, (_, _, p)) in wider_rows.iter_mut().zip(&wider) {
+                let (pos, n) = budget_positions(&db, &ring_tables, rings, &est, &truth, within, p);
+                rows.push((name.clone(), pos, n));
+            }
             let t = std::time::Instant::now();
             let lone = detrended_seeded_scores(&db, &ring_tables, rings, &est, 3.0, None);
             lone_secs += t.elapsed().as_secs_f64();
@@ -469,6 +494,10 @@ fn run_retrieval(
     if !rings.is_empty() {
         print!("{}", rings_markdown(&rows, &ring_rows, rings, &scores, params.weights[0]));
         print!("{}", positions_markdown(&position_rows));
+        for (rows, (scale, cap, _)) in wider_rows.iter().zip(&wider) {
+            println!("\nWith the lookup's box at {scale} σ and {cap} candidates per side:");
+            print!("{}", positions_table(rows, false));
+        }
         let per_touch = |x: f64| x / files.len().max(1) as f64;
         eprintln!("rings scored in {:.3} s per touch (every entry, every way)", per_touch(ring_secs));
         eprintln!(
@@ -497,6 +526,7 @@ struct RingStudy<'a> {
     radii: &'a [f64],
     mu: &'a [f64],
     thinning: f64,
+    lookups: &'a [String],
 }
 
 /// `tactus experiment scaling`.
@@ -542,9 +572,14 @@ pub fn run(args: ExperimentArgs) -> anyhow::Result<()> {
     match args.study {
         Study::Multitouch(a) => run_multitouch(a),
         Study::Scaling { from, out } => run_scaling(&from, &out),
-        Study::Retrieval { models, touches, radius, weights, within, rings, ring_mu, ring_thinning } => {
-            run_retrieval(&models, &touches, radius, weights, within, &RingStudy { radii: &rings, mu: &ring_mu, thinning: ring_thinning })
-        }
+        Study::Retrieval { models, touches, radius, weights, within, rings, ring_mu, ring_thinning, ring_lookups } => run_retrieval(
+            &models,
+            &touches,
+            radius,
+            weights,
+            within,
+            &RingStudy { radii: &rings, mu: &ring_mu, thinning: ring_thinning, lookups: &ring_lookups },
+        ),
         Study::ClosedForm { out, seed, rrd, params } => {
             let params = params.apply(closed_form_params())?;
             let dir = super::assets_dir().join("models");

@@ -20,6 +20,10 @@ use std::fmt::Write as _;
 use nalgebra::Point3;
 
 use crate::geometry::mesh_curvature::{MeshCurvatureParams, Neighbourhood, curvature_at_point, paraboloid_curvatures};
+pub use crate::recognition::rings::{
+    RING_ANGLES, RingSample, detrend_basis, entry_rings, height, residual_squared, ring_error_detrended, ring_height_at, touch_rings,
+};
+use crate::recognition::rings::{RING_MU, SideRings};
 use crate::recognition::{Model, ModelGeometry};
 use crate::touch::{ContactEstimate, Truth};
 
@@ -136,168 +140,26 @@ pub fn rank_true_site(
     RetrievalRow { touch: name.to_string(), sigma: estimate.curvature_sigma, ranks, ranked }
 }
 
-/// Angles of a height ring ([`entry_rings`]): every 15°.
-pub const RING_ANGLES: usize = 24;
-
 /// What a ring sample that a mesh does not reach (a ray off its edge) costs, mm, on top of the
 /// touch's own height there.
 const RING_MISS_MM: f64 = 1.0;
 
-/// Every entry's height rings: the surface's height above the entry's tangent plane at
-/// `radii` (mm) and [`RING_ANGLES`] angles from its first principal direction, in the entry's
-/// frame (`dir1`, `n × dir1`, `n`), `radii.len() × RING_ANGLES` numbers per entry, radius by
-/// radius; NaN where neither ray along the normal from the tangent plane meets the surface
-/// within the radius. Each is the nearer hit of the two rays, so another sheet above or below
-/// (an ear over a back) is not taken for this one. Empty for a closed form.
-pub fn entry_rings(model: &Model, radii: &[f64]) -> Vec<f32> {
-    use rayon::prelude::*;
+/// Every entry's height rings at `radii` ([`entry_rings`]) of a mesh model, in table order;
+/// empty for a closed form.
+pub fn model_rings(model: &Model, radii: &[f64]) -> Vec<i16> {
     let ModelGeometry::Mesh(mesh) = &model.geometry else { return Vec::new() };
-    let per = radii.len() * RING_ANGLES;
-    let mut out = vec![f32::NAN; model.table.entries.len() * per];
-    out.par_chunks_mut(per.max(1)).zip(model.table.entries.par_iter()).for_each(|(ring, e)| {
-        let n = e.normal;
-        let Some(t1) = (e.dir1 - n * n.dot(&e.dir1)).try_normalize(1e-9) else { return };
-        let t2 = n.cross(&t1);
-        for (ri, &r) in radii.iter().enumerate() {
-            for a in 0..RING_ANGLES {
-                let theta = a as f64 * std::f64::consts::TAU / RING_ANGLES as f64;
-                let q = e.point + (t1 * theta.cos() + t2 * theta.sin()) * r;
-                let up = mesh.cast_ray(&q, &n).map(|h| h.t).filter(|&t| t <= r);
-                let down = mesh.cast_ray(&q, &-n).map(|h| -h.t).filter(|&t| t >= -r);
-                let z = match (up, down) {
-                    (Some(u), Some(d)) => Some(if u <= -d { u } else { d }),
-                    (u, d) => u.or(d),
-                };
-                ring[ri * RING_ANGLES + a] = z.map_or(f32::NAN, |z| z as f32);
-            }
-        }
-    });
-    out
-}
-
-/// One sample of a touch's rings: where a half of one curve crosses a radius of the tangent
-/// plane, its angle from the estimate's first principal direction and its height.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct RingSample {
-    /// Angle from `dir1`, radians.
-    pub theta: f64,
-    /// Which radius.
-    pub radius: usize,
-    /// Height above the tangent plane, mm (along the estimate's normal).
-    pub z: f64,
-}
-
-/// The touch's ring samples in `estimate`'s frame: for each curve, each half of it and each
-/// radius `r`, the height of the line `z = a + b ρ²` fitted by least squares to that half's data
-/// points within 2 mm of `r` in the tangent plane, at `ρ = r` (a paraboloid's profile, so the
-/// samples' uneven spread about `r` does not bias it), and their mean direction; none where
-/// those points do not lie on both sides of `r`.
-pub fn touch_rings(estimate: &ContactEstimate, radii: &[f64]) -> Vec<RingSample> {
-    let mut out = Vec::new();
-    for curve in 0..3u8 {
-        for half in [-1.0f64, 1.0] {
-            for (ri, &r) in radii.iter().enumerate() {
-                let (mut cx, mut cy, mut below, mut above) = (0.0, 0.0, false, false);
-                let mut fit = Vec::new();
-                for (i, q) in estimate.local_points.iter().enumerate() {
-                    let rho = q[0].hypot(q[1]);
-                    if estimate.point_curve[i] != curve || estimate.point_arc[i] * half <= 0.0 || (rho - r).abs() > 2.0 || rho <= 0.0 {
-                        continue;
-                    }
-                    (cx, cy) = (cx + q[0] / rho, cy + q[1] / rho);
-                    below |= rho <= r;
-                    above |= rho >= r;
-                    fit.push((rho * rho, q[2]));
-                }
-                if !(below && above && fit.len() >= 2) {
-                    continue;
-                }
-                let n = fit.len() as f64;
-                let (mx, mz) = (fit.iter().map(|f| f.0).sum::<f64>() / n, fit.iter().map(|f| f.1).sum::<f64>() / n);
-                let sxx: f64 = fit.iter().map(|f| (f.0 - mx) * (f.0 - mx)).sum();
-                let sxz: f64 = fit.iter().map(|f| (f.0 - mx) * (f.1 - mz)).sum();
-                let slope = if sxx > 0.0 { sxz / sxx } else { 0.0 };
-                out.push(RingSample { theta: cy.atan2(cx), radius: ri, z: mz + slope * (r * r - mx) });
-            }
-        }
-    }
-    out
+    entry_rings(mesh, &model.table.entries, radii)
 }
 
 /// The mean height difference between a touch's ring samples and an entry's rings
 /// ([`entry_rings`], one entry's `radii × RING_ANGLES`) with the touch turned by `turn` ring
 /// angles about the normal, interpolated linearly between angles.
-pub fn ring_error(ring: &[f32], samples: &[RingSample], turn: usize) -> f64 {
+pub fn ring_error(ring: &[i16], samples: &[RingSample], turn: usize) -> f64 {
     if samples.is_empty() {
         return f64::INFINITY;
     }
-    let step = std::f64::consts::TAU / RING_ANGLES as f64;
-    let mut sum = 0.0;
-    for s in samples {
-        let u = (s.theta / step).rem_euclid(RING_ANGLES as f64) + turn as f64;
-        let i0 = u.floor() as usize;
-        let f = u - i0 as f64;
-        let base = s.radius * RING_ANGLES;
-        let (a, b) = (ring[base + i0 % RING_ANGLES], ring[base + (i0 + 1) % RING_ANGLES]);
-        sum +=
-            if a.is_nan() || b.is_nan() { s.z.abs() + RING_MISS_MM } else { (s.z - ((1.0 - f) * f64::from(a) + f * f64::from(b))).abs() };
-    }
+    let sum: f64 = samples.iter().map(|s| ring_height_at(ring, s, turn).map_or(s.z.abs() + RING_MISS_MM, |h| (s.z - h).abs())).sum();
     sum / samples.len() as f64
-}
-
-/// [`ring_error`] with the touch's tilt and height taken out: the root mean square of the height
-/// differences less the plane `a + b x + c y` fitted to them by least squares, so that a site a
-/// little off the contact or a touch's normal a little off (both tilt the rings) costs little.
-/// The plane's `a` also takes out the rings' common height: what is left of the mean curvature
-/// is the difference between the two radii, which is why [`RingScore`] adds the curvature.
-/// `basis` is [`detrend_basis`] of the samples.
-pub fn ring_error_detrended(ring: &[f32], samples: &[RingSample], basis: &nalgebra::DMatrix<f64>, turn: usize) -> f64 {
-    let n = samples.len();
-    if n < 4 {
-        return f64::INFINITY;
-    }
-    let step = std::f64::consts::TAU / RING_ANGLES as f64;
-    let mut d = nalgebra::DVector::<f64>::zeros(n);
-    for (k, s) in samples.iter().enumerate() {
-        let u = (s.theta / step).rem_euclid(RING_ANGLES as f64) + turn as f64;
-        let i0 = u.floor() as usize;
-        let f = u - i0 as f64;
-        let base = s.radius * RING_ANGLES;
-        let (a, b) = (ring[base + i0 % RING_ANGLES], ring[base + (i0 + 1) % RING_ANGLES]);
-        if a.is_nan() || b.is_nan() {
-            return f64::INFINITY;
-        }
-        d[k] = s.z - ((1.0 - f) * f64::from(a) + f * f64::from(b));
-    }
-    (residual_squared(basis, &d) / (n - 3) as f64).sqrt()
-}
-
-/// `|d|² − |Qᵀ d|²`: the squared length of what is left of `d` once the plane whose
-/// orthonormal basis `Q` is ([`detrend_basis`]) is taken out, at least 0.
-pub fn residual_squared(basis: &nalgebra::DMatrix<f64>, d: &nalgebra::DVector<f64>) -> f64 {
-    (d.norm_squared() - (basis.transpose() * d).norm_squared()).max(0.0)
-}
-
-/// An orthonormal basis (`n × 3`) of the planes over `samples`: of the columns `1, x, y` at
-/// each sample (the same planes for every turn about the normal, which only turns them), so
-/// that [`residual_squared`] takes the best-fitting plane out of a vector over them. `None` for
-/// fewer than four samples or ones on a line.
-pub fn detrend_basis(samples: &[RingSample], radii: &[f64]) -> Option<nalgebra::DMatrix<f64>> {
-    let n = samples.len();
-    if n < 4 {
-        return None;
-    }
-    let a = nalgebra::DMatrix::<f64>::from_fn(n, 3, |k, j| {
-        let s = &samples[k];
-        let r = radii[s.radius];
-        [1.0, r * s.theta.cos(), r * s.theta.sin()][j]
-    });
-    // Samples on a line (or all at the contact) leave the plane's tilt across it free.
-    let eigen = (a.transpose() * &a).symmetric_eigen().eigenvalues;
-    if eigen.min() <= 1e-9 * eigen.max() {
-        return None;
-    }
-    Some(a.qr().q())
 }
 
 /// The rotation-invariant harmonics of rings, per radius: the mean height `|c0|` (signed), and
@@ -318,15 +180,15 @@ pub fn ring_harmonics(samples: &[(f64, f64)]) -> Option<[f64; 3]> {
 }
 
 /// [`ring_harmonics`] of every radius of one entry's rings (NaN where a ring has a miss).
-pub fn entry_harmonics(ring: &[f32], radii: usize) -> Vec<[f64; 3]> {
+pub fn entry_harmonics(ring: &[i16], radii: usize) -> Vec<[f64; 3]> {
     let step = std::f64::consts::TAU / RING_ANGLES as f64;
     (0..radii)
         .map(|r| {
             let part = &ring[r * RING_ANGLES..(r + 1) * RING_ANGLES];
-            if part.iter().any(|h| h.is_nan()) {
+            let Some(heights) = part.iter().map(|&h| height(h)).collect::<Option<Vec<f64>>>() else {
                 return [f64::NAN; 3];
-            }
-            let samples: Vec<(f64, f64)> = part.iter().enumerate().map(|(a, &h)| (a as f64 * step, f64::from(h))).collect();
+            };
+            let samples: Vec<(f64, f64)> = heights.iter().enumerate().map(|(a, &h)| (a as f64 * step, h)).collect();
             ring_harmonics(&samples).unwrap_or([f64::NAN; 3])
         })
         .collect()
@@ -359,7 +221,7 @@ impl TouchRings {
     }
 
     /// One entry's ring errors on `side`, per turn: the mean difference and the detrended one.
-    fn errors(&self, ring: &[f32], side: usize) -> ([f64; RING_ANGLES], [f64; RING_ANGLES]) {
+    fn errors(&self, ring: &[i16], side: usize) -> ([f64; RING_ANGLES], [f64; RING_ANGLES]) {
         let plain = std::array::from_fn(|t| ring_error(ring, &self.samples[side], t));
         let detrended = std::array::from_fn(|t| {
             self.bases[side].as_ref().map_or(f64::INFINITY, |q| ring_error_detrended(ring, &self.samples[side], q, t))
@@ -386,7 +248,7 @@ pub fn thinned_entries(model: &Model, spacing_mm: f64) -> Vec<bool> {
 /// pay if it scored those entries ([`RingScore::Detrended`] with `seeded`).
 pub fn detrended_seeded_scores(
     models: &[Model],
-    rings: &[Vec<f32>],
+    rings: &[Vec<i16>],
     radii: &[f64],
     estimate: &ContactEstimate,
     mu: f64,
@@ -520,7 +382,7 @@ pub fn ring_scores(mu: &[f64]) -> Vec<RingScore> {
 /// `scores` ([`ring_scores`]). `rings[m]` is model `m`'s [`entry_rings`] at `radii`.
 pub fn rank_true_site_rings(
     models: &[Model],
-    rings: &[Vec<f32>],
+    rings: &[Vec<i16>],
     radii: &[f64],
     estimate: &ContactEstimate,
     truth: &Truth,
@@ -579,28 +441,31 @@ pub fn rank_true_site_rings(
 
 /// Where a touch's true site stands among the candidates of the first pass's lookups over the
 /// whole database (every screened model's lookup as the recognition makes it: at most
-/// `screen.candidates` per side, thinned), the order the screening budget reads: by curvature
-/// distance (the budget's own order), by ring error over every turn, and by the detrended ring
-/// error; `None` where no candidate of the touched model lies within `within_mm` of the
-/// contact on the touched side. Also how many candidates there are.
+/// `screen.candidates` per side, thinned, in the box `params.lookup` gives), the order the
+/// screening budget reads: by curvature distance (the budget's own order), by ring error over
+/// every turn, by the detrended ring error, and by the detrended error over the seeded turns
+/// plus [`RING_MU`] × Δk (the recognition's score, [`SideRings::score`]); `None` where no candidate
+/// of the touched model lies within `within_mm` of the contact on the touched side. Also how
+/// many candidates there are.
 pub fn budget_positions(
     models: &[Model],
-    rings: &[Vec<f32>],
+    rings: &[Vec<i16>],
     radii: &[f64],
     estimate: &ContactEstimate,
     truth: &Truth,
     within_mm: f64,
     params: &crate::recognition::RecognizeParams,
-) -> ([Option<usize>; 3], usize) {
+) -> ([Option<usize>; 4], usize) {
     use crate::recognition::table::LookupSpeed;
     let flipped = estimate.flipped();
     let sides = [estimate, &flipped];
     let touch = TouchRings::of(estimate, radii);
+    let side_rings = sides.map(|e| SideRings::of(e, radii));
     let per = radii.len() * RING_ANGLES;
     let normal_model = truth.rotation_matrix().transpose() * estimate.normal;
     let contact: Point3<f64> = truth.contact();
-    // (curvature distance, ring error, detrended ring error, model, rank, true site)
-    let mut all: Vec<([f64; 3], usize, usize, bool)> = Vec::new();
+    // (curvature distance, ring error, detrended ring error, seeded score; model, rank, true site)
+    let mut all: Vec<([f64; 4], usize, usize, bool)> = Vec::new();
     for (m, model) in models.iter().enumerate() {
         if !matches!(model.geometry, ModelGeometry::Mesh(_)) || rings[m].len() != model.table.entries.len() * per {
             continue;
@@ -620,15 +485,16 @@ pub fn budget_positions(
             let s = c.side as usize;
             let ring = &rings[m][c.entry * per..(c.entry + 1) * per];
             let (plain, detrended) = touch.errors(ring, s);
+            let seeded = side_rings[s].score(ring, c.curvature_distance, RING_MU);
             let (swept, detrended) = (least(&plain), least(&detrended));
             let entry = &model.table.entries[c.entry];
             let touched_side = usize::from(entry.normal.dot(&normal_model) < 0.0);
             let near = model.name == truth.model && s == touched_side && (c.point_model - contact).norm() <= within_mm;
-            all.push(([c.curvature_distance, swept, detrended], m, rank, near));
+            all.push(([c.curvature_distance, swept, detrended, seeded], m, rank, near));
         }
     }
     let n = all.len();
-    let positions = [0, 1, 2].map(|k| {
+    let positions = [0, 1, 2, 3].map(|k| {
         let mut order: Vec<usize> = (0..n).collect();
         order.sort_by(|&a, &b| all[a].0[k].total_cmp(&all[b].0[k]).then(all[a].1.cmp(&all[b].1)).then(all[a].2.cmp(&all[b].2)));
         order.iter().position(|&i| all[i].3)
@@ -636,28 +502,49 @@ pub fn budget_positions(
     (positions, n)
 }
 
-/// The budget positions' Markdown ([`budget_positions`]): per touch the three positions and, for
+/// One touch's [`budget_positions`]: its name, the positions and how many candidates there are.
+pub type PositionRow = (String, [Option<usize>; 4], usize);
+
+/// The budget positions' Markdown ([`budget_positions`]): per touch the four positions and, for
 /// a budget split half by curvature and half by rings, twice the smaller position (a split
 /// budget `B` covers the site when this is below `B`), then how many touches each order brings
 /// within 400, 800 and 1,600.
-pub fn positions_markdown(rows: &[(String, [Option<usize>; 3], usize)]) -> String {
+pub fn positions_markdown(rows: &[PositionRow]) -> String {
+    positions_table(rows, true)
+}
+
+/// [`positions_markdown`]'s tables: the per-touch one only if `per_touch`, then the summary.
+pub fn positions_table(rows: &[PositionRow], per_touch: bool) -> String {
     let mut md = String::new();
-    let heads = ["curvature", "rings", "rings detrended", "half curvature, half rings", "half curvature, half detrended"];
-    let _ = writeln!(md, "\nPositions among the first pass's candidates:\n");
-    let _ = writeln!(md, "| touch | candidates | {} |", heads.join(" | "));
-    let _ = writeln!(md, "|---|---:|{}", "---:|".repeat(heads.len()));
-    let cols = |p: &[Option<usize>; 3]| -> [Option<usize>; 5] {
+    let heads = [
+        "curvature",
+        "rings",
+        "rings detrended",
+        "detrended, seeded turns, + 3 × Δk",
+        "half curvature, half rings",
+        "half curvature, half detrended",
+    ];
+    let cols = |p: &[Option<usize>; 4]| -> [Option<usize>; 6] {
         let split = |a: Option<usize>, b: Option<usize>| match (a, b) {
             (Some(a), Some(b)) => Some(2 * a.min(b)),
             (a, b) => a.or(b).map(|x| 2 * x),
         };
-        [p[0], p[1], p[2], split(p[0], p[1]), split(p[0], p[2])]
+        [p[0], p[1], p[2], p[3], split(p[0], p[1]), split(p[0], p[2])]
     };
-    for (name, p, n) in rows {
-        let cells: Vec<String> = cols(p).iter().map(|k| k.map_or("none near".into(), |k| k.to_string())).collect();
-        let _ = writeln!(md, "| {name} | {n} | {} |", cells.join(" | "));
+    if per_touch {
+        let _ = writeln!(md, "\nPositions among the first pass's candidates:\n");
+        let _ = writeln!(md, "| touch | candidates | {} |", heads.join(" | "));
+        let _ = writeln!(md, "|---|---:|{}", "---:|".repeat(heads.len()));
+        for (name, p, n) in rows {
+            let cells: Vec<String> = cols(p).iter().map(|k| k.map_or("none near".into(), |k| k.to_string())).collect();
+            let _ = writeln!(md, "| {name} | {n} | {} |", cells.join(" | "));
+        }
     }
-    let _ = writeln!(md, "\n| order | touches with a site | median position | within 400 | within 800 | within 1,600 |");
+    let mut counts: Vec<usize> = rows.iter().map(|r| r.2).collect();
+    counts.sort_unstable();
+    let median_count = counts.get(counts.len() / 2).copied().unwrap_or(0);
+    let _ = writeln!(md, "\nCandidates per touch, median: {median_count}.\n");
+    let _ = writeln!(md, "| order | touches with a site | median position | within 400 | within 800 | within 1,600 |");
     let _ = writeln!(md, "|---|---:|---:|---:|---:|---:|");
     for (k, head) in heads.iter().enumerate() {
         let mut v: Vec<usize> = rows.iter().filter_map(|r| cols(&r.1)[k]).collect();
@@ -818,17 +705,18 @@ mod tests {
         let small = mesh_model("small", "family = \"sphere\"\nradius = 25.0\n");
         let radii = [5.5, 11.0];
         let models = vec![big, small];
-        let rings: Vec<Vec<f32>> = models.iter().map(|m| entry_rings(m, &radii)).collect();
+        let rings: Vec<Vec<i16>> = models.iter().map(|m| model_rings(m, &radii)).collect();
         assert_eq!(rings[0].len(), models[0].table.entries.len() * 2 * RING_ANGLES);
         // Every entry's ring on the big ball is the ball's height there, to the tessellation's
         // chord error (about 0.015 mm at this resolution), but for those the tessellation's
-        // holes at the poles leave without a surface under some samples (NaN).
-        let complete: Vec<&[f32]> = rings[0].chunks(2 * RING_ANGLES).filter(|r| r.iter().all(|h| h.is_finite())).collect();
+        // holes at the poles leave without a surface under some samples (missing).
+        let complete: Vec<&[i16]> = rings[0].chunks(2 * RING_ANGLES).filter(|r| r.iter().all(|&h| height(h).is_some())).collect();
         assert!(complete.len() * 10 > 8 * models[0].table.entries.len(), "{} of {}", complete.len(), models[0].table.entries.len());
         for ring in complete.iter().step_by(97) {
             for (ri, &r) in radii.iter().enumerate() {
                 for &h in &ring[ri * RING_ANGLES..(ri + 1) * RING_ANGLES] {
-                    assert!((f64::from(h) - ball_height(40.0, r)).abs() < 0.05, "{h} against {}", ball_height(40.0, r));
+                    let h = height(h).unwrap();
+                    assert!((h - ball_height(40.0, r)).abs() < 0.05, "{h} against {}", ball_height(40.0, r));
                 }
             }
         }
