@@ -122,6 +122,16 @@ fn every_stored_index_of_a_session_is_checked() {
             Box::new(|v| v["params"]["screen"]["alternatives"] = 10_000_000.into()),
             "params.screen.alternatives is 10000000, at most 10000 are allowed".into(),
         ),
+        (
+            "ring_box.json",
+            Box::new(|v| v["params"]["screen"]["ring_box_scale"] = 1e9.into()),
+            "params.screen.ring_box_scale must be from 0 to 100, got 1000000000.0".into(),
+        ),
+        (
+            "ring_candidates.json",
+            Box::new(|v| v["params"]["screen"]["ring_candidates"] = 20_000.into()),
+            "params.screen.ring_candidates is 20000, at most 10000 are allowed".into(),
+        ),
     ];
     for (name, edit, expected) in cases {
         let mut v = base.clone();

@@ -1,5 +1,5 @@
 //! Searching a database in less than its full cost: a screening budget over the whole
-//! database, nearest curvature first (on by default), and a scan of only the models that
+//! database, chosen by height rings or nearest curvature first (on by default), and a scan of only the models that
 //! fitted nearly as well as the best (off by default). These tests show what each keeps and
 //! what it drops.
 
@@ -85,6 +85,83 @@ fn a_screening_budget_keeps_the_candidates_nearest_in_curvature_across_the_datab
         assert!(m.error().unwrap_or(f64::INFINITY) <= bound, "{}: {:?} against {a:?} and {b:?}", m.name, m.error());
     }
     assert!(lifted.verdict().iter().any(|l| l.contains("every lookup was screened in full")), "{:?}", lifted.verdict());
+}
+
+#[test]
+fn a_budget_by_height_rings_keeps_the_best_ring_scores_across_the_database_and_a_short_touch_falls_back_on_curvature() {
+    use tactus::recognition::rings::{RING_ANGLES, RING_MU, RING_RADII_MM, SideRings};
+    use tactus::recognition::{LookupParams, Model};
+    let db = meshes(&["mug", "teddy_bear", "bowl"]);
+    let mut rng = ChaCha8Rng::seed_from_u64(23);
+    let (touch, truth) = simulate_on_model(&db[1], ContactSpec::Random, &SimulateParams::default(), 23, &mut rng).unwrap();
+    // The first pass alone, never lifted.
+    let mut first = RecognizeParams::default();
+    first.widen.ratio = 0.0;
+    first.widen.scan_ratio = 0.0;
+    first.screen.alternatives = 0;
+    first.screen.budget = 40;
+    assert_eq!(first.screen.ring_box_scale, 0.0, "off by default");
+    first.screen.ring_box_scale = tactus::recognition::recognize::RING_BOX_SCALE_MEASURED;
+    assert!(first.screen.ring_box_scale > first.lookup.sigma_scale && first.screen.ring_candidates > first.screen.candidates);
+    let by_rings = recognize(&db, &touch, &first).unwrap();
+    assert!(!by_rings.budget_lifted);
+    assert_eq!(by_rings.models.iter().map(|m| m.candidates.len()).sum::<usize>(), 40);
+    // Every candidate of every model's wider lookup, scored as the budget scores them.
+    let sides: Vec<SideRings> = by_rings.estimates.iter().map(|e| SideRings::of(e, &RING_RADII_MM)).collect();
+    assert!(sides.iter().any(SideRings::scores));
+    let per = RING_RADII_MM.len() * RING_ANGLES;
+    let score = |m: &Model, c: &tactus::trace::Candidate| {
+        let ring = &m.rings().unwrap()[c.entry * per..(c.entry + 1) * per];
+        sides[c.side as usize].score(ring, c.curvature_distance, RING_MU)
+    };
+    let (mut worst_kept, mut best_dropped) = (0.0f64, f64::INFINITY);
+    for m in &db {
+        let r = by_rings.model(&m.name).unwrap();
+        let mut offered = Vec::new();
+        for (side, e) in by_rings.estimates.iter().enumerate() {
+            let radius = 1.0 / e.k1.abs().max(e.k2.abs()).max(1e-9);
+            let lp = LookupParams {
+                sigma_scale: first.screen.ring_box_scale,
+                max_candidates: first.screen.ring_candidates,
+                min_separation_mm: first.screen.lookup_separation_mm.min(radius),
+                ..first.lookup
+            };
+            offered.extend(m.table.lookup(e.k1, e.k2, e.curvature_sigma, &lp, side as u8));
+        }
+        assert!(offered.len() > r.candidates.len(), "{}: {} offered", m.name, offered.len());
+        // Each model keeps its best scores, in order, and says it lost the rest.
+        let kept: Vec<f64> = r.candidates.iter().map(|c| score(m, c)).collect();
+        assert!(kept.windows(2).all(|w| w[0] <= w[1]), "{}: {kept:?}", m.name);
+        assert!(r.over_budget > 0, "{}", m.name);
+        for c in &offered {
+            let s = score(m, c);
+            if r.candidates.iter().any(|k| k.entry == c.entry && k.side == c.side) {
+                worst_kept = worst_kept.max(s);
+            } else {
+                best_dropped = best_dropped.min(s);
+            }
+        }
+    }
+    assert!(worst_kept <= best_dropped, "kept up to {worst_kept}, dropped from {best_dropped}");
+    // The touched model wins, placed at the contact.
+    assert_eq!(by_rings.recognized.as_deref(), Some("teddy_bear"), "{:?}", by_rings.verdict());
+    let contact = by_rings.best().unwrap().contact_model;
+    assert!((contact - truth.contact()).norm() < 1.0, "{contact} against {}", truth.contact());
+    // Off, the budget keeps the candidates nearest in curvature: other candidates.
+    let mut by_curvature = first;
+    by_curvature.screen.ring_box_scale = 0.0;
+    let near = recognize(&db, &touch, &by_curvature).unwrap();
+    let entries = |r: &tactus::recognition::Recognition| -> Vec<Vec<(usize, u8)>> {
+        db.iter().map(|m| r.model(&m.name).unwrap().candidates.iter().map(|c| (c.entry, c.side)).collect()).collect()
+    };
+    assert_ne!(entries(&near), entries(&by_rings));
+    // A touch too short to reach the rings' radii is budgeted by curvature, as with them off.
+    let short = SimulateParams { spacing_mm: 0.3, ..SimulateParams::default() };
+    let mut rng = ChaCha8Rng::seed_from_u64(29);
+    let (touch, _) = simulate_on_model(&db[1], ContactSpec::Random, &short, 29, &mut rng).unwrap();
+    let (a, b) = (recognize(&db, &touch, &first).unwrap(), recognize(&db, &touch, &by_curvature).unwrap());
+    assert!(a.estimates.iter().all(|e| !SideRings::of(e, &RING_RADII_MM).scores()));
+    assert_eq!(entries(&a), entries(&b));
 }
 
 #[test]

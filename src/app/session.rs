@@ -317,6 +317,10 @@ fn check_params(p: &RecognizeParams) -> Result<(), String> {
         if x >= 0.0 && x.is_finite() { Ok(()) } else { Err(format!("params.{name} must be zero or positive, got {x:?}")) }
     };
     positive("lookup.tolerance", p.lookup.tolerance)?;
+    let ring_max = crate::cli::params::MAX_RING_BOX_SCALE;
+    if !(p.screen.ring_box_scale.is_finite() && (0.0..=ring_max).contains(&p.screen.ring_box_scale)) {
+        return Err(format!("params.screen.ring_box_scale must be from 0 to {ring_max}, got {:?}", p.screen.ring_box_scale));
+    }
     non_negative("lookup.sigma_scale", p.lookup.sigma_scale)?;
     non_negative("lookup.min_separation_mm", p.lookup.min_separation_mm)?;
     let max_c = crate::cli::params::MAX_CANDIDATES;
@@ -325,6 +329,7 @@ fn check_params(p: &RecognizeParams) -> Result<(), String> {
         ("screen.candidates", p.screen.candidates),
         ("widen.candidates", p.widen.candidates),
         ("screen.alternatives", p.screen.alternatives),
+        ("screen.ring_candidates", p.screen.ring_candidates),
     ] {
         if n > max_c {
             return Err(format!("params.{name} is {n}, at most {max_c} are allowed"));

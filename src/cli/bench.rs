@@ -45,7 +45,8 @@ pub struct BenchArgs {
     /// and one entry per touch) instead of the Markdown tables.
     #[arg(long)]
     pub json: bool,
-    /// Build every model's query structures (the triangles' BVHs, the local bounds) after
+    /// Build every model's query structures (the triangles' BVHs, the local bounds, and the height
+    /// rings where `--ring-box-scale` chooses the first pass by them) after
     /// loading and before the first touch, timed apart (`warm_seconds`): the touches' times are
     /// then those of a warmed-up server, not of first queries building them (with `--touches`
     /// alone: the sets and the ablation do not report it).
@@ -147,7 +148,13 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
     let warm_secs = args.warm.then(|| {
         use rayon::prelude::*;
         let t = std::time::Instant::now();
-        models.par_iter().for_each(Model::prepare_queries);
+        models.par_iter().for_each(|m| {
+            m.prepare_queries();
+            // The height rings too, where the first pass is chosen by them.
+            if params.screen.ring_box_scale > 0.0 && params.screen.budget > 0 {
+                m.rings();
+            }
+        });
         t.elapsed().as_secs_f64()
     });
     if let Some(sets) = &args.sets {
@@ -561,6 +568,7 @@ fn memory_mb(models: &[Model]) -> serde_json::Value {
         "near_grid": mb(m.near_grid),
         "local_bounds": mb(m.local_bounds),
         "table": mb(sum.table),
+        "rings": mb(sum.rings),
         "total": mb(sum.total()),
         "per_model": mb(sum.total()) / models.len().max(1) as f64,
     })

@@ -8,6 +8,9 @@ use crate::recognition::{RecognizeParams, Sides};
 /// Most candidates per model and side `--max-candidates` accepts.
 pub const MAX_CANDIDATES: usize = 10_000;
 
+/// Widest box, in the touch's curvature uncertainty, `--ring-box-scale` accepts.
+pub const MAX_RING_BOX_SCALE: f64 = 100.0;
+
 /// Distance on meshes.
 #[derive(Clone, Copy, Debug, ValueEnum)]
 pub enum MeshDistanceArg {
@@ -109,6 +112,13 @@ pub struct ParamArgs {
     /// 5 mm from its placement, to find an equally good placement elsewhere (`0` = none).
     #[arg(long)]
     pub alternatives: Option<usize>,
+    /// The budgeted first pass chooses its candidates by height rings from a lookup box this
+    /// many times the touch's curvature uncertainty wide (`0` = by curvature alone).
+    #[arg(long)]
+    pub ring_box_scale: Option<f64>,
+    /// Candidates per side and model that retrieval by rings scores.
+    #[arg(long)]
+    pub ring_candidates: Option<usize>,
     /// Run the last-resort scan when even the widened pass leaves the best fit above this
     /// multiple of the touch's noise floor (`0` = never).
     #[arg(long)]
@@ -224,6 +234,17 @@ impl ParamArgs {
         if let Some(n) = self.alternatives {
             anyhow::ensure!(n <= MAX_CANDIDATES, "--alternatives must be at most {MAX_CANDIDATES}, got {n}");
             p.screen.alternatives = n;
+        }
+        if let Some(x) = self.ring_box_scale {
+            anyhow::ensure!(
+                x.is_finite() && (0.0..=MAX_RING_BOX_SCALE).contains(&x),
+                "--ring-box-scale must be from 0 to {MAX_RING_BOX_SCALE}, got {x}"
+            );
+            p.screen.ring_box_scale = x;
+        }
+        if let Some(n) = self.ring_candidates {
+            anyhow::ensure!(n <= MAX_CANDIDATES, "--ring-candidates must be at most {MAX_CANDIDATES}, got {n}");
+            p.screen.ring_candidates = n;
         }
         if let Some(r) = self.scan_ratio {
             anyhow::ensure!(r >= 0.0 && r.is_finite(), "--scan-ratio must be zero or positive, got {r}");

@@ -149,12 +149,15 @@ pub struct ModelMemory {
     pub mesh: MeshMemory,
     /// Its curvature table.
     pub table: usize,
+    /// Its table's height rings, once built ([`LookupTable::rings`]).
+    #[serde(default)]
+    pub rings: usize,
 }
 
 impl ModelMemory {
     /// All parts.
     pub fn total(&self) -> usize {
-        self.mesh.total() + self.table
+        self.mesh.total() + self.table + self.rings
     }
 }
 
@@ -162,6 +165,7 @@ impl std::ops::AddAssign for ModelMemory {
     fn add_assign(&mut self, o: ModelMemory) {
         self.mesh += o.mesh;
         self.table += o.table;
+        self.rings += o.rings;
     }
 }
 
@@ -274,6 +278,16 @@ impl Model {
         }
     }
 
+    /// Its table's height rings at [`crate::recognition::rings::RING_RADII_MM`], built on the
+    /// first ask ([`LookupTable::rings`]); `None` for a closed form, whose candidates are not
+    /// screened.
+    pub fn rings(&self) -> Option<&[i16]> {
+        match &self.geometry {
+            ModelGeometry::Mesh(mesh) => Some(self.table.rings(mesh)),
+            ModelGeometry::ClosedForm(_) => None,
+        }
+    }
+
     /// A length scale of the model: its bounding-box diagonal, mm (closed forms: over the domain).
     pub fn size_mm(&self) -> f64 {
         match &self.geometry {
@@ -359,7 +373,7 @@ impl Model {
             ModelGeometry::Mesh(m) => m.memory(),
             ModelGeometry::ClosedForm(_) => MeshMemory::default(),
         };
-        ModelMemory { mesh, table: self.table.memory() }
+        ModelMemory { mesh, table: self.table.memory(), rings: self.table.rings_memory() }
     }
 
     /// The closest surface point to `p` and the outward normal there (for the rigid refinement

@@ -13,6 +13,7 @@ use serde::{Deserialize, Serialize};
 
 use super::confidence::{ConfidenceParams, model_precision_mm};
 use super::model::{Model, ModelGeometry, SiteFrame};
+use super::rings::{RING_ANGLES, RING_MU, RING_RADII_MM, SideRings};
 use super::search::{LocalSearch, SearchParams, refine_pose_subset};
 use super::superposition::{ClosedFormDistance, MeshDistance, Placement, subset_error_below};
 use super::table::{LookupParams, LookupSpeed, LookupTable, SideQuery, lookup_nearest_first};
@@ -267,6 +268,18 @@ pub struct ScreenParams {
     /// show). `0`: none, what sessions saved before it read back ([`DEFAULT_ALTERNATIVES`]).
     #[serde(default)]
     pub alternatives: usize,
+    /// The budgeted first pass chooses its candidates by height rings ([`super::rings`]): each
+    /// screened model's lookup on each side in a box of `ring_box_scale × σ` (wider than the
+    /// lookup's own), at most `ring_candidates` per side and thinned as the first pass thins,
+    /// every candidate scored by [`SideRings::score`], and the budget's `budget` best scores
+    /// across the database kept. `0` (the default, [`DEFAULT_RING_BOX_SCALE`], and what
+    /// sessions saved before it read back), or a touch too short to sample the rings: the
+    /// budget keeps the candidates nearest in curvature.
+    #[serde(default)]
+    pub ring_box_scale: f64,
+    /// See `ring_box_scale` ([`RING_CANDIDATES_MEASURED`]).
+    #[serde(default)]
+    pub ring_candidates: usize,
 }
 
 fn default_budget_confidence() -> f64 {
@@ -286,6 +299,19 @@ pub const DEFAULT_LIFT_GROWTH: usize = 0;
 /// touches (they find every placement as good elsewhere that four and eight find, and flag no
 /// located answer that those do; EXPERIMENTS.md, "A placement elsewhere that fits as well").
 pub const DEFAULT_ALTERNATIVES: usize = 2;
+
+/// The box of the first pass's retrieval by height rings, in the touch's curvature uncertainty
+/// σ ([`ScreenParams::ring_box_scale`]): off. Ten (against the lookup's three, with
+/// [`RING_CANDIDATES_MEASURED`] per side) brings more true sites into the budget, but on our own
+/// touches it lifted as many budgets as the curvature's order and made the touches that do
+/// not lift slower (EXPERIMENTS.md, "The first pass by height rings").
+pub const DEFAULT_RING_BOX_SCALE: f64 = 0.0;
+
+/// The box a retrieval by rings was measured with (`--ring-box-scale`).
+pub const RING_BOX_SCALE_MEASURED: f64 = 10.0;
+
+/// Candidates per side and model the retrieval by rings scores ([`ScreenParams::ring_candidates`]).
+pub const RING_CANDIDATES_MEASURED: usize = 1000;
 
 impl Default for ScreenParams {
     fn default() -> Self {
@@ -309,6 +335,8 @@ impl Default for ScreenParams {
             budget_confidence: default_budget_confidence(),
             lift_growth: DEFAULT_LIFT_GROWTH,
             alternatives: DEFAULT_ALTERNATIVES,
+            ring_box_scale: DEFAULT_RING_BOX_SCALE,
+            ring_candidates: RING_CANDIDATES_MEASURED,
         }
     }
 }
@@ -1696,7 +1724,7 @@ type CutLookup = ((Vec<Candidate>, f64), usize);
 /// own lookup, with `over_budget` at least 1 where it cuts some. Each screened model is
 /// charged an equal share of the one lookup's time. `None` without a budget, with
 /// `lookup_per_model` or `lookup_every_entry`, or where the estimate is not finite.
-fn budgeted_lookups<M: Borrow<Model>>(
+fn budgeted_lookups<M: Borrow<Model> + Sync>(
     models: &[M],
     estimates: &[ContactEstimate],
     params: &RecognizeParams,
@@ -1704,6 +1732,9 @@ fn budgeted_lookups<M: Borrow<Model>>(
 ) -> Option<(Lookups, Vec<usize>)> {
     if params.screen.budget == 0 || params.lookup_per_model || params.lookup_every_entry {
         return None;
+    }
+    if let Some(by_rings) = ring_budgeted_lookups(models, estimates, params, lookup_for) {
+        return Some(by_rings);
     }
     let t = Instant::now();
     let chosen: Vec<usize> = (0..models.len()).filter(|&i| screened(models[i].borrow(), params)).collect();
@@ -1727,13 +1758,103 @@ fn budgeted_lookups<M: Borrow<Model>>(
         over_budget[i] = b.sides_cut;
         lookups[i] = Some((b.candidates, share));
     }
-    // The models not screened keep their own lookups (the budget is not theirs).
-    let lookups = lookups
+    Some((with_own_lookups(models, lookups, estimates, params, lookup_for), over_budget))
+}
+
+/// The lookups of a budgeted pass chosen by height rings ([`ScreenParams::ring_box_scale`]):
+/// each screened model's wider lookup per side, every candidate scored by
+/// [`SideRings::score`], and the `budget` best (by score, then curvature distance, model, side
+/// and entry) kept, each model's in that order; `over_budget` counts the sides that lost some.
+/// Each screened model is charged an equal share of the time, its rings' first build included.
+/// `None` when off, or when no side of the touch samples the rings (the budget by curvature
+/// then).
+fn ring_budgeted_lookups<M: Borrow<Model> + Sync>(
+    models: &[M],
+    estimates: &[ContactEstimate],
+    params: &RecognizeParams,
+    lookup_for: &(dyn Fn(&Model, &ContactEstimate) -> LookupParams + Sync),
+) -> Option<(Lookups, Vec<usize>)> {
+    use rayon::prelude::*;
+    let sc = &params.screen;
+    if sc.ring_box_scale <= 0.0 || sc.ring_candidates == 0 || sc.budget == 0 {
+        return None;
+    }
+    let sides: Vec<SideRings> = estimates.iter().map(|e| SideRings::of(e, &RING_RADII_MM)).collect();
+    if !sides.iter().any(SideRings::scores) {
+        return None;
+    }
+    let t = Instant::now();
+    let per = RING_RADII_MM.len() * RING_ANGLES;
+    let chosen: Vec<usize> = (0..models.len()).filter(|&i| screened(models[i].borrow(), params)).collect();
+    let scored: Vec<Vec<(Candidate, f64)>> = chosen
+        .par_iter()
+        .map(|&i| {
+            let m: &Model = models[i].borrow();
+            let Some(rings) = m.rings() else { return Vec::new() };
+            let mut out = Vec::new();
+            for (side, e) in estimates.iter().enumerate() {
+                let mut lp = lookup_for(m, e);
+                lp.sigma_scale = lp.sigma_scale.max(sc.ring_box_scale);
+                lp.max_candidates = sc.ring_candidates;
+                for c in m.table.lookup_with(e.k1, e.k2, e.curvature_sigma, &lp, side as u8, lookup_speed(params)) {
+                    let score = rings
+                        .get(c.entry * per..(c.entry + 1) * per)
+                        .map_or(f64::INFINITY, |ring| sides[side].score(ring, c.curvature_distance, RING_MU));
+                    out.push((c, score));
+                }
+            }
+            out
+        })
+        .collect();
+    // (score, curvature distance, chosen model, place in its list)
+    let mut all: Vec<(f64, f64, usize, usize)> = scored
+        .iter()
+        .enumerate()
+        .flat_map(|(k, l)| l.iter().enumerate().map(move |(j, (c, s))| (*s, c.curvature_distance, k, j)))
+        .collect();
+    let order = |a: &(f64, f64, usize, usize), b: &(f64, f64, usize, usize)| {
+        a.0.total_cmp(&b.0).then(a.1.total_cmp(&b.1)).then(a.2.cmp(&b.2)).then(a.3.cmp(&b.3))
+    };
+    if all.len() > sc.budget {
+        all.select_nth_unstable_by(sc.budget - 1, order);
+        all.truncate(sc.budget);
+    }
+    all.sort_unstable_by(order);
+    let mut kept: Vec<Vec<Candidate>> = vec![Vec::new(); chosen.len()];
+    let mut kept_per_side: Vec<Vec<usize>> = vec![vec![0; estimates.len()]; chosen.len()];
+    for &(_, _, k, j) in &all {
+        let c = scored[k][j].0;
+        kept_per_side[k][c.side as usize] += 1;
+        kept[k].push(c);
+    }
+    let share = t.elapsed().as_secs_f64() / chosen.len().max(1) as f64;
+    let mut lookups: Vec<Option<(Vec<Candidate>, f64)>> = vec![None; models.len()];
+    let mut over_budget = vec![0usize; models.len()];
+    for (k, (&i, candidates)) in chosen.iter().zip(kept).enumerate() {
+        let mut offered = vec![0usize; estimates.len()];
+        for (c, _) in &scored[k] {
+            offered[c.side as usize] += 1;
+        }
+        over_budget[i] = offered.iter().zip(&kept_per_side[k]).filter(|(o, k)| o > k).count();
+        lookups[i] = Some((candidates, share));
+    }
+    Some((with_own_lookups(models, lookups, estimates, params, lookup_for), over_budget))
+}
+
+/// The budgeted `lookups` (`None` for the models the budget does not cover) with the models not
+/// screened given their own lookups: the budget is not theirs.
+fn with_own_lookups<M: Borrow<Model>>(
+    models: &[M],
+    lookups: Vec<Option<(Vec<Candidate>, f64)>>,
+    estimates: &[ContactEstimate],
+    params: &RecognizeParams,
+    lookup_for: &(dyn Fn(&Model, &ContactEstimate) -> LookupParams + Sync),
+) -> Lookups {
+    lookups
         .into_iter()
         .zip(models)
         .map(|(l, m)| l.unwrap_or_else(|| lookup_candidates(m.borrow(), estimates, params, lookup_for)))
-        .collect();
-    Some((lookups, over_budget))
+        .collect()
 }
 
 /// Whether `model`'s candidates are screened (meshes, with `screen.keep > 0`).

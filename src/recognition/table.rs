@@ -85,6 +85,10 @@ pub struct LookupTable {
     /// with (computed on the first ask; never stored).
     #[serde(skip)]
     chord: std::sync::OnceLock<(u64, Option<f64>)>,
+    /// The entries' height rings on the mesh at [`super::rings::RING_RADII_MM`] (built on the
+    /// first ask, [`LookupTable::rings`]; never stored).
+    #[serde(skip)]
+    rings: std::sync::OnceLock<Vec<i16>>,
 }
 
 impl PartialEq for LookupTable {
@@ -133,7 +137,7 @@ impl LookupParams {
 impl LookupTable {
     /// A table of these entries.
     pub fn new(entries: Vec<TableEntry>) -> LookupTable {
-        LookupTable { entries, by_k1: std::sync::OnceLock::new(), chord: std::sync::OnceLock::new() }
+        LookupTable { entries, by_k1: std::sync::OnceLock::new(), chord: std::sync::OnceLock::new(), rings: std::sync::OnceLock::new() }
     }
 
     /// Whether every entry is one a table build writes ([`crate::recognition::model::mesh_table`],
@@ -191,6 +195,18 @@ impl LookupTable {
         };
         let &(bits, median) = self.chord.get_or_init(|| (edge.to_bits(), compute()));
         if bits == edge.to_bits() { median } else { compute() }
+    }
+
+    /// The entries' height rings on `mesh`, the mesh this table was built for, at
+    /// [`super::rings::RING_RADII_MM`] ([`super::rings::entry_rings`]: `2 × RING_ANGLES` heights
+    /// per entry), built over the cores on the first ask.
+    pub fn rings(&self, mesh: &crate::geometry::mesh::Mesh) -> &[i16] {
+        self.rings.get_or_init(|| super::rings::entry_rings(mesh, &self.entries, &super::rings::RING_RADII_MM))
+    }
+
+    /// Bytes its height rings hold (0 until built).
+    pub fn rings_memory(&self) -> usize {
+        self.rings.get().map_or(0, |r| std::mem::size_of_val(r.as_slice()))
     }
 
     /// Bytes this table holds: its entries, and the order by `k1` once built.
