@@ -104,7 +104,9 @@ fn a_budget_by_height_rings_keeps_the_best_ring_scores_across_the_database_and_a
     first.screen.ring_box_scale = tactus::recognition::recognize::RING_BOX_SCALE_MEASURED;
     assert!(first.screen.ring_box_scale > first.lookup.sigma_scale && first.screen.ring_candidates > first.screen.candidates);
     let by_rings = recognize(&db, &touch, &first).unwrap();
-    assert!(!by_rings.budget_lifted);
+    assert!(!by_rings.budget_lifted && by_rings.budget_by_rings);
+    let line = by_rings.verdict().into_iter().find(|l| l.starts_with("budget:")).expect("the verdict states the budget");
+    assert!(line.contains("unscreened for better-matching ones"), "{line}");
     assert_eq!(by_rings.models.iter().map(|m| m.candidates.len()).sum::<usize>(), 40);
     // Every candidate of every model's wider lookup, scored as the budget scores them.
     let sides: Vec<SideRings> = by_rings.estimates.iter().map(|e| SideRings::of(e, &RING_RADII_MM)).collect();
@@ -151,6 +153,8 @@ fn a_budget_by_height_rings_keeps_the_best_ring_scores_across_the_database_and_a
     let mut by_curvature = first;
     by_curvature.screen.ring_box_scale = 0.0;
     let near = recognize(&db, &touch, &by_curvature).unwrap();
+    assert!(!near.budget_by_rings);
+    assert!(near.verdict().iter().any(|l| l.contains("unscreened for nearer ones")), "{:?}", near.verdict());
     let entries = |r: &tactus::recognition::Recognition| -> Vec<Vec<(usize, u8)>> {
         db.iter().map(|m| r.model(&m.name).unwrap().candidates.iter().map(|c| (c.entry, c.side)).collect()).collect()
     };
@@ -161,6 +165,7 @@ fn a_budget_by_height_rings_keeps_the_best_ring_scores_across_the_database_and_a
     let (touch, _) = simulate_on_model(&db[1], ContactSpec::Random, &short, 29, &mut rng).unwrap();
     let (a, b) = (recognize(&db, &touch, &first).unwrap(), recognize(&db, &touch, &by_curvature).unwrap());
     assert!(a.estimates.iter().all(|e| !SideRings::of(e, &RING_RADII_MM).scores()));
+    assert!(!a.budget_by_rings);
     assert_eq!(entries(&a), entries(&b));
 }
 

@@ -293,7 +293,7 @@ fn answer_ui(ui: &mut egui::Ui, wb: &mut Workbench) {
                     _ => "—".into(),
                 });
                 ui.label(m.candidates_text()).on_hover_text(if m.over_budget > 0 {
-                    "candidates screened; the screening budget left this model's others unscreened for nearer ones elsewhere in the database"
+                    "candidates screened; the screening budget left this model's others unscreened for nearer ones (or, by height rings, better-matching ones) elsewhere in the database"
                 } else {
                     "candidates looked up and screened"
                 });

@@ -658,6 +658,10 @@ pub struct Recognition {
     /// better fit (rather than because the answer was clear).
     #[serde(default)]
     pub lift_unchanged: bool,
+    /// Whether the budgeted first pass chose its candidates by height rings
+    /// ([`ScreenParams::ring_box_scale`]) rather than nearest in curvature.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub budget_by_rings: bool,
     /// Why no model is named, in words, when the answer is unknown (nothing fits the touch
     /// within its noise, every lookup came back empty, or the recognition was cancelled).
     #[serde(default)]
@@ -766,17 +770,21 @@ impl Recognition {
             ));
         }
         let over: Vec<&ModelResult> = self.models.iter().filter(|m| m.over_budget > 0).collect();
+        let (chosen, better) = if self.budget_by_rings {
+            ("candidates best matched by their height rings", "better-matching ones")
+        } else {
+            ("nearest candidates", "nearer ones")
+        };
         if self.budget_lifted && self.lift_budget > 0 {
             out.push(format!(
-                "budget: the nearest candidates over the database fitted nothing to the floor or named no model clearly, so the budget grew to the nearest {}, {}",
+                "budget: the {chosen} over the database fitted nothing to the floor or named no model clearly, so the budget grew to the nearest {}, {}",
                 self.lift_budget,
                 if self.lift_unchanged { "whose step found no better fit" } else { "where the answer was clear" }
             ));
         } else if self.budget_lifted {
-            out.push(
-                "budget: the nearest candidates over the database fitted nothing to the floor or named no model clearly, so every lookup was screened in full"
-                    .to_string(),
-            );
+            out.push(format!(
+                "budget: the {chosen} over the database fitted nothing to the floor or named no model clearly, so every lookup was screened in full"
+            ));
         } else if !over.is_empty() {
             let none = match over.iter().filter(|m| m.candidates.is_empty()).count() {
                 0 => "every model kept some".to_string(),
@@ -784,7 +792,7 @@ impl Recognition {
                 k => format!("{k} models kept none"),
             };
             out.push(format!(
-                "budget: {} of {} models left candidates unscreened for nearer ones elsewhere in the database; {none}",
+                "budget: {} of {} models left candidates unscreened for {better} elsewhere in the database; {none}",
                 over.len(),
                 self.models.len()
             ));
@@ -904,6 +912,7 @@ pub fn recognize_with<M: Borrow<Model> + Sync>(
             params.lookup
         }
     };
+    let budget_by_rings = budget_ring_sides(&estimates, params).is_some() && models.iter().any(|m| screened(m.borrow(), params));
     let mut results = search_pass(models, &estimates, params, &first, progress);
     let w = &params.widen;
     // A budgeted first pass that fitted nothing to the floor is run again over more of every
@@ -1046,6 +1055,7 @@ pub fn recognize_with<M: Borrow<Model> + Sync>(
         budget_lifted,
         lift_budget: if budget_lifted { lift_budget } else { 0 },
         lift_unchanged,
+        budget_by_rings,
         unknown: None,
         confidence: 0.0,
         p_unknown: 0.0,
@@ -1776,13 +1786,7 @@ fn ring_budgeted_lookups<M: Borrow<Model> + Sync>(
 ) -> Option<(Lookups, Vec<usize>)> {
     use rayon::prelude::*;
     let sc = &params.screen;
-    if sc.ring_box_scale <= 0.0 || sc.ring_candidates == 0 || sc.budget == 0 {
-        return None;
-    }
-    let sides: Vec<SideRings> = estimates.iter().map(|e| SideRings::of(e, &RING_RADII_MM)).collect();
-    if !sides.iter().any(SideRings::scores) {
-        return None;
-    }
+    let sides = budget_ring_sides(estimates, params)?;
     let t = Instant::now();
     let per = RING_RADII_MM.len() * RING_ANGLES;
     let chosen: Vec<usize> = (0..models.len()).filter(|&i| screened(models[i].borrow(), params)).collect();
@@ -1839,6 +1843,18 @@ fn ring_budgeted_lookups<M: Borrow<Model> + Sync>(
         lookups[i] = Some((candidates, share));
     }
     Some((with_own_lookups(models, lookups, estimates, params, lookup_for), over_budget))
+}
+
+/// The touch's rings on each side where a budgeted first pass chooses its candidates by them
+/// ([`ScreenParams::ring_box_scale`]): `None` when it does not (off, no budget, an ablation's
+/// lookup, or a touch whose curves sample no side's rings).
+fn budget_ring_sides(estimates: &[ContactEstimate], params: &RecognizeParams) -> Option<Vec<SideRings>> {
+    let sc = &params.screen;
+    if sc.ring_box_scale <= 0.0 || sc.ring_candidates == 0 || sc.budget == 0 || params.lookup_per_model || params.lookup_every_entry {
+        return None;
+    }
+    let sides: Vec<SideRings> = estimates.iter().map(|e| SideRings::of(e, &RING_RADII_MM)).collect();
+    sides.iter().any(SideRings::scores).then_some(sides)
 }
 
 /// The budgeted `lookups` (`None` for the models the budget does not cover) with the models not
