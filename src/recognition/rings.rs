@@ -202,6 +202,11 @@ pub struct SideRings {
     /// [`detrend_basis`] of the samples: `None` where too few or on a line (no score then).
     pub basis: Option<DMatrix<f64>>,
     radii: Vec<f64>,
+    /// The basis by rows, one per sample (what [`SideRings::score`] reads).
+    rows: Vec<[f64; 3]>,
+    /// Per sample, at turn 0: the index of the ring height before it and the weight of the one
+    /// after ([`ring_height_at`]'s interpolation).
+    at: Vec<(usize, usize, f64)>,
 }
 
 impl SideRings {
@@ -214,7 +219,17 @@ impl SideRings {
     /// [`MIN_SAMPLES`] or ones on a line.
     pub fn from_samples(samples: Vec<RingSample>, radii: &[f64]) -> SideRings {
         let basis = if samples.len() >= MIN_SAMPLES { detrend_basis(&samples, radii) } else { None };
-        SideRings { samples, basis, radii: radii.to_vec() }
+        let rows = basis.as_ref().map_or_else(Vec::new, |q| (0..q.nrows()).map(|k| [q[(k, 0)], q[(k, 1)], q[(k, 2)]]).collect());
+        let step = std::f64::consts::TAU / RING_ANGLES as f64;
+        let at = samples
+            .iter()
+            .map(|s| {
+                let u = (s.theta / step).rem_euclid(RING_ANGLES as f64);
+                let i0 = u.floor() as usize;
+                (s.radius * RING_ANGLES, i0, u - i0 as f64)
+            })
+            .collect();
+        SideRings { samples, basis, radii: radii.to_vec(), rows, at }
     }
 
     /// Whether it scores entries at all.
@@ -228,26 +243,59 @@ impl SideRings {
     /// some samples, the error is taken over the others, if at least [`MIN_SAMPLES`] are left
     /// and not on a line; infinite otherwise, and where this side has no basis.
     pub fn score(&self, ring: &[i16], dk: f64, mu: f64) -> f64 {
-        let Some(q) = &self.basis else { return f64::INFINITY };
+        if self.basis.is_none() {
+            return f64::INFINITY;
+        }
         let best = [0, RING_ANGLES / 2]
-            .map(|t| {
-                let e = ring_error_detrended(ring, &self.samples, q, t);
-                if e.is_finite() { e } else { self.error_over_defined(ring, t) }
-            })
+            .map(|t| self.detrended(ring, t).unwrap_or_else(|| self.error_over_defined(ring, t)))
             .into_iter()
             .fold(f64::INFINITY, f64::min);
         best + mu * dk
     }
 
-    /// The detrended error at `turn` over the samples whose heights the rings have.
+    /// [`ring_error_detrended`] at `turn` with this side's basis, without allocating: `None`
+    /// where a sample falls over a miss.
+    fn detrended(&self, ring: &[i16], turn: usize) -> Option<f64> {
+        let (mut dd, mut qd) = (0.0, [0.0f64; 3]);
+        for (&(base, i0, f), (s, q)) in self.at.iter().zip(self.samples.iter().zip(&self.rows)) {
+            let (i, j) = ((i0 + turn) % RING_ANGLES, (i0 + turn + 1) % RING_ANGLES);
+            let d = s.z - ((1.0 - f) * height(ring[base + i])? + f * height(ring[base + j])?);
+            dd += d * d;
+            for c in 0..3 {
+                qd[c] += q[c] * d;
+            }
+        }
+        let left = (dd - qd.iter().map(|x| x * x).sum::<f64>()).max(0.0);
+        Some((left / (self.samples.len() - 3) as f64).sqrt())
+    }
+
+    /// The detrended error at `turn` over the samples whose heights the rings have, by the
+    /// plane's normal equations over them (the same residual as a basis of those samples would
+    /// leave, [`detrend_basis`], without allocating one); infinite for fewer than
+    /// [`MIN_SAMPLES`] or ones on a line.
     fn error_over_defined(&self, ring: &[i16], turn: usize) -> f64 {
-        let (kept, d): (Vec<RingSample>, Vec<f64>) =
-            self.samples.iter().filter_map(|s| Some((*s, s.z - ring_height_at(ring, s, turn)?))).unzip();
-        if kept.len() < MIN_SAMPLES {
+        let (mut ata, mut atd, mut dd, mut n) = (nalgebra::Matrix3::<f64>::zeros(), nalgebra::Vector3::<f64>::zeros(), 0.0, 0usize);
+        for (s, &(base, i0, f)) in self.samples.iter().zip(&self.at) {
+            let (i, j) = ((i0 + turn) % RING_ANGLES, (i0 + turn + 1) % RING_ANGLES);
+            let (Some(a), Some(b)) = (height(ring[base + i]), height(ring[base + j])) else { continue };
+            let d = s.z - ((1.0 - f) * a + f * b);
+            let r = self.radii[s.radius];
+            let row = nalgebra::Vector3::new(1.0, r * s.theta.cos(), r * s.theta.sin());
+            ata += row * row.transpose();
+            atd += row * d;
+            dd += d * d;
+            n += 1;
+        }
+        if n < MIN_SAMPLES {
             return f64::INFINITY;
         }
-        let Some(q) = detrend_basis(&kept, &self.radii) else { return f64::INFINITY };
-        (residual_squared(&q, &DVector::from_vec(d)) / (kept.len() - 3) as f64).sqrt()
+        // As `detrend_basis` judges samples on a line.
+        let eigen = ata.symmetric_eigen().eigenvalues;
+        if eigen.min() <= 1e-9 * eigen.max() {
+            return f64::INFINITY;
+        }
+        let Some(inv) = ata.try_inverse() else { return f64::INFINITY };
+        ((dd - atd.dot(&(inv * atd))).max(0.0) / (n - 3) as f64).sqrt()
     }
 }
 
@@ -310,6 +358,56 @@ mod tests {
         // Half a turn is a seeded turn: the paraboloid is symmetric under it.
         let half = SideRings::from_samples(samples(a, b, std::f64::consts::PI), &RING_RADII_MM);
         assert!(half.score(&same, 0.0, RING_MU) < 2e-3);
+    }
+
+    #[test]
+    fn the_score_without_allocating_is_the_detrended_error_of_the_study() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        for trial in 0..20 {
+            let phase = rng.random_range(0.0..std::f64::consts::TAU);
+            let mut samples = samples(0.03, -0.01, phase);
+            for s in &mut samples {
+                s.z += rng.random_range(-0.2..0.2);
+            }
+            let side = SideRings::from_samples(samples, &RING_RADII_MM);
+            let q = side.basis.clone().unwrap();
+            let ring: Vec<i16> = (0..2 * RING_ANGLES).map(|_| stored(Some(rng.random_range(-3.0..3.0)))).collect();
+            for turn in [0, 5, RING_ANGLES / 2, RING_ANGLES - 1] {
+                let (fast, study) = (side.detrended(&ring, turn).unwrap(), ring_error_detrended(&ring, &side.samples, &q, turn));
+                assert!((fast - study).abs() <= 1e-9 * (1.0 + study), "trial {trial} turn {turn}: {fast} against {study}");
+            }
+        }
+    }
+
+    #[test]
+    fn the_score_over_the_defined_samples_is_the_detrended_error_over_them() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        for trial in 0..20 {
+            let mut samples = samples(0.02, 0.01, rng.random_range(0.0..std::f64::consts::TAU));
+            for s in &mut samples {
+                s.z += rng.random_range(-0.2..0.2);
+            }
+            let side = SideRings::from_samples(samples, &RING_RADII_MM);
+            // The outer ring misses at four of its angles, under one to three of the samples.
+            let ring: Vec<i16> = (0..2 * RING_ANGLES)
+                .map(|k| {
+                    if k >= RING_ANGLES && [1, 2, 9, 20].contains(&(k - RING_ANGLES)) {
+                        RING_MISSING
+                    } else {
+                        stored(Some(rng.random_range(-3.0..3.0)))
+                    }
+                })
+                .collect();
+            let turn = 3;
+            let kept: Vec<RingSample> = side.samples.iter().copied().filter(|s| ring_height_at(&ring, s, turn).is_some()).collect();
+            assert!(kept.len() >= MIN_SAMPLES && kept.len() < side.samples.len(), "trial {trial}: {} kept", kept.len());
+            let q = detrend_basis(&kept, &RING_RADII_MM).unwrap();
+            let study = ring_error_detrended(&ring, &kept, &q, turn);
+            let fast = side.error_over_defined(&ring, turn);
+            assert!((fast - study).abs() <= 1e-9 * (1.0 + study), "trial {trial}: {fast} against {study}");
+        }
     }
 
     #[test]
