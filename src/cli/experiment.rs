@@ -72,9 +72,10 @@ pub enum Study {
         /// one per cube of this side, mm (`0` = every entry).
         #[arg(long, default_value_t = 2.5)]
         ring_thinning: f64,
-        /// Also find the true site's position among the candidates of wider first-pass lookups,
-        /// each `SCALE:CAP`: the box's `σ` scale (the default's is 3) and the cap per side (250),
-        /// as a retrieval that ranks a wider box by rings would read them.
+        /// Also find the true site's position among the candidates of other first-pass lookups,
+        /// each `SCALE:CAP`: the box's `σ` scale (the default's is 3; a smaller one narrows it)
+        /// and the cap per side (250), as a retrieval that ranks a wider box by rings would read
+        /// them.
         #[arg(long, value_delimiter = ',')]
         ring_lookups: Vec<String>,
     },

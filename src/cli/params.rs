@@ -116,7 +116,7 @@ pub struct ParamArgs {
     /// many times the touch's curvature uncertainty wide (`0` = by curvature alone).
     #[arg(long)]
     pub ring_box_scale: Option<f64>,
-    /// Candidates per side and model that retrieval by rings scores.
+    /// Candidates per side and model that retrieval by rings scores (`0` = by curvature alone).
     #[arg(long)]
     pub ring_candidates: Option<usize>,
     /// Run the last-resort scan when even the widened pass leaves the best fit above this

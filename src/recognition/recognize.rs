@@ -277,9 +277,15 @@ pub struct ScreenParams {
     /// budget keeps the candidates nearest in curvature.
     #[serde(default)]
     pub ring_box_scale: f64,
-    /// See `ring_box_scale` ([`RING_CANDIDATES_MEASURED`]).
-    #[serde(default)]
+    /// See `ring_box_scale` ([`RING_CANDIDATES_MEASURED`], also what sessions saved before
+    /// read back); `0` turns the retrieval by rings off. A lifted budget screens every model's
+    /// own lookup in full, not the wider box.
+    #[serde(default = "default_ring_candidates")]
     pub ring_candidates: usize,
+}
+
+fn default_ring_candidates() -> usize {
+    RING_CANDIDATES_MEASURED
 }
 
 fn default_budget_confidence() -> f64 {
@@ -777,7 +783,8 @@ impl Recognition {
         };
         if self.budget_lifted && self.lift_budget > 0 {
             out.push(format!(
-                "budget: the {chosen} over the database fitted nothing to the floor or named no model clearly, so the budget grew to the nearest {}, {}",
+                "budget: the {chosen} over the database fitted nothing to the floor or named no model clearly, so the budget grew to the {} {}, {}",
+                if self.budget_by_rings { "best-matching" } else { "nearest" },
                 self.lift_budget,
                 if self.lift_unchanged { "whose step found no better fit" } else { "where the answer was clear" }
             ));

@@ -204,8 +204,8 @@ pub struct SideRings {
     radii: Vec<f64>,
     /// The basis by rows, one per sample (what [`SideRings::score`] reads).
     rows: Vec<[f64; 3]>,
-    /// Per sample, at turn 0: the index of the ring height before it and the weight of the one
-    /// after ([`ring_height_at`]'s interpolation).
+    /// Per sample, at turn 0: where its radius's ring starts, the angle index of the ring
+    /// height before it, and the weight of the one after ([`ring_height_at`]'s interpolation).
     at: Vec<(usize, usize, f64)>,
 }
 
