@@ -7,6 +7,7 @@ pub mod joint;
 pub mod model;
 pub mod propose;
 pub mod recognize;
+pub mod residuals;
 pub mod rings;
 pub mod search;
 pub mod superposition;
