@@ -685,6 +685,9 @@ fn ranking_markdown(touch_index: usize, r: &Recognition) -> String {
     if let Some(x) = r.margin() {
         out += &format!("\nrunner-up / winner error ratio: {x:.3}\n");
     }
+    if let Some(w) = r.models.first().and_then(|m| m.whiteness) {
+        out += &format!("\nwinner's residuals along the curves: whiteness {w:.2} (1 = independent noise, lower = a smooth misfit)\n");
+    }
     for line in r.verdict() {
         out += &format!("\n{line}\n");
     }

@@ -260,7 +260,11 @@ fn simulated(model: &tactus::recognition::Model, seed: u64) -> tactus::touch::To
 #[test]
 fn closed_form_registrations_beyond_their_domain_are_measured_and_searched_again() {
     let db: Vec<_> = FAMILIES.map(closed_form).into_iter().collect();
-    let params = RecognizeParams::default();
+    // The wider passes run as the ratio alone sets them off: they register the saddle, whose
+    // curvature the sphere's touch does not have (a sphere fit whose residuals look like
+    // noise would spare them).
+    let mut params = RecognizeParams::default();
+    params.widen.white_ratio = 0.0;
     let by_name = |r: &tactus::recognition::Recognition, name: &str| r.models.iter().find(|m| m.name == name).unwrap().clone();
     for seed in [101, 105, 107] {
         let touch = simulated(&db[7], seed);

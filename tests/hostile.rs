@@ -132,6 +132,16 @@ fn every_stored_index_of_a_session_is_checked() {
             Box::new(|v| v["params"]["screen"]["ring_candidates"] = 20_000.into()),
             "params.screen.ring_candidates is 20000, at most 10000 are allowed".into(),
         ),
+        (
+            "white_min.json",
+            Box::new(|v| v["params"]["widen"]["white_min"] = 5.0.into()),
+            "params.widen.white_min must be from 0 to 2, got 5.0".into(),
+        ),
+        (
+            "white_ratio.json",
+            Box::new(|v| v["params"]["widen"]["white_ratio"] = (-1.0).into()),
+            "params.widen.white_ratio must be zero or positive, got -1.0".into(),
+        ),
     ];
     for (name, edit, expected) in cases {
         let mut v = base.clone();

@@ -76,6 +76,7 @@ fn a_screening_budget_keeps_the_candidates_nearest_in_curvature_across_the_datab
     // again without the budget before the wider pass, and each model keeps its better fit.
     let mut strict = tight;
     strict.widen.ratio = 1e-6;
+    strict.widen.white_ratio = 0.0;
     let lifted = recognize(&db, &touch, &strict).unwrap();
     assert!(lifted.budget_lifted && lifted.widened);
     assert!(lifted.models.iter().all(|m| m.over_budget == 0));
@@ -183,6 +184,7 @@ fn the_scan_searches_only_the_models_that_fitted_within_its_factor_of_the_best()
     // A trigger every fit exceeds, so that the scan always runs.
     let mut every = RecognizeParams::default();
     every.widen.scan_ratio = 1e-6;
+    every.widen.white_ratio = 0.0;
     // The full first pass in all three, so that only the scan differs.
     every.screen.budget = 0;
     let mut first = every;
@@ -243,6 +245,7 @@ fn a_lifted_budget_screens_only_what_it_left_out_and_ends_as_a_pass_from_scratch
         reuse.screen.budget = 40;
         reuse.widen.ratio = 1e-6;
         reuse.widen.scan_ratio = 0.0;
+        reuse.widen.white_ratio = 0.0;
         let mut scratch = reuse;
         scratch.lift_from_scratch = true;
         let a = recognize(&db, &touch, &reuse).unwrap();
@@ -321,6 +324,7 @@ fn a_lifted_budget_grows_until_the_answer_is_clear_or_stops_improving_and_ends_i
     never.screen.lift_growth = 2;
     never.widen.ratio = 1e-6;
     never.widen.scan_ratio = 0.0;
+    never.widen.white_ratio = 0.0;
     let r = recognize(&db, &touch, &never).unwrap();
     assert!(r.budget_lifted && r.lift_budget == 0 && r.models.iter().all(|m| m.over_budget == 0));
     assert!(r.verdict().iter().any(|l| l.contains("every lookup was screened in full")), "{:?}", r.verdict());
@@ -338,6 +342,7 @@ fn capped_far_queries_give_the_uncapped_recognition_bit_for_bit_at_the_same_quer
         let mut capped = RecognizeParams::default();
         capped.widen.ratio = 1e-6;
         capped.widen.scan_ratio = 1e-6;
+        capped.widen.white_ratio = 0.0;
         let mut uncapped = capped;
         uncapped.search.capped_queries = false;
         let a = recognize(&db, &touch, &capped).unwrap();
@@ -358,4 +363,55 @@ fn capped_far_queries_give_the_uncapped_recognition_bit_for_bit_at_the_same_quer
             assert_eq!(x.evaluations(), y.evaluations(), "{} seed {seed}", x.name);
         }
     }
+}
+
+/// The model → data motion of a simulated touch's truth, as the pose data → model.
+fn truth_pose(truth: &tactus::touch::Truth) -> nalgebra::Isometry3<f64> {
+    let r = nalgebra::Matrix3::from_fn(|i, j| truth.rotation[i][j]);
+    let rotation = nalgebra::UnitQuaternion::from_matrix(&r);
+    let t = nalgebra::Translation3::new(truth.translation[0], truth.translation[1], truth.translation[2]);
+    (t * rotation).inverse()
+}
+
+#[test]
+fn a_fit_whose_residuals_look_like_noise_spares_the_wider_passes_and_a_wrong_model_does_not() {
+    use tactus::recognition::residuals::residual_whiteness;
+    use tactus::touch::{EstimateParams, estimate_contact};
+    let db = meshes(&["mug", "teddy_bear", "bowl"]);
+    let mut rng = ChaCha8Rng::seed_from_u64(23);
+    let (touch, truth) = simulate_on_model(&db[1], ContactSpec::Random, &SimulateParams::default(), 23, &mut rng).unwrap();
+    // At the true pose the residuals are the simulated noise: white.
+    let est = estimate_contact(&touch, &EstimateParams::default()).unwrap();
+    let at_truth = residual_whiteness(&db[1], &est, &truth_pose(&truth)).unwrap();
+    assert!((0.6..1.4).contains(&at_truth), "{at_truth}");
+    // A trigger below every right fit (0.5 × the floor): by the ratio alone every pass runs.
+    let mut white = RecognizeParams::default();
+    white.widen.scan_ratio = 0.5;
+    white.widen.ratio = 0.5;
+    assert_eq!(white.widen.white_ratio, tactus::recognition::recognize::WHITE_RATIO, "on by default");
+    let mut strict = white;
+    strict.widen.white_ratio = 0.0;
+    let by_ratio = recognize(&db, &touch, &strict).unwrap();
+    assert!(by_ratio.scanned && by_ratio.widened);
+    let spared = recognize(&db, &touch, &white).unwrap();
+    assert!(!spared.scanned && !spared.widened && !spared.budget_lifted);
+    assert_eq!(spared.recognized.as_deref(), Some("teddy_bear"));
+    assert_eq!(by_ratio.recognized.as_deref(), Some("teddy_bear"));
+    let winner = &spared.models[0];
+    assert!(winner.whiteness.is_some_and(|w| w >= white.widen.white_min), "{:?}", winner.whiteness);
+    assert!(winner.fit_ratio().is_some_and(|z| z > 0.5 && z <= 1.3));
+    let fit = spared.verdict().into_iter().find(|l| l.starts_with("fit:")).unwrap();
+    assert!(fit.contains("residuals look like the sensor's noise (whiteness") && spared.spared_by_whiteness, "{fit}");
+    assert!(!by_ratio.spared_by_whiteness);
+    // Only the winner's is measured.
+    assert!(spared.models[1..].iter().all(|m| m.whiteness.is_none()));
+    let contact = nalgebra::Point3::from(truth.contact_model);
+    assert!((winner.best().unwrap().contact_model - contact).norm() < 1.0);
+    // The touched model left out: the best wrong fit's residuals are a misfit, not noise, and
+    // every pass runs as by the ratio alone.
+    let others = [&db[0], &db[2]];
+    let left_out = recognize(&others, &touch, &white).unwrap();
+    assert!(left_out.scanned);
+    let wrong = left_out.models[0].whiteness.unwrap();
+    assert!(wrong < white.widen.white_min, "{wrong} for {}", left_out.models[0].name);
 }

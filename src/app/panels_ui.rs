@@ -286,12 +286,17 @@ fn answer_ui(ui: &mut egui::Ui, wb: &mut Workbench) {
                 if ui.selectable_label(wb.shown_model().is_some_and(|s| s.name == m.name), name).clicked() {
                     wb.select_model_by_name(&m.name);
                 }
-                ui.label(match (m.status, m.error()) {
+                let error = ui.label(match (m.status, m.error()) {
                     (_, Some(e)) => format!("{e:.4}"),
                     _ if m.left_out_by_budget() => "budget".into(),
                     (ModelStatus::NoCandidates, None) => "NC".into(),
                     _ => "—".into(),
                 });
+                if let Some(w) = m.whiteness {
+                    error.on_hover_text(format!(
+                        "residuals along the curves: whiteness {w:.2} (1 = like independent noise, lower = a smooth misfit)"
+                    ));
+                }
                 ui.label(m.candidates_text()).on_hover_text(if m.over_budget > 0 {
                     "candidates screened; the screening budget left this model's others unscreened for nearer ones (or, by height rings, better-matching ones) elsewhere in the database"
                 } else {

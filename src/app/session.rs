@@ -370,6 +370,12 @@ fn check_params(p: &RecognizeParams) -> Result<(), String> {
         return Err(format!("params.screen.refine_iterations is {}, at most 10000", sc.refine_iterations));
     }
     non_negative("widen.ratio", p.widen.ratio)?;
+    non_negative("widen.white_ratio", p.widen.white_ratio)?;
+    for (name, x, max) in [("widen.white_min", p.widen.white_min, 2.0), ("widen.white_confidence", p.widen.white_confidence, 1.0)] {
+        if !(0.0..=max).contains(&x) {
+            return Err(format!("params.{name} must be from 0 to {max}, got {x:?}"));
+        }
+    }
     positive("widen.tolerance", p.widen.tolerance)?;
     non_negative("widen.separation_mm", p.widen.separation_mm)?;
     Ok(())

@@ -224,6 +224,8 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
                 "recognized": r.recognized,
                 "confidence": r.confidence,
                 "fit_ratio": r.fit_ratio(),
+                "whiteness": r.models.first().and_then(|m| m.whiteness),
+                "spared_by_whiteness": r.spared_by_whiteness,
                 "tied_with": r.tied_with(),
                 "localization_mm": loc,
                 "location_determined": r.location_determined(),

@@ -127,6 +127,17 @@ pub struct ParamArgs {
     /// (`0` = every model).
     #[arg(long)]
     pub scan_within: Option<f64>,
+    /// A best fit up to this multiple of its floor counts as at the floor (no lift, widening or
+    /// scan) when its residuals look like the sensor's noise (`0` = the ratio alone).
+    #[arg(long)]
+    pub white_ratio: Option<f64>,
+    /// The residuals' whiteness (1 = independent noise) from which a fit counts as at the floor
+    /// under `--white-ratio`.
+    #[arg(long)]
+    pub white_min: Option<f64>,
+    /// ... and the probability its model must have.
+    #[arg(long)]
+    pub white_confidence: Option<f64>,
     /// The scan's screened placements per model that get the short rigid refinement, best
     /// first (`0` = every one; at least the 64 rescored otherwise).
     #[arg(long)]
@@ -249,6 +260,18 @@ impl ParamArgs {
         if let Some(r) = self.scan_ratio {
             anyhow::ensure!(r >= 0.0 && r.is_finite(), "--scan-ratio must be zero or positive, got {r}");
             p.widen.scan_ratio = r;
+        }
+        if let Some(r) = self.white_ratio {
+            anyhow::ensure!(r >= 0.0 && r.is_finite(), "--white-ratio must be zero or positive, got {r}");
+            p.widen.white_ratio = r;
+        }
+        if let Some(x) = self.white_min {
+            anyhow::ensure!(x.is_finite() && (0.0..=2.0).contains(&x), "--white-min must be from 0 to 2, got {x}");
+            p.widen.white_min = x;
+        }
+        if let Some(q) = self.white_confidence {
+            anyhow::ensure!((0.0..=1.0).contains(&q), "--white-confidence must be from 0 to 1, got {q}");
+            p.widen.white_confidence = q;
         }
         if let Some(n) = self.scan_prefilter {
             let rescored = p.widen.scan_rescore.max(p.widen.scan_keep);

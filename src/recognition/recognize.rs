@@ -121,6 +121,35 @@ pub struct WidenParams {
     /// best one's, and those with no registration yet (`0` = scan every model).
     #[serde(default)]
     pub scan_within: f64,
+    /// A best fit above a pass's trigger (the lift's and the scan's `scan_ratio`, the widened
+    /// pass's `ratio`) but at most this multiple of its floor counts as at the floor when its
+    /// residuals look like the sensor's noise (whiteness at least `white_min`,
+    /// [`super::residuals`]): the floor and the error are estimated from the same few dozen
+    /// points, so a right fit's ratio spreads by a tenth, while a wrong model's misfit changes
+    /// slowly along the curves. `0` = the ratio alone (what sessions saved before it read
+    /// back: their answers were computed so). The default, [`WHITE_RATIO`], is the threshold
+    /// of "unknown" ([`ConfidenceParams::unknown_ratio`]): any fit that would be named.
+    #[serde(default)]
+    pub white_ratio: f64,
+    /// The whiteness at which a fit's residuals count as the sensor's noise.
+    #[serde(default = "default_white_min")]
+    pub white_min: f64,
+    /// ... and the probability its model must have ([`ConfidenceParams`]), by default the
+    /// budget's [`ScreenParams::budget_confidence`], a clear answer: where the noise hides a
+    /// wrong model's misfit, its residuals look white too, but other models then fit nearly as
+    /// well.
+    #[serde(default = "default_white_confidence")]
+    pub white_confidence: f64,
+}
+
+/// The default [`WidenParams::white_ratio`] (EXPERIMENTS.md, "A fit that looks like noise").
+pub const WHITE_RATIO: f64 = 1.3;
+
+fn default_white_min() -> f64 {
+    0.85
+}
+fn default_white_confidence() -> f64 {
+    default_budget_confidence()
 }
 
 fn default_true() -> bool {
@@ -166,6 +195,9 @@ impl Default for WidenParams {
             scan_patch_normals: true,
             scan_rescore: default_scan_rescore(),
             scan_within: 0.0,
+            white_ratio: WHITE_RATIO,
+            white_min: default_white_min(),
+            white_confidence: default_white_confidence(),
         }
     }
 }
@@ -460,6 +492,12 @@ pub struct ModelResult {
     /// and in sessions saved before it.
     #[serde(default)]
     pub slack_mm: Option<f64>,
+    /// The whiteness of the best registration's residuals along the curves
+    /// ([`super::residuals::residual_whiteness`]: about 1 when they look like the sensor's
+    /// noise, below it when a smooth misfit dominates them). Measured for the winner only;
+    /// `None` for the others and in sessions saved before it.
+    #[serde(default)]
+    pub whiteness: Option<f64>,
     /// Each candidate's best screened pose (data → model), in candidate order; empty when the
     /// screening was off. Not kept in sessions: joint recognition of several touches
     /// ([`crate::recognition::joint`]) draws its hypotheses from them.
@@ -668,6 +706,11 @@ pub struct Recognition {
     /// ([`ScreenParams::ring_box_scale`]) rather than nearest in curvature.
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub budget_by_rings: bool,
+    /// Whether the best fit stood above the wider passes' trigger but counted as at the floor
+    /// because its residuals look like the sensor's noise ([`WidenParams::white_ratio`]), so
+    /// that the passes it would have set off did not run.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub spared_by_whiteness: bool,
     /// Why no model is named, in words, when the answer is unknown (nothing fits the touch
     /// within its noise, every lookup came back empty, or the recognition was cancelled).
     #[serde(default)]
@@ -770,8 +813,16 @@ impl Recognition {
             } else {
                 String::new()
             };
+            let white = match self.models.first().and_then(|m| m.whiteness) {
+                Some(x) if self.spared_by_whiteness => {
+                    format!(
+                        "; above the trigger, but its residuals look like the sensor's noise (whiteness {x:.2}), so the passes its ratio sets off did not run"
+                    )
+                }
+                _ => String::new(),
+            };
             out.push(format!(
-                "fit: error {ratio:.2} × the noise floor {floor:.4} mm{}{pass}",
+                "fit: error {ratio:.2} × the noise floor {floor:.4} mm{}{pass}{white}",
                 self.models.first().map_or(String::new(), |m| format!(" ({})", m.name)),
             ));
         }
@@ -930,9 +981,19 @@ pub fn recognize_with<M: Borrow<Model> + Sync>(
     // without a growth: the budget then costs no fit the full pass finds).
     let lift_ratio = if w.scan_ratio > 0.0 { w.scan_ratio } else { w.ratio };
     let best_ratio_of = |results: &[ModelResult]| fit_ratios(results, &floors).into_iter().flatten().fold(f64::INFINITY, f64::min);
+    // Whether the best fit is at its floor for a trigger at `ratio` times it: below it, or
+    // below `white_ratio` with residuals that look like the sensor's noise and a model
+    // probable enough.
+    let at_floor = |results: &[ModelResult], ratio: f64| {
+        let best = best_ratio_of(results);
+        best <= ratio
+            || (best <= w.white_ratio
+                && params.confidence.posterior(&fit_ratios(results, &floors)).0.iter().copied().fold(0.0, f64::max) >= w.white_confidence
+                && best_whiteness(models, results, &floors, &estimates).is_some_and(|x| x >= w.white_min))
+    };
     let unclear = |results: &[ModelResult]| {
         let (posterior, _) = params.confidence.posterior(&fit_ratios(results, &floors));
-        best_ratio_of(results) > lift_ratio || posterior.iter().copied().fold(0.0, f64::max) < params.screen.budget_confidence
+        !at_floor(results, lift_ratio) || posterior.iter().copied().fold(0.0, f64::max) < params.screen.budget_confidence
     };
     let lift = |results: &[ModelResult]| {
         params.screen.budget > 0
@@ -972,7 +1033,7 @@ pub fn recognize_with<M: Borrow<Model> + Sync>(
             }
         } else if !lift(&results) {
             break;
-        } else if best_error(&results) >= best_before && best_ratio_of(&results) <= lift_ratio {
+        } else if best_error(&results) >= best_before && at_floor(&results, lift_ratio) {
             // At the floor but unclear, and growing found no better fit: another step would
             // screen more of the same ambiguity. Above the floor the growth goes on, since a
             // better fit there can spare the wider passes.
@@ -985,8 +1046,7 @@ pub fn recognize_with<M: Borrow<Model> + Sync>(
         lift_budget = 0;
         lift_unchanged = false;
     }
-    let best_ratio = best_ratio_of(&results);
-    let widened = w.ratio > 0.0 && !progress.cancel.load(Ordering::Relaxed) && best_ratio > w.ratio;
+    let widened = w.ratio > 0.0 && !progress.cancel.load(Ordering::Relaxed) && !at_floor(&results, w.ratio);
     if widened {
         let wide = |m: &Model, _: &ContactEstimate| LookupParams {
             tolerance: w.tolerance.max(params.lookup.tolerance),
@@ -1001,7 +1061,8 @@ pub fn recognize_with<M: Borrow<Model> + Sync>(
         keep_better(&mut results, second, true);
     }
     let best_ratio = best_ratio_of(&results);
-    let scanned = w.scan_ratio > 0.0 && !progress.cancel.load(Ordering::Relaxed) && best_ratio > w.scan_ratio;
+    let scanned = w.scan_ratio > 0.0 && !progress.cancel.load(Ordering::Relaxed) && !at_floor(&results, w.scan_ratio);
+    let spared_by_whiteness = lift_ratio > 0.0 && best_ratio > lift_ratio && at_floor(&results, lift_ratio);
     if scanned {
         let scan = |m: &Model, _: &ContactEstimate| LookupParams {
             tolerance: f64::INFINITY,
@@ -1049,6 +1110,7 @@ pub fn recognize_with<M: Borrow<Model> + Sync>(
         winner_alternatives(models, winner, &estimates, params, progress);
         if winner.status != ModelStatus::Cancelled {
             winner_slack(models, winner, &estimates, touch, params);
+            winner.whiteness = winner_whiteness(models, winner, &estimates);
         }
     }
     let mut r = Recognition {
@@ -1063,6 +1125,7 @@ pub fn recognize_with<M: Borrow<Model> + Sync>(
         lift_budget: if budget_lifted { lift_budget } else { 0 },
         lift_unchanged,
         budget_by_rings,
+        spared_by_whiteness,
         unknown: None,
         confidence: 0.0,
         p_unknown: 0.0,
@@ -1204,6 +1267,22 @@ fn winner_slack<M: Borrow<Model>>(
     winner.other_search_evaluations += sp.evaluations;
 }
 
+/// The whiteness of `result`'s best registration ([`super::residuals::residual_whiteness`]).
+fn winner_whiteness<M: Borrow<Model>>(models: &[M], result: &ModelResult, estimates: &[ContactEstimate]) -> Option<f64> {
+    let (best, estimate) = (result.best()?, estimates.first()?);
+    let model = models.iter().map(Borrow::borrow).find(|m: &&Model| m.name == result.name)?;
+    super::residuals::residual_whiteness(model, estimate, &best.model_from_data)
+}
+
+/// The whiteness of the best-fitting model's best registration, by fit ratio as the triggers
+/// rank them (`results` in model order, `floors` theirs).
+fn best_whiteness<M: Borrow<Model>>(models: &[M], results: &[ModelResult], floors: &[f64], estimates: &[ContactEstimate]) -> Option<f64> {
+    let ratios = fit_ratios(results, floors);
+    let (i, _) = ratios.iter().enumerate().filter_map(|(i, z)| Some((i, (*z)?))).min_by(|a, b| a.1.total_cmp(&b.1))?;
+    let best = results[i].best()?;
+    super::residuals::residual_whiteness(models[i].borrow(), estimates.first()?, &best.model_from_data)
+}
+
 /// Each model keeps the better of its result so far and that of a later pass (marked widened
 /// when `widened`).
 fn keep_better(results: &mut [ModelResult], later: Vec<ModelResult>, widened: bool) {
@@ -1337,6 +1416,7 @@ fn pass_result(
         floor_mm: None,
         confidence: 0.0,
         slack_mm: None,
+        whiteness: None,
         screened_poses: ScreenedPoses::of(&sc.poses),
     }
 }
