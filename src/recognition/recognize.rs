@@ -981,19 +981,22 @@ pub fn recognize_with<M: Borrow<Model> + Sync>(
     // without a growth: the budget then costs no fit the full pass finds).
     let lift_ratio = if w.scan_ratio > 0.0 { w.scan_ratio } else { w.ratio };
     let best_ratio_of = |results: &[ModelResult]| fit_ratios(results, &floors).into_iter().flatten().fold(f64::INFINITY, f64::min);
+    let most_probable =
+        |results: &[ModelResult]| params.confidence.posterior(&fit_ratios(results, &floors)).0.into_iter().fold(0.0, f64::max);
     // Whether the best fit is at its floor for a trigger at `ratio` times it: below it, or
-    // below `white_ratio` with residuals that look like the sensor's noise and a model
-    // probable enough.
-    let at_floor = |results: &[ModelResult], ratio: f64| {
+    // below `white_ratio` with a model at least `white_confidence` probable (`top`, computed
+    // when `None`) and residuals that look like the sensor's noise.
+    let at_floor_with = |results: &[ModelResult], ratio: f64, top: Option<f64>| {
         let best = best_ratio_of(results);
         best <= ratio
             || (best <= w.white_ratio
-                && params.confidence.posterior(&fit_ratios(results, &floors)).0.iter().copied().fold(0.0, f64::max) >= w.white_confidence
+                && top.unwrap_or_else(|| most_probable(results)) >= w.white_confidence
                 && best_whiteness(models, results, &floors, &estimates).is_some_and(|x| x >= w.white_min))
     };
+    let at_floor = |results: &[ModelResult], ratio: f64| at_floor_with(results, ratio, None);
     let unclear = |results: &[ModelResult]| {
-        let (posterior, _) = params.confidence.posterior(&fit_ratios(results, &floors));
-        !at_floor(results, lift_ratio) || posterior.iter().copied().fold(0.0, f64::max) < params.screen.budget_confidence
+        let top = most_probable(results);
+        !at_floor_with(results, lift_ratio, Some(top)) || top < params.screen.budget_confidence
     };
     let lift = |results: &[ModelResult]| {
         params.screen.budget > 0
@@ -1267,20 +1270,24 @@ fn winner_slack<M: Borrow<Model>>(
     winner.other_search_evaluations += sp.evaluations;
 }
 
-/// The whiteness of `result`'s best registration ([`super::residuals::residual_whiteness`]).
-fn winner_whiteness<M: Borrow<Model>>(models: &[M], result: &ModelResult, estimates: &[ContactEstimate]) -> Option<f64> {
-    let (best, estimate) = (result.best()?, estimates.first()?);
-    let model = models.iter().map(Borrow::borrow).find(|m: &&Model| m.name == result.name)?;
-    super::residuals::residual_whiteness(model, estimate, &best.model_from_data)
+/// The whiteness of `result`'s best registration onto `model`
+/// ([`super::residuals::residual_whiteness`]).
+fn result_whiteness(model: &Model, result: &ModelResult, estimates: &[ContactEstimate]) -> Option<f64> {
+    super::residuals::residual_whiteness(model, estimates.first()?, &result.best()?.model_from_data)
 }
 
-/// The whiteness of the best-fitting model's best registration, by fit ratio as the triggers
-/// rank them (`results` in model order, `floors` theirs).
+/// The winner's [`result_whiteness`] (`models` in any order).
+fn winner_whiteness<M: Borrow<Model>>(models: &[M], winner: &ModelResult, estimates: &[ContactEstimate]) -> Option<f64> {
+    let model = models.iter().map(Borrow::borrow).find(|m: &&Model| m.name == winner.name)?;
+    result_whiteness(model, winner, estimates)
+}
+
+/// The [`result_whiteness`] of the best-fitting model, by fit ratio as the triggers rank them
+/// (`results` in model order, `floors` theirs).
 fn best_whiteness<M: Borrow<Model>>(models: &[M], results: &[ModelResult], floors: &[f64], estimates: &[ContactEstimate]) -> Option<f64> {
     let ratios = fit_ratios(results, floors);
     let (i, _) = ratios.iter().enumerate().filter_map(|(i, z)| Some((i, (*z)?))).min_by(|a, b| a.1.total_cmp(&b.1))?;
-    let best = results[i].best()?;
-    super::residuals::residual_whiteness(models[i].borrow(), estimates.first()?, &best.model_from_data)
+    result_whiteness(models[i].borrow(), &results[i], estimates)
 }
 
 /// Each model keeps the better of its result so far and that of a later pass (marked widened
