@@ -254,6 +254,8 @@ fn recognize_exits_2_naming_the_file_or_flag_on_each_bad_input() {
         with("ring box of NaN", &["--ring-box-scale", "NaN"], &["--ring-box-scale must be from 0 to 100", "got NaN"]),
         with("whiteness of 3", &["--white-min", "3"], &["--white-min must be from 0 to 2", "got 3"]),
         with("white confidence above 1", &["--white-confidence", "1.5"], &["--white-confidence must be from 0 to 1", "got 1.5"]),
+        with("a lift bound below 1", &["--lift-bound", "0.5"], &["--lift-bound must be 0 (no bound) or from 1 to 1000", "got 0.5"]),
+        with("a scan bound of infinity", &["--scan-bound", "inf"], &["--scan-bound must be 0 (no bound) or from 1 to 1000", "got inf"]),
         with("too many ring candidates", &["--ring-candidates", "10001"], &["--ring-candidates must be at most 10000", "got 10001"]),
         with("unknown mesh distance", &["--mesh-distance", "bogus"], &["--mesh-distance", "bogus"]),
         with("unknown sides", &["--sides", "left"], &["--sides", "left"]),

@@ -142,6 +142,21 @@ fn every_stored_index_of_a_session_is_checked() {
             Box::new(|v| v["params"]["widen"]["white_ratio"] = (-1.0).into()),
             "params.widen.white_ratio must be zero or positive, got -1.0".into(),
         ),
+        (
+            "lift_bound.json",
+            Box::new(|v| v["params"]["screen"]["lift_bound"] = 0.5.into()),
+            "params.screen.lift_bound must be 0 (no bound) or from 1 to 1000, got 0.5".into(),
+        ),
+        (
+            "lift_bound_mm.json",
+            Box::new(|v| v["recognition"]["lift_bound_mm"] = (-1.0).into()),
+            "recognition.lift_bound_mm must be a positive distance, got -1.0".into(),
+        ),
+        (
+            "scan_bound.json",
+            Box::new(|v| v["params"]["widen"]["scan_bound"] = 1e9.into()),
+            "params.widen.scan_bound must be 0 (no bound) or from 1 to 1000, got 1000000000.0".into(),
+        ),
     ];
     for (name, edit, expected) in cases {
         let mut v = base.clone();

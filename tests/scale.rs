@@ -230,6 +230,20 @@ fn the_scan_searches_only_the_models_that_fitted_within_its_factor_of_the_best()
     let fit = &some.verdict()[1];
     assert!(fit.contains(&format!("the tables of {} of 3 models scanned", scanned.len())), "{fit}");
     assert!(all.verdict()[1].contains("every table scanned"), "{:?}", all.verdict());
+    // The scan's bound across the database (off by default): ten times the best fit before
+    // the scan. It cuts placements, screens less and names the same model.
+    assert_eq!((all.scan_bound_mm, all.cut_by_bound()), (None, 0));
+    let mut bounded = every;
+    bounded.widen.scan_bound = 10.0;
+    let cut = recognize(&db, &touch, &bounded).unwrap();
+    let bound = cut.scan_bound_mm.expect("the scan's bound is stated");
+    assert!((bound - 10.0 * before.best().unwrap().error).abs() < 1e-12, "{bound}");
+    assert!(cut.cut_by_bound() > 0 && cut.lift_cut_by_bound == 0);
+    let screening = |r: &tactus::recognition::Recognition| r.models.iter().map(|m| m.all_screening_evaluations()).sum::<u64>();
+    assert!(screening(&cut) < screening(&all), "{} against {}", screening(&cut), screening(&all));
+    assert_eq!(cut.recognized, all.recognized);
+    let line = format!("{} candidates placed nowhere within {bound:.4} mm", cut.cut_by_bound());
+    assert!(cut.verdict()[1].contains(&line), "{:?}", cut.verdict());
 }
 
 #[test]
@@ -243,6 +257,8 @@ fn a_lifted_budget_screens_only_what_it_left_out_and_ends_as_a_pass_from_scratch
         let mut reuse = RecognizeParams::default();
         reuse.screen.lift_growth = growth;
         reuse.screen.budget = 40;
+        // A pass from scratch has no bound across the database (tested on its own below).
+        reuse.screen.lift_bound = 0.0;
         reuse.widen.ratio = 1e-6;
         reuse.widen.scan_ratio = 0.0;
         reuse.widen.white_ratio = 0.0;
@@ -278,6 +294,7 @@ fn a_lifted_budget_grows_until_the_answer_is_clear_or_stops_improving_and_ends_i
         let mut grow = RecognizeParams::default();
         grow.screen.budget = 30;
         grow.screen.lift_growth = 2;
+        grow.screen.lift_bound = 0.0;
         grow.widen.scan_ratio = 0.0;
         let mut straight = grow;
         straight.screen.lift_growth = 0;
@@ -328,6 +345,73 @@ fn a_lifted_budget_grows_until_the_answer_is_clear_or_stops_improving_and_ends_i
     let r = recognize(&db, &touch, &never).unwrap();
     assert!(r.budget_lifted && r.lift_budget == 0 && r.models.iter().all(|m| m.over_budget == 0));
     assert!(r.verdict().iter().any(|l| l.contains("every lookup was screened in full")), "{:?}", r.verdict());
+}
+
+#[test]
+fn a_lifts_bound_across_the_database_cuts_far_placements_where_the_lift_ends_at_the_floor_and_is_undone_above_it() {
+    let db = meshes(&["mug", "teddy_bear", "bowl"]);
+    let queries = |r: &tactus::recognition::Recognition| r.models.iter().map(|m| m.all_screening_evaluations()).sum::<u64>();
+    let (mut kept, mut undone) = (0, 0);
+    for seed in [23u64, 24, 25, 26] {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let (touch, _) = simulate_on_model(&db[1], ContactSpec::Random, &SimulateParams::default(), seed, &mut rng).unwrap();
+        // A small budget, so that the first pass lifts; no scan. The lift's trigger is the
+        // widened pass's: 1.3 × the floor, which a bounded lift here ends below, and 1e-6,
+        // which no fit meets.
+        for trigger in [1.3, 1e-6] {
+            let mut free = RecognizeParams::default();
+            free.screen.budget = 40;
+            free.screen.lift_bound = 0.0;
+            free.widen.ratio = trigger;
+            free.widen.scan_ratio = 0.0;
+            free.widen.white_ratio = 0.0;
+            let mut bounded = free;
+            bounded.screen.lift_bound = 2.0;
+            let a = recognize(&db, &touch, &free).unwrap();
+            let b = recognize(&db, &touch, &bounded).unwrap();
+            assert_eq!(a.budget_lifted, b.budget_lifted, "seed {seed}: the same first pass decides");
+            if !a.budget_lifted {
+                continue;
+            }
+            assert_eq!((a.lift_bound_mm, a.cut_by_bound(), a.lift_bound_undone), (None, 0, false), "seed {seed}: no bound");
+            let bound = b.lift_bound_mm.expect("the bound is stated");
+            // Twice the best fit before the lift, which the lift can only improve on.
+            assert!(bound >= 2.0 * b.best().unwrap().error, "seed {seed}: {bound}");
+            for m in &b.models {
+                // A cut candidate has no score and no screened pose, so it is never searched.
+                for t in &m.searches {
+                    assert!(m.screening.get(t.candidate_rank).is_none_or(|x| x.is_finite()), "{} seed {seed}", m.name);
+                }
+            }
+            if b.lift_cut_by_bound == 0 {
+                continue;
+            }
+            if !b.lift_bound_undone {
+                // Ended at the floor: fewer queries, the same answer at the same place.
+                kept += 1;
+                assert!(b.fit_ratio().unwrap() <= trigger, "seed {seed}: {:?}", b.fit_ratio());
+                assert!(queries(&b) < queries(&a), "seed {seed}: {} against {}", queries(&b), queries(&a));
+                assert_eq!(a.recognized, b.recognized, "seed {seed}");
+                assert!((a.best().unwrap().contact_model - b.best().unwrap().contact_model).norm() < 1.0, "seed {seed}");
+                let line = format!("{} candidates placed nowhere within {bound:.4} mm", b.lift_cut_by_bound);
+                assert!(b.verdict().iter().any(|l| l.contains(&line)), "{:?}", b.verdict());
+            } else {
+                // Ended above it: what the bound cut is screened after all, so every model
+                // fits at least as well as without one.
+                undone += 1;
+                for m in &b.models {
+                    let free_error = a.model(&m.name).unwrap().error().unwrap_or(f64::INFINITY);
+                    assert!(m.error().unwrap_or(f64::INFINITY) <= free_error, "{} seed {seed}", m.name);
+                }
+                assert!(
+                    b.verdict().iter().any(|l| l.contains("so the candidates the bound cut were screened after all")),
+                    "{:?}",
+                    b.verdict()
+                );
+            }
+        }
+    }
+    assert!(kept > 0 && undone > 0, "kept {kept}, undone {undone}");
 }
 
 #[test]

@@ -297,11 +297,16 @@ fn answer_ui(ui: &mut egui::Ui, wb: &mut Workbench) {
                         "residuals along the curves: whiteness {w:.2} (1 = like independent noise, lower = a smooth misfit)"
                     ));
                 }
-                ui.label(m.candidates_text()).on_hover_text(if m.over_budget > 0 {
+                let screened = if m.over_budget > 0 {
                     "candidates screened; the screening budget left this model's others unscreened for nearer ones (or, by height rings, better-matching ones) elsewhere in the database"
                 } else {
                     "candidates looked up and screened"
-                });
+                };
+                let cut = match m.cut_by_bound {
+                    0 => String::new(),
+                    k => format!("; {k} of them cut by the bound across the database (placed nowhere near the best fit so far: neither refined nor searched)"),
+                };
+                ui.label(m.candidates_text()).on_hover_text(format!("{screened}{cut}"));
                 ui.label(format!("{:.2}", m.lookup_secs + m.screening_secs + m.search_secs)).on_hover_text(format!(
                     "lookup {:.3} s, screening {:.3} s, local searches {:.3} s; {} distance queries; its results hold {:.1} kB",
                     m.lookup_secs,

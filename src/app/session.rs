@@ -369,6 +369,11 @@ fn check_params(p: &RecognizeParams) -> Result<(), String> {
     if sc.refine_iterations > 10_000 {
         return Err(format!("params.screen.refine_iterations is {}, at most 10000", sc.refine_iterations));
     }
+    for (name, b) in [("screen.lift_bound", sc.lift_bound), ("widen.scan_bound", p.widen.scan_bound)] {
+        if !(b == 0.0 || (1.0..=1000.0).contains(&b)) {
+            return Err(format!("params.{name} must be 0 (no bound) or from 1 to 1000, got {b:?}"));
+        }
+    }
     non_negative("widen.ratio", p.widen.ratio)?;
     non_negative("widen.white_ratio", p.widen.white_ratio)?;
     for (name, x, max) in [("widen.white_min", p.widen.white_min, 2.0), ("widen.white_confidence", p.widen.white_confidence, 1.0)] {
@@ -395,6 +400,13 @@ fn check_recognition(r: &Recognition) -> Result<(), String> {
         }
         if !(e.k1.is_finite() && e.k2.is_finite() && e.curvature_sigma.is_finite()) {
             return Err(at("k1, k2 or curvature_sigma"));
+        }
+    }
+    for (name, b) in [("lift_bound_mm", r.lift_bound_mm), ("scan_bound_mm", r.scan_bound_mm)] {
+        if let Some(b) = b
+            && !(b.is_finite() && b > 0.0)
+        {
+            return Err(format!("recognition.{name} must be a positive distance, got {b:?}"));
         }
     }
     if let Some(name) = &r.recognized

@@ -108,6 +108,15 @@ pub struct ParamArgs {
     /// is clear (`0` = straight to every model's whole lookup).
     #[arg(long)]
     pub lift_growth: Option<usize>,
+    /// A lifted budget's new candidates are neither refined nor searched when no screened
+    /// rotation places the touch within this multiple of the best fit before the lift (`0` =
+    /// no bound).
+    #[arg(long)]
+    pub lift_bound: Option<f64>,
+    /// The scan's candidates are neither refined nor searched when no swept rotation places
+    /// the touch within this multiple of the best fit before the scan (`0` = no bound).
+    #[arg(long)]
+    pub scan_bound: Option<f64>,
     /// Search the winner again from this many of its best-screened candidates farther than
     /// 5 mm from its placement, to find an equally good placement elsewhere (`0` = none).
     #[arg(long)]
@@ -241,6 +250,20 @@ impl ParamArgs {
         if let Some(g) = self.lift_growth {
             anyhow::ensure!(g != 1, "--lift-growth must be 0 (straight to every lookup in full) or at least 2, got 1");
             p.screen.lift_growth = g;
+        }
+        if let Some(b) = self.lift_bound {
+            anyhow::ensure!(
+                b == 0.0 || (b.is_finite() && (1.0..=1000.0).contains(&b)),
+                "--lift-bound must be 0 (no bound) or from 1 to 1000 times the best fit, got {b}"
+            );
+            p.screen.lift_bound = b;
+        }
+        if let Some(b) = self.scan_bound {
+            anyhow::ensure!(
+                b == 0.0 || (b.is_finite() && (1.0..=1000.0).contains(&b)),
+                "--scan-bound must be 0 (no bound) or from 1 to 1000 times the best fit, got {b}"
+            );
+            p.widen.scan_bound = b;
         }
         if let Some(n) = self.alternatives {
             anyhow::ensure!(n <= MAX_CANDIDATES, "--alternatives must be at most {MAX_CANDIDATES}, got {n}");

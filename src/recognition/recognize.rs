@@ -121,6 +121,12 @@ pub struct WidenParams {
     /// best one's, and those with no registration yet (`0` = scan every model).
     #[serde(default)]
     pub scan_within: f64,
+    /// The scan's candidates are placed against a bound across the database: this many times
+    /// the best error before the scan ([`ScreenParams::lift_bound`] is the lift's). A candidate
+    /// none of whose swept rotations places the touch's screened points within it is neither
+    /// refined nor searched. `0` (what sessions saved before it read back): no bound.
+    #[serde(default)]
+    pub scan_bound: f64,
     /// A best fit above a pass's trigger (the lift's and the scan's `scan_ratio`, the widened
     /// pass's `ratio`) but at most this multiple of its floor counts as at the floor when its
     /// residuals look like the sensor's noise (whiteness at least `white_min`,
@@ -142,6 +148,12 @@ pub struct WidenParams {
     pub white_confidence: f64,
 }
 
+/// The scan's bound across the database ([`WidenParams::scan_bound`]), times the best error
+/// before the scan: off. The scan is there to find what the cheaper passes miss and its bound
+/// has no undo; 10 moved a public touch's placement and gained little at 1,000 models
+/// (EXPERIMENTS.md, "A bound across the database").
+pub const DEFAULT_SCAN_BOUND: f64 = 0.0;
+
 /// The default [`WidenParams::white_ratio`] (EXPERIMENTS.md, "A fit that looks like noise").
 pub const WHITE_RATIO: f64 = 1.3;
 
@@ -150,6 +162,10 @@ fn default_white_min() -> f64 {
 }
 fn default_white_confidence() -> f64 {
     default_budget_confidence()
+}
+
+fn is_zero(n: &usize) -> bool {
+    *n == 0
 }
 
 fn default_true() -> bool {
@@ -195,6 +211,7 @@ impl Default for WidenParams {
             scan_patch_normals: true,
             scan_rescore: default_scan_rescore(),
             scan_within: 0.0,
+            scan_bound: DEFAULT_SCAN_BOUND,
             white_ratio: WHITE_RATIO,
             white_min: default_white_min(),
             white_confidence: default_white_confidence(),
@@ -314,6 +331,20 @@ pub struct ScreenParams {
     /// own lookup in full, not the wider box.
     #[serde(default = "default_ring_candidates")]
     pub ring_candidates: usize,
+    /// A lifted budget's candidates are placed against a bound across the database (ours,
+    /// issue 11): `lift_bound` times the best error any model has reached before the lift. A
+    /// candidate none of whose screened rotations places the touch's screened points within it
+    /// (the sums stop as soon as they cannot) is cut: neither refined nor searched. A model
+    /// all of whose new candidates are cut keeps its first pass's result. `0` (what sessions
+    /// saved before it read back): no bound (EXPERIMENTS.md, "A bound across the database for
+    /// the lift and the scan").
+    #[serde(default)]
+    pub lift_bound: f64,
+    /// The bound across the database that this pass places its new candidates against, mm
+    /// (`0` = none): set by a lift from [`ScreenParams::lift_bound`] and by the scan from
+    /// [`WidenParams::scan_bound`], never stored.
+    #[serde(skip)]
+    pub bound_mm: f64,
 }
 
 fn default_ring_candidates() -> usize {
@@ -332,6 +363,11 @@ pub const DEFAULT_SCREEN_BUDGET: usize = 800;
 /// every lookup in full. A growth of 2 halves the lifted touches' time on 18 models and more
 /// on 1,000, but at the cost of some answers (EXPERIMENTS.md, "A lifted budget that grows").
 pub const DEFAULT_LIFT_GROWTH: usize = 0;
+
+/// The lift's bound across the database ([`ScreenParams::lift_bound`]), times the best error
+/// before the lift: 3, chosen on our own touches (2 lost right answers; EXPERIMENTS.md, "A
+/// bound across the database").
+pub const DEFAULT_LIFT_BOUND: f64 = 3.0;
 
 /// The winner's alternative searches ([`ScreenParams::alternatives`]): two, chosen on our own
 /// touches (they find every placement as good elsewhere that four and eight find, and flag no
@@ -375,6 +411,8 @@ impl Default for ScreenParams {
             alternatives: DEFAULT_ALTERNATIVES,
             ring_box_scale: DEFAULT_RING_BOX_SCALE,
             ring_candidates: RING_CANDIDATES_MEASURED,
+            lift_bound: DEFAULT_LIFT_BOUND,
+            bound_mm: 0.0,
         }
     }
 }
@@ -498,6 +536,11 @@ pub struct ModelResult {
     /// `None` for the others and in sessions saved before it.
     #[serde(default)]
     pub whiteness: Option<f64>,
+    /// Candidates of a lift or the scan cut by its bound across the database
+    /// ([`ScreenParams::lift_bound`], [`WidenParams::scan_bound`]): looked up, placed at their
+    /// screened rotations, and neither refined nor searched.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub cut_by_bound: usize,
     /// Each candidate's best screened pose (data → model), in candidate order; empty when the
     /// screening was off. Not kept in sessions: joint recognition of several touches
     /// ([`crate::recognition::joint`]) draws its hypotheses from them.
@@ -605,9 +648,11 @@ impl ModelResult {
         self.status == ModelStatus::NoCandidates && self.over_budget > 0
     }
 
-    /// The candidates screened, and whether the budget cut some: `"12"` or `"12 of more"`.
+    /// The candidates screened, whether the budget cut some and how many the bound across the
+    /// database cut: `"12"`, `"12 of more"` or `"12 of more, 7 cut"`.
     pub fn candidates_text(&self) -> String {
-        if self.over_budget > 0 { format!("{} of more", self.candidates.len()) } else { self.candidates.len().to_string() }
+        let n = if self.over_budget > 0 { format!("{} of more", self.candidates.len()) } else { self.candidates.len().to_string() };
+        if self.cut_by_bound > 0 { format!("{n}, {} cut", self.cut_by_bound) } else { n }
     }
 
     /// Distance queries spent on this model, by every pass of the recognition.
@@ -711,6 +756,22 @@ pub struct Recognition {
     /// that the passes it would have set off did not run.
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub spared_by_whiteness: bool,
+    /// The lift's bound across the database, mm ([`ScreenParams::lift_bound`] times the best
+    /// error before the lift), when it had one; the candidates it cut are each model's
+    /// [`ModelResult::cut_by_bound`].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lift_bound_mm: Option<f64>,
+    /// How many candidates the lift's bound cut, over every model.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub lift_cut_by_bound: usize,
+    /// Whether the lift with its bound ended above the floor, so that the candidates the bound
+    /// cut were screened after all (and searched where chosen) before the wider passes.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub lift_bound_undone: bool,
+    /// The scan's bound across the database, mm ([`WidenParams::scan_bound`] times the best
+    /// error before the scan), when it had one; it cut the rest of [`Recognition::cut_by_bound`].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub scan_bound_mm: Option<f64>,
     /// Why no model is named, in words, when the answer is unknown (nothing fits the touch
     /// within its noise, every lookup came back empty, or the recognition was cancelled).
     #[serde(default)]
@@ -788,6 +849,23 @@ impl Recognition {
         Some(self.location_spread_mm()? <= LOCATION_DETERMINED_MM)
     }
 
+    /// Candidates the lift's and the scan's bounds across the database cut, over every model.
+    pub fn cut_by_bound(&self) -> usize {
+        // Saturating: a session's counts are only checked to be numbers.
+        self.models.iter().fold(0, |n, m| n.saturating_add(m.cut_by_bound))
+    }
+
+    /// The lift's bound, as the verdict's lift line ends: how many candidates it cut.
+    fn lift_bound_text(&self) -> String {
+        match self.lift_bound_mm {
+            Some(_) if self.lift_bound_undone => {
+                "; the lift under its bound across the database ended above the floor, so the candidates the bound cut were screened after all".to_string()
+            }
+            Some(b) => bound_text(b, self.lift_cut_by_bound),
+            None => String::new(),
+        }
+    }
+
     /// What the ranking means, one sentence per line: how well the winner fits against the
     /// touch's noise, which models it cannot be told apart from, whether the contact is
     /// determined. Shared by the command line, the workbench and the Rerun log.
@@ -813,6 +891,10 @@ impl Recognition {
             } else {
                 String::new()
             };
+            let pass = match self.scan_bound_mm {
+                Some(b) if self.scanned => format!("{pass}{}", bound_text(b, self.cut_by_bound().saturating_sub(self.lift_cut_by_bound))),
+                _ => pass,
+            };
             let white = match self.models.first().and_then(|m| m.whiteness) {
                 Some(x) if self.spared_by_whiteness => {
                     format!(
@@ -834,14 +916,16 @@ impl Recognition {
         };
         if self.budget_lifted && self.lift_budget > 0 {
             out.push(format!(
-                "budget: the {chosen} over the database fitted nothing to the floor or named no model clearly, so the budget grew to the {} {}, {}",
+                "budget: the {chosen} over the database fitted nothing to the floor or named no model clearly, so the budget grew to the {} {}, {}{}",
                 if self.budget_by_rings { "best-matching" } else { "nearest" },
                 self.lift_budget,
-                if self.lift_unchanged { "whose step found no better fit" } else { "where the answer was clear" }
+                if self.lift_unchanged { "whose step found no better fit" } else { "where the answer was clear" },
+                self.lift_bound_text()
             ));
         } else if self.budget_lifted {
             out.push(format!(
-                "budget: the {chosen} over the database fitted nothing to the floor or named no model clearly, so every lookup was screened in full"
+                "budget: the {chosen} over the database fitted nothing to the floor or named no model clearly, so every lookup was screened in full{}",
+                self.lift_bound_text()
             ));
         } else if !over.is_empty() {
             let none = match over.iter().filter(|m| m.candidates.is_empty()).count() {
@@ -1011,6 +1095,10 @@ pub fn recognize_with<M: Borrow<Model> + Sync>(
     // Each model's last screening, from which the next step goes on (the first pass's to
     // begin with).
     let mut last: Vec<Option<ModelResult>> = vec![None; models.len()];
+    let mut lift_bound_mm = None;
+    // A straight lift with a bound: should it end above the floor, what it cut is screened
+    // after all.
+    let straight_bound = budget_lifted && params.screen.lift_bound > 0.0 && params.screen.lift_growth < 2 && !params.lift_from_scratch;
     while budget_lifted && lift_budget > 0 {
         // A budget at least as large as every lookup together cuts nothing: no model is then
         // over it, and the loop ends.
@@ -1027,7 +1115,8 @@ pub fn recognize_with<M: Borrow<Model> + Sync>(
                 r.over_budget = o;
             }
         } else {
-            lift_pass(models, &estimates, &step, &first, progress, &mut results, &mut last);
+            let bound = lift_pass(models, &estimates, &step, &first, progress, (&mut results, &mut last), false);
+            lift_bound_mm = bound.is_finite().then_some(bound);
         }
         if lift_budget == 0 {
             // Every candidate has now been screened.
@@ -1043,6 +1132,21 @@ pub fn recognize_with<M: Borrow<Model> + Sync>(
             lift_unchanged = true;
             break;
         }
+    }
+    // The bound is kept only where the lift ends at the floor: before a wider pass, which costs
+    // far more than the lift, the candidates it cut are screened and searched after all.
+    let lift_bound_undone = straight_bound
+        && lift_bound_mm.is_some()
+        && results.iter().any(|m| m.cut_by_bound > 0)
+        && !at_floor(&results, lift_ratio)
+        && !progress.cancel.load(Ordering::Relaxed);
+    if lift_bound_undone {
+        // Only the candidates the bound cut are screened, as the lift without it would have
+        // (the others' scores are those it would have given them), and the searches the lift
+        // ran are reused: each model then fits at least as well as after the lift without it.
+        let mut step = *params;
+        step.screen.budget = 0;
+        lift_pass(models, &estimates, &step, &first, progress, (&mut results, &mut last), true);
     }
     if results.iter().all(|m| m.over_budget == 0) {
         // Grown past every lookup: screened in full.
@@ -1063,6 +1167,8 @@ pub fn recognize_with<M: Borrow<Model> + Sync>(
         let second = search_pass(models, &estimates, &wide_params, &wide, progress);
         keep_better(&mut results, second, true);
     }
+    let lift_cut_by_bound = results.iter().fold(0usize, |n, m| n.saturating_add(m.cut_by_bound));
+    let mut scan_bound_mm = None;
     let best_ratio = best_ratio_of(&results);
     let scanned = w.scan_ratio > 0.0 && !progress.cancel.load(Ordering::Relaxed) && !at_floor(&results, w.scan_ratio);
     let spared_by_whiteness = lift_ratio > 0.0 && best_ratio > lift_ratio && at_floor(&results, lift_ratio);
@@ -1094,6 +1200,9 @@ pub fn recognize_with<M: Borrow<Model> + Sync>(
         scan_params.screen.start_from_screened = true;
         scan_params.screen.rescore = w.scan_rescore;
         scan_params.screen.budget = 0;
+        scan_params.screen.bound_mm =
+            if w.scan_bound > 0.0 && best_error(&results).is_finite() { w.scan_bound * best_error(&results) } else { 0.0 };
+        scan_bound_mm = (scan_params.screen.bound_mm > 0.0).then_some(scan_params.screen.bound_mm);
         scan_params.search.theta_seed = false;
         let ratios = fit_ratios(&results, &floors);
         let selected: Vec<usize> =
@@ -1129,6 +1238,10 @@ pub fn recognize_with<M: Borrow<Model> + Sync>(
         lift_unchanged,
         budget_by_rings,
         spared_by_whiteness,
+        lift_bound_mm,
+        lift_cut_by_bound,
+        lift_bound_undone,
+        scan_bound_mm,
         unknown: None,
         confidence: 0.0,
         p_unknown: 0.0,
@@ -1290,6 +1403,11 @@ fn best_whiteness<M: Borrow<Model>>(models: &[M], results: &[ModelResult], floor
     result_whiteness(models[i].borrow(), &results[i], estimates)
 }
 
+/// How a bound across the database ends a verdict's line: what it cut.
+fn bound_text(bound_mm: f64, cut: usize) -> String {
+    format!("; {cut} candidates placed nowhere within {bound_mm:.4} mm (the bound across the database) were neither refined nor searched")
+}
+
 /// Each model keeps the better of its result so far and that of a later pass (marked widened
 /// when `widened`).
 fn keep_better(results: &mut [ModelResult], later: Vec<ModelResult>, widened: bool) {
@@ -1313,6 +1431,7 @@ fn keep_better_of(r: &mut ModelResult, mut s: ModelResult, widened: bool, shared
         kept.other_screening_evaluations += other.screening_evaluations + other.other_screening_evaluations;
         let other_search = other.evaluations() - other.screening_evaluations - other.other_screening_evaluations;
         kept.other_search_evaluations += other_search.saturating_sub(shared);
+        kept.cut_by_bound = kept.cut_by_bound.saturating_add(other.cut_by_bound);
     };
     if better || (r.status == ModelStatus::NoCandidates && s.status != ModelStatus::NoCandidates) {
         s.widened |= widened;
@@ -1424,6 +1543,7 @@ fn pass_result(
         confidence: 0.0,
         slack_mm: None,
         whiteness: None,
+        cut_by_bound: sc.cut_by_bound,
         screened_poses: ScreenedPoses::of(&sc.poses),
     }
 }
@@ -1672,20 +1792,31 @@ fn status_of(cancelled: bool, candidates: &[Candidate]) -> ModelStatus {
 /// added are screened ([`screen_with`]); of the searches this step chooses, those run already
 /// are reused. Each model then keeps the better of its two results, as after a pass from
 /// scratch ([`keep_better`]), with the same registrations, and is over the new budget or not;
-/// `last` takes this step's screening.
+/// `last` takes this step's screening. The new candidates are placed against the bound across
+/// the database ([`ScreenParams::lift_bound`]), which is returned (∞ without one). With `undo`,
+/// the step undoes a bounded one: of the models whose `last` screening the bound cut, only the
+/// cut candidates are screened, with no bound.
 fn lift_pass<M: Borrow<Model> + Sync>(
     models: &[M],
     estimates: &[ContactEstimate],
     params: &RecognizeParams,
     lookup_for: &(dyn Fn(&Model, &ContactEstimate) -> LookupParams + Sync),
     progress: &Progress,
-    results: &mut [ModelResult],
-    last: &mut [Option<ModelResult>],
-) {
+    (results, last): (&mut [ModelResult], &mut [Option<ModelResult>]),
+    undo: bool,
+) -> f64 {
     use rayon::prelude::*;
     // A step under a budget needs the lookup across the models, which cuts it; the last step,
-    // in full, looks up only the models it lifts, each on its own.
-    let final_step = params.screen.budget == 0;
+    // in full, looks up only the models it lifts, each on its own. Undoing a bounded step
+    // screens again only what its bound cut, of the models it cut something of, with no bound.
+    let final_step = params.screen.budget == 0 || undo;
+    // The bound across the database: `lift_bound` times the best fit before this step.
+    let best = best_error(results);
+    let mut bounded = *params;
+    if params.screen.lift_bound > 0.0 && best.is_finite() && !undo {
+        bounded.screen.bound_mm = params.screen.lift_bound * best;
+    }
+    let params = &bounded;
     let cut: Vec<Option<CutLookup>> = if final_step {
         vec![None; models.len()]
     } else {
@@ -1698,16 +1829,27 @@ fn lift_pass<M: Borrow<Model> + Sync>(
         .zip(cut.into_par_iter())
         .map(|((model, (r, prior)), cut)| {
             let model: &Model = model.borrow();
-            if r.over_budget == 0 || r.status == ModelStatus::Cancelled {
+            if r.status == ModelStatus::Cancelled {
                 return None;
             }
-            let ((candidates, lookup_secs), over_budget) =
-                cut.unwrap_or_else(|| (lookup_candidates(model, estimates, params, lookup_for), 0));
+            let ((candidates, lookup_secs), over_budget) = if undo {
+                match prior {
+                    Some(p) if p.cut_by_bound > 0 => ((p.candidates.clone(), 0.0), 0),
+                    _ => return None,
+                }
+            } else if r.over_budget == 0 {
+                return None;
+            } else {
+                cut.unwrap_or_else(|| (lookup_candidates(model, estimates, params, lookup_for), 0))
+            };
             let prior = prior.as_ref().unwrap_or(r);
             let prefix_holds =
                 candidates.len() >= prior.candidates.len() && candidates.iter().zip(&prior.candidates).all(|(a, b)| a.same_as(b));
-            let known = (prefix_holds && prior.screening.len() == prior.candidates.len())
-                .then_some(Known { scores: &prior.screening, poses: &prior.screened_poses });
+            let known = (prefix_holds && prior.screening.len() == prior.candidates.len()).then_some(Known {
+                scores: &prior.screening,
+                poses: &prior.screened_poses,
+                redo_cut: undo,
+            });
             let t = Instant::now();
             progress.total.fetch_add(
                 if screened(model, params) { candidates.len().min(params.screen.keep) } else { candidates.len() },
@@ -1730,21 +1872,24 @@ fn lift_pass<M: Borrow<Model> + Sync>(
     for ((r, prior), s) in results.iter_mut().zip(last.iter_mut()).zip(lifted) {
         if let Some((s, reused)) = s {
             let over_budget = s.over_budget;
-            // A next step goes on from this one's screening, whichever result is kept.
-            if !final_step {
+            // A next step goes on from this one's screening, whichever result is kept, and so
+            // does the undoing of a bounded step.
+            if !final_step || params.screen.bound_mm > 0.0 {
                 *prior = Some(s.clone());
             }
             keep_better_of(r, s, false, reused);
             r.over_budget = over_budget;
         }
     }
+    if params.screen.bound_mm > 0.0 { params.screen.bound_mm } else { f64::INFINITY }
 }
 
 /// What the screening of one model's candidates found.
 pub struct Screening {
     /// Each candidate's score (mean distance of the screened points, mm); empty when off. In
     /// the scan, ∞ for a candidate whose stage-1 score could not be among the best
-    /// `prefilter` ([`screen`]'s shared bound): it was not evaluated to the end.
+    /// `prefilter` ([`screen`]'s shared bound): it was not evaluated to the end; in a lift,
+    /// ∞ too for one cut by its bound across the database ([`ScreenParams::lift_bound`]).
     pub scores: Vec<f64>,
     /// The ranks chosen for the full search, in candidate order.
     pub chosen: Vec<usize>,
@@ -1752,6 +1897,8 @@ pub struct Screening {
     pub poses: Vec<Option<Isometry3<f64>>>,
     /// Distance queries spent.
     pub evaluations: u64,
+    /// Candidates cut by the lift's bound across the database.
+    pub cut_by_bound: usize,
 }
 
 /// `f` of every item, in order: spread over the cores by rayon when `par`, else one after the
@@ -1990,11 +2137,13 @@ pub fn screen(model: &Model, estimates: &[ContactEstimate], candidates: &[Candid
 }
 
 /// The screening of a prefix of the candidates done before ([`screen_with`]): its scores and
-/// poses, in candidate order.
+/// poses, in candidate order. With `redo_cut`, the candidates of the prefix that a bound across
+/// the database cut (no score, no pose) are screened again.
 #[derive(Clone, Copy)]
 struct Known<'a> {
     scores: &'a [f64],
     poses: &'a ScreenedPoses,
+    redo_cut: bool,
 }
 
 /// Candidates screened at a time when stage 1 shares a bound across them: the bound for a
@@ -2017,7 +2166,13 @@ fn screen_with(
 ) -> Screening {
     let sc = &params.screen;
     if !screened(model, params) || candidates.len() <= sc.keep {
-        return Screening { scores: Vec::new(), chosen: (0..candidates.len()).collect(), poses: Vec::new(), evaluations: 0 };
+        return Screening {
+            scores: Vec::new(),
+            chosen: (0..candidates.len()).collect(),
+            poses: Vec::new(),
+            evaluations: 0,
+            cut_by_bound: 0,
+        };
     }
     // The scores and poses of a prefix screened before are taken as they are: only the rest
     // is placed and refined. Exact where every candidate is screened on its own (no shared
@@ -2026,8 +2181,16 @@ fn screen_with(
         !shared && sc.prefilter == 0 && sc.rescore == 0 && k.scores.len() == k.poses.len() && k.scores.len() <= candidates.len()
     });
     let skip = known.map_or(0, |k| k.scores.len());
-    let fresh = &candidates[skip..];
+    // The candidates screened here: those after the known prefix, and those of the prefix a
+    // bound cut when they are to be screened again.
+    let redo: Vec<usize> = known
+        .filter(|k| k.redo_cut)
+        .map_or_else(Vec::new, |k| (0..skip).filter(|&i| !k.scores[i].is_finite() && k.poses.get(i).is_none()).collect());
+    let fresh_at: Vec<usize> = redo.iter().copied().chain(skip..candidates.len()).collect();
+    let fresh_owned: Vec<Candidate> = if redo.is_empty() { Vec::new() } else { fresh_at.iter().map(|&i| candidates[i]).collect() };
+    let fresh: &[Candidate] = if redo.is_empty() { &candidates[skip..] } else { &fresh_owned };
     let par = !params.models_in_parallel_only;
+    let database_bound = if sc.bound_mm > 0.0 { sc.bound_mm } else { f64::INFINITY };
     let mut evaluations = 0u64;
     let sp_params = &params.search;
     let superposer = |e| sp_params.superposer(model, e);
@@ -2095,19 +2258,23 @@ fn screen_with(
         (best, Some(base.rotated(best_theta)), sp.evaluations)
     };
     let mut cut_at: Vec<usize> = Vec::new();
+    // Those the database's bound cut (a frame, and every rotation stopped against it).
+    let mut by_bound: Vec<usize> = Vec::new();
     let placed: Vec<(f64, Option<Placement>, u64)> = if shared {
         // The `prefilter` best finite scores so far (a max-heap): its top is the bound.
         let mut best_scores: std::collections::BinaryHeap<TotalF64> = std::collections::BinaryHeap::with_capacity(sc.prefilter + 1);
         let mut placed = Vec::with_capacity(fresh.len());
         for chunk in fresh.chunks(SHARED_BOUND_CHUNK) {
             let bound = if best_scores.len() == sc.prefilter { best_scores.peek().map_or(f64::INFINITY, |b| b.0) } else { f64::INFINITY };
-            let done: Vec<(f64, Option<Placement>, u64)> = map_cores(chunk, par, |c| place(c, bound));
+            let done: Vec<(f64, Option<Placement>, u64)> = map_cores(chunk, par, |c| place(c, bound.min(database_bound)));
             for (k, d) in done.iter().enumerate() {
                 if d.0.is_finite() {
                     best_scores.push(TotalF64(d.0));
                     if best_scores.len() > sc.prefilter {
                         best_scores.pop();
                     }
+                } else if database_bound <= bound && d.1.is_some() {
+                    by_bound.push(placed.len() + k);
                 } else if bound.is_finite() && d.1.is_some() {
                     // A candidate with a frame whose every rotation stopped: cut by the bound.
                     cut_at.push(placed.len() + k);
@@ -2117,18 +2284,25 @@ fn screen_with(
         }
         placed
     } else {
-        map_cores(fresh, par, |c| place(c, f64::INFINITY))
+        let placed = map_cores(fresh, par, |c| place(c, database_bound));
+        if database_bound.is_finite() {
+            by_bound.extend(placed.iter().enumerate().filter(|(_, p)| !p.0.is_finite() && p.1.is_some()).map(|(i, _)| i));
+        }
+        placed
     };
     evaluations += placed.iter().map(|p| p.2).sum::<u64>();
     // Stage 2: a short rigid refinement of the best `prefilter` placements (all when 0).
     let mut scores: Vec<f64> = placed.iter().map(|p| p.0).collect();
     let mut poses: Vec<Option<Isometry3<f64>>> =
         placed.iter().zip(fresh).map(|(p, c)| p.1.map(|pl| pl.model_from_data(&estimates[c.side as usize]))).collect();
-    // A cut candidate has no best rotation, so no screened pose.
-    for &i in &cut_at {
+    // A cut candidate has no best rotation, so no screened pose; one the database's bound
+    // cut is never searched, so it does not send the choice past the shared bound's exact
+    // prefix either.
+    for &i in cut_at.iter().chain(&by_bound) {
         poses[i] = None;
     }
     let cut = !cut_at.is_empty();
+    let cut_by_bound = by_bound.len();
     if sc.refine_iterations > 0 {
         let mut order: Vec<usize> = (0..fresh.len()).collect();
         order.sort_by(|&a, &b| scores[a].total_cmp(&scores[b]).then(a.cmp(&b)));
@@ -2157,8 +2331,15 @@ fn screen_with(
         }
     }
     if let Some(k) = known {
-        scores.splice(0..0, k.scores.iter().copied());
-        poses.splice(0..0, k.poses.dense());
+        let mut all_scores = k.scores.to_vec();
+        all_scores.resize(candidates.len(), f64::INFINITY);
+        let mut all_poses = k.poses.dense();
+        all_poses.resize(candidates.len(), None);
+        for (j, &i) in fresh_at.iter().enumerate() {
+            all_scores[i] = scores[j];
+            all_poses[i] = poses[j];
+        }
+        (scores, poses) = (all_scores, all_poses);
     }
     let mut order: Vec<usize> = (0..candidates.len()).collect();
     order.sort_by(|&a, &b| scores[a].total_cmp(&scores[b]).then(a.cmp(&b)));
@@ -2212,7 +2393,7 @@ fn screen_with(
         }
     }
     chosen.sort_unstable();
-    Screening { scores, chosen, poses, evaluations }
+    Screening { scores, chosen, poses, evaluations, cut_by_bound }
 }
 
 /// [`Model::patch_frame_at`] of every mesh vertex that a candidate of a patch side (from
