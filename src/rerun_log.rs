@@ -605,9 +605,7 @@ fn surface_mesh(model: &Model) -> SurfaceMesh {
             (vertices, triangles, normals)
         }
         ModelGeometry::Mesh(mesh) => {
-            let normals = (0..mesh.n_vertices())
-                .map(|i| mesh.vertex_normals().get(i).and_then(|n| n.try_normalize(1e-12)).unwrap_or_else(Vector3::z))
-                .collect();
+            let normals = mesh.vertex_normals().map(|n| n.try_normalize(1e-12).unwrap_or_else(Vector3::z)).collect();
             (mesh.vertices().to_vec(), mesh.triangles().to_vec(), normals)
         }
     }

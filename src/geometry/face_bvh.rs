@@ -26,6 +26,7 @@ use parry3d::math::Vector;
 use parry3d::partitioning::{Bvh, BvhBuildStrategy, BvhNode};
 
 use super::mesh::closest_point_on_triangle;
+use super::positions::VertexPositions;
 
 /// Triangles per BVH leaf: 8 keeps the index at about a fifth of a per-triangle BVH and a
 /// query's leaf tests cheap (a far query visits a few leaves).
@@ -120,8 +121,8 @@ fn ray_triangle(origin: &Point3<f64>, dir: &Vector3<f64>, a: &Point3<f64>, b: &P
 impl FaceBvh {
     /// Orders the clusters of `triangles` over `vertices` (indices in range, at least one
     /// triangle); the BVH over them is built on the first query.
-    pub fn build(vertices: &[Point3<f64>], triangles: &[[u32; 3]]) -> FaceBvh {
-        let corner = |f: usize, k: usize| vertices[triangles[f][k] as usize];
+    pub fn build(vertices: &(impl VertexPositions + ?Sized), triangles: &[[u32; 3]]) -> FaceBvh {
+        let corner = |f: usize, k: usize| vertices.at(triangles[f][k] as usize);
         let centroids: Vec<Point3<f64>> =
             (0..triangles.len()).map(|f| Point3::from((corner(f, 0).coords + corner(f, 1).coords + corner(f, 2).coords) / 3.0)).collect();
         let mut order: Vec<u32> = (0..triangles.len() as u32).collect();
@@ -133,7 +134,7 @@ impl FaceBvh {
     /// the triangles, as [`FaceBvh::order`] gave it, read back from the model cache), without
     /// the median split; the BVH over the clusters is built on the first query. `None` if
     /// `order` is not a permutation of the triangles or a triangle has a vertex out of range.
-    pub fn from_order(vertices: &[Point3<f64>], triangles: &[[u32; 3]], order: Vec<u32>) -> Option<FaceBvh> {
+    pub fn from_order(vertices: &(impl VertexPositions + ?Sized), triangles: &[[u32; 3]], order: Vec<u32>) -> Option<FaceBvh> {
         if order.len() != triangles.len() || triangles.is_empty() {
             return None;
         }
@@ -143,7 +144,7 @@ impl FaceBvh {
                 return None;
             }
         }
-        if triangles.iter().flatten().any(|&v| v as usize >= vertices.len()) {
+        if triangles.iter().flatten().any(|&v| v as usize >= vertices.count()) {
             return None;
         }
         Some(FaceBvh::from_valid_order(order))
@@ -158,7 +159,7 @@ impl FaceBvh {
     /// The BVH over the clusters' boxes, built on the first call (the clusters' boxes of
     /// `vertices` and `triangles`, the mesh this index was made for, and parry3d's binned build
     /// over them); concurrent first callers wait for one build.
-    pub(crate) fn tree(&self, vertices: &[Point3<f64>], triangles: &[[u32; 3]]) -> &Bvh {
+    pub(crate) fn tree(&self, vertices: &(impl VertexPositions + ?Sized), triangles: &[[u32; 3]]) -> &Bvh {
         self.bvh.get_or_init(|| Bvh::from_leaves(BvhBuildStrategy::Binned, &self.boxes(vertices, triangles)))
     }
 
@@ -168,8 +169,8 @@ impl FaceBvh {
     }
 
     /// The clusters' boxes, f32 rounded outwards.
-    fn boxes(&self, vertices: &[Point3<f64>], triangles: &[[u32; 3]]) -> Vec<Aabb> {
-        let corner = |f: usize, k: usize| vertices[triangles[f][k] as usize];
+    fn boxes(&self, vertices: &(impl VertexPositions + ?Sized), triangles: &[[u32; 3]]) -> Vec<Aabb> {
+        let corner = |f: usize, k: usize| vertices.at(triangles[f][k] as usize);
         self.order
             .chunks(CLUSTER)
             .map(|faces| {
@@ -199,7 +200,7 @@ impl FaceBvh {
 
     /// The triangle closest to `p` and the closest point on it, in f64; the first found among
     /// equally close ones. A non-finite `p` gives triangle 0 and a NaN distance.
-    pub fn project(&self, vertices: &[Point3<f64>], triangles: &[[u32; 3]], p: &Point3<f64>) -> Closest {
+    pub fn project(&self, vertices: &(impl VertexPositions + ?Sized), triangles: &[[u32; 3]], p: &Point3<f64>) -> Closest {
         match self.project_below(vertices, triangles, p, f64::INFINITY) {
             Some(c) => c,
             // Unreachable with an infinite cap: some triangle is always found.
@@ -216,7 +217,13 @@ impl FaceBvh {
     /// the other nodes in the same order (the closest triangle's leaf is never pruned, and the
     /// first found of equally close ones stays first). A non-finite `p` gives triangle 0 and a
     /// NaN distance, whatever the cap.
-    pub fn project_below(&self, vertices: &[Point3<f64>], triangles: &[[u32; 3]], p: &Point3<f64>, cap: f64) -> Option<Closest> {
+    pub fn project_below(
+        &self,
+        vertices: &(impl VertexPositions + ?Sized),
+        triangles: &[[u32; 3]],
+        p: &Point3<f64>,
+        cap: f64,
+    ) -> Option<Closest> {
         if !(p.x.is_finite() && p.y.is_finite() && p.z.is_finite()) {
             return Some(Closest { distance: f64::NAN, ..self.on_triangle(vertices, triangles, p, 0) });
         }
@@ -225,7 +232,7 @@ impl FaceBvh {
         }
         let on = |f: u32| {
             let t = triangles[f as usize];
-            let q = closest_point_on_triangle(p, &vertices[t[0] as usize], &vertices[t[1] as usize], &vertices[t[2] as usize]);
+            let q = closest_point_on_triangle(p, &vertices.at(t[0] as usize), &vertices.at(t[1] as usize), &vertices.at(t[2] as usize));
             (f, q, (q - p).norm_squared())
         };
         // Squared distances throughout (the same order); the costs the BVH compares are f32,
@@ -263,9 +270,9 @@ impl FaceBvh {
     }
 
     /// Triangle `f`'s closest point to `p`.
-    fn on_triangle(&self, vertices: &[Point3<f64>], triangles: &[[u32; 3]], p: &Point3<f64>, f: u32) -> Closest {
+    fn on_triangle(&self, vertices: &(impl VertexPositions + ?Sized), triangles: &[[u32; 3]], p: &Point3<f64>, f: u32) -> Closest {
         let t = triangles[f as usize];
-        let point = closest_point_on_triangle(p, &vertices[t[0] as usize], &vertices[t[1] as usize], &vertices[t[2] as usize]);
+        let point = closest_point_on_triangle(p, &vertices.at(t[0] as usize), &vertices.at(t[1] as usize), &vertices.at(t[2] as usize));
         Closest { face: f, point, distance: (point - p).norm() }
     }
 
@@ -273,7 +280,7 @@ impl FaceBvh {
     /// triangle and `t`, in f64.
     pub fn cast_ray(
         &self,
-        vertices: &[Point3<f64>],
+        vertices: &(impl VertexPositions + ?Sized),
         triangles: &[[u32; 3]],
         origin: &Point3<f64>,
         dir: &Vector3<f64>,
@@ -300,7 +307,7 @@ impl FaceBvh {
                 let mut improved = None;
                 for &f in self.cluster(leaf) {
                     let t = triangles[f as usize];
-                    let (a, b, c) = (vertices[t[0] as usize], vertices[t[1] as usize], vertices[t[2] as usize]);
+                    let (a, b, c) = (vertices.at(t[0] as usize), vertices.at(t[1] as usize), vertices.at(t[2] as usize));
                     if let Some(tf) = ray_triangle(origin, dir, &a, &b, &c)
                         && best.get().is_none_or(|(_, bt)| tf < bt)
                     {
@@ -334,11 +341,11 @@ mod tests {
     }
 
     /// Brute force over every triangle.
-    fn brute(vertices: &[Point3<f64>], triangles: &[[u32; 3]], p: &Point3<f64>) -> f64 {
+    fn brute(vertices: &(impl VertexPositions + ?Sized), triangles: &[[u32; 3]], p: &Point3<f64>) -> f64 {
         triangles
             .iter()
             .map(|t| {
-                let (a, b, c) = (vertices[t[0] as usize], vertices[t[1] as usize], vertices[t[2] as usize]);
+                let (a, b, c) = (vertices.at(t[0] as usize), vertices.at(t[1] as usize), vertices.at(t[2] as usize));
                 (closest_point_on_triangle(p, &a, &b, &c) - p).norm()
             })
             .fold(f64::INFINITY, f64::min)
@@ -379,7 +386,7 @@ mod tests {
         for i in 0..300 {
             let r = [5.0, 29.5, 31.0, 45.0, 90.0, 400.0][i % 6];
             let dir = if i % 3 == 0 {
-                v[(i * 37) % v.len()].coords.normalize()
+                v.at((i * 37) % v.len()).coords.normalize()
             } else {
                 Vector3::new(next() - 0.5, next() - 0.5, next() - 0.5).normalize()
             };
@@ -405,9 +412,9 @@ mod tests {
         // A point on the surface under a cap whose square underflows (found in review): still
         // found, at distance 0.
         for cap in [1e-200, f64::MIN_POSITIVE, 5e-324] {
-            let on = bvh.project_below(v, t, &v[7], cap).expect("a vertex is on the surface");
+            let on = bvh.project_below(v, t, &v.at(7), cap).expect("a vertex is on the surface");
             assert_eq!(on.distance, 0.0);
-            assert_eq!(on.face, bvh.project(v, t, &v[7]).face);
+            assert_eq!(on.face, bvh.project(v, t, &v.at(7)).face);
         }
         assert!(bvh.project_below(v, t, &Point3::origin(), f64::NAN).is_none());
     }
@@ -420,7 +427,7 @@ mod tests {
         // From outside: the near side, at about 30 - 0 = 30 mm short of the centre.
         let (f, tt) = bvh.cast_ray(v, t, &Point3::new(0.0, 0.0, -100.0), &Vector3::z()).unwrap();
         assert!((tt - 70.0).abs() < 0.5, "{tt}");
-        let [a, b, c] = t[f as usize].map(|k| v[k as usize]);
+        let [a, b, c] = t[f as usize].map(|k| v.at(k as usize));
         assert!(ray_triangle(&Point3::new(0.0, 0.0, -100.0), &Vector3::z(), &a, &b, &c).is_some());
         // From inside: the far wall, from its back side.
         let (_, tt) = bvh.cast_ray(v, t, &Point3::origin(), &Vector3::x()).unwrap();

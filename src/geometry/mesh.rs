@@ -5,8 +5,9 @@
 //!
 //! Built once from a vertex and an index buffer (or an OBJ, PLY or STL file: [`Mesh::load`]) and
 //! immutable afterwards.
-//! Exactly duplicated vertices are merged, degenerate and unreferenced elements dropped, so the
-//! stored [`Mesh::vertices`] and [`Mesh::triangles`] are canonical and hashing them is stable.
+//! The positions are rounded to the mesh's f32 precision first ([`crate::geometry::positions`]);
+//! then exactly duplicated vertices are merged, degenerate and unreferenced elements dropped, so
+//! the stored [`Mesh::vertices`] and [`Mesh::triangles`] are canonical and hashing them is stable.
 
 use std::collections::HashMap;
 use std::fmt;
@@ -18,6 +19,7 @@ use std::sync::Arc;
 use crate::geometry::face_bvh::FaceBvh;
 use crate::geometry::mesh_io::{self, FormatError, MeshFormat};
 use crate::geometry::near_grid::{NearGrid, NearGridParams};
+use crate::geometry::positions::{self, Positions, VertexPositions};
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
 use nalgebra::{Point3, Vector3};
 
@@ -130,7 +132,7 @@ pub struct MeshProjection {
 /// A mesh's memory by part, bytes ([`Mesh::memory`]).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
 pub struct MeshMemory {
-    /// Positions, triangles, face and vertex normals.
+    /// Positions (f32), triangles (u32) and vertex normals (f32).
     pub geometry: usize,
     /// Vertex → faces, face → neighbours, vertex → 1-ring.
     pub adjacency: usize,
@@ -307,15 +309,18 @@ fn face_adjacency(triangles: &[[u32; 3]]) -> FaceAdjacency {
     FaceAdjacency { neighbours, unique_edges, n_boundary, n_non_manifold }
 }
 
-/// An immutable triangle mesh (mm, f64) with connectivity and spatial indices (method §6).
+/// An immutable triangle mesh (mm; positions and normals stored in f32, computed with in f64)
+/// with connectivity and spatial indices (method §6).
 ///
 /// Triangles are counter-clockwise seen from outside; face and vertex normals follow that
 /// winding. Edge `i` of triangle `t` runs from `t[i]` to `t[(i + 1) % 3]`.
 #[derive(Clone)]
 pub struct Mesh {
-    vertices: Vec<Point3<f64>>,
+    /// f32 offsets from an origin ([`crate::geometry::positions`]), read back into f64.
+    vertices: Positions,
     triangles: Vec<[u32; 3]>,
-    vertex_normals: Vec<Vector3<f64>>,
+    /// Unit, f32.
+    vertex_normals: Vec<[f32; 3]>,
     vertex_face_offsets: Vec<u32>,
     vertex_faces: Vec<u32>,
     /// Built on request ([`Mesh::face_neighbours`]): a recognition never asks, a touch's
@@ -364,13 +369,13 @@ impl LocalBounds {
         let n = mesh.vertices.len();
         let (mut r2, mut t2) = (vec![0.0f64; n], vec![0.0f64; n]);
         for &[i, j, k] in &mesh.triangles {
-            let (a, b, c) = (mesh.vertices[i as usize], mesh.vertices[j as usize], mesh.vertices[k as usize]);
+            let (a, b, c) = (mesh.vertex(i), mesh.vertex(j), mesh.vertex(k));
             let (ab, ac, bc) = ((b - a).norm_squared(), (c - a).norm_squared(), (c - b).norm_squared());
             let cross = (b - a).cross(&(c - a));
             let len = cross.norm();
             let nt = (len > 1e-6 * ab.max(ac).max(bc)).then(|| cross / len);
             for (v, far) in [(i, ab.max(ac)), (j, ab.max(bc)), (k, ac.max(bc))] {
-                let (v, nv) = (v as usize, mesh.vertex_normals[v as usize]);
+                let (v, nv) = (v as usize, mesh.vertex_normal(v));
                 r2[v] = r2[v].max(far);
                 t2[v] = t2[v].max(nt.map_or(4.0, |nt| (nt - nv).norm_squared().min((nt + nv).norm_squared())));
             }
@@ -430,7 +435,8 @@ const ZERO_AREA_REL: f64 = 1e-12;
 impl Mesh {
     /// Builds a mesh from vertex positions (mm) and triangles, cleaning the input.
     ///
-    /// Merges bit-equal vertices, drops faces with a repeated index or zero area and vertices no
+    /// Rounds the positions to f32 offsets from an origin of the mesh (within `2⁻²⁴` of its
+    /// extent, [`Positions::round`]), then merges bit-equal vertices, drops faces with a repeated index or zero area and vertices no
     /// face uses; each cleaning step that changed something adds a warning. Errors on an empty
     /// input, a non-finite coordinate or an out-of-range index, naming the element.
     pub fn from_triangles(vertices: Vec<Point3<f64>>, triangles: Vec<[u32; 3]>) -> Result<(Mesh, Vec<String>), MeshError> {
@@ -457,22 +463,32 @@ impl Mesh {
             }
         }
 
+        // Round to the mesh's precision ([`crate::geometry::positions`]), once: everything
+        // below and everything derived from the mesh sees the rounded positions.
+        let rounded = Positions::round(&vertices);
+        let n_input = vertices.len();
+        drop(vertices);
+
         // Merge bit-equal positions (-0.0 and 0.0 count as equal).
-        let key = |p: &Point3<f64>| [(p.x + 0.0).to_bits(), (p.y + 0.0).to_bits(), (p.z + 0.0).to_bits()];
-        let mut first_of: HashMap<[u64; 3], u32> = HashMap::with_capacity(vertices.len());
-        let mut remap: Vec<u32> = Vec::with_capacity(vertices.len());
-        let mut merged: Vec<Point3<f64>> = Vec::with_capacity(vertices.len());
-        for p in &vertices {
-            let next = merged.len() as u32;
-            let id = *first_of.entry(key(p)).or_insert(next);
+        let key = |o: &[f32; 3]| [(o[0] + 0.0).to_bits(), (o[1] + 0.0).to_bits(), (o[2] + 0.0).to_bits()];
+        let mut first_of: HashMap<[u32; 3], u32> = HashMap::with_capacity(n_input);
+        let mut remap: Vec<u32> = Vec::with_capacity(n_input);
+        let mut firsts: Vec<u32> = Vec::with_capacity(n_input);
+        for (i, o) in rounded.offsets().iter().enumerate() {
+            let next = firsts.len() as u32;
+            let id = *first_of.entry(key(o)).or_insert(next);
             if id == next {
-                merged.push(*p);
+                firsts.push(i as u32);
             }
             remap.push(id);
         }
-        let n_merged = vertices.len() - merged.len();
+        let merged = rounded.pick(&firsts);
+        drop(rounded);
+        let n_merged = n_input - merged.len();
         if n_merged > 0 {
-            warnings.push(format!("merged {n_merged} duplicate vertices (bit-equal positions) of {}", vertices.len()));
+            warnings.push(format!(
+                "merged {n_merged} duplicate vertices (bit-equal positions, once rounded to the mesh's f32 precision) of {n_input}"
+            ));
         }
 
         // Drop degenerate faces.
@@ -486,7 +502,7 @@ impl Mesh {
                 repeated += 1;
                 continue;
             }
-            let (a, b, c) = (merged[t[0] as usize], merged[t[1] as usize], merged[t[2] as usize]);
+            let (a, b, c) = (merged.at(t[0] as usize), merged.at(t[1] as usize), merged.at(t[2] as usize));
             let cross = (b - a).cross(&(c - a)).norm();
             let longest = (b - a).norm_squared().max((c - b).norm_squared()).max((a - c).norm_squared());
             if cross <= ZERO_AREA_REL * longest {
@@ -507,17 +523,18 @@ impl Mesh {
 
         // Drop vertices no face uses, so every vertex has a normal and a 1-ring.
         let mut new_index = vec![u32::MAX; merged.len()];
-        let mut compact: Vec<Point3<f64>> = Vec::with_capacity(merged.len());
+        let mut used: Vec<u32> = Vec::with_capacity(merged.len());
         for t in kept.iter_mut() {
             for v in t.iter_mut() {
                 let slot = &mut new_index[*v as usize];
                 if *slot == u32::MAX {
-                    *slot = compact.len() as u32;
-                    compact.push(merged[*v as usize]);
+                    *slot = used.len() as u32;
+                    used.push(*v);
                 }
                 *v = *slot;
             }
         }
+        let compact = merged.pick(&used);
         let n_unused = merged.len() - compact.len();
         if n_unused > 0 {
             warnings.push(format!("dropped {n_unused} vertices that no face uses"));
@@ -528,7 +545,7 @@ impl Mesh {
     }
 
     /// Computes the derived data from clean buffers (no degenerate faces, no unused vertices).
-    fn build(vertices: Vec<Point3<f64>>, triangles: Vec<[u32; 3]>, warnings: &mut Vec<String>) -> Result<Mesh, MeshError> {
+    fn build(vertices: Positions, triangles: Vec<[u32; 3]>, warnings: &mut Vec<String>) -> Result<Mesh, MeshError> {
         let nv = vertices.len();
         let nf = triangles.len();
 
@@ -555,14 +572,14 @@ impl Mesh {
 
         // Vertex normals: normalized sum of the unit normals of the incident faces (method §6).
         let mut n_fallback = 0usize;
-        let vertex_normals: Vec<Vector3<f64>> = (0..nv)
+        let vertex_normals: Vec<[f32; 3]> = (0..nv)
             .map(|v| {
                 let faces = &vertex_faces[vertex_face_offsets[v] as usize..vertex_face_offsets[v + 1] as usize];
                 let sum: Vector3<f64> = faces.iter().map(|&f| face_normals[f as usize]).sum();
-                sum.try_normalize(1e-12).unwrap_or_else(|| {
+                positions::unit_f32(&sum.try_normalize(1e-12).unwrap_or_else(|| {
                     n_fallback += 1;
                     face_normals[faces[0] as usize]
-                })
+                }))
             })
             .collect();
         if n_fallback > 0 {
@@ -580,7 +597,7 @@ impl Mesh {
         if n_boundary > 0 {
             log::debug!("mesh has {n_boundary} boundary edges");
         }
-        let edge_length_sum: f64 = unique_edges.iter().map(|&(a, b)| (vertices[b as usize] - vertices[a as usize]).norm()).sum();
+        let edge_length_sum: f64 = unique_edges.iter().map(|&(a, b)| (vertices.at(b as usize) - vertices.at(a as usize)).norm()).sum();
         let mean_edge_length = edge_length_sum / unique_edges.len() as f64;
 
         let faces = FaceBvh::build(&vertices, &triangles);
@@ -591,16 +608,16 @@ impl Mesh {
     /// computed from the positions, the k-d tree, the grid and the face neighbours built on
     /// request.
     fn assemble(
-        vertices: Vec<Point3<f64>>,
+        vertices: Positions,
         triangles: Vec<[u32; 3]>,
-        vertex_normals: Vec<Vector3<f64>>,
+        vertex_normals: Vec<[f32; 3]>,
         vertex_face_offsets: Vec<u32>,
         vertex_faces: Vec<u32>,
         mean_edge_length: f64,
         faces: FaceBvh,
     ) -> Mesh {
-        let first = vertices.first().copied().unwrap_or_else(Point3::origin);
-        let aabb = vertices.iter().fold((first, first), |(lo, hi), p| (lo.inf(p), hi.sup(p)));
+        let first = vertices.get(0).unwrap_or_else(Point3::origin);
+        let aabb = vertices.iter().fold((first, first), |(lo, hi), p| (lo.inf(&p), hi.sup(&p)));
         Mesh {
             vertices,
             triangles,
@@ -784,7 +801,7 @@ impl Mesh {
             let mut w = std::io::BufWriter::new(file);
             let write = io("write the temporary file");
             writeln!(w, "# {} vertices, {} triangles (mm)", self.vertices.len(), self.triangles.len()).map_err(&write)?;
-            for p in &self.vertices {
+            for p in self.vertices.iter() {
                 writeln!(w, "v {} {} {}", p.x, p.y, p.z).map_err(&write)?;
             }
             for t in &self.triangles {
@@ -800,8 +817,9 @@ impl Mesh {
         result
     }
 
-    /// Vertex positions (mm), canonical after cleaning.
-    pub fn vertices(&self) -> &[Point3<f64>] {
+    /// Vertex positions (mm), canonical after cleaning, rounded to the mesh's f32 precision
+    /// ([`crate::geometry::positions`]).
+    pub fn vertices(&self) -> &Positions {
         &self.vertices
     }
 
@@ -821,14 +839,15 @@ impl Mesh {
     }
 
     /// Position of vertex `v` (mm); `v` must be below [`Mesh::n_vertices`] (indices come from this mesh).
+    #[inline]
     pub fn vertex(&self, v: u32) -> Point3<f64> {
-        self.vertices[v as usize]
+        self.vertices.at(v as usize)
     }
 
     /// The three corner positions of triangle `f` (mm); `f` must be below [`Mesh::n_triangles`].
     pub fn triangle_points(&self, f: u32) -> [Point3<f64>; 3] {
         let t = self.triangles[f as usize];
-        [self.vertices[t[0] as usize], self.vertices[t[1] as usize], self.vertices[t[2] as usize]]
+        [self.vertices.at(t[0] as usize), self.vertices.at(t[1] as usize), self.vertices.at(t[2] as usize)]
     }
 
     /// Unit normal of triangle `f` (from the winding; `+z` for a triangle without area),
@@ -837,14 +856,16 @@ impl Mesh {
         winding_normal(&self.vertices, &self.triangles[f as usize])
     }
 
-    /// Unit vertex normals: normalized sum of the unit normals of the incident triangles (method §6).
-    pub fn vertex_normals(&self) -> &[Vector3<f64>] {
-        &self.vertex_normals
+    /// Unit vertex normals: normalized sum of the unit normals of the incident triangles (method
+    /// §6), stored as f32.
+    pub fn vertex_normals(&self) -> impl ExactSizeIterator<Item = Vector3<f64>> + '_ {
+        self.vertex_normals.iter().map(positions::widen)
     }
 
     /// Unit normal of vertex `v`.
+    #[inline]
     pub fn vertex_normal(&self, v: u32) -> Vector3<f64> {
-        self.vertex_normals[v as usize]
+        positions::widen(&self.vertex_normals[v as usize])
     }
 
     /// Triangles incident to vertex `v`.
@@ -991,7 +1012,7 @@ impl Mesh {
     }
 
     /// What this mesh holds in memory, bytes, by part: the geometry (positions, triangles and
-    /// vertex normals, f64), the adjacency, the k-d tree once built (estimated from its points:
+    /// vertex normals: f32, u32, f32), the adjacency, the k-d tree once built (estimated from its points:
     /// coordinates and item per point), the BVH over clusters of triangles, and the
     /// nearest-vertex grid once built.
     pub fn memory(&self) -> MeshMemory {
@@ -999,7 +1020,7 @@ impl Mesh {
             std::mem::size_of_val(v)
         }
         MeshMemory {
-            geometry: bytes(&self.vertices) + bytes(&self.triangles) + bytes(&self.vertex_normals),
+            geometry: self.vertices.heap_bytes() + bytes(&self.triangles) + bytes(&self.vertex_normals),
             adjacency: bytes(&self.vertex_face_offsets) + bytes(&self.vertex_faces) + self.face_neighbours.get().map_or(0, |n| bytes(n)),
             kd_tree: self
                 .kdtree
@@ -1066,9 +1087,9 @@ impl Mesh {
         };
         let Some((v, d2)) = found else { return (None, 0.0) };
         let b = self.local_bounds.get_or_init(|| LocalBounds::of(self));
-        let (i, a) = (v as usize, p - self.vertices[v as usize]);
+        let (i, a) = (v as usize, p - self.vertex(v));
         let d = d2.max(0.0).sqrt();
-        let lb = (d - f64::from(b.reach[i])).max(a.dot(&self.vertex_normals[i]).abs() - d * f64::from(b.tilt[i]));
+        let lb = (d - f64::from(b.reach[i])).max(a.dot(&self.vertex_normal(v)).abs() - d * f64::from(b.tilt[i]));
         (Some(v), (lb * (1.0 - 1e-9) - 1e-9).max(0.0))
     }
 
@@ -1090,11 +1111,8 @@ impl Mesh {
 
     /// The closest point to `p` on the triangles around vertex `v`.
     fn projection_around(&self, p: &Point3<f64>, v: u32) -> MeshProjection {
-        let mut best = MeshProjection {
-            point: self.vertices[v as usize],
-            face: self.vertex_faces(v).first().copied().unwrap_or(0),
-            distance: f64::INFINITY,
-        };
+        let mut best =
+            MeshProjection { point: self.vertex(v), face: self.vertex_faces(v).first().copied().unwrap_or(0), distance: f64::INFINITY };
         // Compared in squares first: the root is monotone, so a face no nearer in square is no
         // nearer, and only a nearer one pays for its root (the same face and distance, bit for
         // bit, as comparing the distances themselves).
@@ -1189,9 +1207,7 @@ impl Mesh {
         let t = self.triangles.get(face as usize)?;
         let [a, b, c] = self.triangle_points(face);
         let w = barycentric(point, &a, &b, &c);
-        let n = self.vertex_normals[t[0] as usize] * w[0]
-            + self.vertex_normals[t[1] as usize] * w[1]
-            + self.vertex_normals[t[2] as usize] * w[2];
+        let n = self.vertex_normal(t[0]) * w[0] + self.vertex_normal(t[1]) * w[1] + self.vertex_normal(t[2]) * w[2];
         Some(n.try_normalize(1e-12).unwrap_or_else(|| self.face_normal(face)))
     }
 }
@@ -1326,8 +1342,8 @@ fn barycentric(p: &Point3<f64>, a: &Point3<f64>, b: &Point3<f64>, c: &Point3<f64
 }
 
 /// The unit normal of triangle `t` from its winding (`+z` for a triangle without area).
-fn winding_normal(vertices: &[Point3<f64>], t: &[u32; 3]) -> Vector3<f64> {
-    let (a, b, c) = (vertices[t[0] as usize], vertices[t[1] as usize], vertices[t[2] as usize]);
+fn winding_normal(vertices: &(impl VertexPositions + ?Sized), t: &[u32; 3]) -> Vector3<f64> {
+    let (a, b, c) = (vertices.at(t[0] as usize), vertices.at(t[1] as usize), vertices.at(t[2] as usize));
     (b - a).cross(&(c - a)).try_normalize(0.0).unwrap_or_else(Vector3::z)
 }
 
@@ -1546,8 +1562,8 @@ mod tests {
         let n_edges: usize = (0..mesh.n_vertices() as u32).map(|v| mesh.vertex_neighbours(v).len()).sum::<usize>() / 2;
         assert_eq!(mesh.n_vertices() as i64 - n_edges as i64 + mesh.n_triangles() as i64, 2);
         // Outward normals on a sphere about the origin.
-        for (v, n) in mesh.vertex_normals().iter().enumerate() {
-            let radial = mesh.vertices()[v].coords.normalize();
+        for (v, n) in mesh.vertex_normals().enumerate() {
+            let radial = mesh.vertex(v as u32).coords.normalize();
             assert!(n.dot(&radial) > 0.999, "vertex {v}");
         }
         for f in 0..mesh.n_triangles() as u32 {
@@ -1863,11 +1879,12 @@ mod tests {
         let f = 17;
         let t = mesh.triangles()[f as usize];
         let [a, b, c] = mesh.triangle_points(f);
-        assert!((mesh.surface_point_frame(f, &a).unwrap() - mesh.vertex_normal(t[0])).norm() < 1e-12);
+        // The vertex normals are stored in f32: unit within 1e-7, normalized again here.
+        assert!((mesh.surface_point_frame(f, &a).unwrap() - mesh.vertex_normal(t[0])).norm() < 1e-7);
         let centre = Point3::from((a.coords + b.coords + c.coords) / 3.0);
         let n = mesh.surface_point_frame(f, &centre).unwrap();
         let expected = (mesh.vertex_normal(t[0]) + mesh.vertex_normal(t[1]) + mesh.vertex_normal(t[2])).normalize();
-        assert!((n - expected).norm() < 1e-12);
+        assert!((n - expected).norm() < 1e-7);
         assert!((n.norm() - 1.0).abs() < 1e-12);
         assert!(mesh.surface_point_frame(u32::MAX, &centre).is_none());
     }
@@ -1877,7 +1894,7 @@ mod tests {
         let mesh = grid(10.0, 10);
         let boundary: usize = mesh.face_neighbours().iter().flatten().filter(|&&g| g == NO_FACE).count();
         assert_eq!(boundary, 40);
-        assert!(mesh.vertex_normals().iter().all(|n| (n - Vector3::z()).norm() < 1e-12));
+        assert!(mesh.vertex_normals().all(|n| (n - Vector3::z()).norm() < 1e-12));
         assert!((mesh.mean_edge_length() - (220.0 + 100.0 * 2f64.sqrt()) / 320.0).abs() < 1e-12);
         let (lo, hi) = mesh.aabb();
         assert_eq!((lo, hi), (Point3::new(0.0, 0.0, 0.0), Point3::new(10.0, 10.0, 0.0)));

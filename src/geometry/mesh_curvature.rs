@@ -556,7 +556,8 @@ mod tests {
         for linear in [false, true] {
             let params = MeshCurvatureParams { fit_linear_terms: linear, ..Default::default() };
             let c = curvature_at_vertex(&mesh, apex, &params).unwrap();
-            assert!((c.k1 - 0.3).abs() < 1e-9 && (c.k2 - 0.1).abs() < 1e-9, "{c:?}");
+            // Exact up to the positions' rounding to f32 (1e-8 mm here): 1e-7 mm⁻¹.
+            assert!((c.k1 - 0.3).abs() < 1e-7 && (c.k2 - 0.1).abs() < 1e-7, "{c:?}");
             assert!(c.dir1.y.abs() > 1.0 - 1e-9, "{:?}", c.dir1);
         }
         // In a tilted frame the graph gains linear (and small cubic) terms; fitting the linear

@@ -10,6 +10,7 @@ pub mod mesh;
 pub mod mesh_curvature;
 pub mod mesh_io;
 pub mod near_grid;
+pub mod positions;
 pub mod section;
 pub mod surface;
 pub mod surfaces;

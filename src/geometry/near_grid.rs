@@ -21,6 +21,8 @@
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
 use nalgebra::Point3;
 
+use super::positions::VertexPositions;
+
 /// Cells per block edge.
 const B: usize = 4;
 /// Cells per block.
@@ -310,15 +312,16 @@ fn block_and_cell(block_dims: &[usize; 3], c: [usize; 3]) -> (usize, usize) {
 
 impl NearGrid {
     /// Builds the grid over `vertices` (indexed by `tree`, built from the same points in order).
-    pub fn build(vertices: &[Point3<f64>], tree: &ImmutableKdTree<f64, 3>, params: NearGridParams) -> NearGrid {
+    pub fn build(vertices: &(impl VertexPositions + ?Sized), tree: &ImmutableKdTree<f64, 3>, params: NearGridParams) -> NearGrid {
         let h = params.cell_mm.max(1e-9);
         let band = params.band_mm.max(0.0);
         let (mut lo, mut hi) = (Point3::from([f64::INFINITY; 3]), Point3::from([f64::NEG_INFINITY; 3]));
-        for p in vertices {
-            lo = lo.inf(p);
-            hi = hi.sup(p);
+        for i in 0..vertices.count() {
+            let p = vertices.at(i);
+            lo = lo.inf(&p);
+            hi = hi.sup(&p);
         }
-        if vertices.is_empty() || !lo.iter().chain(hi.iter()).all(|c| c.is_finite()) {
+        if vertices.count() == 0 || !lo.iter().chain(hi.iter()).all(|c| c.is_finite()) {
             return NearGrid::empty();
         }
         let margin = band + h;
@@ -332,7 +335,7 @@ impl NearGrid {
         // apart) is not built: every query takes the exact projection. Its dense tables cost
         // 68 bytes a block, so the blocks are bounded by the vertices (a real scan needs under
         // one block per vertex) as well as in all.
-        let max_blocks = (64 * vertices.len()).clamp(1 << 16, 1 << 24);
+        let max_blocks = (64 * vertices.count()).clamp(1 << 16, 1 << 24);
         let n_blocks = match block_dims.iter().try_fold(1usize, |a, &d| a.checked_mul(d)) {
             Some(n) if n <= max_blocks => n,
             _ => return NearGrid::empty(),
@@ -344,7 +347,8 @@ impl NearGrid {
             let (b, i) = block_and_cell(&block_dims, c);
             b * B3 + i
         };
-        for p in vertices {
+        for i in 0..vertices.count() {
+            let p = vertices.at(i);
             let c: Vec<i64> = (0..3).map(|k| ((p[k] - origin[k]) / h).floor() as i64).collect();
             for z in (c[2] - reach).max(0)..=(c[2] + reach).min(dims[2] as i64 - 1) {
                 for y in (c[1] - reach).max(0)..=(c[1] + reach).min(dims[1] as i64 - 1) {
@@ -381,7 +385,7 @@ impl NearGrid {
                     .within::<SquaredEuclidean<f64>>(reach * reach)
                     .execute()
                     .into_iter()
-                    .map(|n| (n.item, vertices[n.item as usize]))
+                    .map(|n| (n.item, vertices.at(n.item as usize)))
                     .collect();
                 (0..B3)
                     .map(|i| {
@@ -409,7 +413,7 @@ impl NearGrid {
         if u32::try_from(all.len()).is_err() {
             return NearGrid::empty();
         }
-        let candidates = Indices::of(all, vertices.len());
+        let candidates = Indices::of(all, vertices.count());
         NearGrid { origin, inv_cell: 1.0 / h, dims, block_dims, block_index, cells: Cells::Lists { cell_start, candidates } }.shared()
     }
 
@@ -568,10 +572,10 @@ impl NearGrid {
 
     /// The nearest of `vertices` to `p` and its squared distance, if `p` lies in the band.
     #[inline]
-    pub fn nearest(&self, vertices: &[Point3<f64>], p: &Point3<f64>) -> Option<(u32, f64)> {
+    pub fn nearest(&self, vertices: &(impl VertexPositions + ?Sized), p: &Point3<f64>) -> Option<(u32, f64)> {
         let mut best: Option<(u32, f64)> = None;
         let inside = self.for_candidates(p, |v| {
-            let d2 = (vertices[v as usize] - p).norm_squared();
+            let d2 = (vertices.at(v as usize) - p).norm_squared();
             match best {
                 Some((bv, bd)) if d2 > bd || (d2 == bd && v > bv) => {}
                 _ => best = Some((v, d2)),
@@ -969,8 +973,8 @@ mod tests {
 
     #[test]
     fn an_empty_grid_answers_nothing() {
-        let grid = NearGrid::build(&[], &kd(&[Point3::origin()]), NearGridParams::for_edge_length(1.0));
-        assert!(grid.nearest(&[], &Point3::origin()).is_none());
+        let grid = NearGrid::build(&[][..], &kd(&[Point3::origin()]), NearGridParams::for_edge_length(1.0));
+        assert!(grid.nearest(&[][..], &Point3::origin()).is_none());
         assert_eq!(grid.counts(), (0, 0));
     }
 }

@@ -160,14 +160,17 @@ struct CachePayloadV5 {
 }
 
 /// Bumped whenever the stored mesh's file layout changes (2: an xxh3-128 checksum instead of
-/// SHA-256). A file of format 1 is read and written again as 2.
-pub const MESH_FORMAT_VERSION: u32 = 2;
+/// SHA-256; 3: the positions as f32 offsets from an origin and the normals as f32). Formats 1
+/// and 2 held the positions before their rounding to f32 (content version 1), so no file of
+/// theirs is of this build's content: they are not read.
+pub const MESH_FORMAT_VERSION: u32 = 3;
 /// Bumped whenever what a load derives from a file (the cleaning of [`Mesh::from_triangles`],
 /// the adjacency, the normals, the BVH's order) changes: it enters the key ([`mesh_key`]), so a
-/// stored mesh of another content version is stale. It was the format version up to 1.
-pub const MESH_CONTENT_VERSION: u32 = 1;
+/// stored mesh of another content version is stale. It was the format version up to 1; 2: the
+/// positions rounded to f32 offsets from an origin ([`crate::geometry::positions`]).
+pub const MESH_CONTENT_VERSION: u32 = 2;
 /// The stored-mesh formats this build reads, the one it writes first.
-const MESH_FORMATS_READ: [u32; 2] = [MESH_FORMAT_VERSION, 1];
+const MESH_FORMATS_READ: [u32; 1] = [MESH_FORMAT_VERSION];
 const MESH_MAGIC: &str = "tactus-mesh";
 const STAMP_MAGIC: &str = "tactus-stamp";
 const STAMP_FORMAT_VERSION: u32 = 1;
@@ -236,7 +239,7 @@ pub fn content_hash(mesh: &Mesh, params: &TableParams) -> [u8; 32] {
             buffer.clear();
         }
     };
-    for p in mesh.vertices() {
+    for p in mesh.vertices().iter() {
         for k in 0..3 {
             feed(&p[k].to_le_bytes(), &mut buffer, &mut h);
         }
@@ -378,7 +381,7 @@ pub fn encode_mesh(key: &[u8; 32], mesh: &Mesh, warnings: &[String]) -> Vec<u8> 
 }
 
 /// [`encode_mesh`] in format `version` (1: with a SHA-256 checksum, as the builds before
-/// format 2 wrote it; for the tests and the fuzzer of the upgrade).
+/// format 2 wrote it, around today's payload; for the tests and the fuzzer of the refusal).
 #[doc(hidden)]
 pub fn encode_mesh_version(version: u32, key: &[u8; 32], mesh: &Mesh, warnings: &[String]) -> Vec<u8> {
     let mut payload = key.to_vec();
@@ -392,7 +395,7 @@ pub fn decode_mesh(bytes: &[u8], key: &[u8; 32]) -> Result<(Mesh, Vec<String>), 
     decode_mesh_any(bytes, key).map(|(mesh, warnings, _)| (mesh, warnings))
 }
 
-/// [`decode_mesh`] of this build's format or of format 1, with the version read.
+/// [`decode_mesh`] of a format this build reads ([`MESH_FORMATS_READ`]), with the version read.
 fn decode_mesh_any(bytes: &[u8], key: &[u8; 32]) -> Result<(Mesh, Vec<String>, u32), String> {
     let (version, payload) = unframed_of(bytes, MESH_MAGIC, &MESH_FORMATS_READ, "mesh")?;
     let Some((stored_key, mesh)) = payload.split_at_checked(32) else {
@@ -845,7 +848,7 @@ mod tests {
         let ball = ball();
         let e = |i: u32| super::super::table::TableEntry {
             site: Site::Vertex(i),
-            point: ball.vertices()[i as usize],
+            point: ball.vertex(i),
             normal: Vector3::z(),
             k1: 0.1,
             k2: 0.05 * i as f64,
@@ -1120,7 +1123,7 @@ mod tests {
             let mut h = Sha256::new();
             h.update(MAGIC.as_bytes());
             h.update(TABLE_CONTENT_VERSION.to_le_bytes());
-            for p in mesh.vertices() {
+            for p in mesh.vertices().iter() {
                 for k in 0..3 {
                     h.update(p[k].to_le_bytes());
                 }
@@ -1239,10 +1242,11 @@ mod tests {
         assert!(matches!(file_key_in(&stamps, &copy, true, 0), FileKey::Stamped(key) if key == other));
     }
 
-    /// Files of the formats before the xxh3 checksums (table 6, mesh 1) are read as they are
-    /// and written again in this build's format, with no warning and no rebuild.
+    /// Table files of the formats before the xxh3 checksums (6) are read as they are and written
+    /// again in this build's format, with no warning and no rebuild; a stored mesh of format 1
+    /// (positions in f64, before their rounding) is ignored with its reason and built again.
     #[test]
-    fn sha_256_files_of_the_older_formats_are_read_and_written_again() {
+    fn older_table_formats_are_read_and_written_again_and_an_older_stored_mesh_is_rebuilt() {
         let path = scratch("format-6");
         let (hash, grid) = ball_hash_and_grid();
         let old = encode_format_6(&hash, &table(), Some(&grid)).unwrap();
@@ -1267,8 +1271,9 @@ mod tests {
         let stored = dir.join("ball.mesh");
         let old = encode_mesh_version(1, &key, &mesh, &warnings);
         std::fs::write(&stored, &old).unwrap();
-        let (again, warnings_again, cached, w) = load_mesh_at(&stored, &key, || -> Result<_, String> { panic!("parsed") }).unwrap();
-        assert!(cached && w.is_empty() && warnings_again == warnings, "{w:?}");
+        let (again, warnings_again, cached, w) = load_mesh_at(&stored, &key, || Mesh::from_file_bytes(&obj, &obj_bytes)).unwrap();
+        assert!(!cached && warnings_again == warnings, "{w:?}");
+        assert_eq!(w, [format!("{}: cached mesh ignored and rebuilt: format version 1 (this build writes 3)", stored.display())]);
         assert_eq!(again.vertices(), mesh.vertices());
         let bytes = std::fs::read(&stored).unwrap();
         assert_eq!(bytes, encode_mesh(&key, &mesh, &warnings));

@@ -304,8 +304,8 @@ impl Model {
                 Some(SiteFrame { point, t1, t2, normal })
             }
             (ModelGeometry::Mesh(mesh), Site::Vertex(i)) => {
-                let point = *mesh.vertices().get(i as usize)?;
-                let normal = *mesh.vertex_normals().get(i as usize)?;
+                let point = mesh.vertices().get(i as usize)?;
+                let normal = mesh.vertex_normal(i);
                 let normal = normal.try_normalize(1e-12)?;
                 let t1 = crate::geometry::any_perpendicular(&normal);
                 Some(SiteFrame { point, t1, t2: normal.cross(&t1), normal })
@@ -331,7 +331,7 @@ impl Model {
         let weighted: Vec<(f64, Vector3<f64>)> = near
             .iter()
             .map(|&v| {
-                let d = mesh.vertices()[v as usize] - frame.point;
+                let d = mesh.vertex(v) - frame.point;
                 (1.0 / d.norm().max(floor), d)
             })
             .collect();
@@ -488,14 +488,7 @@ pub fn mesh_table(mesh: &Mesh, params: &TableParams) -> LookupTable {
             if !finite {
                 return None;
             }
-            Some(TableEntry {
-                site: Site::Vertex(v),
-                point: mesh.vertices()[v as usize],
-                normal: c.normal,
-                k1: c.k1,
-                k2: c.k2,
-                dir1: c.dir1,
-            })
+            Some(TableEntry { site: Site::Vertex(v), point: mesh.vertex(v), normal: c.normal, k1: c.k1, k2: c.k2, dir1: c.dir1 })
         })
         .collect();
     LookupTable::new(entries)

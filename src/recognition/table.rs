@@ -146,7 +146,7 @@ impl LookupTable {
     /// mesh's `vertices`, each site one of them and its point that vertex's own, bit for bit.
     /// A cached table is checked so when it is read: a file that passes its checksum but not
     /// this (crafted, or written by a faulty build) is rebuilt, not trusted.
-    pub fn check(&self, vertices: Option<&[Point3<f64>]>) -> Result<(), String> {
+    pub fn check(&self, vertices: Option<&crate::geometry::positions::Positions>) -> Result<(), String> {
         let unit = |v: &Vector3<f64>| (v.norm() - 1.0).abs() <= UNIT_TOLERANCE;
         for (i, e) in self.entries.iter().enumerate() {
             let problem = if !e.point.coords.iter().chain(e.normal.iter()).chain(e.dir1.iter()).chain([&e.k1, &e.k2]).all(|x| x.is_finite())
@@ -729,11 +729,12 @@ mod tests {
     /// from what a build writes is refused with the entry's index and the problem.
     #[test]
     fn a_table_checks_against_its_mesh_and_each_kind_of_bad_entry_is_named() {
-        let vertices: Vec<Point3<f64>> = (0..6).map(|i| Point3::new(i as f64, 0.5, -1.0)).collect();
+        let points: Vec<Point3<f64>> = (0..6).map(|i| Point3::new(i as f64, 0.5, -1.0)).collect();
+        let vertices = crate::geometry::positions::Positions::round(&points);
         let good: Vec<TableEntry> = (0..6u32)
             .map(|i| TableEntry {
                 site: Site::Vertex(i),
-                point: vertices[i as usize],
+                point: points[i as usize],
                 normal: Vector3::new(0.6, 0.0, 0.8),
                 k1: 0.2,
                 k2: -0.1,
@@ -742,12 +743,12 @@ mod tests {
             .collect();
         assert_eq!(LookupTable::new(good.clone()).check(Some(&vertices)), Ok(()));
         assert_eq!(LookupTable::new(good.clone()).check(None), Ok(()));
-        let bad = |f: &dyn Fn(&mut TableEntry), vs: Option<&[Point3<f64>]>| {
+        let bad = |f: &dyn Fn(&mut TableEntry), vs: Option<&crate::geometry::positions::Positions>| {
             let mut entries = good.clone();
             f(&mut entries[4]);
             LookupTable::new(entries).check(vs).unwrap_err()
         };
-        let mesh = Some(vertices.as_slice());
+        let mesh = Some(&vertices);
         assert_eq!(bad(&|e| e.k1 = f64::NAN, None), "table entry 4: a number that is not finite");
         assert_eq!(bad(&|e| e.k2 = f64::NEG_INFINITY, mesh), "table entry 4: a number that is not finite");
         assert_eq!(bad(&|e| e.point.x = f64::INFINITY, None), "table entry 4: a number that is not finite");

@@ -3,7 +3,8 @@
 //! reads arrays instead of parsing text and sorting edges.
 //!
 //! The bytes hold what [`Mesh::build`] derived, little-endian and length-prefixed: the
-//! positions, triangles and vertex normals (f64, u32), the vertex → faces adjacency, the mean
+//! positions (the origin in f64 and the f32 offsets from it, [`crate::geometry::positions`]),
+//! the triangles (u32) and the vertex normals (f32), the vertex → faces adjacency, the mean
 //! edge length, the triangles' cluster order of the BVH, and the warnings of the load that
 //! built it. The box is computed again from the positions. The k-d tree and the BVH's nodes are rebuilt from
 //! them, which costs a few milliseconds and gives exactly the built ones (both are
@@ -14,10 +15,9 @@
 //! finite), so a file that passes its checksum but was written by something else is refused
 //! with the reason, never a panic or a wrong answer.
 
-use nalgebra::{Point3, Vector3};
-
 use super::Mesh;
 use crate::geometry::face_bvh::FaceBvh;
+use crate::geometry::positions::Positions;
 
 /// Appends little-endian values.
 struct Writer(Vec<u8>);
@@ -35,6 +35,9 @@ impl Writer {
         for x in xs {
             self.0.extend_from_slice(&x.to_le_bytes());
         }
+    }
+    fn f32_triples(&mut self, xs: &[[f32; 3]]) {
+        self.u32s(xs.iter().flatten().map(|x| x.to_bits()));
     }
 }
 
@@ -77,29 +80,19 @@ impl<'a> Reader<'a> {
         let b = self.take(n.checked_mul(4).ok_or_else(|| format!("{what}: {n} indices overflow"))?, what)?;
         Ok(b.chunks_exact(4).map(|c| u32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect())
     }
-    /// `n` triples of finite f64, read straight into `T` (a point or a vector: no array of
-    /// loose numbers first).
-    fn finite_triples<T>(&mut self, n: usize, what: &str, make: impl Fn(f64, f64, f64) -> T) -> Result<Vec<T>, String> {
-        let b = self.take(n.checked_mul(24).ok_or_else(|| format!("{what}: {n} triples overflow"))?, what)?;
-        let f =
-            |c: &[u8], at: usize| f64::from_le_bytes([c[at], c[at + 1], c[at + 2], c[at + 3], c[at + 4], c[at + 5], c[at + 6], c[at + 7]]);
-        let mut any_bad = false;
-        let out = b
-            .chunks_exact(24)
-            .map(|c| {
-                let (x, y, z) = (f(c, 0), f(c, 8), f(c, 16));
-                any_bad |= !(x.is_finite() & y.is_finite() & z.is_finite());
-                make(x, y, z)
-            })
-            .collect();
-        if any_bad {
-            // The first bad number, named as the loose numbers would name it.
-            let at = self.at - b.len();
-            let mut again = Reader { bytes: self.bytes, at };
-            again.finite_f64s(3 * n, what)?;
-            return Err(format!("{what}: a number that is not finite"));
+    /// `n` triples of finite f32, read straight into arrays.
+    fn finite_f32_triples(&mut self, n: usize, what: &str) -> Result<Vec<[f32; 3]>, String> {
+        let b = self.take(n.checked_mul(12).ok_or_else(|| format!("{what}: {n} triples overflow"))?, what)?;
+        let f = |c: &[u8], at: usize| f32::from_le_bytes([c[at], c[at + 1], c[at + 2], c[at + 3]]);
+        let out: Vec<[f32; 3]> = b.chunks_exact(12).map(|c| [f(c, 0), f(c, 4), f(c, 8)]).collect();
+        // Every number finite unless some exponent is all ones: one pass without an exit first.
+        if out.iter().flatten().fold(0u32, |any, x| any | u32::from(!x.is_finite())) == 0 {
+            return Ok(out);
         }
-        Ok(out)
+        match out.iter().flatten().position(|x| !x.is_finite()) {
+            Some(i) => Err(format!("{what}: number {i} is {}, not finite", out.as_flattened()[i])),
+            None => Ok(out),
+        }
     }
     /// `n` triples of u32, read straight into arrays.
     fn u32_triples(&mut self, n: usize, what: &str) -> Result<Vec<[u32; 3]>, String> {
@@ -148,8 +141,7 @@ impl Mesh {
     /// The mesh and the warnings of the load that built it, as bytes ([`Mesh::from_stored`]
     /// reads them back).
     pub fn to_stored(&self, warnings: &[String]) -> Vec<u8> {
-        let mut w =
-            Writer(Vec::with_capacity(8 * (6 * self.vertices.len() + 16) + 4 * (7 * self.triangles.len() + self.vertices.len() + 1)));
+        let mut w = Writer(Vec::with_capacity(8 * 16 + 4 * (6 * self.vertices.len() + 7 * self.triangles.len() + self.vertices.len() + 1)));
         w.u64(warnings.len() as u64);
         for s in warnings {
             w.u64(s.len() as u64);
@@ -157,9 +149,10 @@ impl Mesh {
         }
         w.u64(self.vertices.len() as u64);
         w.u64(self.triangles.len() as u64);
-        w.f64s(self.vertices.iter().flat_map(|p| [p.x, p.y, p.z]));
+        w.f64s(self.vertices.origin().iter().copied());
+        w.f32_triples(self.vertices.offsets());
         w.u32s(self.triangles.iter().flatten().copied());
-        w.f64s(self.vertex_normals.iter().flat_map(|n| [n.x, n.y, n.z]));
+        w.f32_triples(&self.vertex_normals);
         w.u32s(self.vertex_face_offsets.iter().copied());
         w.u32s(self.vertex_faces.iter().copied());
         w.f64s([self.mean_edge_length]);
@@ -184,10 +177,12 @@ impl Mesh {
         if nv == 0 || nf == 0 || nv >= u32::MAX as usize || nf >= u32::MAX as usize {
             return Err(format!("{nv} vertices and {nf} triangles: a mesh has at least one of each and fewer than 2^32 - 1"));
         }
-        let vertices = r.finite_triples(nv, "the vertices", Point3::new)?;
+        let origin = r.finite_f64s(3, "the origin")?;
+        let shifts = r.finite_f32_triples(nv, "the vertices")?;
+        let vertices = Positions::from_parts([origin[0], origin[1], origin[2]], shifts).ok_or("the vertices: not finite")?;
         let triangles = r.u32_triples(nf, "the triangles")?;
         in_range(triangles.as_flattened(), nv, "the triangles")?;
-        let vertex_normals = r.finite_triples(nv, "the vertex normals", Vector3::new)?;
+        let vertex_normals = r.finite_f32_triples(nv, "the vertex normals")?;
         let vertex_face_offsets = r.u32s(nv + 1, "the vertex-face offsets")?;
         offsets(&vertex_face_offsets, nv, 3 * nf, "the vertex-face offsets")?;
         let vertex_faces = r.u32s(3 * nf, "the vertex faces")?;
@@ -211,6 +206,7 @@ impl Mesh {
 mod tests {
     use super::*;
     use crate::geometry::mesh::test_shapes::icosphere;
+    use nalgebra::{Point3, Vector3};
 
     fn same(a: &Mesh, b: &Mesh) {
         assert_eq!(a.vertices, b.vertices);
@@ -277,7 +273,7 @@ mod tests {
         assert_eq!(fresh.cast_ray(&origin, &Vector3::z()), mesh.cast_ray(&origin, &Vector3::z()));
         assert!(fresh.memory().bvh > order_bytes);
         for &v in &[0u32, 7, 50, 91] {
-            let p = mesh.vertices[v as usize] * 1.5;
+            let p = mesh.vertex(v) * 1.5;
             let (a, b) = (mesh.project_point(&p), fresh.project_point(&p));
             assert_eq!((a.face, a.point, a.distance.to_bits()), (b.face, b.point, b.distance.to_bits()));
         }
@@ -307,15 +303,21 @@ mod tests {
         let mesh = icosphere(5.0, 2);
         let (nv, nf) = (mesh.n_vertices(), mesh.n_triangles());
         let bytes = mesh.to_stored(&[]);
-        // warnings count, nv, nf, then the vertices.
-        let triangles = 24 + 24 * nv;
+        // warnings count, nv, nf, the origin, then the vertices' offsets.
+        let triangles = 24 + 24 + 12 * nv;
         let e = Mesh::from_stored(&with_u32_at(&bytes, triangles + 4, nv as u32)).unwrap_err();
         assert_eq!(e, format!("the triangles: entry 1 is {nv}, at most {} allowed", nv - 1));
         let normals = triangles + 12 * nf;
         let mut nan = bytes.clone();
-        nan[normals + 8..normals + 16].copy_from_slice(&f64::NAN.to_le_bytes());
+        nan[normals + 4..normals + 8].copy_from_slice(&f32::NAN.to_le_bytes());
         assert_eq!(Mesh::from_stored(&nan).unwrap_err(), "the vertex normals: number 1 is NaN, not finite");
-        let face_offsets = normals + 24 * nv;
+        let mut far = bytes.clone();
+        far[24 + 16..24 + 24].copy_from_slice(&f64::INFINITY.to_le_bytes());
+        assert_eq!(Mesh::from_stored(&far).unwrap_err(), "the origin: number 2 is inf, not finite");
+        let mut off = bytes.clone();
+        off[48 + 12 * 3..48 + 12 * 3 + 4].copy_from_slice(&f32::NEG_INFINITY.to_le_bytes());
+        assert_eq!(Mesh::from_stored(&off).unwrap_err(), "the vertices: number 9 is -inf, not finite");
+        let face_offsets = normals + 12 * nv;
         let e = Mesh::from_stored(&with_u32_at(&bytes, face_offsets + 4, 3 * nf as u32 + 1)).unwrap_err();
         assert!(e.starts_with("the vertex-face offsets: offset 2"), "{e}");
         let vertex_faces = face_offsets + 4 * (nv + 1);
