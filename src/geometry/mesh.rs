@@ -1542,6 +1542,20 @@ mod tests {
         check::<Mesh>();
     }
 
+    /// Positions that differ only below the mesh's f32 precision are one vertex: the rounding
+    /// comes before the merging, so the mesh has no edge of length 0.
+    #[test]
+    fn positions_equal_once_rounded_to_f32_are_merged() {
+        let a = Point3::new(10.0, 0.0, 0.0);
+        let vertices =
+            vec![Point3::origin(), a, Point3::new(0.0, 10.0, 0.0), a + Vector3::new(1e-7, 0.0, 0.0), Point3::new(0.0, 0.0, 10.0)];
+        let (mesh, warnings) = Mesh::from_triangles(vertices, vec![[0, 1, 2], [0, 4, 3]]).unwrap();
+        assert_eq!(mesh.n_vertices(), 4);
+        assert_eq!(mesh.triangles(), &[[0, 1, 2], [0, 3, 1]]);
+        assert_eq!(warnings, ["merged 1 duplicate vertices (bit-equal positions, once rounded to the mesh's f32 precision) of 5"]);
+        assert_eq!(mesh.vertex(1), a);
+    }
+
     #[test]
     fn icosphere_merges_duplicates_and_is_closed_manifold() {
         let (verts, tris) = icosphere_buffers(33.0, 8);

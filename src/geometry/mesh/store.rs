@@ -280,6 +280,26 @@ mod tests {
     }
 
     #[test]
+    fn a_mesh_far_from_the_frames_origin_keeps_its_shape_and_reads_back_bit_for_bit() {
+        let ball = icosphere(20.0, 3);
+        let shift = Vector3::new(5e5, -3e5, 123.456);
+        let far: Vec<Point3<f64>> = ball.vertices().iter().map(|p| p + shift).collect();
+        let (mesh, warnings) = Mesh::from_triangles(far.clone(), ball.triangles().to_vec()).unwrap();
+        assert!(warnings.is_empty(), "{warnings:?}");
+        assert_ne!(mesh.vertices().origin(), Vector3::zeros(), "an origin near the mesh");
+        // Within 2⁻²⁴ of the mesh's 40 mm (its box's power of two is 64 mm).
+        for (p, q) in mesh.vertices().iter().zip(&far) {
+            assert!((p - q).norm() < 64.0 * 2f64.powi(-24) * 3f64.sqrt(), "{p} against {q}");
+        }
+        assert!((mesh.mean_edge_length() - ball.mean_edge_length()).abs() < 1e-5);
+        let (back, _) = Mesh::from_stored(&mesh.to_stored(&[])).unwrap();
+        same(&mesh, &back);
+        let p = Point3::new(20.5, 0.3, -0.2) + shift;
+        assert_eq!(back.project_point(&p), mesh.project_point(&p));
+        assert!((mesh.project_point(&p).distance - ball.project_point(&(p - shift)).distance).abs() < 1e-5);
+    }
+
+    #[test]
     fn every_truncation_and_every_extra_byte_is_refused_with_its_reason() {
         let bytes = icosphere(5.0, 2).to_stored(&["one".to_string()]);
         for n in 0..bytes.len() {
