@@ -253,7 +253,7 @@ impl Logger {
         let scale = crate::colour::robust_range(entries.iter().map(|e| 0.5 * (e.k1 + e.k2)));
         let entry_colors: Vec<[u8; 3]> = entries.iter().map(|e| crate::colour::signed_colour(0.5 * (e.k1 + e.k2), scale)).collect();
         let (vertices, triangles, normals) = surface_mesh(model);
-        let vertex_colors: Vec<[u8; 3]> = match model.table.nearest_entries(&vertices) {
+        let vertex_colors: Vec<[u8; 3]> = match model.table.nearest_entries(vertices.as_slice()) {
             Some(nearest) => nearest.iter().map(|&i| entry_colors[i]).collect(),
             None => vec![[200, 200, 200]; vertices.len()],
         };

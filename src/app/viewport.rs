@@ -75,7 +75,7 @@ pub fn display_mesh(model: &Model, colour_by: ColourBy) -> (RasterMesh, f64) {
 /// Per mesh vertex, the measure at the nearest table entry.
 fn nearest_table_values(model: &Model, colour_by: ColourBy) -> Vec<f64> {
     let ModelGeometry::Mesh(mesh) = &model.geometry else { return Vec::new() };
-    match model.table.nearest_entries(&mesh.vertices().to_vec()) {
+    match model.table.nearest_entries(mesh.vertices()) {
         Some(nearest) => nearest.iter().map(|&i| colour_by.value(model.table.entries[i].k1, model.table.entries[i].k2)).collect(),
         None => vec![0.0; mesh.vertices().len()],
     }

@@ -293,15 +293,15 @@ impl LookupTable {
 
     /// For each query point, the index of the entry whose point is nearest (k-d tree); `None`
     /// when the table is empty. Used to colour a model's surface by its table's curvature.
-    pub fn nearest_entries(&self, points: &[Point3<f64>]) -> Option<Vec<usize>> {
+    pub fn nearest_entries(&self, points: &(impl crate::geometry::positions::VertexPositions + ?Sized)) -> Option<Vec<usize>> {
         let coords: Vec<[f64; 3]> = self.entries.iter().map(|e| [e.point.x, e.point.y, e.point.z]).collect();
         if coords.is_empty() {
             return None;
         }
         let tree = kiddo::ImmutableKdTree::<f64, 3>::new_from_slice(&coords).ok()?;
         Some(
-            points
-                .iter()
+            (0..points.count())
+                .map(|i| points.at(i))
                 .map(|p| tree.query(&[p.x, p.y, p.z]).nearest_one::<kiddo::SquaredEuclidean<f64>>().execute().item as usize)
                 .collect(),
         )
@@ -1023,11 +1023,11 @@ mod tests {
         let queries: Vec<Point3<f64>> = (0..300)
             .map(|_| Point3::new(rng.random_range(-60.0..60.0), rng.random_range(-60.0..60.0), rng.random_range(-60.0..60.0)))
             .collect();
-        let got = table.nearest_entries(&queries).unwrap();
+        let got = table.nearest_entries(queries.as_slice()).unwrap();
         for (q, &i) in queries.iter().zip(&got) {
             let best = table.entries.iter().map(|e| (e.point - q).norm()).fold(f64::INFINITY, f64::min);
             assert_eq!((table.entries[i].point - q).norm(), best);
         }
-        assert!(LookupTable::default().nearest_entries(&queries).is_none());
+        assert!(LookupTable::default().nearest_entries(queries.as_slice()).is_none());
     }
 }
