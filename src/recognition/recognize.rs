@@ -15,7 +15,7 @@ use super::confidence::{ConfidenceParams, model_precision_mm};
 use super::model::{Model, ModelGeometry, SiteFrame};
 use super::rings::{RING_ANGLES, RING_MU, RING_RADII_MM, SideRings};
 use super::search::{LocalSearch, SearchParams, refine_pose_subset};
-use super::superposition::{ClosedFormDistance, MeshDistance, Placement, subset_error_below};
+use super::superposition::{ClosedFormDistance, MeshDistance, Placement, far_order_of, subset_error_below};
 use super::table::{LookupParams, LookupSpeed, LookupTable, SideQuery, lookup_nearest_first};
 use crate::touch::{ContactEstimate, EstimateError, EstimateParams, Touch, estimate_coarsened, noise_sigma};
 use crate::trace::{Candidate, Registration, SearchStep, SearchTrace, Site};
@@ -2193,6 +2193,9 @@ fn screen_with(
     let database_bound = if sc.bound_mm > 0.0 { sc.bound_mm } else { f64::INFINITY };
     let mut evaluations = 0u64;
     let sp_params = &params.search;
+    // Every candidate of a side sums its rotations' distances farthest point first in the same
+    // order: computed once per side, not once per candidate.
+    let far_orders: Vec<Option<Vec<usize>>> = estimates.iter().map(|e| sp_params.far_first.then(|| far_order_of(e, sc.stride))).collect();
     let superposer = |e| sp_params.superposer(model, e);
     // Stage 1: the placement at the seeded (or swept) rotations, no refinement, each rotation
     // stopped once it cannot beat the candidate's best so far or `bound`. Candidates are
@@ -2218,7 +2221,7 @@ fn screen_with(
             model.frame_at(c.site)
         };
         let Some(frame) = frame else { return (f64::INFINITY, None, 0) };
-        let mut sp = superposer(e);
+        let mut sp = superposer(e).with_far_order(sc.stride, far_orders.get(c.side as usize).and_then(|o| o.as_deref()));
         if let Site::Uv { u, v } = c.site {
             sp.uv_hint = (u, v);
         }

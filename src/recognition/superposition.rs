@@ -81,9 +81,29 @@ impl Placement {
     /// The rigid pose data → model of this placement.
     pub fn model_from_data(&self, estimate: &ContactEstimate) -> Isometry3<f64> {
         let r = self.model_from_local() * estimate.data_from_local().transpose();
-        let rot = UnitQuaternion::from_matrix(&r);
+        let rot = rotation_of_frames(&r);
         let t = self.point.coords - rot * estimate.contact.coords;
         Isometry3::from_parts(Translation3::from(t), rot)
+    }
+}
+
+/// How far from orthonormal (the largest entry of `RᵀR − I`) a matrix may be for
+/// [`rotation_of_frames`] to read its rotation in closed form.
+const ORTHONORMAL_TOLERANCE: f64 = 1e-9;
+
+/// The rotation of `r`, a product of orthonormal frames (a rotation up to rounding): in closed
+/// form (nalgebra's trace method, then normalized), which gives the rotation nearest `r` to
+/// within the rounding that is left. A matrix farther from a rotation (or a reflection) gets
+/// the nearest rotation by nalgebra's iterative extraction, which the closed form replaces on
+/// the hot path: a placement's pose is read once per screened candidate (issue 11; it took an
+/// eighth of a lifted touch's time at 1,000 models, BENCHMARKS.md, twenty-fourth round).
+pub fn rotation_of_frames(r: &Matrix3<f64>) -> UnitQuaternion<f64> {
+    let off = (r.transpose() * r - Matrix3::identity()).abs().max();
+    if off <= ORTHONORMAL_TOLERANCE && r.determinant() > 0.0 {
+        let q = UnitQuaternion::from_rotation_matrix(&nalgebra::Rotation3::from_matrix_unchecked(*r));
+        UnitQuaternion::new_normalize(q.into_inner())
+    } else {
+        UnitQuaternion::from_matrix(r)
     }
 }
 
@@ -254,11 +274,17 @@ impl<'a> Superposer<'a> {
     pub fn farthest_first(&mut self, stride: usize) -> Vec<usize> {
         match self.far_order.take() {
             Some((s, order)) if s == stride => order,
-            _ => {
-                let pts = self.estimate.local_points.iter().step_by(stride.max(1)).map(|q| Point3::new(q[0], q[1], q[2]));
-                farthest_first_from(pts, &Point3::origin())
-            }
+            _ => far_order_of(self.estimate, stride),
         }
+    }
+
+    /// The superposer with the order of [`Superposer::farthest_first`] for `stride` given
+    /// (computed once per estimate by [`far_order_of`], where many superposers share it).
+    pub fn with_far_order(mut self, stride: usize, order: Option<&[usize]>) -> Self {
+        if let Some(o) = order {
+            self.far_order = Some((stride.max(1), o.to_vec()));
+        }
+        self
     }
 
     /// The sum of `n` distances at which a bounded sum may stop: their mean then cannot be
@@ -582,6 +608,13 @@ fn cap_before(limit: f64, partial: f64) -> f64 {
     (limit - partial).max(0.0) * (1.0 + 4.0 * f64::EPSILON) + f64::MIN_POSITIVE
 }
 
+/// The indices of every `stride`-th data point of `estimate` by decreasing distance from its
+/// contact ([`Superposer::farthest_first`]).
+pub fn far_order_of(estimate: &ContactEstimate, stride: usize) -> Vec<usize> {
+    let pts = estimate.local_points.iter().step_by(stride.max(1)).map(|q| Point3::new(q[0], q[1], q[2]));
+    farthest_first_from(pts, &Point3::origin())
+}
+
 /// The indices `0..n` of `points` by decreasing distance from `centre` (ties by index): the
 /// order in which a bounded sum asks for their distances ([`bounded_sum`]).
 pub fn farthest_first_from(points: impl Iterator<Item = Point3<f64>>, centre: &Point3<f64>) -> Vec<usize> {
@@ -589,4 +622,39 @@ pub fn farthest_first_from(points: impl Iterator<Item = Point3<f64>>, centre: &P
     let mut order: Vec<usize> = (0..d.len()).collect();
     order.sort_by(|&a, &b| d[b].total_cmp(&d[a]).then(a.cmp(&b)));
     order
+}
+
+#[cfg(test)]
+mod tests {
+    use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector3};
+
+    use super::rotation_of_frames;
+
+    /// The closed form gives the iterative extraction's rotation on products of frames, to
+    /// rounding; a matrix that is not a rotation gets the iterative nearest rotation.
+    #[test]
+    fn rotation_of_frames_matches_the_nearest_rotation() {
+        let mut worst = 0.0f64;
+        for i in 0..200 {
+            let f = f64::from(i);
+            // Rotations all over the sphere of axes and angles up to π (the trace method's
+            // four branches).
+            let axis = Vector3::new((0.7 * f).sin(), (1.3 * f).cos(), (0.31 * f + 0.2).sin());
+            let angle = std::f64::consts::PI * (f / 199.0);
+            let a = Rotation3::from_axis_angle(&nalgebra::Unit::new_normalize(axis), angle).into_inner();
+            let b = Rotation3::from_euler_angles(0.1 * f, -0.05 * f, 0.02 * f).into_inner();
+            let r = a * b.transpose();
+            let closed = rotation_of_frames(&r);
+            let iterative = UnitQuaternion::from_matrix(&r);
+            worst = worst.max(closed.angle_to(&iterative));
+            assert!((closed.to_rotation_matrix().into_inner() - r).abs().max() < 1e-12, "{r}");
+        }
+        assert!(worst < 1e-7, "{worst}");
+        // Not orthonormal, and a reflection: the iterative extraction's answer.
+        let skewed = Matrix3::new(1.0, 0.1, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0);
+        assert_eq!(rotation_of_frames(&skewed), UnitQuaternion::from_matrix(&skewed));
+        let mirror = Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, -1.0));
+        assert_eq!(rotation_of_frames(&mirror), UnitQuaternion::from_matrix(&mirror));
+        assert!(rotation_of_frames(&mirror).into_inner().norm().is_finite());
+    }
 }
