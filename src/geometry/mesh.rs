@@ -348,20 +348,23 @@ pub struct Mesh {
 /// `|p − q| ≥ |a| − reach`; and `|p − q| ≥ |a · n_T| ≥ |a · n_v| − |a| |n_T ∓ n_v|`, so with
 /// `tilt` the largest `min(|n_T − n_v|, |n_T + n_v|)` over those triangles, `|p − q| ≥ |a · n_v|
 /// − |a| tilt` (no bound from the planes, `tilt = 2`, around a triangle without a plane).
-/// Rounded up to f32: a bound only gets looser.
+/// Stored as u16 multiples of a unit, rounded up: a bound only gets looser (by at most
+/// `reach_unit`, 1/65,535 of the largest reach, and 2/65,535 times `|a|` for the tilt), and
+/// takes 4 bytes per vertex.
 #[derive(Clone, Debug, Default)]
 struct LocalBounds {
-    reach: Vec<f32>,
-    tilt: Vec<f32>,
+    /// mm per step of `reach`.
+    reach_unit: f64,
+    reach: Vec<u16>,
+    /// In steps of [`TILT_UNIT`].
+    tilt: Vec<u16>,
 }
+
+/// The step of [`LocalBounds`]'s tilts, which lie in `[0, 2]`.
+const TILT_UNIT: f64 = 2.0 / 65_535.0 * (1.0 + 4.0 * f64::EPSILON);
 
 impl LocalBounds {
     fn of(mesh: &Mesh) -> LocalBounds {
-        /// The smallest f32 at least `x`.
-        fn up(x: f64) -> f32 {
-            let f = x as f32;
-            if f64::from(f) < x { f.next_up() } else { f }
-        }
         // One pass over the triangles: each one's edges and unit normal once (none for a sliver:
         // its computed plane is not one its points lie in, so it gives no bound), and at each
         // corner the larger of its two edges (the farthest other corner) and the normal's squared
@@ -380,10 +383,36 @@ impl LocalBounds {
                 t2[v] = t2[v].max(nt.map_or(4.0, |nt| (nt - nv).norm_squared().min((nt + nv).norm_squared())));
             }
         }
-        let reach = r2.into_iter().map(|r2| up(r2.sqrt())).collect();
-        let tilt = t2.into_iter().map(|t2| up(t2.sqrt().min(2.0))).collect();
-        LocalBounds { reach, tilt }
+        let reach: Vec<f64> = r2.into_iter().map(f64::sqrt).collect();
+        let largest = reach.iter().copied().fold(0.0, f64::max);
+        // A little over 1/65,535 of the largest, so that no step count passes 65,535.
+        let reach_unit = if largest > 0.0 && largest.is_finite() { largest / 65_535.0 * (1.0 + 4.0 * f64::EPSILON) } else { 1.0 };
+        LocalBounds {
+            reach_unit,
+            reach: reach.into_iter().map(|r| steps_up(r, reach_unit)).collect(),
+            tilt: t2.into_iter().map(|t2| steps_up(t2.sqrt().min(2.0), TILT_UNIT)).collect(),
+        }
     }
+
+    /// The reach and tilt of vertex `i`, never below their values.
+    #[inline]
+    fn at(&self, i: usize) -> (f64, f64) {
+        (f64::from(self.reach[i]) * self.reach_unit, f64::from(self.tilt[i]) * TILT_UNIT)
+    }
+}
+
+/// The fewest steps of `unit` whose product is at least `x` (`x` in `[0, 65,535 unit]`; as
+/// many as fit otherwise, and 65,535 for a NaN, the loosest bound).
+fn steps_up(x: f64, unit: f64) -> u16 {
+    if x.is_nan() {
+        return u16::MAX;
+    }
+    let mut q = (x / unit).ceil().clamp(0.0, 65_535.0);
+    // The product is rounded: one step more where it fell below.
+    if q * unit < x && q < 65_535.0 {
+        q += 1.0;
+    }
+    q as u16
 }
 
 impl fmt::Debug for Mesh {
@@ -1089,7 +1118,8 @@ impl Mesh {
         let b = self.local_bounds.get_or_init(|| LocalBounds::of(self));
         let (i, a) = (v as usize, p - self.vertex(v));
         let d = d2.max(0.0).sqrt();
-        let lb = (d - f64::from(b.reach[i])).max(a.dot(&self.vertex_normal(v)).abs() - d * f64::from(b.tilt[i]));
+        let (reach, tilt) = b.at(i);
+        let lb = (d - reach).max(a.dot(&self.vertex_normal(v)).abs() - d * tilt);
         (Some(v), (lb * (1.0 - 1e-9) - 1e-9).max(0.0))
     }
 
@@ -1536,6 +1566,30 @@ mod tests {
         (v, t)
     }
 
+    /// A bound's steps are the fewest whose product is at least the value, and never more than
+    /// a u16 holds.
+    #[test]
+    fn steps_up_never_rounds_a_bound_down() {
+        let unit = 3.7 / 65_535.0 * (1.0 + 4.0 * f64::EPSILON);
+        assert_eq!(steps_up(0.0, unit), 0);
+        assert_eq!(steps_up(3.7, unit), 65_535);
+        assert_eq!(steps_up(f64::NAN, unit), u16::MAX);
+        assert_eq!(steps_up(1e9, unit), u16::MAX);
+        let mut x = 0.0;
+        for k in 0..20_000 {
+            x += 1.7e-4 + 1e-9 * f64::from(k % 7);
+            if x > 3.7 {
+                break;
+            }
+            let q = steps_up(x, unit);
+            assert!(f64::from(q) * unit >= x, "{x}: {q} steps");
+            assert!(q == 0 || f64::from(q - 1) * unit < x, "{x}: {q} steps, one fewer would do");
+            // Exactly on a step: that step.
+            let on = f64::from(q) * unit;
+            assert!(f64::from(steps_up(on, unit)) * unit >= on);
+        }
+        assert!(f64::from(steps_up(2.0, TILT_UNIT)) * TILT_UNIT >= 2.0);
+    }
     #[test]
     fn mesh_is_send_sync_and_clone() {
         fn check<T: Send + Sync + Clone>() {}
@@ -1791,8 +1845,8 @@ mod tests {
             let d = smooth.local_projection(&q).distance;
             assert!(lb > 0.9 * d && d > 1.9, "vertex {v}: bound {lb}, distance {d}");
         }
-        assert!(smooth.memory().local_bounds >= 8 * smooth.n_vertices());
-        // The one pass over the triangles gives each vertex, rounded up to f32, the farthest
+        assert_eq!(smooth.memory().local_bounds, 4 * smooth.n_vertices());
+        // The one pass over the triangles gives each vertex, rounded up to its step, the farthest
         // corner of its triangles and the largest angle to their normals, as asked vertex by
         // vertex: on closed surfaces and on an open one, whose corners have a single triangle.
         let flat = grid(30.0, 6);
@@ -1807,9 +1861,9 @@ mod tests {
                 let faces = mesh.vertex_faces(v);
                 let reach = faces.iter().flat_map(|&f| mesh.triangle_points(f)).map(|q| (q - p).norm()).fold(0.0, f64::max);
                 let tilt = faces.iter().map(|&f| mesh.face_normal(f)).map(|n| (n - nv).norm().min((n + nv).norm())).fold(0.0, f64::max);
-                let (r, t) = (f64::from(b.reach[v as usize]), f64::from(b.tilt[v as usize]));
-                assert!(r >= reach && r <= reach * (1.0 + 1e-6), "vertex {v}: reach {r} against {reach}");
-                assert!(t >= tilt - 1e-12 && t <= tilt * (1.0 + 1e-6) + 1e-9, "vertex {v}: tilt {t} against {tilt}");
+                let (r, t) = b.at(v as usize);
+                assert!(r >= reach && r <= reach + b.reach_unit * (1.0 + 1e-9), "vertex {v}: reach {r} against {reach}");
+                assert!(t >= tilt - 1e-12 && t <= tilt + TILT_UNIT * (1.0 + 1e-9) + 1e-12, "vertex {v}: tilt {t} against {tilt}");
             }
         }
     }
