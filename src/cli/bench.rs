@@ -451,6 +451,8 @@ fn run_ablation(files: &[PathBuf], models: &[Model], base: &RecognizeParams, loa
     let unshared = |p: &mut RecognizeParams| p.unshared_scan_bound = true;
     let models_only = |p: &mut RecognizeParams| p.models_in_parallel_only = true;
     let from_scratch = |p: &mut RecognizeParams| p.lift_from_scratch = true;
+    let iterative = |p: &mut RecognizeParams| p.iterative_rotations = true;
+    let far_per_candidate = |p: &mut RecognizeParams| p.far_order_per_candidate = true;
     let all_off = |p: &mut RecognizeParams| {
         for f in [
             &no_grid as &dyn Fn(&mut RecognizeParams),
@@ -466,6 +468,8 @@ fn run_ablation(files: &[PathBuf], models: &[Model], base: &RecognizeParams, loa
             &unshared,
             &models_only,
             &from_scratch,
+            &iterative,
+            &far_per_candidate,
         ] {
             f(p);
         }
@@ -488,6 +492,11 @@ fn run_ablation(files: &[PathBuf], models: &[Model], base: &RecognizeParams, loa
         Variant { name: "without the scan's shared bound", params: off(&unshared) },
         Variant { name: "models in parallel, not their candidates", params: off(&models_only) },
         Variant { name: "a lifted budget's pass from scratch, not from the budgeted one", params: off(&from_scratch) },
+        Variant { name: "a screened placement's rotation by nalgebra's iterative extraction, not in closed form", params: off(&iterative) },
+        Variant {
+            name: "the far-first order sorted again for every screened candidate, not once per side",
+            params: off(&far_per_candidate),
+        },
         Variant { name: "all off", params: off(&all_off) },
     ];
     // The two that change what is computed, when they are on: each against all on, with

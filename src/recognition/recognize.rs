@@ -8,14 +8,14 @@ use std::borrow::Borrow;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::time::Instant;
 
-use nalgebra::{Isometry3, Point3};
+use nalgebra::{Isometry3, Point3, UnitQuaternion};
 use serde::{Deserialize, Serialize};
 
 use super::confidence::{ConfidenceParams, model_precision_mm};
 use super::model::{Model, ModelGeometry, SiteFrame};
 use super::rings::{RING_ANGLES, RING_MU, RING_RADII_MM, SideRings};
 use super::search::{LocalSearch, SearchParams, refine_pose_subset};
-use super::superposition::{ClosedFormDistance, MeshDistance, Placement, far_order_of, subset_error_below};
+use super::superposition::{ClosedFormDistance, MeshDistance, Placement, far_order_of, rotation_of_frames, subset_error_below};
 use super::table::{LookupParams, LookupSpeed, LookupTable, SideQuery, lookup_nearest_first};
 use crate::touch::{ContactEstimate, EstimateError, EstimateParams, Touch, estimate_coarsened, noise_sigma};
 use crate::trace::{Candidate, Registration, SearchStep, SearchTrace, Site};
@@ -72,6 +72,16 @@ pub struct RecognizeParams {
     /// saving).
     #[serde(default)]
     pub lift_from_scratch: bool,
+    /// Read a screened placement's rotation with nalgebra's iterative extraction of the nearest
+    /// rotation instead of in closed form
+    /// ([`crate::recognition::superposition::rotation_of_frames`]: the same rotation to
+    /// rounding; to measure the saving).
+    #[serde(default)]
+    pub iterative_rotations: bool,
+    /// Sort the touch's points farthest first again for every screened candidate instead of
+    /// once per side of the screening (the same order; to measure the saving).
+    #[serde(default)]
+    pub far_order_per_candidate: bool,
 }
 
 /// The wider second pass (ours). The first pass looks up candidates near the touch's estimated
@@ -2195,7 +2205,9 @@ fn screen_with(
     let sp_params = &params.search;
     // Every candidate of a side sums its rotations' distances farthest point first in the same
     // order: computed once per side, not once per candidate.
-    let far_orders: Vec<Option<Vec<usize>>> = estimates.iter().map(|e| sp_params.far_first.then(|| far_order_of(e, sc.stride))).collect();
+    let far_orders: Vec<Option<Vec<usize>>> =
+        estimates.iter().map(|e| (sp_params.far_first && !params.far_order_per_candidate).then(|| far_order_of(e, sc.stride))).collect();
+    let rotation = if params.iterative_rotations { UnitQuaternion::from_matrix } else { rotation_of_frames };
     let superposer = |e| sp_params.superposer(model, e);
     // Stage 1: the placement at the seeded (or swept) rotations, no refinement, each rotation
     // stopped once it cannot beat the candidate's best so far or `bound`. Candidates are
@@ -2297,7 +2309,7 @@ fn screen_with(
     // Stage 2: a short rigid refinement of the best `prefilter` placements (all when 0).
     let mut scores: Vec<f64> = placed.iter().map(|p| p.0).collect();
     let mut poses: Vec<Option<Isometry3<f64>>> =
-        placed.iter().zip(fresh).map(|(p, c)| p.1.map(|pl| pl.model_from_data(&estimates[c.side as usize]))).collect();
+        placed.iter().zip(fresh).map(|(p, c)| p.1.map(|pl| pl.model_from_data_by(&estimates[c.side as usize], rotation))).collect();
     // A cut candidate has no best rotation, so no screened pose; one the database's bound
     // cut is never searched, so it does not send the choice past the shared bound's exact
     // prefix either.
@@ -2319,7 +2331,7 @@ fn screen_with(
             }
             let e = &estimates[fresh[i].side as usize];
             let mut sp = superposer(e);
-            let (refined, e_refined) = refine_pose_subset(&mut sp, pl.model_from_data(e), sc.refine_iterations, sc.stride);
+            let (refined, e_refined) = refine_pose_subset(&mut sp, pl.model_from_data_by(e, rotation), sc.refine_iterations, sc.stride);
             Some((i, refined, e_refined, sp.evaluations))
         })
         .into_iter()

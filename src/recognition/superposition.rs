@@ -80,8 +80,15 @@ impl Placement {
 
     /// The rigid pose data → model of this placement.
     pub fn model_from_data(&self, estimate: &ContactEstimate) -> Isometry3<f64> {
+        self.model_from_data_by(estimate, rotation_of_frames)
+    }
+
+    /// [`Placement::model_from_data`] with the rotation read from the frames' product by
+    /// `rotation` (nalgebra's iterative `UnitQuaternion::from_matrix`, to measure what the
+    /// closed form saves).
+    pub fn model_from_data_by(&self, estimate: &ContactEstimate, rotation: fn(&Matrix3<f64>) -> UnitQuaternion<f64>) -> Isometry3<f64> {
         let r = self.model_from_local() * estimate.data_from_local().transpose();
-        let rot = rotation_of_frames(&r);
+        let rot = rotation(&r);
         let t = self.point.coords - rot * estimate.contact.coords;
         Isometry3::from_parts(Translation3::from(t), rot)
     }
