@@ -361,7 +361,13 @@ struct LocalBounds {
 }
 
 /// The step of [`LocalBounds`]'s tilts, which lie in `[0, 2]`.
-const TILT_UNIT: f64 = 2.0 / 65_535.0 * (1.0 + 4.0 * f64::EPSILON);
+const TILT_UNIT: f64 = step_for(2.0);
+
+/// A step a little over 1/65,535 of `largest`, so that no value up to it takes more than
+/// 65,535 steps ([`steps_up`]).
+const fn step_for(largest: f64) -> f64 {
+    largest / 65_535.0 * (1.0 + 4.0 * f64::EPSILON)
+}
 
 impl LocalBounds {
     fn of(mesh: &Mesh) -> LocalBounds {
@@ -385,8 +391,7 @@ impl LocalBounds {
         }
         let reach: Vec<f64> = r2.into_iter().map(f64::sqrt).collect();
         let largest = reach.iter().copied().fold(0.0, f64::max);
-        // A little over 1/65,535 of the largest, so that no step count passes 65,535.
-        let reach_unit = if largest > 0.0 && largest.is_finite() { largest / 65_535.0 * (1.0 + 4.0 * f64::EPSILON) } else { 1.0 };
+        let reach_unit = if largest > 0.0 && largest.is_finite() { step_for(largest) } else { 1.0 };
         LocalBounds {
             reach_unit,
             reach: reach.into_iter().map(|r| steps_up(r, reach_unit)).collect(),
@@ -408,9 +413,12 @@ fn steps_up(x: f64, unit: f64) -> u16 {
         return u16::MAX;
     }
     let mut q = (x / unit).ceil().clamp(0.0, 65_535.0);
-    // The product is rounded: one step more where it fell below.
+    // The quotient and the product are rounded: one step more where the product fell below,
+    // one fewer where that one is already enough.
     if q * unit < x && q < 65_535.0 {
         q += 1.0;
+    } else if q > 0.0 && (q - 1.0) * unit >= x {
+        q -= 1.0;
     }
     q as u16
 }
@@ -1570,7 +1578,7 @@ mod tests {
     /// a u16 holds.
     #[test]
     fn steps_up_never_rounds_a_bound_down() {
-        let unit = 3.7 / 65_535.0 * (1.0 + 4.0 * f64::EPSILON);
+        let unit = step_for(3.7);
         assert_eq!(steps_up(0.0, unit), 0);
         assert_eq!(steps_up(3.7, unit), 65_535);
         assert_eq!(steps_up(f64::NAN, unit), u16::MAX);
@@ -1585,11 +1593,11 @@ mod tests {
             assert!(f64::from(q) * unit >= x, "{x}: {q} steps");
             assert!(q == 0 || f64::from(q - 1) * unit < x, "{x}: {q} steps, one fewer would do");
             // Exactly on a step: that step.
-            let on = f64::from(q) * unit;
-            assert!(f64::from(steps_up(on, unit)) * unit >= on);
+            assert_eq!(steps_up(f64::from(q) * unit, unit), q, "{x}");
         }
         assert!(f64::from(steps_up(2.0, TILT_UNIT)) * TILT_UNIT >= 2.0);
     }
+
     #[test]
     fn mesh_is_send_sync_and_clone() {
         fn check<T: Send + Sync + Clone>() {}
