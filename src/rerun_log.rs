@@ -39,7 +39,9 @@
 //! the vertex colours with the workbench's diverging map (`crate::colour`): blue concave, white
 //! flat, red convex, saturating at the 95th percentile of `|H|` over the table, as in the
 //! workbench's "mean" colouring. `{rank}` is the candidate's rank
-//! in the lookup (0 = closest curvature), as in [`SearchTrace::candidate_rank`].
+//! in the lookup (0 = closest curvature), as in [`SearchTrace::candidate_rank`]; a model in
+//! contention ([`crate::recognition::ScreenParams::contention`]) searched its candidates twice,
+//! and the search from the site is `{rank}-site` ([`SearchTrace::contended`]).
 //!
 //! Layout: `log_models` sends a blueprint with the touch view (origin `touch`), the ranking, one
 //! 3D view per model (origin `models/{name}`, i.e. the model frame) and a time series of the
@@ -487,10 +489,13 @@ impl Logger {
     fn log_search(&self, name: &str, s: &SearchTrace, touch: &Touch, base: i64) {
         let rec = &self.rec;
         let rank = s.candidate_rank;
-        let current = entity_path!("models", name, "search", rank, "current");
-        let path = entity_path!("models", name, "search", rank, "path");
-        let registered = entity_path!("models", name, "search", rank, "registered");
-        let error = entity_path!("models", name, "search", rank, "error");
+        // A model in contention searched its candidate twice: the search from the site has its
+        // own entity beside the one from the screened pose.
+        let key = if s.contended && !s.from_screened { format!("{rank}-site") } else { rank.to_string() };
+        let current = entity_path!("models", name, "search", key.as_str(), "current");
+        let path = entity_path!("models", name, "search", key.as_str(), "path");
+        let registered = entity_path!("models", name, "search", key.as_str(), "registered");
+        let error = entity_path!("models", name, "search", key.as_str(), "error");
         let color = rank_color(rank);
         let mut so_far: Vec<[f32; 3]> = Vec::with_capacity(s.steps.len());
         for (i, step) in s.steps.iter().enumerate() {

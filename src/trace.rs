@@ -118,6 +118,15 @@ pub struct SearchTrace {
     pub registration: Registration,
     /// Whether it was stopped before converging (cancelled or out of steps).
     pub interrupted: bool,
+    /// Whether it started from its candidate's best screened pose (only the rigid refinement
+    /// moved it) rather than from a rotation search at the candidate's site.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub from_screened: bool,
+    /// Whether its candidate was searched both ways, from the screened pose and from the site,
+    /// both searches kept, the one from the site right after the other (a model in contention,
+    /// [`crate::recognition::ScreenParams::contention`]).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub contended: bool,
 }
 
 impl SearchTrace {
@@ -189,6 +198,8 @@ mod tests {
                 site: Site::Vertex(2),
             },
             interrupted: false,
+            from_screened: false,
+            contended: false,
         };
         let text = serde_json::to_string(&trace).unwrap();
         assert!(text.contains(r#""error":null"#) && text.contains("[0.5,null]") && text.contains(r#""error":0.25"#), "{text}");

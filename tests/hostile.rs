@@ -148,6 +148,11 @@ fn every_stored_index_of_a_session_is_checked() {
             "params.screen.lift_bound must be 0 (no bound) or from 1 to 1000, got 0.5".into(),
         ),
         (
+            "contention.json",
+            Box::new(|v| v["params"]["screen"]["contention"] = 0.5.into()),
+            "params.screen.contention must be 0 (every search from its site) or from 1 to 1000, got 0.5".into(),
+        ),
+        (
             "lift_bound_mm.json",
             Box::new(|v| v["recognition"]["lift_bound_mm"] = (-1.0).into()),
             "recognition.lift_bound_mm must be a positive distance, got -1.0".into(),

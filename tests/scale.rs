@@ -415,6 +415,58 @@ fn a_lifts_bound_across_the_database_cuts_far_placements_where_the_lift_ends_at_
 }
 
 #[test]
+fn searches_by_contention_search_from_the_sites_only_the_models_near_the_best_fit_and_those_fit_at_least_as_well() {
+    let db = meshes(&["mug", "teddy_bear", "bowl", "vase", "apple"]);
+    let queries = |r: &tactus::recognition::Recognition| r.models.iter().map(|m| m.evaluations()).sum::<u64>();
+    let (mut on_queries, mut off_queries, mut out_of_contention) = (0, 0, 0);
+    for seed in [31u64, 32, 33] {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let (touch, _) = simulate_on_model(&db[1], ContactSpec::Random, &SimulateParams::default(), seed, &mut rng).unwrap();
+        // One pass: no budget to lift, no wider pass, no alternative searches of the winner.
+        let mut on = RecognizeParams::default();
+        on.screen.budget = 0;
+        on.screen.alternatives = 0;
+        on.widen.ratio = 0.0;
+        on.widen.scan_ratio = 0.0;
+        on.widen.white_ratio = 0.0;
+        assert_eq!(on.screen.contention, 2.0);
+        let mut off = on;
+        off.screen.contention = 0.0;
+        let (a, b) = (recognize(&db, &touch, &off).unwrap(), recognize(&db, &touch, &on).unwrap());
+        assert!(a.models.iter().flat_map(|m| &m.searches).all(|s| !s.from_screened && !s.contended), "seed {seed}");
+        let best = b.best().unwrap().error;
+        assert!(best <= a.best().unwrap().error, "seed {seed}");
+        for m in &b.models {
+            let Some(e) = m.error() else { continue };
+            let free = a.model(&m.name).unwrap();
+            if e <= 2.0 * best {
+                // In contention: each candidate searched from its screened pose and then from
+                // its site, the latter the search of every search from the site, step for
+                // step; so the model fits at least as well.
+                assert_eq!(m.searches.len(), 2 * free.searches.len(), "{} seed {seed}", m.name);
+                for (pair, f) in m.searches.chunks(2).zip(&free.searches) {
+                    let (quick, site) = (&pair[0], &pair[1]);
+                    assert!(quick.from_screened && quick.contended && !site.from_screened && site.contended, "{} seed {seed}", m.name);
+                    assert_eq!((quick.candidate_rank, site.candidate_rank), (f.candidate_rank, f.candidate_rank));
+                    assert_eq!((&site.steps, &site.registration), (&f.steps, &f.registration), "{} seed {seed}", m.name);
+                }
+                assert!(e <= free.error().unwrap(), "{} seed {seed}: {e} against {:?}", m.name, free.error());
+            } else {
+                // Out of contention: the same candidates, each searched from its screened pose.
+                out_of_contention += 1;
+                let ranks = |r: &tactus::recognition::ModelResult| r.searches.iter().map(|s| s.candidate_rank).collect::<Vec<_>>();
+                assert_eq!(ranks(m), ranks(free), "{} seed {seed}", m.name);
+                assert!(m.searches.iter().all(|s| s.from_screened && !s.contended), "{} seed {seed}", m.name);
+            }
+        }
+        on_queries += queries(&b);
+        off_queries += queries(&a);
+    }
+    assert!(out_of_contention > 0, "every model was in contention");
+    assert!(on_queries < off_queries, "{on_queries} against {off_queries}");
+}
+
+#[test]
 fn capped_far_queries_give_the_uncapped_recognition_bit_for_bit_at_the_same_query_count() {
     let db = meshes(&["hammer", "teddy_bear", "mug"]);
     for seed in [51u64, 52] {

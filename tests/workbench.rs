@@ -80,7 +80,7 @@ fn the_workbench_places_a_touch_recognizes_steps_and_round_trips_a_session() {
     let last = h.state().wb.current_step().unwrap().clone();
     assert_eq!(last.kind, tactus::trace::StepKind::Refine);
     assert!(last.theta_profile.is_empty());
-    h.get_by_label(tactus::app::panels_ui::no_rotation_search(last.kind));
+    h.get_by_label(tactus::app::panels_ui::no_rotation_search(last.kind, false));
     h.get_by_label("|<").click();
     h.run_steps(1);
 

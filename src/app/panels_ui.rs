@@ -433,14 +433,25 @@ pub fn right_panel_ui(ui: &mut egui::Ui, wb: &mut Workbench, render_ms: f64) {
             return;
         }
         let mut search = wb.search;
-        egui::ComboBox::from_id_salt("search").selected_text(format!("candidate #{search}")).show_ui(ui, |ui| {
+        egui::ComboBox::from_id_salt("search").selected_text(format!("search #{search}")).show_ui(ui, |ui| {
             if let Some(m) = wb.model_result() {
                 for (i, s) in m.searches.iter().enumerate() {
                     let best = m.best_search == Some(i);
+                    let start = match (s.from_screened, s.contended) {
+                        (true, _) => ", from the screened pose",
+                        (false, true) => ", from the site",
+                        (false, false) => "",
+                    };
                     ui.selectable_value(
                         &mut search,
                         i,
-                        format!("#{i}: ε {:.4} mm, {} steps{}", s.registration.error, s.steps.len(), if best { " (best)" } else { "" }),
+                        format!(
+                            "#{i}: candidate {}{start}, ε {:.4} mm, {} steps{}",
+                            s.candidate_rank,
+                            s.registration.error,
+                            s.steps.len(),
+                            if best { " (best)" } else { "" }
+                        ),
                     );
                 }
             }
@@ -496,7 +507,7 @@ pub fn right_panel_ui(ui: &mut egui::Ui, wb: &mut Workbench, render_ms: f64) {
         if let Some(st) = wb.current_step() {
             if st.theta_profile.is_empty() {
                 // An empty plot would read as a search that found nothing.
-                ui.label(no_rotation_search(st.kind));
+                ui.label(no_rotation_search(st.kind, wb.current_search().is_some_and(|s| s.from_screened)));
             } else {
                 let pts: Vec<[f64; 2]> = st.theta_profile.iter().map(|(t, e)| [t.to_degrees(), *e]).collect();
                 Plot::new("theta-plot").height(140.0).allow_scroll(false).show(ui, |p| {
@@ -510,9 +521,12 @@ pub fn right_panel_ui(ui: &mut egui::Ui, wb: &mut Workbench, render_ms: f64) {
 }
 
 /// What the rotation plot says at a step that searched no rotation.
-pub fn no_rotation_search(kind: StepKind) -> &'static str {
+pub fn no_rotation_search(kind: StepKind, from_screened: bool) -> &'static str {
     match kind {
         StepKind::Refine => "none: the rigid refinement moves the whole pose at once, without a rotation search",
+        StepKind::Start if from_screened => {
+            "none: this search started from its candidate's best screened pose (a model out of contention, or the scan)"
+        }
         StepKind::Start | StepKind::Descent => "none: this step searched no rotation",
         StepKind::Measured => "none: this step measured the same pose again by the closest point on the model's domain",
     }

@@ -369,6 +369,9 @@ fn check_params(p: &RecognizeParams) -> Result<(), String> {
     if sc.refine_iterations > 10_000 {
         return Err(format!("params.screen.refine_iterations is {}, at most 10000", sc.refine_iterations));
     }
+    if !(sc.contention == 0.0 || (1.0..=1000.0).contains(&sc.contention)) {
+        return Err(format!("params.screen.contention must be 0 (every search from its site) or from 1 to 1000, got {:?}", sc.contention));
+    }
     for (name, b) in [("screen.lift_bound", sc.lift_bound), ("widen.scan_bound", p.widen.scan_bound)] {
         if !(b == 0.0 || (1.0..=1000.0).contains(&b)) {
             return Err(format!("params.{name} must be 0 (no bound) or from 1 to 1000, got {b:?}"));

@@ -241,6 +241,8 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
                 "scan_bound_mm": r.scan_bound_mm,
                 "cut_by_bound": r.cut_by_bound(),
                 "widened": r.widened,
+                "searches_from_screened": r.models.iter().map(|m| m.searches.iter().filter(|s| s.from_screened).count()).sum::<usize>(),
+                "models_in_contention": r.models.iter().filter(|m| m.searches.iter().any(|s| s.contended)).count(),
                 "averaged": r.averaged,
                 "stages": split,
                 "result_mb": result_mb(&held),
@@ -477,6 +479,7 @@ fn run_ablation(files: &[PathBuf], models: &[Model], base: &RecognizeParams, loa
     let unbudgeted = |p: &mut RecognizeParams| p.screen.budget = 0;
     let scan_all = |p: &mut RecognizeParams| p.widen.scan_within = 0.0;
     let fine_theta = |p: &mut RecognizeParams| p.search.theta_tol_deg = FINE_THETA_TOL_DEG;
+    let from_sites = |p: &mut RecognizeParams| p.screen.contention = 0.0;
     let mut variants = vec![
         Variant { name: "all on", params: *base },
         Variant { name: "without the nearest-vertex grid", params: off(&no_grid) },
@@ -510,6 +513,12 @@ fn run_ablation(files: &[PathBuf], models: &[Model], base: &RecognizeParams, loa
     if base.search.theta_tol_deg > FINE_THETA_TOL_DEG {
         variants
             .push(Variant { name: "the rotation search to 0.05°, not its default tolerance (changes answers)", params: off(&fine_theta) });
+    }
+    if base.screen.contention > 0.0 && !base.screen.start_from_screened {
+        variants.push(Variant {
+            name: "every full search from its candidate's site, not by contention (changes answers)",
+            params: off(&from_sites),
+        });
     }
     if !only.is_empty() {
         variants.retain(|v| v.name == "all on" || only.iter().any(|o| v.name.contains(o.as_str())));

@@ -80,6 +80,15 @@ pub struct ParamArgs {
     /// Skip the final rigid refinement (the method as published).
     #[arg(long)]
     pub no_refine: bool,
+    /// Start each mesh candidate's full search from its best screened pose (`true`) instead of
+    /// a new rotation search at its site (`false`).
+    #[arg(long)]
+    pub search_from_screened: Option<bool>,
+    /// Search every chosen candidate from its screened pose first, and from its site too only
+    /// on the models whose best fit is within this multiple of the best (`0` = every search
+    /// from its site).
+    #[arg(long)]
+    pub contention: Option<f64>,
     /// Normal orientations to try.
     #[arg(long, value_enum)]
     pub sides: Option<SidesArg>,
@@ -221,6 +230,16 @@ impl ParamArgs {
                 ClosedDistanceArg::Taylor => ClosedFormDistance::Taylor,
                 ClosedDistanceArg::ClosestPoint => ClosedFormDistance::ClosestPoint,
             };
+        }
+        if let Some(b) = self.search_from_screened {
+            p.screen.start_from_screened = b;
+        }
+        if let Some(c) = self.contention {
+            anyhow::ensure!(
+                c == 0.0 || (c.is_finite() && (1.0..=1000.0).contains(&c)),
+                "--contention must be 0 (every search from its site) or from 1 to 1000 times the best fit, got {c}"
+            );
+            p.screen.contention = c;
         }
         if self.no_refine {
             p.search.refine = false;

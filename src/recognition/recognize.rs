@@ -294,6 +294,16 @@ pub struct ScreenParams {
     /// search at the site (the scan sets it: its placements are swept, not seeded).
     #[serde(default)]
     pub start_from_screened: bool,
+    /// Searches by contention (ours, issue 11): every chosen candidate of a pass is searched
+    /// from its best screened pose first (the rigid refinement alone, without the rotation
+    /// search at its site), and the models whose best fit is then within `contention` times
+    /// the best model's have their candidates searched from the site too, both searches kept
+    /// ([`SearchTrace::contended`]). A model farther off keeps its
+    /// searches from the screened pose: it cannot be named, and those searches cost about a
+    /// third. `0` (what sessions saved before it read back): every search from the site, as
+    /// `start_from_screened` leaves it (EXPERIMENTS.md, "Searches by contention").
+    #[serde(default)]
+    pub contention: f64,
     /// The best `rescore` candidates after the subset refinement are refined again on every
     /// data point and chosen by that full score (`0` = choose by the subset score). A subset of
     /// a noisy touch can be fitted by a wrong placement: at ±0.3 mm a 16-point score ranks
@@ -379,6 +389,10 @@ pub const DEFAULT_LIFT_GROWTH: usize = 0;
 /// bound across the database").
 pub const DEFAULT_LIFT_BOUND: f64 = 3.0;
 
+/// The contention of the searches ([`ScreenParams::contention`]): the models within twice the
+/// best fit are searched from their candidates' sites too.
+pub const DEFAULT_CONTENTION: f64 = 2.0;
+
 /// The winner's alternative searches ([`ScreenParams::alternatives`]): two, chosen on our own
 /// touches (they find every placement as good elsewhere that four and eight find, and flag no
 /// located answer that those do; EXPERIMENTS.md, "A placement elsewhere that fits as well").
@@ -414,6 +428,7 @@ impl Default for ScreenParams {
             patch_radius_mm: 0.0,
             first_patch_side: default_first_patch_side(),
             start_from_screened: false,
+            contention: DEFAULT_CONTENTION,
             rescore: 0,
             budget: DEFAULT_SCREEN_BUDGET,
             budget_confidence: default_budget_confidence(),
@@ -1066,6 +1081,7 @@ pub fn recognize_with<M: Borrow<Model> + Sync>(
     };
     let budget_by_rings = budget_ring_sides(&estimates, params).is_some() && models.iter().any(|m| screened(m.borrow(), params));
     let mut results = search_pass(models, &estimates, params, &first, progress);
+    contend(models, &estimates, &mut results, params, progress);
     let w = &params.widen;
     // A budgeted first pass that fitted nothing to the floor is run again over more of every
     // model's lookup before any wider pass, and so is one whose answer is not clear: a wrong
@@ -1128,6 +1144,7 @@ pub fn recognize_with<M: Borrow<Model> + Sync>(
             let bound = lift_pass(models, &estimates, &step, &first, progress, (&mut results, &mut last), false);
             lift_bound_mm = bound.is_finite().then_some(bound);
         }
+        contend(models, &estimates, &mut results, params, progress);
         if lift_budget == 0 {
             // Every candidate has now been screened.
             for r in &mut results {
@@ -1158,6 +1175,9 @@ pub fn recognize_with<M: Borrow<Model> + Sync>(
         step.screen.budget = 0;
         lift_pass(models, &estimates, &step, &first, progress, (&mut results, &mut last), true);
     }
+    if budget_lifted {
+        contend(models, &estimates, &mut results, params, progress);
+    }
     if results.iter().all(|m| m.over_budget == 0) {
         // Grown past every lookup: screened in full.
         lift_budget = 0;
@@ -1176,6 +1196,7 @@ pub fn recognize_with<M: Borrow<Model> + Sync>(
         wide_params.screen.budget = 0;
         let second = search_pass(models, &estimates, &wide_params, &wide, progress);
         keep_better(&mut results, second, true);
+        contend(models, &estimates, &mut results, params, progress);
     }
     let lift_cut_by_bound = results.iter().fold(0usize, |n, m| n.saturating_add(m.cut_by_bound));
     let mut scan_bound_mm = None;
@@ -1610,9 +1631,14 @@ fn run_searches(
     let mut cancelled = false;
     let mut reused_evaluations = 0;
     for &rank in &screening.chosen {
-        if let Some(trace) = done.iter().find(|t| t.candidate_rank == rank && !t.interrupted) {
-            reused_evaluations += trace.evaluations();
-            searches.push(trace.clone());
+        // Every search run from this candidate is reused: one, or two where its model was in
+        // contention ([`contend`]).
+        let reused: Vec<&SearchTrace> = done.iter().filter(|t| t.candidate_rank == rank && !t.interrupted).collect();
+        if !reused.is_empty() {
+            for trace in reused {
+                reused_evaluations += trace.evaluations();
+                searches.push(trace.clone());
+            }
             progress.done.fetch_add(1, Ordering::Relaxed);
             continue;
         }
@@ -1622,7 +1648,8 @@ fn run_searches(
             break;
         }
         let e = &estimates[c.side as usize];
-        let start = if params.screen.start_from_screened { screening.poses.get(rank).copied().flatten() } else { None };
+        let from_screened = params.screen.start_from_screened || params.screen.contention > 0.0;
+        let start = if from_screened { screening.poses.get(rank).copied().flatten() } else { None };
         let search = match start {
             Some(pose) => LocalSearch::from_pose(model, e, *c, rank, pose, &params.search),
             None => LocalSearch::new(model, e, *c, rank, &params.search),
@@ -1636,6 +1663,76 @@ fn run_searches(
     }
     let verify_evaluations = verify_closed_form_errors(model, estimates, &mut searches, &params.search, &cancel);
     Searched { searches, cancelled, reused_evaluations, verify_evaluations }
+}
+
+/// The searches of the models in contention ([`ScreenParams::contention`]): of every model
+/// whose best fit is within `contention` times the best one's, each search that started from
+/// its candidate's screened pose and was not yet searched from the site is run again from
+/// there ([`LocalSearch::new`]), and both are kept, the one from the site right after the
+/// other (so the location's spread sees every placement a search from the site would have
+/// found). The scan's results are left as they are: its placements are swept, so its searches
+/// start from them by design.
+fn contend<M: Borrow<Model> + Sync>(
+    models: &[M],
+    estimates: &[ContactEstimate],
+    results: &mut [ModelResult],
+    params: &RecognizeParams,
+    progress: &Progress,
+) {
+    use rayon::prelude::*;
+    let factor = params.screen.contention;
+    let best = best_error(results);
+    if factor.is_nan() || factor <= 0.0 || params.screen.start_from_screened || !best.is_finite() {
+        return;
+    }
+    let cancel = || progress.cancel.load(Ordering::Relaxed);
+    let in_contention = |m: &Model, r: &ModelResult| {
+        !r.scanned && r.status != ModelStatus::Cancelled && screened(m, params) && r.error().is_some_and(|e| e <= factor * best)
+    };
+    let open = |s: &SearchTrace| s.from_screened && !s.contended && !s.interrupted;
+    let todo = |r: &ModelResult| r.searches.iter().filter(|s| open(s)).count();
+    progress.total.fetch_add(
+        models.iter().zip(results.iter()).filter(|(m, r)| in_contention((*m).borrow(), r)).map(|(_, r)| todo(r)).sum(),
+        Ordering::Relaxed,
+    );
+    models.par_iter().zip(results.par_iter_mut()).for_each(|(m, r)| {
+        let model: &Model = m.borrow();
+        if !in_contention(model, r) || todo(r) == 0 {
+            return;
+        }
+        let t = Instant::now();
+        let mut searches = Vec::with_capacity(2 * r.searches.len());
+        for mut s in std::mem::take(&mut r.searches) {
+            if !open(&s) || cancel() {
+                searches.push(s);
+                continue;
+            }
+            progress.done.fetch_add(1, Ordering::Relaxed);
+            let site = estimates
+                .get(s.candidate.side as usize)
+                .and_then(|e| LocalSearch::new(model, e, s.candidate, s.candidate_rank, &params.search))
+                .map(|search| search.run(&cancel));
+            match site {
+                // Cut short by a cancellation: its queries still count.
+                Some(site) if site.interrupted => {
+                    r.other_search_evaluations += site.evaluations();
+                    searches.push(s);
+                }
+                Some(mut site) => {
+                    (s.contended, site.contended) = (true, true);
+                    searches.push(s);
+                    searches.push(site);
+                }
+                None => {
+                    s.contended = true;
+                    searches.push(s);
+                }
+            }
+        }
+        r.searches = searches;
+        r.best_search = best_of(&r.searches);
+        r.search_secs += t.elapsed().as_secs_f64();
+    });
 }
 
 /// On a closed form searched with the Taylor distance `|f| / ‖∇f‖` (the method's, and ours by
@@ -1870,7 +1967,7 @@ fn lift_pass<M: Borrow<Model> + Sync>(
             let t = Instant::now();
             // A search depends on its candidate alone, or on its screened pose too when it
             // starts from there (the same pose only when the prefix's screening was kept).
-            let reusable = prefix_holds && (!params.screen.start_from_screened || known.is_some());
+            let reusable = prefix_holds && (!(params.screen.start_from_screened || params.screen.contention > 0.0) || known.is_some());
             let done: &[SearchTrace] = if reusable { &prior.searches } else { &[] };
             let searched = run_searches(model, estimates, &candidates, &sc, done, params, progress);
             // Each query counted once: those of reused searches are the earlier result's.
@@ -2577,6 +2674,7 @@ mod tests {
         let model = Model::from_mesh("ellipsoid", ellipsoid(45.0, 30.0, 20.0, 5), &TableParams::default());
         let mut with = RecognizeParams::default();
         with.screen.keep = 1;
+        with.screen.contention = 0.0;
         with.widen.ratio = 0.0;
         with.widen.scan_ratio = 0.0;
         assert_eq!(with.screen.alternatives, DEFAULT_ALTERNATIVES);

@@ -459,6 +459,8 @@ impl<'a> LocalSearch<'a> {
             steps: self.steps,
             registration: Registration { error, contact_model, model_from_data: pose, site: self.site },
             interrupted,
+            from_screened: self.start_pose.is_some(),
+            contended: false,
         }
     }
 }
@@ -756,9 +758,12 @@ mod tests {
         let tube = ((p.x * p.x + p.y * p.y).sqrt() - 40.0).hypot(p.z);
         assert!((tube - 15.0).abs() < 0.05, "contact {tube} mm from the tube axis");
         let m = &r.models[0];
-        // The kept candidates are searched, and the winner again from its alternatives.
+        // The kept candidates are searched (twice each, from the screened pose and from the
+        // site, the only model being in contention), and the winner again from its alternatives.
         let keep = if r.scanned { params.widen.scan_keep } else { params.screen.keep };
-        assert!(!m.screening.is_empty() && m.searches.len() <= keep + params.screen.alternatives, "{} searches", m.searches.len());
+        let ranks: std::collections::HashSet<usize> = m.searches.iter().map(|s| s.candidate_rank).collect();
+        assert!(!m.screening.is_empty() && ranks.len() <= keep + params.screen.alternatives, "{} candidates searched", ranks.len());
+        assert!(m.searches.len() <= 2 * keep + params.screen.alternatives, "{} searches", m.searches.len());
         assert!(m.searches.iter().all(|s| s.steps.first().is_some_and(|st| st.kind == StepKind::Start)));
     }
 }
