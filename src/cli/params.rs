@@ -235,11 +235,7 @@ impl ParamArgs {
             p.screen.start_from_screened = b;
         }
         if let Some(c) = self.contention {
-            anyhow::ensure!(
-                c == 0.0 || (c.is_finite() && (1.0..=1000.0).contains(&c)),
-                "--contention must be 0 (every search from its site) or from 1 to 1000 times the best fit, got {c}"
-            );
-            p.screen.contention = c;
+            p.screen.contention = times_best_fit("--contention", "every search from its site", c)?;
         }
         if self.no_refine {
             p.search.refine = false;
@@ -271,18 +267,10 @@ impl ParamArgs {
             p.screen.lift_growth = g;
         }
         if let Some(b) = self.lift_bound {
-            anyhow::ensure!(
-                b == 0.0 || (b.is_finite() && (1.0..=1000.0).contains(&b)),
-                "--lift-bound must be 0 (no bound) or from 1 to 1000 times the best fit, got {b}"
-            );
-            p.screen.lift_bound = b;
+            p.screen.lift_bound = times_best_fit("--lift-bound", "no bound", b)?;
         }
         if let Some(b) = self.scan_bound {
-            anyhow::ensure!(
-                b == 0.0 || (b.is_finite() && (1.0..=1000.0).contains(&b)),
-                "--scan-bound must be 0 (no bound) or from 1 to 1000 times the best fit, got {b}"
-            );
-            p.widen.scan_bound = b;
+            p.widen.scan_bound = times_best_fit("--scan-bound", "no bound", b)?;
         }
         if let Some(n) = self.alternatives {
             anyhow::ensure!(n <= MAX_CANDIDATES, "--alternatives must be at most {MAX_CANDIDATES}, got {n}");
@@ -335,4 +323,13 @@ impl ParamArgs {
         }
         Ok(p)
     }
+}
+
+/// A multiple of the best fit given to `flag`: 0 (`zero`, what 0 means) or from 1 to 1000.
+fn times_best_fit(flag: &str, zero: &str, x: f64) -> anyhow::Result<f64> {
+    anyhow::ensure!(
+        x == 0.0 || (x.is_finite() && (1.0..=1000.0).contains(&x)),
+        "{flag} must be 0 ({zero}) or from 1 to 1000 times the best fit, got {x}"
+    );
+    Ok(x)
 }
