@@ -447,6 +447,12 @@ impl ScreenParams {
     pub fn off() -> ScreenParams {
         ScreenParams { keep: 0, ..ScreenParams::default() }
     }
+
+    /// Whether a pass's searches start from their candidates' screened poses: the scan's
+    /// (`start_from_screened`), or by contention.
+    fn searches_from_screened(&self) -> bool {
+        self.start_from_screened || self.contention > 0.0
+    }
 }
 
 impl RecognizeParams {
@@ -1648,8 +1654,7 @@ fn run_searches(
             break;
         }
         let e = &estimates[c.side as usize];
-        let from_screened = params.screen.start_from_screened || params.screen.contention > 0.0;
-        let start = if from_screened { screening.poses.get(rank).copied().flatten() } else { None };
+        let start = if params.screen.searches_from_screened() { screening.poses.get(rank).copied().flatten() } else { None };
         let search = match start {
             Some(pose) => LocalSearch::from_pose(model, e, *c, rank, pose, &params.search),
             None => LocalSearch::new(model, e, *c, rank, &params.search),
@@ -1967,7 +1972,7 @@ fn lift_pass<M: Borrow<Model> + Sync>(
             let t = Instant::now();
             // A search depends on its candidate alone, or on its screened pose too when it
             // starts from there (the same pose only when the prefix's screening was kept).
-            let reusable = prefix_holds && (!(params.screen.start_from_screened || params.screen.contention > 0.0) || known.is_some());
+            let reusable = prefix_holds && (!params.screen.searches_from_screened() || known.is_some());
             let done: &[SearchTrace] = if reusable { &prior.searches } else { &[] };
             let searched = run_searches(model, estimates, &candidates, &sc, done, params, progress);
             // Each query counted once: those of reused searches are the earlier result's.
