@@ -255,6 +255,12 @@ fn recognize_exits_2_naming_the_file_or_flag_on_each_bad_input() {
         with("whiteness of 3", &["--white-min", "3"], &["--white-min must be from 0 to 2", "got 3"]),
         with("white confidence above 1", &["--white-confidence", "1.5"], &["--white-confidence must be from 0 to 1", "got 1.5"]),
         with("a lift bound below 1", &["--lift-bound", "0.5"], &["--lift-bound must be 0 (no bound) or from 1 to 1000", "got 0.5"]),
+        with(
+            "seed offsets past a half-turn",
+            &["--seed-half-width", "200"],
+            &["--seed-half-width must be from 0 to 180 degrees", "got 200"],
+        ),
+        with("a seed step of zero", &["--seed-step", "0"], &["--seed-step must be from 0.1 to 180 degrees", "got 0"]),
         with("a scan bound of infinity", &["--scan-bound", "inf"], &["--scan-bound must be 0 (no bound) or from 1 to 1000", "got inf"]),
         with("too many ring candidates", &["--ring-candidates", "10001"], &["--ring-candidates must be at most 10000", "got 10001"]),
         with("unknown mesh distance", &["--mesh-distance", "bogus"], &["--mesh-distance", "bogus"]),

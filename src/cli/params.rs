@@ -89,6 +89,13 @@ pub struct ParamArgs {
     /// from its site).
     #[arg(long)]
     pub contention: Option<f64>,
+    /// Screening rotations around each seeded one: offsets up to this many degrees either
+    /// side, in steps of `--seed-step` (the default 0: the seed and its half-turn alone).
+    #[arg(long)]
+    pub seed_half_width: Option<f64>,
+    /// The step of those offsets, degrees.
+    #[arg(long)]
+    pub seed_step: Option<f64>,
     /// Normal orientations to try.
     #[arg(long, value_enum)]
     pub sides: Option<SidesArg>,
@@ -233,6 +240,14 @@ impl ParamArgs {
         }
         if let Some(b) = self.search_from_screened {
             p.screen.start_from_screened = b;
+        }
+        if let Some(w) = self.seed_half_width {
+            anyhow::ensure!(w.is_finite() && (0.0..=180.0).contains(&w), "--seed-half-width must be from 0 to 180 degrees, got {w}");
+            p.screen.seed_half_width_deg = w;
+        }
+        if let Some(w) = self.seed_step {
+            anyhow::ensure!(w.is_finite() && (0.1..=180.0).contains(&w), "--seed-step must be from 0.1 to 180 degrees, got {w}");
+            p.screen.seed_step_deg = w;
         }
         if let Some(c) = self.contention {
             p.screen.contention = times_best_fit("--contention", "every search from its site", c)?;
