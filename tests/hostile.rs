@@ -143,6 +143,11 @@ fn every_stored_index_of_a_session_is_checked() {
             "params.widen.white_ratio must be zero or positive, got -1.0".into(),
         ),
         (
+            "seed_half_width.json",
+            Box::new(|v| v["params"]["screen"]["seed_half_width_deg"] = 1e12.into()),
+            "params.screen.seed_half_width_deg must be from 0 to 180 degrees, got 1000000000000.0".into(),
+        ),
+        (
             "lift_bound.json",
             Box::new(|v| v["params"]["screen"]["lift_bound"] = 0.5.into()),
             "params.screen.lift_bound must be 0 (no bound) or from 1 to 1000, got 0.5".into(),

@@ -363,7 +363,11 @@ fn check_params(p: &RecognizeParams) -> Result<(), String> {
             return Err(format!("params.{name} must be in [0.001, 360] degrees, got {x:?}"));
         }
     }
-    non_negative("screen.seed_half_width_deg", sc.seed_half_width_deg)?;
+    // Unbounded, a huge half-width would ask for billions of rotations per candidate.
+    let seed_max = crate::cli::params::MAX_SEED_HALF_WIDTH_DEG;
+    if !(0.0..=seed_max).contains(&sc.seed_half_width_deg) {
+        return Err(format!("params.screen.seed_half_width_deg must be from 0 to {seed_max} degrees, got {:?}", sc.seed_half_width_deg));
+    }
     non_negative("screen.lookup_separation_mm", sc.lookup_separation_mm)?;
     non_negative("screen.min_separation_mm", sc.min_separation_mm)?;
     if sc.refine_iterations > 10_000 {

@@ -11,6 +11,11 @@ pub const MAX_CANDIDATES: usize = 10_000;
 /// Widest box, in the touch's curvature uncertainty, `--ring-box-scale` accepts.
 pub const MAX_RING_BOX_SCALE: f64 = 100.0;
 
+/// Widest screening offsets around a seeded rotation, degrees, that `--seed-half-width` and a
+/// session accept: a half-turn, past which the offsets around the seed and around its
+/// half-turn only repeat one another.
+pub const MAX_SEED_HALF_WIDTH_DEG: f64 = 180.0;
+
 /// Distance on meshes.
 #[derive(Clone, Copy, Debug, ValueEnum)]
 pub enum MeshDistanceArg {
@@ -242,11 +247,14 @@ impl ParamArgs {
             p.screen.start_from_screened = b;
         }
         if let Some(w) = self.seed_half_width {
-            anyhow::ensure!(w.is_finite() && (0.0..=180.0).contains(&w), "--seed-half-width must be from 0 to 180 degrees, got {w}");
+            anyhow::ensure!(
+                (0.0..=MAX_SEED_HALF_WIDTH_DEG).contains(&w),
+                "--seed-half-width must be from 0 to {MAX_SEED_HALF_WIDTH_DEG} degrees, got {w}"
+            );
             p.screen.seed_half_width_deg = w;
         }
         if let Some(w) = self.seed_step {
-            anyhow::ensure!(w.is_finite() && (0.1..=180.0).contains(&w), "--seed-step must be from 0.1 to 180 degrees, got {w}");
+            anyhow::ensure!((0.1..=180.0).contains(&w), "--seed-step must be from 0.1 to 180 degrees, got {w}");
             p.screen.seed_step_deg = w;
         }
         if let Some(c) = self.contention {
