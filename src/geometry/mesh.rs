@@ -882,6 +882,7 @@ impl Mesh {
     }
 
     /// The three corner positions of triangle `f` (mm); `f` must be below [`Mesh::n_triangles`].
+    #[inline]
     pub fn triangle_points(&self, f: u32) -> [Point3<f64>; 3] {
         let t = self.triangles[f as usize];
         [self.vertices.at(t[0] as usize), self.vertices.at(t[1] as usize), self.vertices.at(t[2] as usize)]
@@ -906,6 +907,7 @@ impl Mesh {
     }
 
     /// Triangles incident to vertex `v`.
+    #[inline]
     pub fn vertex_faces(&self, v: u32) -> &[u32] {
         let v = v as usize;
         &self.vertex_faces[self.vertex_face_offsets[v] as usize..self.vertex_face_offsets[v + 1] as usize]
@@ -1079,6 +1081,7 @@ impl Mesh {
     /// its band (more than four cells from every vertex, a placement far from fitting) gets
     /// the exact projection ([`Mesh::project_point`], never more than the local value): a k-d
     /// tree query from far away visits many leaves, the BVH few.
+    #[inline]
     pub fn local_projection(&self, p: &Point3<f64>) -> MeshProjection {
         match self.local_vertex(p) {
             Some(v) => self.projection_around(p, v),
@@ -1102,6 +1105,7 @@ impl Mesh {
     /// below `cap`, and `None` exactly when it is not. Only a point outside the grid's band
     /// gains: its exact projection starts the BVH's search at `cap`
     /// ([`Mesh::project_point_below`]).
+    #[inline]
     pub fn local_projection_below(&self, p: &Point3<f64>, cap: f64) -> Option<MeshProjection> {
         match self.local_vertex(p) {
             Some(v) => Some(self.projection_around(p, v)).filter(|q| q.distance < cap || q.distance.is_nan()),
@@ -1114,6 +1118,7 @@ impl Mesh {
     /// finish the query without looking it up again. Off the grid's band, `0` and no vertex
     /// (the exact projection's case). The bound is lowered by a relative `1e-9` and `1e-9` mm,
     /// far above the rounding of either side, so that it stays below the computed distance.
+    #[inline]
     pub fn local_floor(&self, p: &Point3<f64>) -> (Option<u32>, f64) {
         let found = match self.near.get() {
             Some(grid) => grid.nearest(&self.vertices, p),
@@ -1133,6 +1138,7 @@ impl Mesh {
 
     /// [`Mesh::local_projection_below`] (or, with an infinite `cap`, [`Mesh::local_projection`])
     /// of a point whose nearest vertex [`Mesh::local_floor`] gave: the same answer.
+    #[inline]
     pub fn local_projection_from(&self, p: &Point3<f64>, vertex: Option<u32>, cap: f64) -> Option<MeshProjection> {
         match vertex {
             Some(v) => Some(self.projection_around(p, v)).filter(|q| q.distance < cap || q.distance.is_nan()),
@@ -1148,6 +1154,10 @@ impl Mesh {
     }
 
     /// The closest point to `p` on the triangles around vertex `v`.
+    // Marked `#[inline]`, as are the local query's other small functions: the `dev` profile
+    // compiles the crate in many codegen units, and a function is inlined into another unit
+    // only when marked (1.2 × per touch: BENCHMARKS.md, the twenty-seventh round).
+    #[inline]
     fn projection_around(&self, p: &Point3<f64>, v: u32) -> MeshProjection {
         let mut best =
             MeshProjection { point: self.vertex(v), face: self.vertex_faces(v).first().copied().unwrap_or(0), distance: f64::INFINITY };
@@ -1386,6 +1396,7 @@ fn winding_normal(vertices: &(impl VertexPositions + ?Sized), t: &[u32; 3]) -> V
 }
 
 /// Closest point to `p` on the triangle `abc`, in f64 (Ericson, Real-Time Collision Detection §5.1.5).
+#[inline]
 pub fn closest_point_on_triangle(p: &Point3<f64>, a: &Point3<f64>, b: &Point3<f64>, c: &Point3<f64>) -> Point3<f64> {
     let ab = b - a;
     let ac = c - a;
