@@ -261,6 +261,12 @@ fn recognize_exits_2_naming_the_file_or_flag_on_each_bad_input() {
             &["--seed-half-width must be from 0 to 180 degrees", "got 200"],
         ),
         with("a seed step of zero", &["--seed-step", "0"], &["--seed-step must be from 0.1 to 180 degrees", "got 0"]),
+        with("a screen stride of zero", &["--screen-stride", "0"], &["--screen-stride must be from 1 to 1000", "got 0"]),
+        with(
+            "too many screening refinement steps",
+            &["--screen-refine-steps", "10001"],
+            &["--screen-refine-steps must be at most 10000", "got 10001"],
+        ),
         with("a scan bound of infinity", &["--scan-bound", "inf"], &["--scan-bound must be 0 (no bound) or from 1 to 1000", "got inf"]),
         with("too many ring candidates", &["--ring-candidates", "10001"], &["--ring-candidates must be at most 10000", "got 10001"]),
         with("unknown mesh distance", &["--mesh-distance", "bogus"], &["--mesh-distance", "bogus"]),

@@ -370,8 +370,9 @@ fn check_params(p: &RecognizeParams) -> Result<(), String> {
     }
     non_negative("screen.lookup_separation_mm", sc.lookup_separation_mm)?;
     non_negative("screen.min_separation_mm", sc.min_separation_mm)?;
-    if sc.refine_iterations > 10_000 {
-        return Err(format!("params.screen.refine_iterations is {}, at most 10000", sc.refine_iterations));
+    let steps_max = crate::cli::params::MAX_SCREEN_REFINE_STEPS;
+    if sc.refine_iterations > steps_max {
+        return Err(format!("params.screen.refine_iterations is {}, at most {steps_max}", sc.refine_iterations));
     }
     if !(sc.contention == 0.0 || (1.0..=1000.0).contains(&sc.contention)) {
         return Err(format!("params.screen.contention must be 0 (every search from its site) or from 1 to 1000, got {:?}", sc.contention));

@@ -16,6 +16,13 @@ pub const MAX_RING_BOX_SCALE: f64 = 100.0;
 /// half-turn only repeat one another.
 pub const MAX_SEED_HALF_WIDTH_DEG: f64 = 180.0;
 
+/// The largest `--screen-stride`: more than any touch's samples per curve, so one point.
+pub const MAX_SCREEN_STRIDE: usize = 1000;
+
+/// The most refinement steps a screened candidate may take (`--screen-refine-steps`, and a
+/// session's `screen.refine_iterations`).
+pub const MAX_SCREEN_REFINE_STEPS: usize = 10_000;
+
 /// Distance on meshes.
 #[derive(Clone, Copy, Debug, ValueEnum)]
 pub enum MeshDistanceArg {
@@ -101,6 +108,13 @@ pub struct ParamArgs {
     /// The step of those offsets, degrees.
     #[arg(long)]
     pub seed_step: Option<f64>,
+    /// Screen each candidate on every this-many-th data point (the default 4).
+    #[arg(long)]
+    pub screen_stride: Option<usize>,
+    /// Gauss–Newton steps of each screened candidate's refinement (the default 3; `0` = the
+    /// placement at its seeded rotations alone).
+    #[arg(long)]
+    pub screen_refine_steps: Option<usize>,
     /// Normal orientations to try.
     #[arg(long, value_enum)]
     pub sides: Option<SidesArg>,
@@ -256,6 +270,14 @@ impl ParamArgs {
         if let Some(w) = self.seed_step {
             anyhow::ensure!((0.1..=180.0).contains(&w), "--seed-step must be from 0.1 to 180 degrees, got {w}");
             p.screen.seed_step_deg = w;
+        }
+        if let Some(n) = self.screen_stride {
+            anyhow::ensure!((1..=MAX_SCREEN_STRIDE).contains(&n), "--screen-stride must be from 1 to {MAX_SCREEN_STRIDE}, got {n}");
+            p.screen.stride = n;
+        }
+        if let Some(n) = self.screen_refine_steps {
+            anyhow::ensure!(n <= MAX_SCREEN_REFINE_STEPS, "--screen-refine-steps must be at most {MAX_SCREEN_REFINE_STEPS}, got {n}");
+            p.screen.refine_iterations = n;
         }
         if let Some(c) = self.contention {
             p.screen.contention = times_best_fit("--contention", "every search from its site", c)?;
