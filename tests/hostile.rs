@@ -148,6 +148,16 @@ fn every_stored_index_of_a_session_is_checked() {
             "params.screen.seed_half_width_deg must be from 0 to 180 degrees, got 1000000000000.0".into(),
         ),
         (
+            "screen_stride.json",
+            Box::new(|v| v["params"]["screen"]["stride"] = 0.into()),
+            "params.screen.stride must be from 1 to 1000, got 0".into(),
+        ),
+        (
+            "screen_refine_steps.json",
+            Box::new(|v| v["params"]["screen"]["refine_iterations"] = 20_000.into()),
+            "params.screen.refine_iterations is 20000, at most 10000".into(),
+        ),
+        (
             "lift_bound.json",
             Box::new(|v| v["params"]["screen"]["lift_bound"] = 0.5.into()),
             "params.screen.lift_bound must be 0 (no bound) or from 1 to 1000, got 0.5".into(),

@@ -355,8 +355,9 @@ fn check_params(p: &RecognizeParams) -> Result<(), String> {
         ));
     }
     let sc = &p.screen;
-    if sc.stride == 0 {
-        return Err("params.screen.stride must be at least 1".into());
+    let stride_max = crate::cli::params::MAX_SCREEN_STRIDE;
+    if !(1..=stride_max).contains(&sc.stride) {
+        return Err(format!("params.screen.stride must be from 1 to {stride_max}, got {}", sc.stride));
     }
     for (name, x) in [("screen.seed_step_deg", sc.seed_step_deg), ("screen.sweep_step_deg", sc.sweep_step_deg)] {
         if !(1e-3..=360.0).contains(&x) {
