@@ -117,7 +117,7 @@ fn ply_and_stl_in_every_encoding_load_exactly_the_mesh_obj_gives() {
     sphere.write_obj(&obj).unwrap();
     let (reference, _) = Mesh::load(&obj).unwrap();
     assert!(reference.n_vertices() > 300 && reference.n_triangles() > 600, "{reference:?}");
-    let (v, t) = (&reference.vertices().to_vec(), reference.triangles());
+    let (v, t) = (&reference.vertices().to_vec(), &reference.triangles().to_vec());
     let faces: Vec<Vec<u32>> = t.iter().map(|f| f.to_vec()).collect();
 
     let mut via_crate = Vec::new();
@@ -185,8 +185,8 @@ fn recognize_takes_ply_and_stl_models_from_a_folder() {
     let (hammer, _) = Mesh::load(&meshes.join("hammer.obj")).unwrap();
     let (bear, _) = Mesh::load(&meshes.join("teddy_bear.obj")).unwrap();
     // Doubles keep the hammer exactly as bundled; STL rounds the bear to f32.
-    let ply = put(&db_dir, "hammer.ply", &ply_binary(&hammer.vertices().to_vec(), hammer.triangles(), false, true));
-    put(&db_dir, "teddy_bear.stl", &stl_binary(&bear.vertices().to_vec(), bear.triangles(), b"", bear.n_triangles() as u32));
+    let ply = put(&db_dir, "hammer.ply", &ply_binary(&hammer.vertices().to_vec(), &hammer.triangles().to_vec(), false, true));
+    put(&db_dir, "teddy_bear.stl", &stl_binary(&bear.vertices().to_vec(), &bear.triangles().to_vec(), b"", bear.n_triangles() as u32));
     std::fs::copy(meshes.join("toy_turtle.obj"), db_dir.join("toy_turtle.obj")).unwrap();
     std::fs::write(db_dir.join("notes.txt"), "not a model").unwrap();
 

@@ -25,7 +25,7 @@ use parry3d::bounding_volume::Aabb;
 use parry3d::math::Vector;
 use parry3d::partitioning::{Bvh, BvhBuildStrategy, BvhNode};
 
-use super::mesh::closest_point_on_triangle;
+use super::mesh::{Triangles, closest_point_on_triangle};
 use super::positions::VertexPositions;
 
 /// Triangles per BVH leaf: 8 keeps the index at about a fifth of a per-triangle BVH and a
@@ -121,8 +121,8 @@ fn ray_triangle(origin: &Point3<f64>, dir: &Vector3<f64>, a: &Point3<f64>, b: &P
 impl FaceBvh {
     /// Orders the clusters of `triangles` over `vertices` (indices in range, at least one
     /// triangle); the BVH over them is built on the first query.
-    pub fn build(vertices: &(impl VertexPositions + ?Sized), triangles: &[[u32; 3]]) -> FaceBvh {
-        let corner = |f: usize, k: usize| vertices.at(triangles[f][k] as usize);
+    pub fn build(vertices: &(impl VertexPositions + ?Sized), triangles: &Triangles) -> FaceBvh {
+        let corner = |f: usize, k: usize| vertices.at(triangles.at(f)[k] as usize);
         let centroids: Vec<Point3<f64>> =
             (0..triangles.len()).map(|f| Point3::from((corner(f, 0).coords + corner(f, 1).coords + corner(f, 2).coords) / 3.0)).collect();
         let mut order: Vec<u32> = (0..triangles.len() as u32).collect();
@@ -134,7 +134,7 @@ impl FaceBvh {
     /// the triangles, as [`FaceBvh::order`] gave it, read back from the model cache), without
     /// the median split; the BVH over the clusters is built on the first query. `None` if
     /// `order` is not a permutation of the triangles or a triangle has a vertex out of range.
-    pub fn from_order(vertices: &(impl VertexPositions + ?Sized), triangles: &[[u32; 3]], order: Vec<u32>) -> Option<FaceBvh> {
+    pub fn from_order(vertices: &(impl VertexPositions + ?Sized), triangles: &Triangles, order: Vec<u32>) -> Option<FaceBvh> {
         if order.len() != triangles.len() || triangles.is_empty() {
             return None;
         }
@@ -144,7 +144,7 @@ impl FaceBvh {
                 return None;
             }
         }
-        if triangles.iter().flatten().any(|&v| v as usize >= vertices.count()) {
+        if triangles.iter().flatten().any(|v| v as usize >= vertices.count()) {
             return None;
         }
         Some(FaceBvh::from_valid_order(order))
@@ -159,7 +159,7 @@ impl FaceBvh {
     /// The BVH over the clusters' boxes, built on the first call (the clusters' boxes of
     /// `vertices` and `triangles`, the mesh this index was made for, and parry3d's binned build
     /// over them); concurrent first callers wait for one build.
-    pub(crate) fn tree(&self, vertices: &(impl VertexPositions + ?Sized), triangles: &[[u32; 3]]) -> &Bvh {
+    pub(crate) fn tree(&self, vertices: &(impl VertexPositions + ?Sized), triangles: &Triangles) -> &Bvh {
         self.bvh.get_or_init(|| Bvh::from_leaves(BvhBuildStrategy::Binned, &self.boxes(vertices, triangles)))
     }
 
@@ -169,8 +169,8 @@ impl FaceBvh {
     }
 
     /// The clusters' boxes, f32 rounded outwards.
-    fn boxes(&self, vertices: &(impl VertexPositions + ?Sized), triangles: &[[u32; 3]]) -> Vec<Aabb> {
-        let corner = |f: usize, k: usize| vertices.at(triangles[f][k] as usize);
+    fn boxes(&self, vertices: &(impl VertexPositions + ?Sized), triangles: &Triangles) -> Vec<Aabb> {
+        let corner = |f: usize, k: usize| vertices.at(triangles.at(f)[k] as usize);
         self.order
             .chunks(CLUSTER)
             .map(|faces| {
@@ -200,7 +200,7 @@ impl FaceBvh {
 
     /// The triangle closest to `p` and the closest point on it, in f64; the first found among
     /// equally close ones. A non-finite `p` gives triangle 0 and a NaN distance.
-    pub fn project(&self, vertices: &(impl VertexPositions + ?Sized), triangles: &[[u32; 3]], p: &Point3<f64>) -> Closest {
+    pub fn project(&self, vertices: &(impl VertexPositions + ?Sized), triangles: &Triangles, p: &Point3<f64>) -> Closest {
         match self.project_below(vertices, triangles, p, f64::INFINITY) {
             Some(c) => c,
             // Unreachable with an infinite cap: some triangle is always found.
@@ -220,7 +220,7 @@ impl FaceBvh {
     pub fn project_below(
         &self,
         vertices: &(impl VertexPositions + ?Sized),
-        triangles: &[[u32; 3]],
+        triangles: &Triangles,
         p: &Point3<f64>,
         cap: f64,
     ) -> Option<Closest> {
@@ -231,7 +231,7 @@ impl FaceBvh {
             return None;
         }
         let on = |f: u32| {
-            let t = triangles[f as usize];
+            let t = triangles.at(f as usize);
             let q = closest_point_on_triangle(p, &vertices.at(t[0] as usize), &vertices.at(t[1] as usize), &vertices.at(t[2] as usize));
             (f, q, (q - p).norm_squared())
         };
@@ -270,8 +270,8 @@ impl FaceBvh {
     }
 
     /// Triangle `f`'s closest point to `p`.
-    fn on_triangle(&self, vertices: &(impl VertexPositions + ?Sized), triangles: &[[u32; 3]], p: &Point3<f64>, f: u32) -> Closest {
-        let t = triangles[f as usize];
+    fn on_triangle(&self, vertices: &(impl VertexPositions + ?Sized), triangles: &Triangles, p: &Point3<f64>, f: u32) -> Closest {
+        let t = triangles.at(f as usize);
         let point = closest_point_on_triangle(p, &vertices.at(t[0] as usize), &vertices.at(t[1] as usize), &vertices.at(t[2] as usize));
         Closest { face: f, point, distance: (point - p).norm() }
     }
@@ -281,7 +281,7 @@ impl FaceBvh {
     pub fn cast_ray(
         &self,
         vertices: &(impl VertexPositions + ?Sized),
-        triangles: &[[u32; 3]],
+        triangles: &Triangles,
         origin: &Point3<f64>,
         dir: &Vector3<f64>,
     ) -> Option<(u32, f64)> {
@@ -306,7 +306,7 @@ impl FaceBvh {
             |leaf, _| {
                 let mut improved = None;
                 for &f in self.cluster(leaf) {
-                    let t = triangles[f as usize];
+                    let t = triangles.at(f as usize);
                     let (a, b, c) = (vertices.at(t[0] as usize), vertices.at(t[1] as usize), vertices.at(t[2] as usize));
                     if let Some(tf) = ray_triangle(origin, dir, &a, &b, &c)
                         && best.get().is_none_or(|(_, bt)| tf < bt)
@@ -341,7 +341,7 @@ mod tests {
     }
 
     /// Brute force over every triangle.
-    fn brute(vertices: &(impl VertexPositions + ?Sized), triangles: &[[u32; 3]], p: &Point3<f64>) -> f64 {
+    fn brute(vertices: &(impl VertexPositions + ?Sized), triangles: &Triangles, p: &Point3<f64>) -> f64 {
         triangles
             .iter()
             .map(|t| {
@@ -427,7 +427,7 @@ mod tests {
         // From outside: the near side, at about 30 - 0 = 30 mm short of the centre.
         let (f, tt) = bvh.cast_ray(v, t, &Point3::new(0.0, 0.0, -100.0), &Vector3::z()).unwrap();
         assert!((tt - 70.0).abs() < 0.5, "{tt}");
-        let [a, b, c] = t[f as usize].map(|k| v.at(k as usize));
+        let [a, b, c] = t.at(f as usize).map(|k| v.at(k as usize));
         assert!(ray_triangle(&Point3::new(0.0, 0.0, -100.0), &Vector3::z(), &a, &b, &c).is_some());
         // From inside: the far wall, from its back side.
         let (_, tt) = bvh.cast_ray(v, t, &Point3::origin(), &Vector3::x()).unwrap();

@@ -24,6 +24,9 @@ use kiddo::{ImmutableKdTree, SquaredEuclidean};
 use nalgebra::{Point3, Vector3};
 
 mod store;
+mod triangles;
+
+pub use triangles::Triangles;
 
 /// Marker in [`Mesh::face_neighbours`] for an edge with no neighbour (boundary or unpaired
 /// non-manifold edge).
@@ -132,7 +135,8 @@ pub struct MeshProjection {
 /// A mesh's memory by part, bytes ([`Mesh::memory`]).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
 pub struct MeshMemory {
-    /// Positions (f32), triangles (u32) and vertex normals (f32).
+    /// Positions (f32), triangles (u16 up to 65,536 vertices, else u32) and vertex normals
+    /// (f32).
     pub geometry: usize,
     /// Vertex → faces, face → neighbours, vertex → 1-ring.
     pub adjacency: usize,
@@ -318,7 +322,8 @@ fn face_adjacency(triangles: &[[u32; 3]]) -> FaceAdjacency {
 pub struct Mesh {
     /// f32 offsets from an origin ([`crate::geometry::positions`]), read back into f64.
     vertices: Positions,
-    triangles: Vec<[u32; 3]>,
+    /// Two bytes an index up to 65,536 vertices ([`Triangles`]).
+    triangles: Triangles,
     /// Unit, f32.
     vertex_normals: Vec<[f32; 3]>,
     vertex_face_offsets: Vec<u32>,
@@ -377,7 +382,7 @@ impl LocalBounds {
         // difference; then one root per vertex.
         let n = mesh.vertices.len();
         let (mut r2, mut t2) = (vec![0.0f64; n], vec![0.0f64; n]);
-        for &[i, j, k] in &mesh.triangles {
+        for [i, j, k] in mesh.triangles.iter() {
             let (a, b, c) = (mesh.vertex(i), mesh.vertex(j), mesh.vertex(k));
             let (ab, ac, bc) = ((b - a).norm_squared(), (c - a).norm_squared(), (c - b).norm_squared());
             let cross = (b - a).cross(&(c - a));
@@ -637,6 +642,7 @@ impl Mesh {
         let edge_length_sum: f64 = unique_edges.iter().map(|&(a, b)| (vertices.at(b as usize) - vertices.at(a as usize)).norm()).sum();
         let mean_edge_length = edge_length_sum / unique_edges.len() as f64;
 
+        let triangles = Triangles::of(triangles, vertices.len());
         let faces = FaceBvh::build(&vertices, &triangles);
         Ok(Self::assemble(vertices, triangles, vertex_normals, vertex_face_offsets, vertex_faces, mean_edge_length, faces))
     }
@@ -646,7 +652,7 @@ impl Mesh {
     /// request.
     fn assemble(
         vertices: Positions,
-        triangles: Vec<[u32; 3]>,
+        triangles: Triangles,
         vertex_normals: Vec<[f32; 3]>,
         vertex_face_offsets: Vec<u32>,
         vertex_faces: Vec<u32>,
@@ -841,7 +847,7 @@ impl Mesh {
             for p in self.vertices.iter() {
                 writeln!(w, "v {} {} {}", p.x, p.y, p.z).map_err(&write)?;
             }
-            for t in &self.triangles {
+            for t in self.triangles.iter() {
                 writeln!(w, "f {} {} {}", t[0] + 1, t[1] + 1, t[2] + 1).map_err(&write)?;
             }
             let file = w.into_inner().map_err(|e| MeshError::Io { action: "flush the temporary file".into(), source: e.into_error() })?;
@@ -861,7 +867,7 @@ impl Mesh {
     }
 
     /// Triangles as vertex indices, counter-clockwise seen from outside.
-    pub fn triangles(&self) -> &[[u32; 3]] {
+    pub fn triangles(&self) -> &Triangles {
         &self.triangles
     }
 
@@ -884,14 +890,14 @@ impl Mesh {
     /// The three corner positions of triangle `f` (mm); `f` must be below [`Mesh::n_triangles`].
     #[inline]
     pub fn triangle_points(&self, f: u32) -> [Point3<f64>; 3] {
-        let t = self.triangles[f as usize];
+        let t = self.triangles.at(f as usize);
         [self.vertices.at(t[0] as usize), self.vertices.at(t[1] as usize), self.vertices.at(t[2] as usize)]
     }
 
     /// Unit normal of triangle `f` (from the winding; `+z` for a triangle without area),
     /// computed when asked: a mesh does not store them.
     pub fn face_normal(&self, f: u32) -> Vector3<f64> {
-        winding_normal(&self.vertices, &self.triangles[f as usize])
+        winding_normal(&self.vertices, &self.triangles.at(f as usize))
     }
 
     /// Unit vertex normals: normalized sum of the unit normals of the incident triangles (method
@@ -925,7 +931,7 @@ impl Mesh {
     pub fn vertex_neighbours_into(&self, v: u32, out: &mut Vec<u32>) {
         out.clear();
         for &f in self.vertex_faces(v) {
-            out.extend(self.triangles[f as usize].iter().copied().filter(|&w| w != v));
+            out.extend(self.triangles.at(f as usize).into_iter().filter(|&w| w != v));
         }
         out.sort_unstable();
         out.dedup();
@@ -949,7 +955,7 @@ impl Mesh {
     /// For each triangle, the neighbour across edge `i` (from corner `i` to corner `i+1`), or
     /// [`NO_FACE`] on a boundary or an unpaired non-manifold edge. Built on the first call.
     pub fn face_neighbours(&self) -> &[[u32; 3]] {
-        self.face_neighbours.get_or_init(|| face_adjacency(&self.triangles).neighbours)
+        self.face_neighbours.get_or_init(|| face_adjacency(&self.triangles.to_vec()).neighbours)
     }
 
     /// The neighbour of triangle `f` across its edge `edge` (0..3), if any.
@@ -1051,7 +1057,7 @@ impl Mesh {
     }
 
     /// What this mesh holds in memory, bytes, by part: the geometry (positions, triangles and
-    /// vertex normals: f32, u32, f32), the adjacency, the k-d tree once built (estimated from its points:
+    /// vertex normals: f32, u16 or u32, f32), the adjacency, the k-d tree once built (estimated from its points:
     /// coordinates and item per point), the BVH over clusters of triangles, and the
     /// nearest-vertex grid once built.
     pub fn memory(&self) -> MeshMemory {
@@ -1059,7 +1065,7 @@ impl Mesh {
             std::mem::size_of_val(v)
         }
         MeshMemory {
-            geometry: self.vertices.heap_bytes() + bytes(&self.triangles) + bytes(&self.vertex_normals),
+            geometry: self.vertices.heap_bytes() + self.triangles.heap_bytes() + bytes(&self.vertex_normals),
             adjacency: bytes(&self.vertex_face_offsets) + bytes(&self.vertex_faces) + self.face_neighbours.get().map_or(0, |n| bytes(n)),
             kd_tree: self
                 .kdtree
@@ -1624,7 +1630,7 @@ mod tests {
             vec![Point3::origin(), a, Point3::new(0.0, 10.0, 0.0), a + Vector3::new(1e-7, 0.0, 0.0), Point3::new(0.0, 0.0, 10.0)];
         let (mesh, warnings) = Mesh::from_triangles(vertices, vec![[0, 1, 2], [0, 4, 3]]).unwrap();
         assert_eq!(mesh.n_vertices(), 4);
-        assert_eq!(mesh.triangles(), &[[0, 1, 2], [0, 3, 1]]);
+        assert_eq!(mesh.triangles().to_vec(), [[0, 1, 2], [0, 3, 1]]);
         assert_eq!(warnings, ["merged 1 duplicate vertices (bit-equal positions, once rounded to the mesh's f32 precision) of 5"]);
         assert_eq!(mesh.vertex(1), a);
     }
@@ -1871,7 +1877,7 @@ mod tests {
         let flat = grid(30.0, 6);
         let jittered = (0..flat.n_vertices() as u32)
             .map(|v| flat.vertex(v) + Vector3::new(rng.random_range(-1.5..1.5), rng.random_range(-1.5..1.5), rng.random_range(-2.0..2.0)));
-        let open = Mesh::from_triangles(jittered.collect(), flat.triangles.clone()).unwrap().0;
+        let open = Mesh::from_triangles(jittered.collect(), flat.triangles.to_vec()).unwrap().0;
         for mesh in [&smooth, &sharp, &open] {
             mesh.local_floor(&Point3::new(1.0, 2.0, 3.0));
             let b = mesh.local_bounds.get().unwrap();
@@ -1964,7 +1970,7 @@ mod tests {
     fn interpolated_normal_blends_vertex_normals() {
         let mesh = icosphere(33.0, 10);
         let f = 17;
-        let t = mesh.triangles()[f as usize];
+        let t = mesh.triangles().at(f as usize);
         let [a, b, c] = mesh.triangle_points(f);
         // The vertex normals are stored in f32: unit within 1e-7, normalized again here.
         assert!((mesh.surface_point_frame(f, &a).unwrap() - mesh.vertex_normal(t[0])).norm() < 1e-7);

@@ -76,7 +76,7 @@ impl Cut<'_> {
 
     /// Local edges of face `f` whose endpoints lie on different sides (0 or 2 of them).
     fn crossed_edges(&self, f: u32) -> ([usize; 2], usize) {
-        let t = self.mesh.triangles()[f as usize];
+        let t = self.mesh.triangles().at(f as usize);
         let side = [self.positive(t[0]), self.positive(t[1]), self.positive(t[2])];
         let mut out = [0usize; 2];
         let mut n = 0;
@@ -92,7 +92,7 @@ impl Cut<'_> {
     /// Where the plane crosses local edge `i` of face `f`, computed from the edge's vertices in
     /// index order so that both faces of the edge get the same bits.
     fn crossing(&self, f: u32, i: usize) -> Point3<f64> {
-        let t = self.mesh.triangles()[f as usize];
+        let t = self.mesh.triangles().at(f as usize);
         let (a, b) = (t[i].min(t[(i + 1) % 3]), t[i].max(t[(i + 1) % 3]));
         let (sa, sb) = (self.s(a), self.s(b));
         let (pa, pb) = (self.mesh.vertex(a), self.mesh.vertex(b));
@@ -117,7 +117,7 @@ fn distance_to_segment(p: &Point3<f64>, a: &Point3<f64>, b: &Point3<f64>) -> f64
 
 /// The local edge of face `g` joining vertices `a` and `b`.
 fn local_edge(mesh: &Mesh, g: u32, a: u32, b: u32) -> Option<usize> {
-    let t = mesh.triangles()[g as usize];
+    let t = mesh.triangles().at(g as usize);
     (0..3).find(|&i| {
         let (p, q) = (t[i], t[(i + 1) % 3]);
         (p == a && q == b) || (p == b && q == a)
@@ -181,7 +181,7 @@ pub fn walk_section(
         if next == arc_lengths.len() {
             return Ok(out);
         }
-        let t = mesh.triangles()[face as usize];
+        let t = mesh.triangles().at(face as usize);
         let (a, b) = (t[exit], t[(exit + 1) % 3]);
         let Some(g) = mesh.face_neighbour(face, exit) else {
             return Err(SectionError::RanOffBoundary { at_length: walked });
@@ -217,7 +217,7 @@ pub fn walk_section(
 fn first_exit(cut: &Cut<'_>, start: Point3<f64>, start_face: u32, dir: &Vector3<f64>) -> Result<(u32, usize, Point3<f64>), SectionError> {
     let mesh = cut.mesh;
     let eps = 1e-7 * mesh.diagonal().max(1e-3) + 1e-4 * mesh.mean_edge_length();
-    let t = mesh.triangles()[start_face as usize];
+    let t = mesh.triangles().at(start_face as usize);
     let mut candidates: Vec<u32> = vec![start_face];
     for (i, &v) in t.iter().enumerate() {
         if (mesh.vertex(v) - start).norm() <= eps {

@@ -244,7 +244,7 @@ pub fn content_hash(mesh: &Mesh, params: &TableParams) -> [u8; 32] {
             feed(&p[k].to_le_bytes(), &mut buffer, &mut h);
         }
     }
-    for t in mesh.triangles() {
+    for t in mesh.triangles().iter() {
         for k in t {
             feed(&k.to_le_bytes(), &mut buffer, &mut h);
         }
@@ -1128,7 +1128,7 @@ mod tests {
                     h.update(p[k].to_le_bytes());
                 }
             }
-            for t in mesh.triangles() {
+            for t in mesh.triangles().iter() {
                 for k in t {
                     h.update(k.to_le_bytes());
                 }

@@ -4,9 +4,9 @@
 //!
 //! The bytes hold what [`Mesh::build`] derived, little-endian and length-prefixed: the
 //! positions (the origin in f64 and the f32 offsets from it, [`crate::geometry::positions`]),
-//! the triangles (u32) and the vertex normals (f32), the vertex → faces adjacency, the mean
-//! edge length, the triangles' cluster order of the BVH, and the warnings of the load that
-//! built it. The box is computed again from the positions. The k-d tree and the BVH's nodes are rebuilt from
+//! the triangles (u32 here, narrowed to u16 in memory where they fit: [`super::Triangles`])
+//! and the vertex normals (f32), the vertex → faces adjacency, the mean edge length, the
+//! triangles' cluster order of the BVH, and the warnings of the load that built it. The box is computed again from the positions. The k-d tree and the BVH's nodes are rebuilt from
 //! them, which costs a few milliseconds and gives exactly the built ones (both are
 //! deterministic functions of the points and the order).
 //!
@@ -151,7 +151,7 @@ impl Mesh {
         w.u64(self.triangles.len() as u64);
         w.f64s(self.vertices.origin().iter().copied());
         w.f32_triples(self.vertices.offsets());
-        w.u32s(self.triangles.iter().flatten().copied());
+        w.u32s(self.triangles.iter().flatten());
         w.f32_triples(&self.vertex_normals);
         w.u32s(self.vertex_face_offsets.iter().copied());
         w.u32s(self.vertex_faces.iter().copied());
@@ -195,6 +195,7 @@ impl Mesh {
         if r.at != bytes.len() {
             return Err(format!("{} bytes after the end of the mesh", bytes.len() - r.at));
         }
+        let triangles = super::Triangles::of(triangles, nv);
         let faces = FaceBvh::from_order(&vertices, &triangles, order)
             .ok_or_else(|| "the BVH's triangle order is not a permutation of the triangles".to_string())?;
         let mesh = Mesh::assemble(vertices, triangles, vertex_normals, vertex_face_offsets, vertex_faces, mean_edge_length, faces);
