@@ -3,8 +3,9 @@
 //! bundled model), in four otherwise. Half the bytes of the triangles, a sixth of a mesh's
 //! geometry; the indices read back are the same, so nothing computed from them changes.
 
-/// The triangles of a mesh (see the module documentation).
-#[derive(Clone, Debug, PartialEq)]
+/// The triangles of a mesh (see the module documentation). Two are equal when their indices
+/// are, whatever their width.
+#[derive(Clone, Debug)]
 pub enum Triangles {
     /// Every index below 65,536.
     Narrow(Vec<[u16; 3]>),
@@ -69,9 +70,9 @@ impl Triangles {
     }
 }
 
-impl PartialEq<[[u32; 3]]> for Triangles {
-    fn eq(&self, other: &[[u32; 3]]) -> bool {
-        self.len() == other.len() && self.iter().zip(other).all(|(a, b)| a == *b)
+impl PartialEq for Triangles {
+    fn eq(&self, other: &Triangles) -> bool {
+        self.len() == other.len() && self.iter().eq(other.iter())
     }
 }
 
@@ -92,6 +93,7 @@ mod tests {
         assert!(matches!(wide, Triangles::Wide(_)));
         assert_eq!(wide.heap_bytes(), 12);
         assert_eq!(wide.at(0), [0, 1, 65_536]);
-        assert!(narrow == *t.as_slice());
+        assert_eq!(narrow, Triangles::Wide(t), "equal by their indices, whatever their width");
+        assert_ne!(narrow, Triangles::of(vec![[0, 1, 2], [65_535, 3, 2]], 65_536));
     }
 }
