@@ -233,6 +233,22 @@ fn bench_json_summarizes_counts_stages_memory_and_every_touch() {
     assert!(num(&v, "seconds_per_touch_median") > 0.0 && num(&v, "wall_seconds") > 0.0);
     // Linux: the peak resident memory is read from /proc and is at least a few MB.
     assert!(num(&v, "peak_resident_mb") > 5.0, "{v}");
+    // What ran it: this machine's cores and memory (Linux: from /proc), the build's version,
+    // its debug assertions (a test build has them) and its features.
+    let m = &v["machine"];
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get()) as u64;
+    assert_eq!(m["cores"].as_u64(), Some(cores), "{m}");
+    assert!(m["threads"].as_u64().is_some_and(|t| t >= 1), "{m}");
+    assert!(m["memory_mb"].as_f64().is_some_and(|mb| mb > 100.0), "{m}");
+    // The processor's model where /proc/cpuinfo names one (it does on x86), else null.
+    assert!(m["cpu"].is_null() || m["cpu"].as_str().is_some_and(|c| !c.is_empty()), "{m}");
+    assert_eq!(m["build"]["version"], env!("CARGO_PKG_VERSION"), "{m}");
+    assert_eq!(m["build"]["debug_assertions"], cfg!(debug_assertions), "{m}");
+    assert_eq!(
+        (m["build"]["gui"].as_bool(), m["build"]["rerun"].as_bool()),
+        (Some(cfg!(feature = "gui")), Some(cfg!(feature = "rerun"))),
+        "{m}"
+    );
     let stages = &v["stages"];
     // Closed forms are not screened: every distance query is the searches'.
     assert_eq!(stages["screening_queries"], 0, "{stages}");

@@ -86,6 +86,50 @@ pub fn peak_resident_mb() -> Option<f64> {
     Some(kb / 1024.0)
 }
 
+/// What ran a benchmark, so that its seconds can be compared only with seconds measured on
+/// the same: the processor's model and the memory (Linux, from `/proc/cpuinfo` and
+/// `/proc/meminfo`; `null` elsewhere), the cores the process may use and rayon's threads,
+/// and the build (the crate's version, whether debug assertions are on, i.e. the `dev` and
+/// `test` profiles, and the features `gui` and `rerun`).
+pub fn machine() -> serde_json::Value {
+    let proc_field = |file: &str, key: &str| -> Option<String> {
+        let text = std::fs::read_to_string(file).ok()?;
+        let line = text.lines().find(|l| l.split(':').next().is_some_and(|k| k.trim() == key))?;
+        Some(line.split_once(':')?.1.trim().to_string()).filter(|v| !v.is_empty())
+    };
+    let memory_mb = proc_field("/proc/meminfo", "MemTotal")
+        .and_then(|v| v.split_whitespace().next().and_then(|kb| kb.parse::<f64>().ok()))
+        .map(|kb| (kb / 1024.0).round());
+    serde_json::json!({
+        "cpu": proc_field("/proc/cpuinfo", "model name"),
+        "cores": std::thread::available_parallelism().map_or(1, |n| n.get()),
+        "threads": rayon::current_num_threads(),
+        "memory_mb": memory_mb,
+        "build": {
+            "version": env!("CARGO_PKG_VERSION"),
+            "debug_assertions": cfg!(debug_assertions),
+            "gui": cfg!(feature = "gui"),
+            "rerun": cfg!(feature = "rerun"),
+        },
+    })
+}
+
+/// [`machine`] in one line of text.
+fn machine_text(m: &serde_json::Value) -> String {
+    let b = &m["build"];
+    format!(
+        "{}, {} cores ({} threads), {} MB; tactus {}{}, features:{}{}",
+        m["cpu"].as_str().unwrap_or("processor unknown"),
+        m["cores"],
+        m["threads"],
+        m["memory_mb"].as_f64().map_or("memory unknown".to_string(), |mb| format!("{mb:.0}")),
+        b["version"].as_str().unwrap_or("?"),
+        if b["debug_assertions"] == true { " with debug assertions (the dev profile)" } else { " without debug assertions" },
+        if b["gui"] == true { " gui" } else { "" },
+        if b["rerun"] == true { " rerun" } else { "" },
+    )
+}
+
 /// Where a recognition's time and distance queries went, summed over the models (the models
 /// run in parallel, so the seconds are thread-seconds and may add up to more than the wall
 /// time).
@@ -359,6 +403,7 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
             "model_memory_mb": memory_mb(&models),
             "largest_result_mb": result_mb(&largest_result),
             "stages": stages,
+            "machine": machine(),
             "per_touch": per_touch,
         });
         println!("{summary}");
@@ -392,6 +437,7 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
         peak_resident_mb().map_or("unknown".into(), |m| format!("{m:.0} MB"))
     );
     println!("memory of the models, by part (MB): {}", mb_parts_text(&memory_mb(&models)));
+    println!("machine: {}", machine_text(&machine()));
     println!("largest recognition result of one touch, by part (MB): {}", mb_parts_text(&result_mb(&largest_result)));
     println!(
         "\nlocation flagged as not determined: {flagged}/{} right answers; the others: localization median / p90 {um:.2} / {up:.2} mm, {determined_off} of them more than {} mm off",
@@ -573,6 +619,7 @@ fn run_ablation(files: &[PathBuf], models: &[Model], base: &RecognizeParams, loa
     if let Some(mb) = peak_resident_mb() {
         println!("\nPeak resident memory: {mb:.0} MB.");
     }
+    println!("Machine: {}.", machine_text(&machine()));
     Ok(())
 }
 
@@ -709,7 +756,10 @@ fn run_sets(args: &BenchArgs, dir: &std::path::Path, models: &[Model], params: &
         }
     }
     if args.json {
-        println!("{}", serde_json::json!({ "sets": outcomes, "proposed": proposed, "peak_resident_mb": peak_resident_mb() }));
+        println!(
+            "{}",
+            serde_json::json!({ "sets": outcomes, "proposed": proposed, "peak_resident_mb": peak_resident_mb(), "machine": machine() })
+        );
     } else {
         println!(
             "{} sets of {}{}\n",
@@ -728,6 +778,7 @@ fn run_sets(args: &BenchArgs, dir: &std::path::Path, models: &[Model], params: &
         if let Some(mb) = peak_resident_mb() {
             println!("Peak resident memory: {mb:.0} MB.");
         }
+        println!("Machine: {}.", machine_text(&machine()));
     }
     Ok(())
 }
