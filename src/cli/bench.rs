@@ -117,16 +117,18 @@ pub fn machine() -> serde_json::Value {
 /// [`machine`] in one line of text.
 fn machine_text(m: &serde_json::Value) -> String {
     let b = &m["build"];
+    let features: Vec<&str> = ["gui", "rerun"].into_iter().filter(|f| b[*f] == true).collect();
     format!(
-        "{}, {} cores ({} threads), {} MB; tactus {}{}, features:{}{}",
+        "{}, {} core{} ({} thread{}), {}; tactus {} {}, features: {}",
         m["cpu"].as_str().unwrap_or("processor unknown"),
         m["cores"],
+        if m["cores"] == 1 { "" } else { "s" },
         m["threads"],
-        m["memory_mb"].as_f64().map_or("memory unknown".to_string(), |mb| format!("{mb:.0}")),
+        if m["threads"] == 1 { "" } else { "s" },
+        m["memory_mb"].as_f64().map_or("memory unknown".to_string(), |mb| format!("{mb:.0} MB")),
         b["version"].as_str().unwrap_or("?"),
-        if b["debug_assertions"] == true { " with debug assertions (the dev profile)" } else { " without debug assertions" },
-        if b["gui"] == true { " gui" } else { "" },
-        if b["rerun"] == true { " rerun" } else { "" },
+        if b["debug_assertions"] == true { "with debug assertions (the dev or test profile)" } else { "without debug assertions" },
+        if features.is_empty() { "none".to_string() } else { features.join(" ") },
     )
 }
 
@@ -819,4 +821,33 @@ pub fn refuse_absent_model(truth: &std::path::Path, model: &str, models: &[Model
         "{}: the truth names model `{model}`, which the database does not hold; add its file, or measure unknown answers with --leave-one-out",
         truth.display()
     )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_machine_line_names_what_it_knows_and_says_what_it_does_not() {
+        let known = serde_json::json!({
+            "cpu": "AMD EPYC", "cores": 2, "threads": 2, "memory_mb": 24105.0,
+            "build": { "version": "0.1.0", "debug_assertions": true, "gui": true, "rerun": false },
+        });
+        assert_eq!(
+            machine_text(&known),
+            "AMD EPYC, 2 cores (2 threads), 24105 MB; tactus 0.1.0 with debug assertions (the dev or test profile), features: gui"
+        );
+        let unknown = serde_json::json!({
+            "cpu": null, "cores": 1, "threads": 1, "memory_mb": null,
+            "build": { "version": "0.1.0", "debug_assertions": false, "gui": false, "rerun": false },
+        });
+        assert_eq!(
+            machine_text(&unknown),
+            "processor unknown, 1 core (1 thread), memory unknown; tactus 0.1.0 without debug assertions, features: none"
+        );
+        // This process's own: its cores and the build it is.
+        let m = machine();
+        assert_eq!(m["cores"].as_u64(), Some(std::thread::available_parallelism().map_or(1, |n| n.get()) as u64));
+        assert_eq!(m["build"]["debug_assertions"], cfg!(debug_assertions));
+    }
 }
