@@ -77,13 +77,24 @@ pub struct BenchArgs {
     pub params: ParamArgs,
 }
 
+/// The value of `key` in a `key: value` file of `/proc` (`None` where there is no such file,
+/// key or value).
+fn proc_field(file: &str, key: &str) -> Option<String> {
+    let text = std::fs::read_to_string(file).ok()?;
+    let line = text.lines().find(|l| l.split(':').next().is_some_and(|k| k.trim() == key))?;
+    Some(line.split_once(':')?.1.trim().to_string()).filter(|v| !v.is_empty())
+}
+
+/// A `/proc` field given in kB (`VmHWM: 1234 kB`), in MB.
+fn proc_mb(file: &str, key: &str) -> Option<f64> {
+    let kb: f64 = proc_field(file, key)?.split_whitespace().next()?.parse().ok()?;
+    Some(kb / 1024.0)
+}
+
 /// Peak resident memory of this process so far, MB (`VmHWM` of `/proc/self/status`; `None`
 /// where there is no such file).
 pub fn peak_resident_mb() -> Option<f64> {
-    let status = std::fs::read_to_string("/proc/self/status").ok()?;
-    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
-    let kb: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
-    Some(kb / 1024.0)
+    proc_mb("/proc/self/status", "VmHWM")
 }
 
 /// What ran a benchmark, so that its seconds can be compared only with seconds measured on
@@ -92,14 +103,7 @@ pub fn peak_resident_mb() -> Option<f64> {
 /// and the build (the crate's version, whether debug assertions are on, i.e. the `dev` and
 /// `test` profiles, and the features `gui` and `rerun`).
 pub fn machine() -> serde_json::Value {
-    let proc_field = |file: &str, key: &str| -> Option<String> {
-        let text = std::fs::read_to_string(file).ok()?;
-        let line = text.lines().find(|l| l.split(':').next().is_some_and(|k| k.trim() == key))?;
-        Some(line.split_once(':')?.1.trim().to_string()).filter(|v| !v.is_empty())
-    };
-    let memory_mb = proc_field("/proc/meminfo", "MemTotal")
-        .and_then(|v| v.split_whitespace().next().and_then(|kb| kb.parse::<f64>().ok()))
-        .map(|kb| (kb / 1024.0).round());
+    let memory_mb = proc_mb("/proc/meminfo", "MemTotal").map(f64::round);
     serde_json::json!({
         "cpu": proc_field("/proc/cpuinfo", "model name"),
         "cores": std::thread::available_parallelism().map_or(1, |n| n.get()),
