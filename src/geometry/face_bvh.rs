@@ -25,6 +25,7 @@ use parry3d::bounding_volume::Aabb;
 use parry3d::math::Vector;
 use parry3d::partitioning::{Bvh, BvhBuildStrategy, BvhNode};
 
+use super::indices::{IndexSlice, Indices};
 use super::mesh::{Triangles, closest_point_on_triangle};
 use super::positions::VertexPositions;
 
@@ -38,8 +39,8 @@ pub struct FaceBvh {
     /// Built on the first query ([`FaceBvh::tree`]).
     bvh: OnceLock<Bvh>,
     /// The triangles in cluster order: cluster `c` holds `order[c * CLUSTER..]`, at most
-    /// [`CLUSTER`] of them.
-    order: Vec<u32>,
+    /// [`CLUSTER`] of them (two bytes a triangle up to 65,536 of them).
+    order: Indices,
 }
 
 /// A point's closest triangle ([`FaceBvh::project`]).
@@ -127,7 +128,7 @@ impl FaceBvh {
             (0..triangles.len()).map(|f| Point3::from((corner(f, 0).coords + corner(f, 1).coords + corner(f, 2).coords) / 3.0)).collect();
         let mut order: Vec<u32> = (0..triangles.len() as u32).collect();
         split(&mut order, &centroids);
-        FaceBvh::from_valid_order(order)
+        FaceBvh::from_valid_order(order, triangles.len())
     }
 
     /// The index of `triangles` with its clusters already ordered (`order`, a permutation of
@@ -147,13 +148,13 @@ impl FaceBvh {
         if triangles.iter().flatten().any(|v| v as usize >= vertices.count()) {
             return None;
         }
-        Some(FaceBvh::from_valid_order(order))
+        Some(FaceBvh::from_valid_order(order, triangles.len()))
     }
 
     /// [`FaceBvh::from_order`] of an order known to be a permutation of in-range triangles:
     /// the tree is left to the first query.
-    fn from_valid_order(order: Vec<u32>) -> FaceBvh {
-        FaceBvh { bvh: OnceLock::new(), order }
+    fn from_valid_order(order: Vec<u32>, n_triangles: usize) -> FaceBvh {
+        FaceBvh { bvh: OnceLock::new(), order: Indices::of(order, n_triangles) }
     }
 
     /// The BVH over the clusters' boxes, built on the first call (the clusters' boxes of
@@ -171,11 +172,10 @@ impl FaceBvh {
     /// The clusters' boxes, f32 rounded outwards.
     fn boxes(&self, vertices: &(impl VertexPositions + ?Sized), triangles: &Triangles) -> Vec<Aabb> {
         let corner = |f: usize, k: usize| vertices.at(triangles.at(f)[k] as usize);
-        self.order
-            .chunks(CLUSTER)
-            .map(|faces| {
+        (0..self.order.len().div_ceil(CLUSTER))
+            .map(|leaf| {
                 let (mut l, mut h) = (Point3::from([f64::INFINITY; 3]), Point3::from([f64::NEG_INFINITY; 3]));
-                for &f in faces {
+                for f in self.cluster(leaf as u32).iter() {
                     for k in 0..3 {
                         let v = corner(f as usize, k);
                         l = l.inf(&v);
@@ -188,14 +188,15 @@ impl FaceBvh {
     }
 
     /// The triangles in cluster order (what [`FaceBvh::from_order`] takes back).
-    pub fn order(&self) -> &[u32] {
+    pub fn order(&self) -> &Indices {
         &self.order
     }
 
     /// The triangles of cluster `leaf`.
-    fn cluster(&self, leaf: u32) -> &[u32] {
+    #[inline]
+    fn cluster(&self, leaf: u32) -> IndexSlice<'_> {
         let start = leaf as usize * CLUSTER;
-        &self.order[start.min(self.order.len())..(start + CLUSTER).min(self.order.len())]
+        self.order.slice(start.min(self.order.len())..(start + CLUSTER).min(self.order.len()))
     }
 
     /// The triangle closest to `p` and the closest point on it, in f64; the first found among
@@ -248,13 +249,13 @@ impl FaceBvh {
             |node: &BvhNode, _| box_distance_sq(node, p32, slack),
             |leaf, _| {
                 let mut improved = None;
-                for &f in self.cluster(leaf) {
+                self.cluster(leaf).for_each(|f| {
                     let c = on(f);
                     if best.get().is_none_or(|b| c.2 < b.2) {
                         best.set(Some(c));
                         improved = Some(up(c.2));
                     }
-                }
+                });
                 improved
             },
         );
@@ -305,7 +306,7 @@ impl FaceBvh {
             },
             |leaf, _| {
                 let mut improved = None;
-                for &f in self.cluster(leaf) {
+                for f in self.cluster(leaf).iter() {
                     let t = triangles.at(f as usize);
                     let (a, b, c) = (vertices.at(t[0] as usize), vertices.at(t[1] as usize), vertices.at(t[2] as usize));
                     if let Some(tf) = ray_triangle(origin, dir, &a, &b, &c)
@@ -321,9 +322,16 @@ impl FaceBvh {
         best.get()
     }
 
+    /// This index with its order in four bytes a triangle, no BVH built (the tests of a
+    /// mesh's two widths).
+    #[cfg(test)]
+    pub(crate) fn widened(&self) -> FaceBvh {
+        FaceBvh { bvh: OnceLock::new(), order: Indices::Wide(self.order.to_vec()) }
+    }
+
     /// Bytes held: the BVH once built and the triangle order.
     pub fn heap_bytes(&self) -> usize {
-        self.bvh.get().map_or(0, Bvh::total_memory_size) + std::mem::size_of_val(self.order.as_slice())
+        self.bvh.get().map_or(0, Bvh::total_memory_size) + self.order.heap_bytes()
     }
 }
 

@@ -17,6 +17,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use crate::geometry::face_bvh::FaceBvh;
+use crate::geometry::indices::{IndexSlice, Indices};
 use crate::geometry::mesh_io::{self, FormatError, MeshFormat};
 use crate::geometry::near_grid::{NearGrid, NearGridParams};
 use crate::geometry::positions::{self, Positions, VertexPositions};
@@ -327,7 +328,8 @@ pub struct Mesh {
     /// Unit, f32.
     vertex_normals: Vec<[f32; 3]>,
     vertex_face_offsets: Vec<u32>,
-    vertex_faces: Vec<u32>,
+    /// Each vertex's triangles, vertex after vertex (two bytes a triangle up to 65,536 of them).
+    vertex_faces: Indices,
     /// Built on request ([`Mesh::face_neighbours`]): a recognition never asks, a touch's
     /// simulation does. Shared by clones.
     face_neighbours: Arc<std::sync::OnceLock<Vec<[u32; 3]>>>,
@@ -644,6 +646,7 @@ impl Mesh {
 
         let triangles = Triangles::of(triangles, vertices.len());
         let faces = FaceBvh::build(&vertices, &triangles);
+        let vertex_faces = Indices::of(vertex_faces, nf);
         Ok(Self::assemble(vertices, triangles, vertex_normals, vertex_face_offsets, vertex_faces, mean_edge_length, faces))
     }
 
@@ -655,7 +658,7 @@ impl Mesh {
         triangles: Triangles,
         vertex_normals: Vec<[f32; 3]>,
         vertex_face_offsets: Vec<u32>,
-        vertex_faces: Vec<u32>,
+        vertex_faces: Indices,
         mean_edge_length: f64,
         faces: FaceBvh,
     ) -> Mesh {
@@ -912,11 +915,11 @@ impl Mesh {
         positions::widen(&self.vertex_normals[v as usize])
     }
 
-    /// Triangles incident to vertex `v`.
+    /// Triangles incident to vertex `v`, ascending.
     #[inline]
-    pub fn vertex_faces(&self, v: u32) -> &[u32] {
+    pub fn vertex_faces(&self, v: u32) -> IndexSlice<'_> {
         let v = v as usize;
-        &self.vertex_faces[self.vertex_face_offsets[v] as usize..self.vertex_face_offsets[v + 1] as usize]
+        self.vertex_faces.slice(self.vertex_face_offsets[v] as usize..self.vertex_face_offsets[v + 1] as usize)
     }
 
     /// Vertices sharing an edge with `v` (its 1-ring, without `v`), ascending: the other
@@ -930,7 +933,7 @@ impl Mesh {
     /// [`Mesh::vertex_neighbours`] into `out`.
     pub fn vertex_neighbours_into(&self, v: u32, out: &mut Vec<u32>) {
         out.clear();
-        for &f in self.vertex_faces(v) {
+        for f in self.vertex_faces(v).iter() {
             out.extend(self.triangles.at(f as usize).into_iter().filter(|&w| w != v));
         }
         out.sort_unstable();
@@ -1066,7 +1069,9 @@ impl Mesh {
         }
         MeshMemory {
             geometry: self.vertices.heap_bytes() + self.triangles.heap_bytes() + bytes(&self.vertex_normals),
-            adjacency: bytes(&self.vertex_face_offsets) + bytes(&self.vertex_faces) + self.face_neighbours.get().map_or(0, |n| bytes(n)),
+            adjacency: bytes(&self.vertex_face_offsets)
+                + self.vertex_faces.heap_bytes()
+                + self.face_neighbours.get().map_or(0, |n| bytes(n)),
             kd_tree: self
                 .kdtree
                 .built()
@@ -1165,13 +1170,13 @@ impl Mesh {
     // only when marked (1.2 × per touch: BENCHMARKS.md, the twenty-seventh round).
     #[inline]
     fn projection_around(&self, p: &Point3<f64>, v: u32) -> MeshProjection {
-        let mut best =
-            MeshProjection { point: self.vertex(v), face: self.vertex_faces(v).first().copied().unwrap_or(0), distance: f64::INFINITY };
+        let faces = self.vertex_faces(v);
+        let mut best = MeshProjection { point: self.vertex(v), face: faces.first().unwrap_or(0), distance: f64::INFINITY };
         // Compared in squares first: the root is monotone, so a face no nearer in square is no
         // nearer, and only a nearer one pays for its root (the same face and distance, bit for
         // bit, as comparing the distances themselves).
         let mut best_sq = f64::INFINITY;
-        for &f in self.vertex_faces(v) {
+        faces.for_each(|f| {
             let [a, b, c] = self.triangle_points(f);
             let q = closest_point_on_triangle(p, &a, &b, &c);
             let sq = (q - p).norm_squared();
@@ -1182,7 +1187,7 @@ impl Mesh {
                     best_sq = sq;
                 }
             }
-        }
+        });
         if !best.distance.is_finite() {
             best.distance = (best.point - p).norm();
         }
@@ -1716,7 +1721,9 @@ mod tests {
         // The non-manifold edge 0-1 pairs oppositely oriented faces, first come first served.
         assert_eq!(mesh.face_neighbours()[0], [1, 4, NO_FACE]);
         assert_eq!(mesh.face_neighbours()[2], [3, NO_FACE, NO_FACE]);
-        assert_eq!(mesh.memory().adjacency, 4 * 8 + 4 * 15 + 12 * 5, "the face neighbours count once built");
+        // Offsets in four bytes, the vertices' 15 triangles in two (5 triangles), the face
+        // neighbours in twelve a triangle.
+        assert_eq!(mesh.memory().adjacency, 4 * 8 + 2 * 15 + 12 * 5, "the face neighbours count once built");
     }
 
     #[test]
@@ -1884,8 +1891,8 @@ mod tests {
             for v in 0..mesh.n_vertices() as u32 {
                 let (p, nv) = (mesh.vertex(v), mesh.vertex_normal(v));
                 let faces = mesh.vertex_faces(v);
-                let reach = faces.iter().flat_map(|&f| mesh.triangle_points(f)).map(|q| (q - p).norm()).fold(0.0, f64::max);
-                let tilt = faces.iter().map(|&f| mesh.face_normal(f)).map(|n| (n - nv).norm().min((n + nv).norm())).fold(0.0, f64::max);
+                let reach = faces.iter().flat_map(|f| mesh.triangle_points(f)).map(|q| (q - p).norm()).fold(0.0, f64::max);
+                let tilt = faces.iter().map(|f| mesh.face_normal(f)).map(|n| (n - nv).norm().min((n + nv).norm())).fold(0.0, f64::max);
                 let (r, t) = b.at(v as usize);
                 assert!(r >= reach && r <= reach + b.reach_unit * (1.0 + 1e-9), "vertex {v}: reach {r} against {reach}");
                 assert!(t >= tilt - 1e-12 && t <= tilt + TILT_UNIT * (1.0 + 1e-9) + 1e-12, "vertex {v}: tilt {t} against {tilt}");
@@ -1930,6 +1937,42 @@ mod tests {
         assert_eq!(mesh.local_projection(&Point3::new(0.0, 0.0, 26.0)), before);
         // Clones share the grid.
         assert!(mesh.clone().near_grid().is_some());
+    }
+
+    #[test]
+    fn a_mesh_in_four_byte_indices_answers_exactly_as_in_two() {
+        // A mesh of at most 65,536 vertices and triangles keeps its triangles, its vertices'
+        // triangles and its BVH's order in two bytes a number; a larger one in four. The same
+        // mesh at the two widths gives the same answers, bit for bit.
+        let narrow = icosphere(25.0, 12);
+        assert_eq!((narrow.triangles.width(), narrow.vertex_faces.width(), narrow.faces.order().width()), (2, 2, 2));
+        let wide = Mesh {
+            triangles: Triangles::of(narrow.triangles.to_vec(), 1 << 20),
+            vertex_faces: Indices::Wide(narrow.vertex_faces.to_vec()),
+            faces: Arc::new(narrow.faces.widened()),
+            near: Arc::new(std::sync::OnceLock::new()),
+            local_bounds: Arc::new(std::sync::OnceLock::new()),
+            ..narrow.clone()
+        };
+        assert_eq!((wide.triangles.width(), wide.vertex_faces.width(), wide.faces.order().width()), (4, 4, 4));
+        let (n, w) = (narrow.memory(), wide.memory());
+        assert_eq!(w.geometry - n.geometry, 2 * 3 * narrow.n_triangles());
+        assert_eq!(w.adjacency - n.adjacency, 2 * 3 * narrow.n_triangles());
+        assert_eq!(w.bvh - n.bvh, 2 * narrow.n_triangles());
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        use rand::{Rng, SeedableRng};
+        for _ in 0..2000 {
+            let dir = Vector3::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0f64)).normalize();
+            let q = Point3::from(dir * rng.random_range(10.0..45.0));
+            let (a, b) = (narrow.local_projection(&q), wide.local_projection(&q));
+            assert_eq!((a.face, a.point, a.distance.to_bits()), (b.face, b.point, b.distance.to_bits()), "query {q:?}");
+            assert_eq!(narrow.project_point(&q), wide.project_point(&q));
+            assert_eq!(narrow.local_projection_below(&q, 1.0), wide.local_projection_below(&q, 1.0));
+            assert_eq!(narrow.cast_ray(&q, &-dir), wide.cast_ray(&q, &-dir));
+        }
+        let v = 17;
+        assert_eq!(narrow.vertex_faces(v).iter().collect::<Vec<_>>(), wide.vertex_faces(v).iter().collect::<Vec<_>>());
+        assert_eq!(narrow.vertex_neighbours(v), wide.vertex_neighbours(v));
     }
 
     #[test]

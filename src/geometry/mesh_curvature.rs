@@ -382,7 +382,7 @@ fn sample_table_rings(mesh: &Mesh, params: &TableSamplingParams) -> Vec<(u32, us
         for (j, slot) in layer_min_cos.iter_mut().enumerate() {
             let mut min_cos = 1.0f64;
             for &w in &ring[layer_start..layer_ends[j]] {
-                for &f in mesh.vertex_faces(w) {
+                for f in mesh.vertex_faces(w).iter() {
                     min_cos = min_cos.min(mesh.face_normal(f).dot(&n_v));
                 }
             }

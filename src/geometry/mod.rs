@@ -6,6 +6,7 @@
 //! `r` has `k1 = k2 = 1/r`, and `k1 >= k2` always.
 
 pub mod face_bvh;
+pub mod indices;
 pub mod mesh;
 pub mod mesh_curvature;
 pub mod mesh_io;

@@ -21,6 +21,7 @@
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
 use nalgebra::Point3;
 
+use super::indices::Indices;
 use super::positions::VertexPositions;
 
 /// Cells per block edge.
@@ -190,13 +191,6 @@ impl NearGridV5 {
     }
 }
 
-/// Vertex indices, two bytes each when the mesh has at most 65,536 vertices (the grid's bulk).
-#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
-enum Indices {
-    Narrow(#[serde(with = "crate::io::le_array")] Vec<u16>),
-    Wide(#[serde(with = "crate::io::le_array")] Vec<u32>),
-}
-
 /// [`Indices`] as the table cache's formats 5 and 6 stored them: a postcard varint per index.
 #[derive(serde::Serialize, serde::Deserialize)]
 enum VarintIndices {
@@ -256,50 +250,6 @@ impl NearGridV6 {
             Cells::Shared { blocks, vertices, local } => VarintCells::Shared { blocks, vertices: vertices.into(), local },
         };
         NearGridV6 { head: VarintHead::of(grid), cells }
-    }
-}
-
-impl Indices {
-    /// Two bytes each when every index is below 65,536.
-    fn of(ids: Vec<u32>, n_vertices: usize) -> Indices {
-        if n_vertices <= 1 << 16 { Indices::Narrow(ids.iter().map(|&v| v as u16).collect()) } else { Indices::Wide(ids) }
-    }
-
-    /// `ids` at this one's width (they fit it: they come from it).
-    fn like(&self, ids: Vec<u32>) -> Indices {
-        match self {
-            Indices::Narrow(_) => Indices::Narrow(ids.iter().map(|&v| v as u16).collect()),
-            Indices::Wide(_) => Indices::Wide(ids),
-        }
-    }
-
-    fn len(&self) -> usize {
-        match self {
-            Indices::Narrow(v) => v.len(),
-            Indices::Wide(v) => v.len(),
-        }
-    }
-
-    #[inline]
-    fn get(&self, i: usize) -> u32 {
-        match self {
-            Indices::Narrow(v) => u32::from(v[i]),
-            Indices::Wide(v) => v[i],
-        }
-    }
-
-    fn width(&self) -> usize {
-        match self {
-            Indices::Narrow(_) => 2,
-            Indices::Wide(_) => 4,
-        }
-    }
-
-    fn max(&self) -> Option<u32> {
-        match self {
-            Indices::Narrow(v) => v.iter().max().map(|&x| u32::from(x)),
-            Indices::Wide(v) => v.iter().max().copied(),
-        }
     }
 }
 
@@ -443,7 +393,7 @@ impl NearGrid {
                 return None;
             }
             distinct.clear();
-            distinct.extend((lo..hi).map(|i| candidates.get(i)));
+            distinct.extend((lo..hi).map(|i| candidates.at(i)));
             distinct.sort_unstable();
             distinct.dedup();
             let is_direct = distinct.len() > 256;
@@ -452,11 +402,11 @@ impl NearGrid {
             // `cells` holds the block's B3 starts and its end.
             blocks.extend(cells.iter().map(|&c| (c as usize - lo) as u16));
             if is_direct {
-                vertices.extend((lo..hi).map(|i| candidates.get(i)));
+                vertices.extend((lo..hi).map(|i| candidates.at(i)));
             } else {
                 vertices.extend_from_slice(&distinct);
                 for i in lo..hi {
-                    let v = candidates.get(i);
+                    let v = candidates.at(i);
                     local.push(distinct.partition_point(|&d| d < v) as u8);
                 }
             }
@@ -483,9 +433,9 @@ impl NearGrid {
                         cell_start.push(all.len() as u32);
                         let (from, to) = (offsets[i] as usize, offsets[i + 1] as usize);
                         if direct {
-                            all.extend((vb + from..vb + to).map(|k| vertices.get(k)));
+                            all.extend((vb + from..vb + to).map(|k| vertices.at(k)));
                         } else {
-                            all.extend(local[lb + from..lb + to].iter().map(|&l| vertices.get(vb + l as usize)));
+                            all.extend(local[lb + from..lb + to].iter().map(|&l| vertices.at(vb + l as usize)));
                         }
                     }
                 }
@@ -668,7 +618,7 @@ impl NearGrid {
                         return bad(&format!("a cell index beyond its block's {n} candidates"));
                     }
                 }
-                if occupied == 0 && (vertices.len() > 0 || !local.is_empty()) {
+                if occupied == 0 && (!vertices.is_empty() || !local.is_empty()) {
                     return bad("candidates without a block");
                 }
             }

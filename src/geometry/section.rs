@@ -221,7 +221,7 @@ fn first_exit(cut: &Cut<'_>, start: Point3<f64>, start_face: u32, dir: &Vector3<
     let mut candidates: Vec<u32> = vec![start_face];
     for (i, &v) in t.iter().enumerate() {
         if (mesh.vertex(v) - start).norm() <= eps {
-            candidates.extend_from_slice(mesh.vertex_faces(v));
+            candidates.extend(mesh.vertex_faces(v).iter());
         }
         let w = t[(i + 1) % 3];
         if distance_to_segment(&start, &mesh.vertex(v), &mesh.vertex(w)) <= eps {
@@ -398,7 +398,7 @@ mod tests {
         let diag = Vector3::new(1.0, 1.0, 0.0).normalize();
         let plane_normal = Vector3::new(1.0, -1.0, 0.0);
         // Try every face around the vertex as the given start face, both directions.
-        for &f in mesh.vertex_faces(v) {
+        for f in mesh.vertex_faces(v).iter() {
             for sign in [1.0, -1.0] {
                 let pts = walk_section(&mesh, start, f, plane_normal, diag * sign, &[0.0, 0.5, 3.0, 7.0]).unwrap();
                 for (p, a) in pts.iter().zip([0.0, 0.5, 3.0, 7.0]) {
@@ -407,7 +407,7 @@ mod tests {
                 }
             }
         }
-        let err = walk_section(&mesh, start, mesh.vertex_faces(v)[0], plane_normal, diag, &[8.0]).unwrap_err();
+        let err = walk_section(&mesh, start, mesh.vertex_faces(v).first().unwrap(), plane_normal, diag, &[8.0]).unwrap_err();
         assert!(matches!(err, SectionError::RanOffBoundary { at_length } if (at_length - 50f64.sqrt()).abs() < 1e-9), "{err:?}");
     }
 

@@ -154,9 +154,9 @@ impl Mesh {
         w.u32s(self.triangles.iter().flatten());
         w.f32_triples(&self.vertex_normals);
         w.u32s(self.vertex_face_offsets.iter().copied());
-        w.u32s(self.vertex_faces.iter().copied());
+        w.u32s(self.vertex_faces.iter());
         w.f64s([self.mean_edge_length]);
-        w.u32s(self.faces.order().iter().copied());
+        w.u32s(self.faces.order().iter());
         w.0
     }
 
@@ -198,6 +198,7 @@ impl Mesh {
         let triangles = super::Triangles::of(triangles, nv);
         let faces = FaceBvh::from_order(&vertices, &triangles, order)
             .ok_or_else(|| "the BVH's triangle order is not a permutation of the triangles".to_string())?;
+        let vertex_faces = crate::geometry::indices::Indices::of(vertex_faces, nf);
         let mesh = Mesh::assemble(vertices, triangles, vertex_normals, vertex_face_offsets, vertex_faces, mean_edge_length, faces);
         Ok((mesh, warnings))
     }
@@ -255,7 +256,7 @@ mod tests {
     #[test]
     fn a_stored_mesh_builds_its_bvh_on_the_first_exact_query_and_the_same_tree() {
         let mesh = icosphere(20.0, 3);
-        let order_bytes = std::mem::size_of_val(mesh.faces.order());
+        let order_bytes = mesh.faces.order().heap_bytes();
         let (back, _) = Mesh::from_stored(&mesh.to_stored(&[])).unwrap();
         assert_eq!(back.memory().bvh, order_bytes, "reading a mesh builds no BVH");
         back.prepare_near_grid();
@@ -345,7 +346,7 @@ mod tests {
         let e = Mesh::from_stored(&with_u32_at(&bytes, vertex_faces, nf as u32)).unwrap_err();
         assert!(e.starts_with("the vertex faces: entry 0"), "{e}");
         let order = bytes.len() - 4 * nf;
-        let e = Mesh::from_stored(&with_u32_at(&bytes, order, mesh.faces.order()[1])).unwrap_err();
+        let e = Mesh::from_stored(&with_u32_at(&bytes, order, mesh.faces.order().at(1))).unwrap_err();
         assert_eq!(e, "the BVH's triangle order is not a permutation of the triangles");
         let huge = with_u32_at(&bytes, 8, u32::MAX);
         assert!(Mesh::from_stored(&huge).unwrap_err().starts_with("the vertex count at byte 8"));
