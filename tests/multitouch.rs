@@ -230,6 +230,63 @@ fn recognize_same_object_prints_one_json_line_per_prefix_and_propose_answers_in_
 }
 
 #[test]
+fn bench_sets_json_reports_every_prefix_of_a_set_its_proposed_touches_and_the_machine() {
+    // One set folder as `../shared/bench/sets` holds them: t0.json, t1.json, t2.json and
+    // truth.json (the model, its pose model → sensor, the true contacts in the model frame).
+    let dir = scratch("bench-sets-json");
+    let db = meshes(&["toy_turtle"]);
+    let (touches, contacts, pose) = three_touches(&db[0], 47);
+    let set = dir.join("sets/turtle_00");
+    std::fs::create_dir_all(&set).unwrap();
+    for (k, t) in touches.iter().enumerate() {
+        t.write(&set.join(format!("t{k}.json"))).unwrap();
+    }
+    let r = pose.rotation;
+    let truth = serde_json::json!({
+        "model": "toy_turtle",
+        "rotation": (0..3).map(|i| (0..3).map(|j| r[(i, j)]).collect::<Vec<f64>>()).collect::<Vec<_>>(),
+        "translation": [pose.translation.x, pose.translation.y, pose.translation.z],
+        "contacts_model": contacts.iter().map(|c| [c.x, c.y, c.z]).collect::<Vec<_>>(),
+    });
+    std::fs::write(set.join("truth.json"), truth.to_string()).unwrap();
+    let models =
+        [root().join("assets/meshes/toy_turtle.obj").display().to_string(), root().join("assets/meshes/hammer.obj").display().to_string()];
+    let sets = dir.join("sets").display().to_string();
+    let o = tactus(&["bench", "--models", &models[0], &models[1], "--sets", &sets, "--json", "--proposed-noise", "0.1"]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let v: Value = serde_json::from_str(stdout(&o).trim()).unwrap();
+    let outcomes = v["sets"].as_array().unwrap();
+    assert_eq!(outcomes.len(), 1);
+    let s = &outcomes[0];
+    assert_eq!((s["name"].as_str(), s["model"].as_str()), (Some("turtle_00"), Some("toy_turtle")));
+    let prefixes = s["prefixes"].as_array().unwrap();
+    assert_eq!(prefixes.len(), 3, "one answer after each touch");
+    for (k, p) in prefixes.iter().enumerate() {
+        assert!(p["confidence"].as_f64().is_some_and(|c| (0.0..=1.0).contains(&c)), "prefix {k}: {p}");
+        assert!(p["decided"].is_boolean() && p["right"].is_boolean() && p["seconds"].as_f64().unwrap() > 0.0, "prefix {k}: {p}");
+        assert_eq!(p["ratios"].as_array().unwrap().len(), 2, "prefix {k}: a fit ratio per model");
+    }
+    // The three touches together name the turtle, every contact within a millimetre of the
+    // truth: the same answer as the library's joint recognition of them.
+    let last = &prefixes[2];
+    assert_eq!((last["recognized"].as_str(), last["right"].as_bool()), (Some("toy_turtle"), Some(true)), "{last}");
+    assert!(last["contact_error_mm"].as_f64().unwrap() < 1.0, "{last}");
+    let joint = sequence(&meshes(&["toy_turtle", "hammer"]), &touches).pop().unwrap();
+    assert_eq!(joint.recognized.as_deref(), Some("toy_turtle"));
+    // The same set from its first touch on, each next touch where `propose` says.
+    let proposed = v["proposed"].as_array().unwrap();
+    assert_eq!(proposed.len(), 1);
+    let steps = proposed[0]["prefixes"].as_array().unwrap();
+    assert!((1..=3).contains(&steps.len()), "{} prefixes", steps.len());
+    let first = &steps[0];
+    assert_eq!(first["recognized"], prefixes[0]["recognized"], "both start from the same first touch");
+    assert!(v["peak_resident_mb"].as_f64().unwrap() > 5.0);
+    let m = &v["machine"];
+    assert_eq!(m["cores"].as_u64().unwrap() as usize, std::thread::available_parallelism().map_or(1, |n| n.get()));
+    assert_eq!(m["build"]["debug_assertions"].as_bool(), Some(cfg!(debug_assertions)));
+}
+
+#[test]
 fn a_session_sequence_is_validated_before_use() {
     use tactus::app::session::Session;
     let text = std::fs::read_to_string(root().join("sessions/three_touches.json")).unwrap();
