@@ -101,8 +101,9 @@ impl PartialEq for LookupTable {
 /// every lookup, as the scan over all entries would).
 #[derive(Clone, Debug, Default)]
 struct K1Order {
-    /// `(k1, entry)`, sorted.
-    sorted: Vec<(f64, u32)>,
+    /// The entries with a finite `k1`, sorted by `(k1, entry)`: four bytes an entry, the `k1`
+    /// read from the entry itself.
+    sorted: Vec<u32>,
     /// Entries with a non-finite `k1`.
     other: Vec<u32>,
 }
@@ -218,14 +219,18 @@ impl LookupTable {
     fn k1_order(&self) -> &K1Order {
         self.by_k1.get_or_init(|| {
             let mut order = K1Order::default();
+            let mut keyed = Vec::new();
             for (i, e) in self.entries.iter().enumerate() {
                 if e.k1.is_finite() {
-                    order.sorted.push((e.k1, i as u32));
+                    keyed.push((e.k1, i as u32));
                 } else {
                     order.other.push(i as u32);
                 }
             }
-            order.sorted.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+            // Sorted with the keys beside the entries (no indirection in the comparisons), then
+            // kept without them.
+            keyed.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+            order.sorted = keyed.into_iter().map(|(_, i)| i).collect();
             order
         })
     }
@@ -261,7 +266,7 @@ impl LookupTable {
         if ordered && k1.is_finite() && tol.is_finite() {
             let (start, end, _) = self.k1_box(k1, tol);
             let order = self.k1_order();
-            order.sorted[start..end].iter().map(|&(_, i)| i).chain(order.other.iter().copied()).filter_map(hit).collect()
+            order.sorted[start..end].iter().chain(&order.other).copied().filter_map(hit).collect()
         } else {
             (0..self.entries.len() as u32).filter_map(hit).collect()
         }
@@ -280,9 +285,15 @@ impl LookupTable {
     fn k1_box(&self, k1: f64, tol: f64) -> (usize, usize, f64) {
         let slack = 1e-9 * (k1.abs() + tol.abs() + 1.0);
         let sorted = &self.k1_order().sorted;
-        let start = sorted.partition_point(|&(x, _)| x < k1 - tol - slack);
-        let end = start + sorted[start..].partition_point(|&(x, _)| x <= k1 + tol + slack);
+        let start = sorted.partition_point(|&i| self.k1_of(i) < k1 - tol - slack);
+        let end = start + sorted[start..].partition_point(|&i| self.k1_of(i) <= k1 + tol + slack);
         (start, end, slack)
+    }
+
+    /// Entry `i`'s `k1`.
+    #[inline]
+    fn k1_of(&self, i: u32) -> f64 {
+        self.entries[i as usize].k1
     }
 
     /// The candidate of a hit, placed by `side`.
@@ -456,7 +467,7 @@ impl<'a> Cursor<'a> {
         }
         let (first, end, slack) = table.k1_box(q.k1, tol);
         let order = table.k1_order();
-        let middle = first + order.sorted[first..end].partition_point(|&(x, _)| x < q.k1);
+        let middle = first + order.sorted[first..end].partition_point(|&i| table.k1_of(i) < q.k1);
         let mut c = Cursor {
             t,
             table,
@@ -487,9 +498,10 @@ impl<'a> Cursor<'a> {
         let sorted = &self.order.sorted;
         let (first, end) = self.box_range;
         let (lo, hi) = self.read;
-        let new_lo = first + sorted[first..lo].partition_point(|&(x, _)| x < self.q.k1 - r - self.slack);
-        let new_hi = hi + sorted[hi..end].partition_point(|&(x, _)| x <= self.q.k1 + r + self.slack);
-        let hits: Vec<Hit> = sorted[new_lo..lo].iter().chain(&sorted[hi..new_hi]).filter_map(|&(_, i)| self.hit(i)).collect();
+        let k1_of = |i: u32| self.table.k1_of(i);
+        let new_lo = first + sorted[first..lo].partition_point(|&i| k1_of(i) < self.q.k1 - r - self.slack);
+        let new_hi = hi + sorted[hi..end].partition_point(|&i| k1_of(i) <= self.q.k1 + r + self.slack);
+        let hits: Vec<Hit> = sorted[new_lo..lo].iter().chain(&sorted[hi..new_hi]).filter_map(|&i| self.hit(i)).collect();
         self.pending.extend(hits);
         self.read = (new_lo, new_hi);
     }
@@ -509,7 +521,7 @@ impl<'a> Cursor<'a> {
         let (first, end) = self.box_range;
         let (lo, hi) = self.read;
         self.pending.iter().any(|h| kept(h.1))
-            || self.order.sorted[first..lo].iter().chain(&self.order.sorted[hi..end]).any(|&(_, i)| self.hit(i).is_some() && kept(i))
+            || self.order.sorted[first..lo].iter().chain(&self.order.sorted[hi..end]).any(|&i| self.hit(i).is_some() && kept(i))
     }
 }
 
@@ -856,6 +868,9 @@ mod tests {
         }
         assert!(compared > 5_000, "{compared} candidates compared");
         assert!(cut_early > 150, "{cut_early} lookups stopped at their cap");
+        // The order by k1 holds four bytes an entry: 2,998 sorted, the NaN and the infinity
+        // beside them.
+        assert_eq!(table.memory(), 3000 * std::mem::size_of::<TableEntry>() + 4 * 3000);
     }
 
     /// Every side of every table looked up on its own, ranked by (distance, table, side,
