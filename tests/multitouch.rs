@@ -267,7 +267,7 @@ fn bench_sets_json_reports_every_prefix_of_a_set_its_proposed_touches_and_the_ma
         assert_eq!(p["ratios"].as_array().unwrap().len(), 2, "prefix {k}: a fit ratio per model");
     }
     // The three touches together name the turtle, every contact within a millimetre of the
-    // truth: the same answer as the library's joint recognition of them.
+    // truth, as the library's joint recognition of them names it.
     let last = &prefixes[2];
     assert_eq!((last["recognized"].as_str(), last["right"].as_bool()), (Some("toy_turtle"), Some(true)), "{last}");
     assert!(last["contact_error_mm"].as_f64().unwrap() < 1.0, "{last}");

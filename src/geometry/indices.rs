@@ -8,8 +8,9 @@
 use std::ops::Range;
 
 /// Numbers of vertices or triangles (see the module documentation). Two lists are equal when
-/// their numbers are, whatever their width.
-#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
+/// their numbers and their width are (a round trip keeps the width); [`Indices::to_vec`]
+/// compares the numbers alone.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub enum Indices {
     /// Every number below 65,536.
     Narrow(#[serde(with = "crate::io::le_array")] Vec<u16>),
@@ -108,12 +109,6 @@ impl Indices {
     }
 }
 
-impl PartialEq for Indices {
-    fn eq(&self, other: &Indices) -> bool {
-        self.len() == other.len() && self.iter().eq(other.iter())
-    }
-}
-
 impl<'a> IndexSlice<'a> {
     /// How many numbers.
     #[inline]
@@ -172,12 +167,15 @@ mod tests {
         let wide = Indices::of(ids.clone(), 65_537);
         assert!(matches!(wide, Indices::Wide(_)), "a bound above 65,536 keeps four bytes");
         assert_eq!(wide.heap_bytes(), 16);
-        assert_eq!(narrow, wide, "equal by their numbers, whatever their width");
+        assert_eq!(narrow.to_vec(), wide.to_vec(), "the same numbers at either width");
+        assert_ne!(narrow, wide, "but not the same list: a round trip keeps the width");
         assert_ne!(narrow, Indices::of(vec![0, 65_535, 7, 2], 65_536));
         // A number that does not fit two bytes keeps four, whatever the bound says: never a
         // silent truncation.
         assert_eq!(Indices::of(vec![70_000], 10).to_vec(), vec![70_000]);
-        assert_eq!(narrow.like(vec![9, 8]), Indices::Narrow(vec![9, 8]));
+        let like = narrow.like(vec![9, 8]);
+        assert_eq!((like.width(), like.to_vec()), (2, vec![9, 8]));
+        assert_eq!(wide.like(vec![9, 8]).width(), 4);
         assert_eq!(Indices::of(Vec::new(), 0).max(), None);
     }
 

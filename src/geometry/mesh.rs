@@ -915,7 +915,7 @@ impl Mesh {
         positions::widen(&self.vertex_normals[v as usize])
     }
 
-    /// Triangles incident to vertex `v`, ascending.
+    /// Triangles incident to vertex `v`.
     #[inline]
     pub fn vertex_faces(&self, v: u32) -> IndexSlice<'_> {
         let v = v as usize;

@@ -8,8 +8,14 @@ use crate::geometry::indices::Indices;
 
 /// The triangles of a mesh (see the module documentation): their corners, three numbers a
 /// triangle, one after another. Two are equal when their indices are, whatever their width.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug)]
 pub struct Triangles(Indices);
+
+impl PartialEq for Triangles {
+    fn eq(&self, other: &Triangles) -> bool {
+        self.len() == other.len() && self.iter().eq(other.iter())
+    }
+}
 
 impl Triangles {
     /// `triangles` over a mesh of `n_vertices` vertices (every index below it), two bytes an
