@@ -487,26 +487,24 @@ impl NearGrid {
         match &self.cells {
             Cells::Lists { cell_start, candidates } => {
                 let i = block * B3 + in_block;
-                let r = cell_start[i] as usize..cell_start[i + 1] as usize;
-                match candidates {
-                    Indices::Narrow(v) => v[r].iter().for_each(|&x| visit(u32::from(x))),
-                    Indices::Wide(v) => v[r].iter().for_each(|&x| visit(x)),
-                }
+                candidates.slice(cell_start[i] as usize..cell_start[i + 1] as usize).for_each(visit);
             }
             Cells::Shared { blocks, vertices, local } => {
                 let (vb, lb, direct, offsets) = block_head(blocks, block);
                 let (from, to) = (offsets[in_block] as usize, offsets[in_block + 1] as usize);
-                match (vertices, direct) {
-                    (Indices::Narrow(v), false) => {
+                if direct {
+                    vertices.slice(vb + from..vb + to).for_each(visit);
+                    return true;
+                }
+                match vertices {
+                    Indices::Narrow(v) => {
                         let own = &v[vb..];
                         local[lb + from..lb + to].iter().for_each(|&l| visit(u32::from(own[l as usize])));
                     }
-                    (Indices::Wide(v), false) => {
+                    Indices::Wide(v) => {
                         let own = &v[vb..];
                         local[lb + from..lb + to].iter().for_each(|&l| visit(own[l as usize]));
                     }
-                    (Indices::Narrow(v), true) => v[vb + from..vb + to].iter().for_each(|&x| visit(u32::from(x))),
-                    (Indices::Wide(v), true) => v[vb + from..vb + to].iter().for_each(|&x| visit(x)),
                 }
             }
         }
