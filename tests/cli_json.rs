@@ -273,6 +273,13 @@ fn bench_json_summarizes_counts_stages_memory_and_every_touch() {
         assert!(num(t, "confidence") > 0.5, "{t}");
         let s = &t["stages"];
         assert!(s["search_queries"].as_u64().unwrap() > 0);
+        // A closed form's candidates are all searched from their sites, none from a screened
+        // pose; the kept searches' queries are part of the stage's (which also counts the
+        // closest-point measurements and the winner's slack).
+        let by = &t["search_queries_by_start"];
+        let q = |k: &str| by[k].as_u64().unwrap_or_else(|| panic!("{k}: {by}"));
+        assert_eq!((q("screened_pose"), q("site_in_contention")), (0, 0), "{by}");
+        assert!(q("site_other") > 0 && q("site_other") <= s["search_queries"].as_u64().unwrap(), "{by} {s}");
     }
     let summed: u64 = per.iter().map(|t| t["stages"]["search_queries"].as_u64().unwrap()).sum();
     assert_eq!(summed, stages["search_queries"].as_u64().unwrap(), "the summary is the sum of the touches");

@@ -293,6 +293,7 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
                 "widened": r.widened,
                 "searches_from_screened": r.models.iter().map(|m| m.searches.iter().filter(|s| s.from_screened).count()).sum::<usize>(),
                 "models_in_contention": r.models.iter().filter(|m| m.searches.iter().any(|s| s.contended)).count(),
+                "search_queries_by_start": search_queries_by_start(&r),
                 "averaged": r.averaged,
                 "stages": split,
                 "result_mb": result_mb(&held),
@@ -657,6 +658,22 @@ fn mb_parts_text(parts: &serde_json::Value) -> String {
     parts
         .as_object()
         .map_or(String::new(), |o| o.iter().map(|(k, v)| format!("{k} {:.1}", v.as_f64().unwrap_or(0.0))).collect::<Vec<_>>().join(", "))
+}
+
+/// The distance queries of a recognition's kept local searches by where they started: from
+/// their candidates' screened poses (the rigid refinement alone), from the site for a model
+/// in contention, and from the site otherwise (the winner's alternative searches, or every
+/// search with `--contention 0`).
+fn search_queries_by_start(r: &crate::recognition::Recognition) -> serde_json::Value {
+    let (mut screened, mut contended, mut other) = (0u64, 0u64, 0u64);
+    for s in r.models.iter().flat_map(|m| &m.searches) {
+        match (s.from_screened, s.contended) {
+            (true, _) => screened += s.evaluations(),
+            (false, true) => contended += s.evaluations(),
+            (false, false) => other += s.evaluations(),
+        }
+    }
+    serde_json::json!({ "screened_pose": screened, "site_in_contention": contended, "site_other": other })
 }
 
 /// A recognition's [`ResultMemory`] in MB, by part.
