@@ -330,13 +330,19 @@ impl NearGrid {
                 let bc = [bmin[0] + 0.5 * block_h, bmin[1] + 0.5 * block_h, bmin[2] + 0.5 * block_h];
                 let d1 = tree.query(&bc).nearest_one::<SquaredEuclidean<f64>>().execute().distance.max(0.0).sqrt();
                 let reach = d1 + 2.0 * block_r + 1e-9 * (1.0 + d1 + block_r);
-                let pool: Vec<(u32, Point3<f64>)> = tree
+                let block_centre = Point3::from(bc);
+                let mut pool: Vec<(u32, Point3<f64>)> = tree
                     .query(&bc)
                     .within::<SquaredEuclidean<f64>>(reach * reach)
                     .execute()
                     .into_iter()
                     .map(|n| (n.item, vertices.at(n.item as usize)))
                     .collect();
+                // Nearest the block's centre first, so that each cell reads only the part of
+                // the pool that can reach it ([`cell_candidates`]).
+                pool.sort_by(|a, b| (a.1 - block_centre).norm_squared().total_cmp(&(b.1 - block_centre).norm_squared()));
+                let from_centre: Vec<f64> = pool.iter().map(|(_, p)| (p - block_centre).norm()).collect();
+                let mut d2 = Vec::with_capacity(pool.len());
                 (0..B3)
                     .map(|i| {
                         if !occupied[b * B3 + i] {
@@ -345,7 +351,8 @@ impl NearGrid {
                         let cell = [bx * B + i % B, by * B + (i / B) % B, bz * B + i / (B * B)];
                         let cmin: [f64; 3] = std::array::from_fn(|k| origin[k] + cell[k] as f64 * h);
                         let centre = Point3::new(cmin[0] + 0.5 * h, cmin[1] + 0.5 * h, cmin[2] + 0.5 * h);
-                        cell_candidates(&pool, &centre, &cmin, h, r)
+                        let pool = Pool { points: &pool, from_centre: &from_centre, offset: (centre - block_centre).norm() };
+                        cell_candidates(&pool, &centre, &cmin, h, r, &mut d2)
                     })
                     .collect()
             })
@@ -677,27 +684,71 @@ impl NearGrid {
     }
 }
 
-/// Every vertex of `pool` (which holds every vertex that can be the nearest anywhere in the
-/// cell's block) that can be the nearest to some point of the cell `[cmin, cmin + h]³` with
-/// centre `centre` and half-diagonal `r` (see the module documentation), in index order.
-fn cell_candidates(pool: &[(u32, Point3<f64>)], centre: &Point3<f64>, cmin: &[f64; 3], h: f64, r: f64) -> Vec<u32> {
-    if pool.is_empty() {
+/// The vertices a cell's candidates are chosen from: every vertex that can be the nearest
+/// anywhere in the cell's block, ordered by their distance to a point (the block's centre)
+/// `offset` from the cell's centre.
+struct Pool<'a> {
+    points: &'a [(u32, Point3<f64>)],
+    /// Each point's distance to that point, ascending.
+    from_centre: &'a [f64],
+    offset: f64,
+}
+
+/// Every vertex of `pool` that can be the nearest to some point of the cell `[cmin, cmin + h]³`
+/// with centre `centre` and half-diagonal `r` (see the module documentation), in index order.
+/// The pool is read in its order only as far as a vertex could still be one of the centre's
+/// witnesses or within the candidates' ball: past that, every vertex is farther from the
+/// centre, by the triangle inequality, than both (with a margin far above the rounding), so the
+/// candidates are those of the whole pool. `d2` is scratch space.
+fn cell_candidates(pool: &Pool, centre: &Point3<f64>, cmin: &[f64; 3], h: f64, r: f64, d2: &mut Vec<f64>) -> Vec<u32> {
+    let points = pool.points;
+    if points.is_empty() {
         return Vec::new();
     }
-    let mut by_distance: Vec<(f64, u32, Point3<f64>)> = pool.iter().map(|&(v, p)| ((p - centre).norm_squared(), v, p)).collect();
-    let k = WITNESSES.min(by_distance.len());
-    by_distance.select_nth_unstable_by(k - 1, |a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
-    let witnesses: Vec<Point3<f64>> = by_distance[..k].iter().map(|w| w.2).collect();
-    let d1 = by_distance[..k].iter().map(|w| w.0).fold(f64::INFINITY, f64::min).max(0.0).sqrt();
-    // A little slack so that rounding never drops the true nearest vertex.
-    let reach = d1 + 2.0 * r + 1e-9 * (1.0 + d1 + r);
-    let mut out: Vec<u32> = by_distance
+    let reach_of = |d1_squared: f64| {
+        let d1 = d1_squared.max(0.0).sqrt();
+        // A little slack so that rounding never drops the true nearest vertex.
+        d1 + 2.0 * r + 1e-9 * (1.0 + d1 + r)
+    };
+    d2.clear();
+    let mut witnesses: Vec<(f64, u32, usize)> = Vec::with_capacity(WITNESSES + 1);
+    for (i, &(v, p)) in points.iter().enumerate() {
+        if witnesses.len() == WITNESSES {
+            let lower = pool.from_centre[i] - pool.offset;
+            let farthest = witnesses[WITNESSES - 1].0.max(0.0).sqrt().max(reach_of(witnesses[0].0));
+            if lower - 1e-9 * (1.0 + pool.from_centre[i] + pool.offset) > farthest * (1.0 + 1e-9) {
+                break;
+            }
+        }
+        let d = (p - centre).norm_squared();
+        d2.push(d);
+        keep_nearest(&mut witnesses, (d, v, i), WITNESSES);
+    }
+    let reach = reach_of(witnesses.first().map_or(f64::INFINITY, |w| w.0));
+    let mut out: Vec<u32> = points
         .iter()
-        .filter(|(d2, _, p)| *d2 <= reach * reach && witnesses.iter().all(|w| can_be_as_close(p, w, cmin, h)))
-        .map(|w| w.1)
+        .zip(d2.iter())
+        .filter(|&(&(_, p), &d)| d <= reach * reach && witnesses.iter().all(|w| can_be_as_close(&p, &points[w.2].1, cmin, h)))
+        .map(|(&(v, _), _)| v)
         .collect();
     out.sort_unstable();
     out
+}
+
+/// Puts `entry` (squared distance, vertex, place in the pool) among `best`, the nearest `k` so
+/// far, nearest first, by squared distance and then by vertex (a strict order, so the `k`
+/// kept of any sequence are those of any selection by it). Most entries leave after one
+/// comparison with the last: a fraction of the cost of selecting among all of them.
+#[inline]
+fn keep_nearest(best: &mut Vec<(f64, u32, usize)>, entry: (f64, u32, usize), k: usize) {
+    use std::cmp::Ordering;
+    let before = |a: &(f64, u32, usize), b: &(f64, u32, usize)| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)) == Ordering::Less;
+    if k == 0 || (best.len() == k && !before(&entry, &best[k - 1])) {
+        return;
+    }
+    let at = best.partition_point(|b| before(b, &entry));
+    best.insert(at, entry);
+    best.truncate(k);
 }
 
 /// Whether some point `p` of the box `[cmin, cmin + h]³` has `|p − u| ≤ |p − w|`: the half-space
@@ -753,6 +804,84 @@ mod tests {
             assert!(g.nearest(&pts, &pts[0]).is_none(), "every query takes the exact projection");
             assert!(g.check(pts.len()).is_ok());
         }
+    }
+
+    /// A cell's candidates as the builds before the thirtieth round chose them: the witnesses
+    /// selected among the whole pool at once.
+    fn cell_candidates_by_selection(pool: &[(u32, Point3<f64>)], centre: &Point3<f64>, cmin: &[f64; 3], h: f64, r: f64) -> Vec<u32> {
+        if pool.is_empty() {
+            return Vec::new();
+        }
+        let mut by_distance: Vec<(f64, u32, Point3<f64>)> = pool.iter().map(|&(v, p)| ((p - centre).norm_squared(), v, p)).collect();
+        let k = WITNESSES.min(by_distance.len());
+        by_distance.select_nth_unstable_by(k - 1, |a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        let witnesses: Vec<Point3<f64>> = by_distance[..k].iter().map(|w| w.2).collect();
+        let d1 = by_distance[..k].iter().map(|w| w.0).fold(f64::INFINITY, f64::min).max(0.0).sqrt();
+        let reach = d1 + 2.0 * r + 1e-9 * (1.0 + d1 + r);
+        let mut out: Vec<u32> = by_distance
+            .iter()
+            .filter(|(d2, _, p)| *d2 <= reach * reach && witnesses.iter().all(|w| can_be_as_close(p, w, cmin, h)))
+            .map(|w| w.1)
+            .collect();
+        out.sort_unstable();
+        out
+    }
+
+    /// The witnesses kept in a sorted array are the nearest by distance and then by vertex, and
+    /// a cell that reads its block's pool only as far as it can reach gets exactly the
+    /// candidates that selecting the witnesses among the whole pool gave: on random pools and
+    /// on pools of lattice points, whose distances to a cell centre on the lattice tie many
+    /// times over (the order then decides which vertices witness), of sizes from one to a few
+    /// hundred, each ordered by its distance to a block centre anywhere near the cell.
+    #[test]
+    fn a_cell_reading_its_pool_as_far_as_it_reaches_gets_the_candidates_of_a_full_selection() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(13);
+        let mut d2 = Vec::new();
+        let (mut ties, mut stopped) = (0, 0);
+        for trial in 0..400 {
+            let lattice = trial % 2 == 0;
+            let n = [1, 2, 15, 16, 17, 60, 300][trial % 7];
+            let mut pool: Vec<(u32, Point3<f64>)> = (0..n)
+                .map(|_| {
+                    let p = if lattice {
+                        Point3::new(rng.random_range(-4..=4) as f64, rng.random_range(-4..=4) as f64, rng.random_range(-4..=4) as f64)
+                    } else {
+                        Point3::new(rng.random_range(-4.0..4.0), rng.random_range(-4.0..4.0), rng.random_range(-4.0..4.0))
+                    };
+                    (rng.random_range(0..100_000u32), p)
+                })
+                .collect();
+            pool.sort_by_key(|p| p.0);
+            pool.dedup_by_key(|p| p.0);
+            let h = if lattice { 1.0 } else { rng.random_range(0.3..2.0) };
+            let cmin = if lattice { [-0.5, -0.5, -0.5] } else { std::array::from_fn(|_| rng.random_range(-2.0..2.0)) };
+            let centre = Point3::new(cmin[0] + 0.5 * h, cmin[1] + 0.5 * h, cmin[2] + 0.5 * h);
+            let r = 0.5 * h * 3f64.sqrt();
+            let want = cell_candidates_by_selection(&pool, &centre, &cmin, h, r);
+            let block_centre =
+                centre + nalgebra::Vector3::new(rng.random_range(-2.0..2.0), rng.random_range(-2.0..2.0), rng.random_range(-2.0..2.0));
+            pool.sort_by(|a, b| (a.1 - block_centre).norm_squared().total_cmp(&(b.1 - block_centre).norm_squared()));
+            let from_centre: Vec<f64> = pool.iter().map(|(_, p)| (p - block_centre).norm()).collect();
+            let sorted = Pool { points: &pool, from_centre: &from_centre, offset: (centre - block_centre).norm() };
+            assert_eq!(cell_candidates(&sorted, &centre, &cmin, h, r, &mut d2), want, "trial {trial}");
+            stopped += usize::from(d2.len() < pool.len());
+            // The witnesses kept in any order of arrival are the first of the sorted order.
+            let mut all: Vec<(f64, u32, usize)> = pool.iter().enumerate().map(|(i, &(v, p))| ((p - centre).norm_squared(), v, i)).collect();
+            for i in (1..all.len()).rev() {
+                all.swap(i, rng.random_range(0..=i));
+            }
+            let mut kept = Vec::new();
+            for &e in &all {
+                keep_nearest(&mut kept, e, WITNESSES);
+            }
+            all.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+            assert_eq!(kept, all[..WITNESSES.min(all.len())], "trial {trial}");
+            ties += usize::from(all.len() > WITNESSES && all[WITNESSES - 1].0 == all[WITNESSES].0);
+        }
+        assert!(ties > 20, "only {ties} pools tie at their last witness");
+        assert!(stopped > 50, "only {stopped} cells stopped before the end of their pool");
+        let empty = Pool { points: &[], from_centre: &[], offset: 0.0 };
+        assert!(cell_candidates(&empty, &Point3::origin(), &[0.0; 3], 1.0, 1.0, &mut d2).is_empty());
     }
 
     /// On a noisy sphere of points, every query inside the band gets the brute-force nearest
