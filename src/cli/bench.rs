@@ -662,8 +662,8 @@ fn mb_parts_text(parts: &serde_json::Value) -> String {
 
 /// The distance queries of a recognition's kept local searches by where they started: from
 /// their candidates' screened poses (the rigid refinement alone), from the site for a model
-/// in contention, and from the site otherwise (the winner's alternative searches, or every
-/// search with `--contention 0`).
+/// in contention, and from the site otherwise (the winner's alternative searches, a closed
+/// form's searches, a candidate with no screened pose, or every search with `--contention 0`).
 fn search_queries_by_start(r: &crate::recognition::Recognition) -> serde_json::Value {
     let (mut screened, mut contended, mut other) = (0u64, 0u64, 0u64);
     for s in r.models.iter().flat_map(|m| &m.searches) {

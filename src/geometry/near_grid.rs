@@ -8,10 +8,12 @@
 //! A cell's candidates are found conservatively. With `c` the cell's centre, `r` its
 //! half-diagonal and `d₁` the distance from `c` to its nearest vertex, the nearest vertex `u` of
 //! any point `p` of the cell satisfies `|u − c| ≤ |u − p| + r ≤ |w₁ − p| + r ≤ d₁ + 2r`: every
-//! candidate lies in that ball (a k-d tree range query). Of those, a vertex is kept only if, for
-//! each of the centre's few nearest vertices `w`, some point of the cell is at least as close to
-//! it as to `w` (the bisector half-space meets the box: a linear test at one corner), a necessary
-//! condition for being nearest anywhere in the cell. The cells are stored in blocks of 4×4×4
+//! candidate lies in that ball. Of those, a vertex is kept only if, for each of the centre's 16
+//! nearest vertices `w` (its witnesses), some point of the cell is at least as close to it as to
+//! `w` (the bisector half-space meets the box: a linear test at one corner), a necessary
+//! condition for being nearest anywhere in the cell. Both are read from the block's pool (one
+//! k-d tree range query over the same ball of the whole block), ordered by distance to the
+//! block's centre, and a cell stops reading it where no vertex can be a witness or in its ball. The cells are stored in blocks of 4×4×4
 //! behind a dense block index, so empty space costs four bytes per block. Neighbouring cells
 //! share most of their candidates, so each block lists its distinct candidates once and each cell
 //! holds one-byte indices into that list (a block with more than 256, far out in the band or
@@ -710,6 +712,7 @@ fn cell_candidates(pool: &Pool, centre: &Point3<f64>, cmin: &[f64; 3], h: f64, r
         // A little slack so that rounding never drops the true nearest vertex.
         d1 + 2.0 * r + 1e-9 * (1.0 + d1 + r)
     };
+    debug_assert_eq!(points.len(), pool.from_centre.len());
     d2.clear();
     let mut witnesses: Vec<(f64, u32, usize)> = Vec::with_capacity(WITNESSES + 1);
     for (i, &(v, p)) in points.iter().enumerate() {
@@ -832,7 +835,8 @@ mod tests {
     /// candidates that selecting the witnesses among the whole pool gave: on random pools and
     /// on pools of lattice points, whose distances to a cell centre on the lattice tie many
     /// times over (the order then decides which vertices witness), of sizes from one to a few
-    /// hundred, each ordered by its distance to a block centre anywhere near the cell.
+    /// hundred, near the origin and 10⁷ mm from it, each ordered by its distance to a block
+    /// centre anywhere near the cell.
     #[test]
     fn a_cell_reading_its_pool_as_far_as_it_reaches_gets_the_candidates_of_a_full_selection() {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(13);
@@ -853,8 +857,14 @@ mod tests {
                 .collect();
             pool.sort_by_key(|p| p.0);
             pool.dedup_by_key(|p| p.0);
+            // Some far from the origin, where the coordinates' rounding outweighs the distances'.
+            let shift = if trial % 5 == 4 { 1e7 } else { 0.0 };
+            for p in &mut pool {
+                p.1 += nalgebra::Vector3::repeat(shift);
+            }
             let h = if lattice { 1.0 } else { rng.random_range(0.3..2.0) };
-            let cmin = if lattice { [-0.5, -0.5, -0.5] } else { std::array::from_fn(|_| rng.random_range(-2.0..2.0)) };
+            let cmin: [f64; 3] = if lattice { [-0.5, -0.5, -0.5] } else { std::array::from_fn(|_| rng.random_range(-2.0..2.0)) };
+            let cmin = cmin.map(|c| c + shift);
             let centre = Point3::new(cmin[0] + 0.5 * h, cmin[1] + 0.5 * h, cmin[2] + 0.5 * h);
             let r = 0.5 * h * 3f64.sqrt();
             let want = cell_candidates_by_selection(&pool, &centre, &cmin, h, r);
