@@ -13,8 +13,9 @@
 //! `w` (the bisector half-space meets the box: a linear test at one corner), a necessary
 //! condition for being nearest anywhere in the cell. Both are read from the block's pool (one
 //! k-d tree range query over the same ball of the whole block), ordered by distance to the
-//! block's centre, and a cell stops reading it where no vertex can be a witness or in its ball. The cells are stored in blocks of 4×4×4
-//! behind a dense block index, so empty space costs four bytes per block. Neighbouring cells
+//! block's centre, and a cell stops reading it where no vertex can be a witness or in its ball.
+//! The cells are stored in blocks of 4×4×4 behind a dense block index, so empty space costs four
+//! bytes per block. Neighbouring cells
 //! share most of their candidates, so each block lists its distinct candidates once and each cell
 //! holds one-byte indices into that list (a block with more than 256, far out in the band or
 //! over a cluster of small triangles, keeps its cells' own lists): a little over half the bytes
@@ -333,17 +334,20 @@ impl NearGrid {
                 let d1 = tree.query(&bc).nearest_one::<SquaredEuclidean<f64>>().execute().distance.max(0.0).sqrt();
                 let reach = d1 + 2.0 * block_r + 1e-9 * (1.0 + d1 + block_r);
                 let block_centre = Point3::from(bc);
-                let mut pool: Vec<(u32, Point3<f64>)> = tree
+                // Nearest the block's centre first, each distance computed once, so that each
+                // cell reads only the part of the pool that can reach it ([`cell_candidates`]).
+                let mut by_distance: Vec<(f64, (u32, Point3<f64>))> = tree
                     .query(&bc)
                     .within::<SquaredEuclidean<f64>>(reach * reach)
                     .execute()
                     .into_iter()
-                    .map(|n| (n.item, vertices.at(n.item as usize)))
+                    .map(|n| {
+                        let p = vertices.at(n.item as usize);
+                        ((p - block_centre).norm(), (n.item, p))
+                    })
                     .collect();
-                // Nearest the block's centre first, so that each cell reads only the part of
-                // the pool that can reach it ([`cell_candidates`]).
-                pool.sort_by(|a, b| (a.1 - block_centre).norm_squared().total_cmp(&(b.1 - block_centre).norm_squared()));
-                let from_centre: Vec<f64> = pool.iter().map(|(_, p)| (p - block_centre).norm()).collect();
+                by_distance.sort_by(|a, b| a.0.total_cmp(&b.0));
+                let (from_centre, pool): (Vec<f64>, Vec<(u32, Point3<f64>)>) = by_distance.into_iter().unzip();
                 let mut d2 = Vec::with_capacity(pool.len());
                 (0..B3)
                     .map(|i| {
@@ -857,7 +861,7 @@ mod tests {
                 .collect();
             pool.sort_by_key(|p| p.0);
             pool.dedup_by_key(|p| p.0);
-            // Some far from the origin, where the coordinates' rounding outweighs the distances'.
+            // Some far from the origin, every coordinate large against the distances.
             let shift = if trial % 5 == 4 { 1e7 } else { 0.0 };
             for p in &mut pool {
                 p.1 += nalgebra::Vector3::repeat(shift);
@@ -870,8 +874,9 @@ mod tests {
             let want = cell_candidates_by_selection(&pool, &centre, &cmin, h, r);
             let block_centre =
                 centre + nalgebra::Vector3::new(rng.random_range(-2.0..2.0), rng.random_range(-2.0..2.0), rng.random_range(-2.0..2.0));
-            pool.sort_by(|a, b| (a.1 - block_centre).norm_squared().total_cmp(&(b.1 - block_centre).norm_squared()));
-            let from_centre: Vec<f64> = pool.iter().map(|(_, p)| (p - block_centre).norm()).collect();
+            let mut by_distance: Vec<(f64, (u32, Point3<f64>))> = pool.iter().map(|&(v, p)| ((p - block_centre).norm(), (v, p))).collect();
+            by_distance.sort_by(|a, b| a.0.total_cmp(&b.0));
+            let (from_centre, pool): (Vec<f64>, Vec<(u32, Point3<f64>)>) = by_distance.into_iter().unzip();
             let sorted = Pool { points: &pool, from_centre: &from_centre, offset: (centre - block_centre).norm() };
             assert_eq!(cell_candidates(&sorted, &centre, &cmin, h, r, &mut d2), want, "trial {trial}");
             stopped += usize::from(d2.len() < pool.len());
